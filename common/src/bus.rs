@@ -1,0 +1,668 @@
+//! The bus: one wrapper over a Zenoh session, typed by the wire protocol.
+//!
+//! * every key is under `armada/<run-id>/` ([`KeySpace`]);
+//! * `put` publishes reliably with `CongestionControl::Block`, chunking messages larger
+//!   than `bus.chunk_bytes`; `subscribe` reassembles, decodes, validates, and counts
+//!   whatever it refuses in `armada_messages_rejected_total{reason}`;
+//! * `query` / `serve` are typed request–reply over Zenoh queryables;
+//! * each bus declares a liveliness token `alive/<role>/<id>`; [`Bus::alive`] lists them.
+//!
+//! The API is synchronous (Zenoh's `Wait`), so physics, training and replay threads call
+//! it directly; callbacks run on Zenoh's threads and must hand work off quickly.
+//! In-process mode is the same code with a session that has no network endpoints.
+
+use crate::config::{BusConfig, BusMode, Config};
+use crate::keys::KeySpace;
+use crate::metrics::Metrics;
+use crate::wire::{self, Chunk, DecodeError, Envelope, Message, MessageKind};
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use thiserror::Error;
+use zenoh::qos::CongestionControl;
+use zenoh::Wait;
+
+#[derive(Debug, Error)]
+pub enum BusError {
+    #[error("invalid Zenoh setting `{key}`={value}: {message}")]
+    Setting {
+        key: String,
+        value: String,
+        message: String,
+    },
+    #[error("cannot open the Zenoh session: {0}")]
+    Open(String),
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+    #[error("no reply from `{key}` within {timeout:?}")]
+    NoReply { key: String, timeout: Duration },
+    #[error("bad reply from `{key}`: {source}")]
+    BadReply { key: String, source: DecodeError },
+    #[error("`{key}` answered with an error: {message}")]
+    ErrorReply { key: String, message: String },
+}
+
+fn zerr(e: impl std::fmt::Display) -> BusError {
+    BusError::Zenoh(e.to_string())
+}
+
+/// Builds the Zenoh configuration from Armada's bus section.
+pub fn zenoh_config(cfg: &BusConfig) -> Result<zenoh::Config, BusError> {
+    let mut z = zenoh::Config::default();
+    let mut set = |key: &str, value: String| -> Result<(), BusError> {
+        z.insert_json5(key, &value).map_err(|e| BusError::Setting {
+            key: key.into(),
+            value: value.clone(),
+            message: e.to_string(),
+        })
+    };
+    let (mode, listen, connect) = match cfg.mode {
+        BusMode::InProcess => ("peer", vec![], vec![]),
+        BusMode::Peer => ("peer", cfg.listen.clone(), cfg.connect.clone()),
+        BusMode::Client => ("client", vec![], cfg.connect.clone()),
+        BusMode::Router => ("router", cfg.listen.clone(), cfg.connect.clone()),
+    };
+    if cfg.mode == BusMode::Client && !cfg.listen.is_empty() {
+        return Err(BusError::Setting {
+            key: "bus.listen".into(),
+            value: format!("{:?}", cfg.listen),
+            message: "a client does not listen; use mode peer or router".into(),
+        });
+    }
+    let json = |v: &[String]| serde_json::to_string(v).expect("strings serialise");
+    set("mode", format!("\"{mode}\""))?;
+    set("listen/endpoints", json(&listen))?;
+    set("connect/endpoints", json(&connect))?;
+    set(
+        "scouting/multicast/enabled",
+        (cfg.multicast_scouting && cfg.mode != BusMode::InProcess).to_string(),
+    )?;
+    if cfg.mode == BusMode::InProcess {
+        set("scouting/gossip/enabled", "false".into())?;
+    }
+    // Start even if the other side is not up yet, and keep retrying in the background:
+    // senders keep unacknowledged data and the learner retries its queries.
+    set("connect/timeout_ms", "0".into())?;
+    set("connect/exit_on_failure", "false".into())?;
+    for (k, v) in &cfg.zenoh {
+        set(k, v.clone())?;
+    }
+    Ok(z)
+}
+
+/// A typed bus handle. Cheap to clone.
+#[derive(Clone)]
+pub struct Bus {
+    inner: Arc<Inner>,
+}
+
+struct Inner {
+    session: zenoh::Session,
+    keys: KeySpace,
+    role: String,
+    id: String,
+    chunk_bytes: usize,
+    max_message_bytes: usize,
+    chunk_timeout: Duration,
+    metrics: Metrics,
+    next_message_id: AtomicU64,
+    _token: zenoh::liveliness::LivelinessToken,
+}
+
+/// Keeps a subscription or queryable alive; dropping it undeclares.
+pub struct Subscription {
+    _inner: Box<dyn Send + Sync>,
+}
+
+/// A query waiting for its reply; can be moved to another thread and answered later.
+pub struct Responder {
+    query: zenoh::query::Query,
+    bus: Bus,
+}
+
+impl Responder {
+    /// Sends the typed reply.
+    pub fn reply<T: Message>(self, body: &T) {
+        let bytes = wire::encode(&self.bus.inner.id, 0, 0, body);
+        self.bus.inner.metrics.sent(T::KIND.as_str(), bytes.len());
+        let key = self.query.key_expr().clone();
+        if let Err(e) = self.query.reply(key, bytes).wait() {
+            tracing::warn!("reply failed: {e}");
+        }
+    }
+
+    /// Sends an error reply (the request was refused).
+    pub fn reply_err(self, message: &str) {
+        if let Err(e) = self.query.reply_err(message.to_string()).wait() {
+            tracing::warn!("error reply failed: {e}");
+        }
+    }
+}
+
+impl Bus {
+    /// Opens a session for `role`/`id` with the run's key space, and announces it.
+    pub fn open(cfg: &Config, role: &str, id: &str, metrics: &Metrics) -> Result<Self, BusError> {
+        crate::keys::validate_chunk(role, "role").map_err(BusError::Open)?;
+        crate::keys::validate_chunk(id, "process id").map_err(BusError::Open)?;
+        let session = zenoh::open(zenoh_config(&cfg.bus)?)
+            .wait()
+            .map_err(|e| BusError::Open(e.to_string()))?;
+        Self::with_session(session, cfg, role, id, metrics)
+    }
+
+    /// A second handle (other role, same process) on this bus's session: how the
+    /// single-process run puts replay, learner and actors on one in-process session.
+    pub fn attach(&self, cfg: &Config, role: &str, id: &str) -> Result<Self, BusError> {
+        Self::with_session(
+            self.inner.session.clone(),
+            cfg,
+            role,
+            id,
+            &self.inner.metrics,
+        )
+    }
+
+    fn with_session(
+        session: zenoh::Session,
+        cfg: &Config,
+        role: &str,
+        id: &str,
+        metrics: &Metrics,
+    ) -> Result<Self, BusError> {
+        let keys = KeySpace::new(&cfg.run.id);
+        let token = session
+            .liveliness()
+            .declare_token(keys.alive(role, id))
+            .wait()
+            .map_err(zerr)?;
+        Ok(Self {
+            inner: Arc::new(Inner {
+                session,
+                keys,
+                role: role.into(),
+                id: id.into(),
+                chunk_bytes: cfg.bus.chunk_bytes,
+                max_message_bytes: cfg.bus.max_message_bytes,
+                chunk_timeout: Duration::from_secs_f64(cfg.bus.chunk_timeout_s),
+                metrics: metrics.clone(),
+                next_message_id: AtomicU64::new(0),
+                _token: token,
+            }),
+        })
+    }
+
+    pub fn keys(&self) -> &KeySpace {
+        &self.inner.keys
+    }
+    pub fn id(&self) -> &str {
+        &self.inner.id
+    }
+    pub fn role(&self) -> &str {
+        &self.inner.role
+    }
+    pub fn metrics(&self) -> &Metrics {
+        &self.inner.metrics
+    }
+    pub fn max_message_bytes(&self) -> usize {
+        self.inner.max_message_bytes
+    }
+
+    /// Publishes a typed message (reliable, blocking under congestion), chunked if large.
+    pub fn put<T: Message>(
+        &self,
+        key: &str,
+        seq: u64,
+        policy_version: u64,
+        body: &T,
+    ) -> Result<(), BusError> {
+        let bytes = wire::encode(&self.inner.id, seq, policy_version, body);
+        self.put_encoded(key, T::KIND, bytes)
+    }
+
+    /// Publishes bytes that are already an encoded message of `kind`.
+    pub fn put_encoded(&self, key: &str, kind: MessageKind, bytes: Vec<u8>) -> Result<(), BusError> {
+        self.inner.metrics.sent(kind.as_str(), bytes.len());
+        if bytes.len() <= self.inner.chunk_bytes {
+            return self.put_raw(key, bytes);
+        }
+        let message_id = self.inner.next_message_id.fetch_add(1, Ordering::Relaxed);
+        let pieces: Vec<&[u8]> = bytes.chunks(self.inner.chunk_bytes).collect();
+        let count = pieces.len() as u32;
+        for (index, piece) in pieces.into_iter().enumerate() {
+            let chunk = Chunk {
+                message_id,
+                index: index as u32,
+                count,
+                total_len: bytes.len() as u64,
+                data: serde_bytes::ByteBuf::from(piece.to_vec()),
+            };
+            self.put_raw(key, wire::encode(&self.inner.id, 0, 0, &chunk))?;
+        }
+        Ok(())
+    }
+
+    /// Publishes raw bytes (no envelope): benchmarks and bad-input tests.
+    pub fn put_raw(&self, key: &str, bytes: Vec<u8>) -> Result<(), BusError> {
+        self.inner
+            .session
+            .put(key, bytes)
+            .congestion_control(CongestionControl::Block)
+            .wait()
+            .map_err(zerr)
+    }
+
+    /// Subscribes to `key`; `handler` gets every valid `T` message. Invalid ones are
+    /// dropped and counted. Chunked messages are reassembled first.
+    pub fn subscribe<T, F>(&self, key: &str, handler: F) -> Result<Subscription, BusError>
+    where
+        T: Message + Send + 'static,
+        F: Fn(Envelope<T>) + Send + Sync + 'static,
+    {
+        let bus = self.clone();
+        let reassembly = Mutex::new(Reassembly::default());
+        let sub = self
+            .inner
+            .session
+            .declare_subscriber(key)
+            .callback(move |sample| {
+                let bytes = sample.payload().to_bytes();
+                if let Some(env) = bus.decode_or_reassemble::<T>(&bytes, &reassembly) {
+                    handler(env);
+                }
+            })
+            .wait()
+            .map_err(zerr)?;
+        Ok(Subscription {
+            _inner: Box::new(sub),
+        })
+    }
+
+    /// Subscribes to raw payloads (benchmarks).
+    pub fn subscribe_raw<F>(&self, key: &str, handler: F) -> Result<Subscription, BusError>
+    where
+        F: Fn(&[u8]) + Send + Sync + 'static,
+    {
+        let sub = self
+            .inner
+            .session
+            .declare_subscriber(key)
+            .callback(move |sample| handler(&sample.payload().to_bytes()))
+            .wait()
+            .map_err(zerr)?;
+        Ok(Subscription {
+            _inner: Box::new(sub),
+        })
+    }
+
+    fn decode_or_reassemble<T: Message>(
+        &self,
+        bytes: &[u8],
+        reassembly: &Mutex<Reassembly>,
+    ) -> Option<Envelope<T>> {
+        let max = self.inner.max_message_bytes;
+        let whole = match wire::decode_header(bytes, max) {
+            Ok((h, _)) if h.kind == MessageKind::Chunk => {
+                let chunk = match wire::decode::<Chunk>(bytes, max) {
+                    Ok(c) => c,
+                    Err(e) => return self.reject(e),
+                };
+                let mut r = reassembly.lock().unwrap_or_else(|p| p.into_inner());
+                match r.add(chunk, max, self.inner.chunk_timeout) {
+                    Ok(Some(done)) => done,
+                    Ok(None) => return None,
+                    Err(e) => return self.reject(e),
+                }
+            }
+            Ok(_) => bytes.to_vec(),
+            Err(e) => return self.reject(e),
+        };
+        match wire::decode::<T>(&whole, max) {
+            Ok(env) => {
+                self.inner.metrics.received(T::KIND.as_str());
+                Some(env)
+            }
+            Err(e) => self.reject(e),
+        }
+    }
+
+    fn reject<T>(&self, e: DecodeError) -> Option<T> {
+        tracing::debug!("dropped a message: {e}");
+        self.inner.metrics.rejected(e.reason());
+        None
+    }
+
+    /// Sends a typed query and waits for one typed reply.
+    pub fn query<Q: Message, R: Message>(
+        &self,
+        key: &str,
+        request: &Q,
+        timeout: Duration,
+    ) -> Result<Envelope<R>, BusError> {
+        let bytes = wire::encode(&self.inner.id, 0, 0, request);
+        self.inner.metrics.sent(Q::KIND.as_str(), bytes.len());
+        let replies = self
+            .inner
+            .session
+            .get(key)
+            .payload(bytes)
+            .timeout(timeout)
+            .wait()
+            .map_err(zerr)?;
+        match replies.recv() {
+            Ok(reply) => match reply.into_result() {
+                Ok(sample) => {
+                    let b = sample.payload().to_bytes();
+                    wire::decode::<R>(&b, self.inner.max_message_bytes).map_err(|source| {
+                        self.inner.metrics.rejected(source.reason());
+                        BusError::BadReply {
+                            key: key.into(),
+                            source,
+                        }
+                    })
+                }
+                Err(err) => Err(BusError::ErrorReply {
+                    key: key.into(),
+                    message: err.payload().try_to_string().map(|s| s.into_owned()).unwrap_or_default(),
+                }),
+            },
+            Err(_) => Err(BusError::NoReply {
+                key: key.into(),
+                timeout,
+            }),
+        }
+    }
+
+    /// Answers queries on `key`: `handler` gets each valid request with its responder.
+    /// Invalid requests get an error reply and are counted.
+    pub fn serve<Q, F>(&self, key: &str, handler: F) -> Result<Subscription, BusError>
+    where
+        Q: Message + Send + 'static,
+        F: Fn(Envelope<Q>, Responder) + Send + Sync + 'static,
+    {
+        let bus = self.clone();
+        let q = self
+            .inner
+            .session
+            .declare_queryable(key)
+            .callback(move |query| {
+                let bytes = query
+                    .payload()
+                    .map(|p| p.to_bytes().into_owned())
+                    .unwrap_or_default();
+                let responder = Responder {
+                    query,
+                    bus: bus.clone(),
+                };
+                match wire::decode::<Q>(&bytes, bus.inner.max_message_bytes) {
+                    Ok(env) => {
+                        bus.inner.metrics.received(Q::KIND.as_str());
+                        handler(env, responder)
+                    }
+                    Err(e) => {
+                        bus.inner.metrics.rejected(e.reason());
+                        responder.reply_err(&e.to_string());
+                    }
+                }
+            })
+            .wait()
+            .map_err(zerr)?;
+        Ok(Subscription {
+            _inner: Box::new(q),
+        })
+    }
+
+    /// Lists the processes alive on this run's bus as `(role, id)`.
+    pub fn alive(&self, timeout: Duration) -> Result<Vec<(String, String)>, BusError> {
+        let replies = self
+            .inner
+            .session
+            .liveliness()
+            .get(self.inner.keys.alive_all())
+            .timeout(timeout)
+            .wait()
+            .map_err(zerr)?;
+        let prefix = format!("{}/alive/", self.inner.keys.root());
+        let mut out = vec![];
+        while let Ok(reply) = replies.recv() {
+            if let Ok(sample) = reply.result() {
+                let k = sample.key_expr().as_str();
+                if let Some(rest) = k.strip_prefix(&prefix) {
+                    if let Some((role, id)) = rest.split_once('/') {
+                        out.push((role.to_string(), id.to_string()));
+                    }
+                }
+            }
+        }
+        out.sort();
+        out.dedup();
+        Ok(out)
+    }
+
+    /// Calls `handler(role, id, alive)` whenever a process appears or disappears.
+    pub fn watch_alive<F>(&self, handler: F) -> Result<Subscription, BusError>
+    where
+        F: Fn(&str, &str, bool) + Send + Sync + 'static,
+    {
+        let prefix = format!("{}/alive/", self.inner.keys.root());
+        let sub = self
+            .inner
+            .session
+            .liveliness()
+            .declare_subscriber(self.inner.keys.alive_all())
+            .callback(move |sample| {
+                let k = sample.key_expr().as_str();
+                if let Some((role, id)) = k.strip_prefix(&prefix).and_then(|r| r.split_once('/'))
+                {
+                    handler(role, id, sample.kind() == zenoh::sample::SampleKind::Put);
+                }
+            })
+            .wait()
+            .map_err(zerr)?;
+        Ok(Subscription {
+            _inner: Box::new(sub),
+        })
+    }
+}
+
+/// Partial chunked messages, bounded in count, size and age.
+#[derive(Default)]
+struct Reassembly {
+    pending: HashMap<(String, u64), Partial>,
+}
+
+struct Partial {
+    started: Instant,
+    total_len: usize,
+    pieces: Vec<Option<Vec<u8>>>,
+    have: usize,
+}
+
+/// Most partial messages held at once per subscription.
+const MAX_PARTIAL: usize = 64;
+
+impl Reassembly {
+    fn add(
+        &mut self,
+        env: Envelope<Chunk>,
+        max: usize,
+        timeout: Duration,
+    ) -> Result<Option<Vec<u8>>, DecodeError> {
+        let now = Instant::now();
+        self.pending.retain(|_, p| now.duration_since(p.started) < timeout);
+        let c = env.body;
+        let invalid = |m: &str| DecodeError::Invalid {
+            kind: "chunk",
+            message: m.into(),
+        };
+        if c.total_len as usize > max {
+            return Err(DecodeError::Oversized {
+                len: c.total_len as usize,
+                max,
+            });
+        }
+        let key = (env.header.sender, c.message_id);
+        if !self.pending.contains_key(&key) && self.pending.len() >= MAX_PARTIAL {
+            return Err(invalid("too many partial messages"));
+        }
+        let p = self.pending.entry(key.clone()).or_insert_with(|| Partial {
+            started: now,
+            total_len: c.total_len as usize,
+            pieces: vec![None; c.count as usize],
+            have: 0,
+        });
+        if p.total_len != c.total_len as usize || p.pieces.len() != c.count as usize {
+            self.pending.remove(&key);
+            return Err(invalid("chunks of one message disagree"));
+        }
+        let slot = &mut p.pieces[c.index as usize];
+        if slot.is_none() {
+            *slot = Some(c.data.into_vec());
+            p.have += 1;
+        }
+        if p.have < p.pieces.len() {
+            return Ok(None);
+        }
+        let p = self.pending.remove(&key).expect("present");
+        let mut whole = Vec::with_capacity(p.total_len);
+        for piece in p.pieces.into_iter().flatten() {
+            whole.extend_from_slice(&piece);
+        }
+        if whole.len() != p.total_len {
+            return Err(invalid("chunks do not add up to the message length"));
+        }
+        Ok(Some(whole))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::task::Task;
+    use crate::wire::{Ack, StatsReply, StatsRequest};
+    use std::sync::mpsc;
+
+    fn in_process(run: &str) -> Config {
+        let mut c = Config::default();
+        c.run.id = run.into();
+        c.bus.mode = BusMode::InProcess;
+        c.bus.chunk_bytes = 1024;
+        c
+    }
+
+    #[test]
+    fn typed_put_subscribe_query_and_liveliness_in_process() {
+        let cfg = in_process("bus-test");
+        let metrics = Metrics::new();
+        let a = Bus::open(&cfg, "replay", "r0", &metrics).unwrap();
+        let b = a.attach(&cfg, "actor", "a0").unwrap();
+        let (tx, rx) = mpsc::channel();
+        let key = a.keys().acks("a0");
+        let _s = b
+            .subscribe::<Ack, _>(&key, move |env| tx.send(env).unwrap())
+            .unwrap();
+        a.put(
+            &key,
+            3,
+            0,
+            &Ack {
+                task: Task::PushGrasp,
+                highest_seq: 11,
+            },
+        )
+        .unwrap();
+        let got = rx.recv_timeout(Duration::from_secs(5)).unwrap();
+        assert_eq!(got.body.highest_seq, 11);
+        assert_eq!(got.header.sender, "r0");
+
+        // Garbage on the key is counted, not delivered.
+        a.put_raw(&key, vec![1, 2, 3]).unwrap();
+        std::thread::sleep(Duration::from_millis(100));
+        assert!(rx.try_recv().is_err());
+        assert_eq!(metrics.rejected_count("malformed"), 1);
+
+        // Query / reply.
+        let stats_key = a.keys().stats(Task::PushGrasp);
+        let _q = a
+            .serve::<StatsRequest, _>(&stats_key, |env, responder| {
+                responder.reply(&StatsReply {
+                    task: env.body.task,
+                    items: 5,
+                    inserts: 6,
+                    samples: 0,
+                    evictions: 1,
+                    bytes: 0,
+                    senders: Default::default(),
+                })
+            })
+            .unwrap();
+        let reply: Envelope<StatsReply> = b
+            .query(
+                &stats_key,
+                &StatsRequest {
+                    task: Task::PushGrasp,
+                },
+                Duration::from_secs(5),
+            )
+            .unwrap();
+        assert_eq!(reply.body.items, 5);
+
+        let alive = a.alive(Duration::from_secs(2)).unwrap();
+        assert!(alive.contains(&("replay".into(), "r0".into())), "{alive:?}");
+        assert!(alive.contains(&("actor".into(), "a0".into())), "{alive:?}");
+    }
+
+    #[test]
+    fn large_messages_are_chunked_and_reassembled() {
+        let cfg = in_process("chunk-test");
+        let metrics = Metrics::new();
+        let a = Bus::open(&cfg, "learner", "l0", &metrics).unwrap();
+        let (tx, rx) = mpsc::channel();
+        let key = a.keys().weights(Task::PushGrasp);
+        let _s = a
+            .subscribe::<crate::wire::WeightsAnnounce, _>(&key, move |env| tx.send(env).unwrap())
+            .unwrap();
+        let weights: Vec<u8> = (0..10_000u32).map(|i| (i % 251) as u8).collect();
+        let msg = crate::wire::WeightsAnnounce {
+            task: Task::PushGrasp,
+            version: 2,
+            updates: 9,
+            network: "compact".into(),
+            weights: serde_bytes::ByteBuf::from(weights.clone()),
+        };
+        a.put(&key, 0, 2, &msg).unwrap();
+        let got = rx.recv_timeout(Duration::from_secs(5)).unwrap();
+        assert_eq!(got.body.weights.as_slice(), weights.as_slice());
+        assert!(metrics.render().contains("armada_bus_messages_sent_total{kind=\"weights\"} 1"));
+    }
+
+    #[test]
+    fn two_runs_do_not_mix() {
+        let metrics = Metrics::new();
+        let a = Bus::open(&in_process("run-a"), "actor", "x", &metrics).unwrap();
+        let b = a.attach(&in_process("run-b"), "replay", "y").unwrap();
+        let (tx, rx) = mpsc::channel::<()>();
+        let _s = b
+            .subscribe::<Ack, _>(&b.keys().acks("x"), move |_| tx.send(()).unwrap())
+            .unwrap();
+        a.put(
+            &a.keys().acks("x"),
+            0,
+            0,
+            &Ack {
+                task: Task::PushGrasp,
+                highest_seq: 1,
+            },
+        )
+        .unwrap();
+        assert!(rx.recv_timeout(Duration::from_millis(300)).is_err());
+    }
+
+    #[test]
+    fn bad_zenoh_settings_are_named() {
+        let mut cfg = BusConfig::default();
+        cfg.zenoh.insert("mode".into(), "\"flying\"".into());
+        let err = zenoh_config(&cfg).unwrap_err();
+        assert!(err.to_string().contains("mode"), "{err}");
+    }
+}

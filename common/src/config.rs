@@ -1,0 +1,675 @@
+//! One typed configuration for every role, loaded from TOML and overridable by flags.
+//!
+//! Every field has a default ([`Config::default`]); the documented template that
+//! `armada config` prints is [`DEFAULT_CONFIG_TOML`], and a test keeps the two
+//! identical. Unknown keys are refused by serde (`deny_unknown_fields`), bad values
+//! by [`Config::validate`], each error naming the key.
+
+use crate::task::Task;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+/// The documented default configuration, printed by `armada config`.
+pub const DEFAULT_CONFIG_TOML: &str = include_str!("default_config.toml");
+
+/// Errors from loading, overriding or validating a configuration.
+#[derive(Debug, Error)]
+pub enum ConfigError {
+    #[error("cannot read config file {path}: {source}")]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("invalid config {origin}: {message}")]
+    Parse { origin: String, message: String },
+    #[error("unknown config key `{0}` (run `armada config` to list every key)")]
+    UnknownKey(String),
+    #[error("bad override `{0}`: expected KEY=VALUE, e.g. replay.push-grasp.capacity=5000")]
+    BadOverride(String),
+    #[error("invalid value for `{key}`: {reason}")]
+    Invalid { key: String, reason: String },
+}
+
+/// The whole configuration: one section per concern.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    pub run: RunConfig,
+    pub bus: BusConfig,
+    pub metrics: MetricsConfig,
+    pub replay: ReplayConfig,
+    pub adder: AdderConfig,
+}
+
+/// Identity of a training run and where its files go.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RunConfig {
+    /// Run id: every Zenoh key lives under `armada/<id>/`, so two runs never mix.
+    pub id: String,
+    /// Folder that holds `<id>/` (config, logs, checkpoints, replay data).
+    pub dir: PathBuf,
+    /// Master seed; each actor derives its own from it.
+    pub seed: u64,
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        Self {
+            id: "default".into(),
+            dir: PathBuf::from("runs"),
+            seed: 1,
+        }
+    }
+}
+
+/// How a process joins the Zenoh network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BusMode {
+    /// No network endpoints, scouting off: all roles in one process share one session.
+    InProcess,
+    /// Zenoh peer: connects to and accepts other peers directly.
+    Peer,
+    /// Zenoh client: talks only to the router or peer it connects to.
+    Client,
+    /// Zenoh router: routes for clients (a replay can serve as the router).
+    Router,
+}
+
+/// Zenoh session settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BusConfig {
+    pub mode: BusMode,
+    /// Endpoints to connect to, e.g. `tcp/127.0.0.1:7447`.
+    pub connect: Vec<String>,
+    /// Endpoints to listen on, e.g. `tcp/0.0.0.0:7447`.
+    pub listen: Vec<String>,
+    /// Multicast scouting (peer discovery on a LAN). Off: endpoints are explicit.
+    pub multicast_scouting: bool,
+    /// Published messages larger than this are split into chunks and reassembled.
+    pub chunk_bytes: usize,
+    /// Largest message (after reassembly) a receiver accepts; bigger ones are rejected.
+    pub max_message_bytes: usize,
+    /// Incomplete chunked messages are dropped after this many seconds.
+    pub chunk_timeout_s: f64,
+    /// Raw Zenoh settings, `key = "JSON5 value"`, applied last (as `--zenoh KEY=JSON5`).
+    pub zenoh: BTreeMap<String, String>,
+}
+
+impl Default for BusConfig {
+    fn default() -> Self {
+        Self {
+            mode: BusMode::Peer,
+            connect: vec![],
+            listen: vec![],
+            multicast_scouting: false,
+            chunk_bytes: 4 << 20,
+            max_message_bytes: 512 << 20,
+            chunk_timeout_s: 30.0,
+            zenoh: BTreeMap::new(),
+        }
+    }
+}
+
+/// Prometheus endpoint.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MetricsConfig {
+    /// Address of `/metrics`; port 0 picks a free port (logged at start); "" disables.
+    pub addr: String,
+}
+
+impl Default for MetricsConfig {
+    fn default() -> Self {
+        Self {
+            addr: "127.0.0.1:0".into(),
+        }
+    }
+}
+
+/// When the replay log is forced to disk before transitions are acknowledged.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FsyncPolicy {
+    /// fsync after every group of inserts, before acknowledging them (survives power loss).
+    Always,
+    /// Write to the OS, acknowledge, fsync every `fsync_interval_ms` (survives a process crash).
+    Interval,
+    /// Never fsync explicitly (the OS decides; survives a process crash only).
+    Never,
+}
+
+/// How a table picks items.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SamplerKind {
+    /// Proportional prioritisation, P(i) = p_i^α / Σ p^α (Schaul et al. 2016).
+    Prioritized,
+    /// Every stored item equally likely; IS weights are 1.
+    Uniform,
+}
+
+/// One replay table. Each task has its own defaults; a file may set any subset of keys.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TableConfig {
+    /// Items held; the oldest is evicted (FIFO) beyond this.
+    pub capacity: usize,
+    pub sampler: SamplerKind,
+    /// α: priority exponent of the prioritised sampler.
+    pub priority_exponent: f64,
+    /// β at the start; annealed linearly to 1 over `importance_anneal_samples` sampled items.
+    pub importance_exponent: f64,
+    pub importance_anneal_samples: u64,
+    /// Sampling waits until the table holds this many items.
+    pub min_size_to_sample: usize,
+    /// Target sampled items per inserted item (Reverb's SampleToInsertRatio).
+    pub samples_per_insert: f64,
+    /// Allowed deviation from the target, in sampled items; sampling beyond it waits.
+    pub error_buffer: f64,
+    /// Added to |TD error| so no item's priority is exactly zero.
+    pub priority_epsilon: f64,
+}
+
+impl TableConfig {
+    /// Push-grasp: REFERENCE §9 replays by surprise; we use proportional PER over |TD|.
+    /// The reference takes one replayed update per real transition (§7 "Schedule"),
+    /// hence two sampled items per insert.
+    pub fn push_grasp_default() -> Self {
+        Self {
+            capacity: 20_000,
+            sampler: SamplerKind::Prioritized,
+            priority_exponent: 0.6,
+            importance_exponent: 0.4,
+            importance_anneal_samples: 10_000,
+            min_size_to_sample: 4,
+            samples_per_insert: 2.0,
+            error_buffer: 200.0,
+            priority_epsilon: 1e-3,
+        }
+    }
+
+    /// Pick-place: stable-baselines3 SAC defaults (uniform buffer, batch 256, one gradient
+    /// step per environment step, i.e. 256 sampled items per insert).
+    pub fn pick_place_default() -> Self {
+        Self {
+            capacity: 100_000,
+            sampler: SamplerKind::Uniform,
+            priority_exponent: 0.6,
+            importance_exponent: 0.4,
+            importance_anneal_samples: 1_000_000,
+            min_size_to_sample: 256,
+            samples_per_insert: 256.0,
+            error_buffer: 256.0 * 1000.0,
+            priority_epsilon: 1e-6,
+        }
+    }
+
+    fn validate(&self, prefix: &str) -> Result<(), ConfigError> {
+        let bad = |field: &str, reason: &str| ConfigError::Invalid {
+            key: format!("{prefix}.{field}"),
+            reason: reason.into(),
+        };
+        if self.capacity == 0 || self.capacity > u32::MAX as usize {
+            return Err(bad("capacity", "must be in 1..=4294967295"));
+        }
+        if !(self.priority_exponent.is_finite() && self.priority_exponent >= 0.0) {
+            return Err(bad("priority_exponent", "must be a finite number ≥ 0"));
+        }
+        if !(0.0..=1.0).contains(&self.importance_exponent) {
+            return Err(bad("importance_exponent", "must be in [0, 1]"));
+        }
+        if self.min_size_to_sample == 0 || self.min_size_to_sample > self.capacity {
+            return Err(bad("min_size_to_sample", "must be in 1..=capacity"));
+        }
+        if !(self.samples_per_insert.is_finite() && self.samples_per_insert > 0.0) {
+            return Err(bad("samples_per_insert", "must be a finite number > 0"));
+        }
+        if !(self.error_buffer.is_finite() && self.error_buffer >= 1.0) {
+            return Err(bad(
+                "error_buffer",
+                "must be ≥ 1 (a smaller buffer deadlocks sampling)",
+            ));
+        }
+        if !(self.priority_epsilon.is_finite() && self.priority_epsilon > 0.0) {
+            return Err(bad("priority_epsilon", "must be a finite number > 0"));
+        }
+        Ok(())
+    }
+}
+
+/// Replay service settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ReplayConfig {
+    /// Folder of segment logs and snapshots; "" means `<run.dir>/<run.id>/replay`.
+    pub data_dir: PathBuf,
+    pub fsync: FsyncPolicy,
+    /// With `fsync = "interval"`: milliseconds between forced syncs.
+    pub fsync_interval_ms: u64,
+    /// A new log segment starts once the current one reaches this size.
+    pub segment_bytes: u64,
+    /// Seconds between snapshots of priorities and rate-limiter state.
+    pub snapshot_interval_s: f64,
+    /// A sample request waits at most this long for the rate limiter before a "retry" reply.
+    pub sample_timeout_ms: u64,
+    /// Open episodes remembered per table (their last observation, for shared observations).
+    pub max_open_episodes: usize,
+    #[serde(
+        rename = "push-grasp",
+        default = "TableConfig::push_grasp_default",
+        deserialize_with = "de_push_grasp_table"
+    )]
+    pub push_grasp: TableConfig,
+    #[serde(
+        rename = "pick-place",
+        default = "TableConfig::pick_place_default",
+        deserialize_with = "de_pick_place_table"
+    )]
+    pub pick_place: TableConfig,
+}
+
+/// A table section as written in a file: any subset of keys, laid over a task's defaults.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PartialTable {
+    capacity: Option<usize>,
+    sampler: Option<SamplerKind>,
+    priority_exponent: Option<f64>,
+    importance_exponent: Option<f64>,
+    importance_anneal_samples: Option<u64>,
+    min_size_to_sample: Option<usize>,
+    samples_per_insert: Option<f64>,
+    error_buffer: Option<f64>,
+    priority_epsilon: Option<f64>,
+}
+
+impl PartialTable {
+    fn over(self, d: TableConfig) -> TableConfig {
+        TableConfig {
+            capacity: self.capacity.unwrap_or(d.capacity),
+            sampler: self.sampler.unwrap_or(d.sampler),
+            priority_exponent: self.priority_exponent.unwrap_or(d.priority_exponent),
+            importance_exponent: self.importance_exponent.unwrap_or(d.importance_exponent),
+            importance_anneal_samples: self
+                .importance_anneal_samples
+                .unwrap_or(d.importance_anneal_samples),
+            min_size_to_sample: self.min_size_to_sample.unwrap_or(d.min_size_to_sample),
+            samples_per_insert: self.samples_per_insert.unwrap_or(d.samples_per_insert),
+            error_buffer: self.error_buffer.unwrap_or(d.error_buffer),
+            priority_epsilon: self.priority_epsilon.unwrap_or(d.priority_epsilon),
+        }
+    }
+}
+
+fn de_push_grasp_table<'de, D: serde::Deserializer<'de>>(d: D) -> Result<TableConfig, D::Error> {
+    Ok(PartialTable::deserialize(d)?.over(TableConfig::push_grasp_default()))
+}
+
+fn de_pick_place_table<'de, D: serde::Deserializer<'de>>(d: D) -> Result<TableConfig, D::Error> {
+    Ok(PartialTable::deserialize(d)?.over(TableConfig::pick_place_default()))
+}
+
+impl Default for ReplayConfig {
+    fn default() -> Self {
+        Self {
+            data_dir: PathBuf::new(),
+            fsync: FsyncPolicy::Interval,
+            fsync_interval_ms: 200,
+            segment_bytes: 256 << 20,
+            snapshot_interval_s: 30.0,
+            sample_timeout_ms: 2_000,
+            max_open_episodes: 4_096,
+            push_grasp: TableConfig::push_grasp_default(),
+            pick_place: TableConfig::pick_place_default(),
+        }
+    }
+}
+
+impl ReplayConfig {
+    /// The table configuration of a task.
+    pub fn table(&self, task: Task) -> &TableConfig {
+        match task {
+            Task::PushGrasp => &self.push_grasp,
+            Task::PickPlace => &self.pick_place,
+        }
+    }
+}
+
+/// Actor-side sender of transitions (sequence numbers, outbox, resend).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AdderConfig {
+    /// Unacknowledged transitions kept for resending; a full outbox makes the actor wait.
+    pub outbox_capacity: usize,
+    /// Unacknowledged transitions older than this are sent again.
+    pub resend_after_ms: u64,
+    /// Compress observations with lz4 on the wire and in the replay.
+    pub compress: bool,
+}
+
+impl Default for AdderConfig {
+    fn default() -> Self {
+        Self {
+            outbox_capacity: 4_096,
+            resend_after_ms: 2_000,
+            compress: true,
+        }
+    }
+}
+
+impl Config {
+    /// Loads a TOML file (missing keys take their defaults).
+    pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// Parses TOML text; `origin` names it in errors.
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        let cfg: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            origin: origin.into(),
+            message: e.to_string(),
+        })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Loads an optional file, then applies `KEY=VALUE` overrides (dotted keys, TOML values;
+    /// a value that is not valid TOML is taken as a string).
+    pub fn load(path: Option<&Path>, overrides: &[String]) -> Result<Self, ConfigError> {
+        let base = match path {
+            Some(p) => Self::from_file(p)?,
+            None => Self::default(),
+        };
+        if overrides.is_empty() {
+            return Ok(base);
+        }
+        base.with_overrides(overrides)
+    }
+
+    /// Returns a copy with `KEY=VALUE` overrides applied and validated.
+    pub fn with_overrides(&self, overrides: &[String]) -> Result<Self, ConfigError> {
+        let mut tree = toml::Table::try_from(self).map_err(|e| ConfigError::Parse {
+            origin: "current configuration".into(),
+            message: e.to_string(),
+        })?;
+        let reference = toml::Table::try_from(Config::default()).expect("defaults serialise");
+        for item in overrides {
+            let (key, raw) = item
+                .split_once('=')
+                .ok_or_else(|| ConfigError::BadOverride(item.clone()))?;
+            let key = key.trim();
+            if key.is_empty() {
+                return Err(ConfigError::BadOverride(item.clone()));
+            }
+            let value = parse_value(raw.trim());
+            set_path(&mut tree, &reference, key, value)?;
+        }
+        let cfg: Config = tree.try_into().map_err(|e: toml::de::Error| ConfigError::Parse {
+            origin: "overrides".into(),
+            message: e.to_string(),
+        })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Checks values that serde's types cannot express.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        crate::keys::validate_run_id(&self.run.id).map_err(|reason| ConfigError::Invalid {
+            key: "run.id".into(),
+            reason,
+        })?;
+        if self.bus.chunk_bytes < 1024 {
+            return Err(ConfigError::Invalid {
+                key: "bus.chunk_bytes".into(),
+                reason: "must be ≥ 1024".into(),
+            });
+        }
+        if self.bus.max_message_bytes < self.bus.chunk_bytes {
+            return Err(ConfigError::Invalid {
+                key: "bus.max_message_bytes".into(),
+                reason: "must be ≥ bus.chunk_bytes".into(),
+            });
+        }
+        if !(self.bus.chunk_timeout_s.is_finite() && self.bus.chunk_timeout_s > 0.0) {
+            return Err(ConfigError::Invalid {
+                key: "bus.chunk_timeout_s".into(),
+                reason: "must be > 0".into(),
+            });
+        }
+        if self.bus.mode == BusMode::InProcess
+            && (!self.bus.connect.is_empty() || !self.bus.listen.is_empty())
+        {
+            return Err(ConfigError::Invalid {
+                key: "bus.mode".into(),
+                reason: "`in-process` takes no connect or listen endpoints".into(),
+            });
+        }
+        if !self.metrics.addr.is_empty()
+            && self.metrics.addr.parse::<std::net::SocketAddr>().is_err()
+        {
+            return Err(ConfigError::Invalid {
+                key: "metrics.addr".into(),
+                reason: format!("`{}` is not HOST:PORT (e.g. 127.0.0.1:9464)", self.metrics.addr),
+            });
+        }
+        if self.replay.segment_bytes < 4096 {
+            return Err(ConfigError::Invalid {
+                key: "replay.segment_bytes".into(),
+                reason: "must be ≥ 4096".into(),
+            });
+        }
+        if !(self.replay.snapshot_interval_s.is_finite() && self.replay.snapshot_interval_s > 0.0)
+        {
+            return Err(ConfigError::Invalid {
+                key: "replay.snapshot_interval_s".into(),
+                reason: "must be > 0".into(),
+            });
+        }
+        if self.replay.max_open_episodes == 0 {
+            return Err(ConfigError::Invalid {
+                key: "replay.max_open_episodes".into(),
+                reason: "must be ≥ 1".into(),
+            });
+        }
+        self.replay.push_grasp.validate("replay.push-grasp")?;
+        self.replay.pick_place.validate("replay.pick-place")?;
+        if self.adder.outbox_capacity == 0 {
+            return Err(ConfigError::Invalid {
+                key: "adder.outbox_capacity".into(),
+                reason: "must be ≥ 1".into(),
+            });
+        }
+        Ok(())
+    }
+
+    /// The run folder, `<run.dir>/<run.id>`.
+    pub fn run_path(&self) -> PathBuf {
+        self.run.dir.join(&self.run.id)
+    }
+
+    /// The replay data folder (explicit, or inside the run folder).
+    pub fn replay_data_dir(&self) -> PathBuf {
+        if self.replay.data_dir.as_os_str().is_empty() {
+            self.run_path().join("replay")
+        } else {
+            self.replay.data_dir.clone()
+        }
+    }
+
+    /// The effective configuration as TOML (written to each run folder).
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("config serialises to TOML")
+    }
+}
+
+fn parse_value(raw: &str) -> toml::Value {
+    let doc = format!("v = {raw}");
+    match doc.parse::<toml::Table>() {
+        Ok(mut t) => t.remove("v").unwrap_or_else(|| toml::Value::String(raw.into())),
+        Err(_) => toml::Value::String(raw.into()),
+    }
+}
+
+fn set_path(
+    tree: &mut toml::Table,
+    reference: &toml::Table,
+    key: &str,
+    value: toml::Value,
+) -> Result<(), ConfigError> {
+    let parts: Vec<&str> = key.split('.').collect();
+    let (last, parents) = parts.split_last().expect("split yields one part");
+    let mut node = tree;
+    let mut refnode = Some(reference);
+    for p in parents {
+        let next_ref = refnode.and_then(|r| r.get(*p)).and_then(|v| v.as_table());
+        if next_ref.is_none() {
+            return Err(ConfigError::UnknownKey(key.into()));
+        }
+        refnode = next_ref;
+        node = node
+            .entry(p.to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+            .as_table_mut()
+            .ok_or_else(|| ConfigError::UnknownKey(key.into()))?;
+    }
+    // Free-form maps (bus.zenoh) accept any key; everything else must exist.
+    let free_form = parents == ["bus", "zenoh"];
+    let known = refnode.map(|r| r.contains_key(*last)).unwrap_or(false);
+    if !known && !free_form {
+        return Err(ConfigError::UnknownKey(key.into()));
+    }
+    let value = if free_form {
+        // Zenoh values stay JSON5 text.
+        match value {
+            toml::Value::String(s) => toml::Value::String(s),
+            other => toml::Value::String(other.to_string()),
+        }
+    } else {
+        value
+    };
+    node.insert(last.to_string(), value);
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn documented_template_equals_defaults() {
+        let parsed = Config::from_toml_str(DEFAULT_CONFIG_TOML, "template").unwrap();
+        assert_eq!(parsed, Config::default());
+    }
+
+    fn leaf_keys(prefix: &str, t: &toml::Table, out: &mut Vec<String>) {
+        for (k, v) in t {
+            let path = if prefix.is_empty() {
+                k.clone()
+            } else {
+                format!("{prefix}.{k}")
+            };
+            match v {
+                toml::Value::Table(inner) if path != "bus.zenoh" => leaf_keys(&path, inner, out),
+                _ => out.push(path),
+            }
+        }
+    }
+
+    /// Every field of the default configuration appears in the template with a comment
+    /// line right above it.
+    #[test]
+    fn every_field_is_documented() {
+        let defaults = toml::Table::try_from(Config::default()).unwrap();
+        let mut keys = vec![];
+        leaf_keys("", &defaults, &mut keys);
+        let mut section = String::new();
+        let mut documented = vec![];
+        let mut prev = "";
+        for line in DEFAULT_CONFIG_TOML.lines() {
+            let l = line.trim();
+            if l.starts_with('[') {
+                section = l.trim_matches(|c| c == '[' || c == ']').to_string();
+            } else if let Some((k, _)) = l.split_once('=') {
+                if !l.starts_with('#') {
+                    assert!(prev.starts_with('#'), "key `{}` has no comment", k.trim());
+                    documented.push(format!("{section}.{}", k.trim()));
+                }
+            }
+            if !l.is_empty() {
+                prev = l;
+            }
+        }
+        // bus.zenoh is an empty map by default; the template shows it as a table.
+        documented.push("bus.zenoh".into());
+        keys.sort();
+        documented.sort();
+        documented.dedup();
+        assert_eq!(keys, documented);
+    }
+
+    #[test]
+    fn unknown_key_is_refused_with_its_name() {
+        let err = Config::from_toml_str("[replay]\ncapacityy = 3\n", "t").unwrap_err();
+        assert!(err.to_string().contains("capacityy"), "{err}");
+        let err = Config::default()
+            .with_overrides(&["replay.push-grasp.capacityy=3".into()])
+            .unwrap_err();
+        assert!(err.to_string().contains("replay.push-grasp.capacityy"), "{err}");
+    }
+
+    #[test]
+    fn bad_value_is_refused_with_its_key() {
+        let err = Config::default()
+            .with_overrides(&["replay.push-grasp.importance_exponent=1.5".into()])
+            .unwrap_err();
+        assert!(err.to_string().contains("replay.push-grasp.importance_exponent"), "{err}");
+        let err = Config::from_toml_str("[run]\nseed = \"x\"\n", "t").unwrap_err();
+        assert!(err.to_string().contains("seed"), "{err}");
+        let err = Config::default()
+            .with_overrides(&["run.id=a/b".into()])
+            .unwrap_err();
+        assert!(err.to_string().contains("run.id"), "{err}");
+    }
+
+    #[test]
+    fn a_partial_table_keeps_its_task_defaults() {
+        let cfg = Config::from_toml_str("[replay.pick-place]\ncapacity = 900\n", "t").unwrap();
+        assert_eq!(cfg.replay.pick_place.capacity, 900);
+        assert_eq!(cfg.replay.pick_place.sampler, SamplerKind::Uniform);
+        assert_eq!(cfg.replay.push_grasp, TableConfig::push_grasp_default());
+    }
+
+    #[test]
+    fn overrides_apply() {
+        let cfg = Config::default()
+            .with_overrides(&[
+                "replay.pick-place.capacity=777".into(),
+                "replay.pick-place.sampler=prioritized".into(),
+                "bus.connect=[\"tcp/127.0.0.1:7447\"]".into(),
+                "bus.zenoh.transport/link/tx/lease=5000".into(),
+            ])
+            .unwrap();
+        assert_eq!(cfg.replay.pick_place.capacity, 777);
+        assert_eq!(cfg.replay.pick_place.sampler, SamplerKind::Prioritized);
+        assert_eq!(cfg.bus.connect, vec!["tcp/127.0.0.1:7447".to_string()]);
+        assert_eq!(cfg.bus.zenoh["transport/link/tx/lease"], "5000");
+    }
+
+    #[test]
+    fn effective_config_round_trips() {
+        let cfg = Config::default()
+            .with_overrides(&["run.seed=9".into()])
+            .unwrap();
+        let back = Config::from_toml_str(&cfg.to_toml(), "round trip").unwrap();
+        assert_eq!(back, cfg);
+    }
+}

@@ -1,0 +1,14 @@
+//! What two or more Armada roles share: configuration, the wire protocol, the Zenoh
+//! bus, metrics, and the key space. It knows no role.
+
+pub mod bus;
+pub mod config;
+pub mod keys;
+pub mod metrics;
+pub mod task;
+pub mod wire;
+
+pub use bus::{Bus, BusError, Responder, Subscription};
+pub use config::Config;
+pub use metrics::Metrics;
+pub use task::Task;

@@ -1,0 +1,196 @@
+//! The envelope every message travels in, and the decoder for untrusted bytes.
+//!
+//! Layout: `bincode(Header) ++ bincode(body)`, bincode 2 standard configuration.
+//! The header is decoded first, so a message of the wrong kind or schema is refused
+//! before its body is looked at. Decoding never panics; every failure maps to one of a
+//! small, fixed set of reasons used as the `reason` label of
+//! `armada_messages_rejected_total`.
+
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+/// First four bytes of every Armada message.
+pub const MAGIC: [u8; 4] = *b"ARMD";
+/// Bumped on any incompatible change of a message layout.
+pub const SCHEMA_VERSION: u16 = 1;
+/// Hard ceiling on what bincode may claim while decoding one message (1 GiB).
+const BINCODE_LIMIT: usize = 1 << 30;
+
+/// What a message is; the receiver checks it against what the key carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[repr(u8)]
+pub enum MessageKind {
+    Transition = 1,
+    Ack = 2,
+    SampleRequest = 3,
+    SampleReply = 4,
+    PriorityUpdate = 5,
+    Weights = 6,
+    Chunk = 7,
+    StatsRequest = 8,
+    StatsReply = 9,
+}
+
+impl MessageKind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            MessageKind::Transition => "transition",
+            MessageKind::Ack => "ack",
+            MessageKind::SampleRequest => "sample_request",
+            MessageKind::SampleReply => "sample_reply",
+            MessageKind::PriorityUpdate => "priority_update",
+            MessageKind::Weights => "weights",
+            MessageKind::Chunk => "chunk",
+            MessageKind::StatsRequest => "stats_request",
+            MessageKind::StatsReply => "stats_reply",
+        }
+    }
+}
+
+/// The fixed part in front of every message.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Header {
+    pub magic: [u8; 4],
+    pub schema: u16,
+    pub kind: MessageKind,
+    /// Who sent it (one key chunk, e.g. `actor-0`).
+    pub sender: String,
+    /// Per-sender sequence number (transitions: the dedup key; others: informative).
+    pub seq: u64,
+    /// Transitions: the behaviour policy's version; weights: the version they carry.
+    pub policy_version: u64,
+}
+
+/// A typed body that knows its kind and how to check itself after decoding.
+pub trait Message: Serialize + DeserializeOwned {
+    const KIND: MessageKind;
+    /// Semantic checks bincode cannot make (sizes agree, numbers finite, ...).
+    fn validate(&self) -> Result<(), String> {
+        Ok(())
+    }
+}
+
+/// A decoded message: header plus typed body.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Envelope<T> {
+    pub header: Header,
+    pub body: T,
+}
+
+/// Why bytes were refused. `reason()` is the metric label.
+#[derive(Debug, Error, PartialEq, Eq)]
+pub enum DecodeError {
+    #[error("message of {len} bytes exceeds the limit of {max}")]
+    Oversized { len: usize, max: usize },
+    #[error("malformed header: {0}")]
+    MalformedHeader(String),
+    #[error("bad magic {0:?}")]
+    BadMagic([u8; 4]),
+    #[error("schema version {got}, this build speaks {SCHEMA_VERSION}")]
+    BadVersion { got: u16 },
+    #[error("expected a {expected} message, got {got}")]
+    WrongKind {
+        expected: &'static str,
+        got: &'static str,
+    },
+    #[error("malformed {kind} body: {message}")]
+    MalformedBody { kind: &'static str, message: String },
+    #[error("{0} trailing bytes after the message")]
+    TrailingBytes(usize),
+    #[error("invalid {kind} message: {message}")]
+    Invalid { kind: &'static str, message: String },
+}
+
+impl DecodeError {
+    /// Bounded label for `armada_messages_rejected_total{reason}`.
+    pub fn reason(&self) -> &'static str {
+        match self {
+            DecodeError::Oversized { .. } => "oversized",
+            DecodeError::MalformedHeader(_) => "malformed",
+            DecodeError::BadMagic(_) => "bad_magic",
+            DecodeError::BadVersion { .. } => "bad_version",
+            DecodeError::WrongKind { .. } => "wrong_kind",
+            DecodeError::MalformedBody { .. } => "malformed",
+            DecodeError::TrailingBytes(_) => "trailing_bytes",
+            DecodeError::Invalid { .. } => "invalid",
+        }
+    }
+}
+
+fn config() -> bincode::config::Configuration<
+    bincode::config::LittleEndian,
+    bincode::config::Varint,
+    bincode::config::Limit<BINCODE_LIMIT>,
+> {
+    bincode::config::standard().with_limit::<BINCODE_LIMIT>()
+}
+
+/// Encodes `body` behind a header. Encoding our own types cannot fail.
+pub fn encode<T: Message>(sender: &str, seq: u64, policy_version: u64, body: &T) -> Vec<u8> {
+    let header = Header {
+        magic: MAGIC,
+        schema: SCHEMA_VERSION,
+        kind: T::KIND,
+        sender: sender.to_owned(),
+        seq,
+        policy_version,
+    };
+    let mut out = bincode::serde::encode_to_vec(&header, config()).expect("header encodes");
+    let body = bincode::serde::encode_to_vec(body, config()).expect("message body encodes");
+    out.extend_from_slice(&body);
+    out
+}
+
+/// Decodes and checks only the header; returns it and the offset of the body.
+pub fn decode_header(bytes: &[u8], max_len: usize) -> Result<(Header, usize), DecodeError> {
+    if bytes.len() > max_len {
+        return Err(DecodeError::Oversized {
+            len: bytes.len(),
+            max: max_len,
+        });
+    }
+    let (header, used): (Header, usize) = bincode::serde::decode_from_slice(bytes, config())
+        .map_err(|e| DecodeError::MalformedHeader(e.to_string()))?;
+    if header.magic != MAGIC {
+        return Err(DecodeError::BadMagic(header.magic));
+    }
+    if header.schema != SCHEMA_VERSION {
+        return Err(DecodeError::BadVersion { got: header.schema });
+    }
+    crate::keys::validate_chunk(&header.sender, "sender id").map_err(|m| {
+        DecodeError::Invalid {
+            kind: header.kind.as_str(),
+            message: m,
+        }
+    })?;
+    Ok((header, used))
+}
+
+/// Decodes untrusted bytes as a `T` message: size limit, header, kind, body, no trailing
+/// bytes, then `T::validate`. Never panics.
+pub fn decode<T: Message>(bytes: &[u8], max_len: usize) -> Result<Envelope<T>, DecodeError> {
+    let (header, used) = decode_header(bytes, max_len)?;
+    if header.kind != T::KIND {
+        return Err(DecodeError::WrongKind {
+            expected: T::KIND.as_str(),
+            got: header.kind.as_str(),
+        });
+    }
+    let rest = &bytes[used..];
+    let (body, body_used): (T, usize) =
+        bincode::serde::decode_from_slice(rest, config()).map_err(|e| {
+            DecodeError::MalformedBody {
+                kind: T::KIND.as_str(),
+                message: e.to_string(),
+            }
+        })?;
+    if body_used != rest.len() {
+        return Err(DecodeError::TrailingBytes(rest.len() - body_used));
+    }
+    body.validate().map_err(|message| DecodeError::Invalid {
+        kind: T::KIND.as_str(),
+        message,
+    })?;
+    Ok(Envelope { header, body })
+}
