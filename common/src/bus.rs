@@ -259,6 +259,20 @@ impl Bus {
         T: Message + Send + 'static,
         F: Fn(Envelope<T>) + Send + Sync + 'static,
     {
+        self.subscribe_with_bytes::<T, _>(key, move |env, _| handler(env))
+    }
+
+    /// As [`subscribe`](Self::subscribe), also handing over the message's encoded bytes
+    /// (the replay logs them as they arrived instead of encoding them again).
+    pub fn subscribe_with_bytes<T, F>(
+        &self,
+        key: &str,
+        handler: F,
+    ) -> Result<Subscription, BusError>
+    where
+        T: Message + Send + 'static,
+        F: Fn(Envelope<T>, Vec<u8>) + Send + Sync + 'static,
+    {
         let bus = self.clone();
         let reassembly = Mutex::new(Reassembly::default());
         let sub = self
@@ -267,8 +281,8 @@ impl Bus {
             .declare_subscriber(key)
             .callback(move |sample| {
                 let bytes = sample.payload().to_bytes();
-                if let Some(env) = bus.decode_or_reassemble::<T>(&bytes, &reassembly) {
-                    handler(env);
+                if let Some((env, whole)) = bus.decode_or_reassemble::<T>(&bytes, &reassembly) {
+                    handler(env, whole);
                 }
             })
             .wait()
@@ -299,7 +313,7 @@ impl Bus {
         &self,
         bytes: &[u8],
         reassembly: &Mutex<Reassembly>,
-    ) -> Option<Envelope<T>> {
+    ) -> Option<(Envelope<T>, Vec<u8>)> {
         let max = self.inner.max_message_bytes;
         let whole = match wire::decode_header(bytes, max) {
             Ok((h, _)) if h.kind == MessageKind::Chunk => {
@@ -320,7 +334,7 @@ impl Bus {
         match wire::decode::<T>(&whole, max) {
             Ok(env) => {
                 self.inner.metrics.received(T::KIND.as_str());
-                Some(env)
+                Some((env, whole))
             }
             Err(e) => self.reject(e),
         }

@@ -5,9 +5,14 @@
 //! The endpoint is a small HTTP/1.1 server on a dedicated thread running a tokio
 //! current-thread runtime, so it never competes with physics or training threads.
 
-use prometheus::{Encoder, IntCounterVec, Opts, Registry, TextEncoder};
+use prometheus::{
+    CounterVec, Encoder, GaugeVec, HistogramOpts, HistogramVec, IntCounterVec, IntGaugeVec, Opts,
+    Registry, TextEncoder,
+};
+use std::any::Any;
+use std::collections::HashMap;
 use std::net::SocketAddr;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use thiserror::Error;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
@@ -30,6 +35,9 @@ pub struct Metrics {
 
 struct Inner {
     registry: Registry,
+    /// Families created through the `*_vec` getters, by name, so that every role and
+    /// table in one process shares one family per name.
+    families: Mutex<HashMap<String, Box<dyn Any + Send + Sync>>>,
     rejected: IntCounterVec,
     sent: IntCounterVec,
     sent_bytes: IntCounterVec,
@@ -95,6 +103,7 @@ impl Metrics {
         Self {
             inner: Arc::new(Inner {
                 registry,
+                families: Mutex::new(HashMap::new()),
                 rejected,
                 sent,
                 sent_bytes,
@@ -114,6 +123,63 @@ impl Metrics {
             Ok(()) | Err(prometheus::Error::AlreadyReg) => {}
             Err(e) => tracing::warn!("metric registration failed: {e}"),
         }
+    }
+
+    fn family<T, F>(&self, name: &str, make: F) -> T
+    where
+        T: prometheus::core::Collector + Clone + Send + Sync + 'static,
+        F: FnOnce() -> T,
+    {
+        let mut fams = self.inner.families.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(f) = fams.get(name).and_then(|b| b.downcast_ref::<T>()) {
+            return f.clone();
+        }
+        let f = make();
+        self.register(&f);
+        fams.insert(name.to_string(), Box::new(f.clone()));
+        f
+    }
+
+    /// The counter family `name` (created and registered on first use).
+    pub fn int_counter_vec(&self, name: &str, help: &str, labels: &[&str]) -> IntCounterVec {
+        self.family(name, || {
+            IntCounterVec::new(Opts::new(name, help), labels).expect("valid metric")
+        })
+    }
+
+    /// The float counter family `name` (for seconds).
+    pub fn counter_vec(&self, name: &str, help: &str, labels: &[&str]) -> CounterVec {
+        self.family(name, || {
+            CounterVec::new(Opts::new(name, help), labels).expect("valid metric")
+        })
+    }
+
+    /// The integer gauge family `name`.
+    pub fn int_gauge_vec(&self, name: &str, help: &str, labels: &[&str]) -> IntGaugeVec {
+        self.family(name, || {
+            IntGaugeVec::new(Opts::new(name, help), labels).expect("valid metric")
+        })
+    }
+
+    /// The float gauge family `name`.
+    pub fn gauge_vec(&self, name: &str, help: &str, labels: &[&str]) -> GaugeVec {
+        self.family(name, || {
+            GaugeVec::new(Opts::new(name, help), labels).expect("valid metric")
+        })
+    }
+
+    /// The histogram family `name` with `buckets`.
+    pub fn histogram_vec(
+        &self,
+        name: &str,
+        help: &str,
+        labels: &[&str],
+        buckets: Vec<f64>,
+    ) -> HistogramVec {
+        self.family(name, || {
+            HistogramVec::new(HistogramOpts::new(name, help).buckets(buckets), labels)
+                .expect("valid metric")
+        })
     }
 
     pub fn rejected(&self, reason: &str) {

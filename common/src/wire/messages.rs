@@ -78,6 +78,11 @@ pub struct Transition {
     pub success: bool,
     /// Priority to insert with (Ape-X: the actor's own |TD| estimate), > 0.
     pub initial_priority: f32,
+    /// The sender's oldest unacknowledged sequence number when it sent this (this one's
+    /// own when everything before it was acknowledged). The replay accepts a sequence
+    /// gap only when this equals the message's sequence number; otherwise it waits for
+    /// the resend of the earlier ones, so inserts stay in order and exactly once.
+    pub oldest_unacked: u64,
 }
 
 impl Message for Transition {

@@ -30,6 +30,7 @@ pub(crate) fn push_grasp_transition(step: u32, compress: bool) -> Transition {
         change: true,
         success: true,
         initial_priority: 1.0,
+        oldest_unacked: 0,
     }
 }
 
@@ -52,6 +53,7 @@ fn pick_place_transition() -> Transition {
         change: false,
         success: false,
         initial_priority: 2.0,
+        oldest_unacked: 0,
     }
 }
 

@@ -1,0 +1,42 @@
+//! What one log record holds.
+
+use armada_common::wire::Observation;
+use serde::{Deserialize, Serialize};
+use serde_bytes::ByteBuf;
+
+/// A record of the segment log.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum LogRecord {
+    /// An accepted transition under item `key`: its message bytes exactly as they arrived.
+    Insert { key: u64, message: ByteBuf },
+    /// A sequence number consumed without storing an item (its previous observation
+    /// was unknown), so that resends of it are still recognised after a restart.
+    Skip { sender: String, seq: u64 },
+    /// Written at the head of each segment: the last observation of an open episode, so
+    /// a segment never needs an older one (older segments can be deleted).
+    Anchor {
+        sender: String,
+        episode: u64,
+        next_step: u32,
+        obs: Observation,
+    },
+}
+
+fn config() -> impl bincode::config::Config {
+    bincode::config::standard().with_limit::<{ 1 << 30 }>()
+}
+
+impl LogRecord {
+    pub fn encode(&self) -> Vec<u8> {
+        bincode::serde::encode_to_vec(self, config()).expect("log record encodes")
+    }
+
+    pub fn decode(bytes: &[u8]) -> Result<Self, String> {
+        let (r, used): (LogRecord, usize) =
+            bincode::serde::decode_from_slice(bytes, config()).map_err(|e| e.to_string())?;
+        if used != bytes.len() {
+            return Err(format!("{} trailing bytes", bytes.len() - used));
+        }
+        Ok(r)
+    }
+}
