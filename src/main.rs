@@ -1,1 +1,24 @@
-fn main() {}
+//! `armada`: one binary, a subcommand per role or tool. See `armada --help`.
+
+mod cli;
+mod commands;
+mod process;
+
+use clap::Parser;
+use cli::{Cli, Command};
+
+fn main() {
+    let cli = Cli::parse();
+    process::init_logging();
+    let result = match &cli.command {
+        Command::Replay(a) => commands::replay::run(&cli.common, a),
+        Command::Config(a) => commands::config::run(&cli.common, a),
+        Command::Bench(a) => commands::bench::run(&cli.common, a),
+        Command::Status(a) => commands::status::run(&cli.common, a),
+        Command::BenchSink(a) => commands::bench::sink(&cli.common, a),
+    };
+    if let Err(e) = result {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}

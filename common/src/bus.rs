@@ -81,10 +81,17 @@ pub fn zenoh_config(cfg: &BusConfig) -> Result<zenoh::Config, BusError> {
     if cfg.mode == BusMode::InProcess {
         set("scouting/gossip/enabled", "false".into())?;
     }
-    // Start even if the other side is not up yet, and keep retrying in the background:
-    // senders keep unacknowledged data and the learner retries its queries.
-    set("connect/timeout_ms", "0".into())?;
-    set("connect/exit_on_failure", "false".into())?;
+    // Endpoints are explicit: do not wait for scouting when the session opens.
+    if !cfg.multicast_scouting {
+        set("scouting/delay", "0".into())?;
+    }
+    // Start even if the other side is not up yet and keep connecting in the background
+    // (timeout -1 with exit_on_failure off): senders keep unacknowledged data and the
+    // learner retries its queries meanwhile.
+    if cfg.mode != BusMode::InProcess {
+        set("connect/timeout_ms", "-1".into())?;
+        set("connect/exit_on_failure", "false".into())?;
+    }
     for (k, v) in &cfg.zenoh {
         set(k, v.clone())?;
     }
@@ -102,6 +109,9 @@ struct Inner {
     keys: KeySpace,
     role: String,
     id: String,
+    /// `<id>.<incarnation>`: the sender id in every header. A restarted process is a
+    /// new sender, so its sequence numbers start afresh without colliding.
+    sender: String,
     chunk_bytes: usize,
     max_message_bytes: usize,
     chunk_timeout: Duration,
@@ -124,7 +134,7 @@ pub struct Responder {
 impl Responder {
     /// Sends the typed reply.
     pub fn reply<T: Message>(self, body: &T) {
-        let bytes = wire::encode(&self.bus.inner.id, 0, 0, body);
+        let bytes = wire::encode(&self.bus.inner.sender, 0, 0, body);
         self.bus.inner.metrics.sent(T::KIND.as_str(), bytes.len());
         let key = self.query.key_expr().clone();
         if let Err(e) = self.query.reply(key, bytes).wait() {
@@ -182,6 +192,7 @@ impl Bus {
                 keys,
                 role: role.into(),
                 id: id.into(),
+                sender: format!("{id}.{}", incarnation()),
                 chunk_bytes: cfg.bus.chunk_bytes,
                 max_message_bytes: cfg.bus.max_message_bytes,
                 chunk_timeout: Duration::from_secs_f64(cfg.bus.chunk_timeout_s),
@@ -195,8 +206,13 @@ impl Bus {
     pub fn keys(&self) -> &KeySpace {
         &self.inner.keys
     }
+    /// The process id (`alive/<role>/<id>`).
     pub fn id(&self) -> &str {
         &self.inner.id
+    }
+    /// The sender id in headers (`<id>.<incarnation>`); acks go to `acks/<sender id>`.
+    pub fn sender_id(&self) -> &str {
+        &self.inner.sender
     }
     pub fn role(&self) -> &str {
         &self.inner.role
@@ -216,7 +232,7 @@ impl Bus {
         policy_version: u64,
         body: &T,
     ) -> Result<(), BusError> {
-        let bytes = wire::encode(&self.inner.id, seq, policy_version, body);
+        let bytes = wire::encode(&self.inner.sender, seq, policy_version, body);
         self.put_encoded(key, T::KIND, bytes)
     }
 
@@ -237,7 +253,7 @@ impl Bus {
                 total_len: bytes.len() as u64,
                 data: serde_bytes::ByteBuf::from(piece.to_vec()),
             };
-            self.put_raw(key, wire::encode(&self.inner.id, 0, 0, &chunk))?;
+            self.put_raw(key, wire::encode(&self.inner.sender, 0, 0, &chunk))?;
         }
         Ok(())
     }
@@ -353,7 +369,7 @@ impl Bus {
         request: &Q,
         timeout: Duration,
     ) -> Result<Envelope<R>, BusError> {
-        let bytes = wire::encode(&self.inner.id, 0, 0, request);
+        let bytes = wire::encode(&self.inner.sender, 0, 0, request);
         self.inner.metrics.sent(Q::KIND.as_str(), bytes.len());
         let replies = self
             .inner
@@ -479,6 +495,24 @@ impl Bus {
     }
 }
 
+/// A number that differs between two starts of a process (and two buses of one):
+/// milliseconds since the epoch, bumped to stay strictly increasing.
+fn incarnation() -> u64 {
+    static LAST: AtomicU64 = AtomicU64::new(0);
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_millis() as u64)
+        .unwrap_or(0);
+    let mut prev = LAST.load(Ordering::Relaxed);
+    loop {
+        let next = now.max(prev + 1);
+        match LAST.compare_exchange(prev, next, Ordering::Relaxed, Ordering::Relaxed) {
+            Ok(_) => return next,
+            Err(p) => prev = p,
+        }
+    }
+}
+
 /// Partial chunked messages, bounded in count, size and age.
 #[derive(Default)]
 struct Reassembly {
@@ -587,7 +621,9 @@ mod tests {
         .unwrap();
         let got = rx.recv_timeout(Duration::from_secs(5)).unwrap();
         assert_eq!(got.body.highest_seq, 11);
-        assert_eq!(got.header.sender, "r0");
+        assert_eq!(got.header.sender, a.sender_id());
+        assert!(a.sender_id().starts_with("r0."));
+        assert_ne!(a.sender_id(), b.sender_id());
 
         // Garbage on the key is counted, not delivered.
         a.put_raw(&key, vec![1, 2, 3]).unwrap();

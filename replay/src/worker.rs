@@ -313,9 +313,15 @@ impl Worker {
                         sender: sender.clone(),
                         seq,
                     };
-                    self.append(&rec.encode(), None);
+                    // Not in the log, not acknowledged: the sender will resend it.
+                    let Some(full) = self.append(&rec.encode(), None) else {
+                        return false;
+                    };
                     self.senders.entry(sender.clone()).or_default().last_seq = seq;
                     self.to_ack.insert(sender);
+                    if full {
+                        self.rotate();
+                    }
                     return true;
                 };
                 let key = self.table.next_key();
@@ -324,30 +330,43 @@ impl Worker {
                     key,
                     message: ByteBuf::from(bytes),
                 };
-                self.append(&rec.encode(), Some(key));
+                let Some(full) = self.append(&rec.encode(), Some(key)) else {
+                    return false;
+                };
                 self.store(key, env, obs, len);
                 self.to_ack.insert(sender);
+                // Rotate only now, so the new segment's anchors include this step.
+                if full {
+                    self.rotate();
+                }
                 true
             }
         }
     }
 
-    fn append(&mut self, record: &[u8], key: Option<u64>) {
-        self.metrics.log_bytes.inc_by(record.len() as u64 + 8);
+    /// Appends a record; `Some(true)` when the segment is full, `None` if the write
+    /// failed (then nothing is stored or acknowledged).
+    fn append(&mut self, record: &[u8], key: Option<u64>) -> Option<bool> {
         match self.log.append(record, key) {
             Ok(full) => {
-                if full {
-                    if let Err(e) = self.rotate() {
-                        tracing::error!(table = %self.task, "log rotation failed: {e}");
-                    }
-                }
+                self.metrics.log_bytes.inc_by(record.len() as u64 + 8);
+                Some(full)
             }
-            Err(e) => tracing::error!(table = %self.task, "replay log append failed: {e}"),
+            Err(e) => {
+                tracing::error!(table = %self.task, "replay log append failed: {e}");
+                None
+            }
+        }
+    }
+
+    fn rotate(&mut self) {
+        if let Err(e) = self.try_rotate() {
+            tracing::error!(table = %self.task, "log rotation failed: {e}");
         }
     }
 
     /// Starts a new segment, anchored with the open episodes' last observations.
-    fn rotate(&mut self) -> Result<(), ReplayError> {
+    fn try_rotate(&mut self) -> Result<(), ReplayError> {
         self.log.rotate()?;
         let anchors: Vec<Vec<u8>> = self
             .episodes

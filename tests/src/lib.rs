@@ -1,1 +1,147 @@
-//! placeholder
+//! Helpers for the cross-process tests in `tests/tests/`: start real `armada`
+//! processes on loopback, kill them (SIGKILL or SIGTERM), wait for conditions, read
+//! `/metrics`.
+//!
+//! The test files themselves are targets of the root `armada` package (see its
+//! `[[test]]` entries), so that Cargo builds the `armada` binary first and passes its
+//! path as `CARGO_BIN_EXE_armada`.
+
+use armada_common::config::BusMode;
+use armada_common::Config;
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// A free TCP port on 127.0.0.1 (bound, then released).
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free loopback port")
+}
+
+/// Polls `cond` every 20 ms until it holds or `timeout` passes.
+pub fn wait_for(timeout: Duration, mut cond: impl FnMut() -> bool) -> bool {
+    let deadline = Instant::now() + timeout;
+    while Instant::now() < deadline {
+        if cond() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    cond()
+}
+
+/// A configuration for a test-side peer that connects to `port` on loopback.
+pub fn peer_config(run_id: &str, port: u16) -> Config {
+    let mut cfg = Config::default();
+    cfg.run.id = run_id.into();
+    cfg.bus.mode = BusMode::Peer;
+    cfg.bus.connect = vec![format!("tcp/127.0.0.1:{port}")];
+    cfg.metrics.addr.clear();
+    cfg
+}
+
+/// A running `armada` process whose output goes to a log file. Killed when dropped.
+pub struct Proc {
+    child: Child,
+    pub log: PathBuf,
+    pub name: String,
+}
+
+impl Proc {
+    /// Starts `bin args…`, appending stdout and stderr to `log`.
+    pub fn spawn(bin: &Path, args: &[String], log: &Path, name: &str) -> Proc {
+        let out = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(log)
+            .expect("open process log");
+        let child = Command::new(bin)
+            .args(args)
+            .env("RUST_LOG", "info,zenoh=warn")
+            .stdin(Stdio::null())
+            .stdout(out.try_clone().expect("clone log handle"))
+            .stderr(out)
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start {}: {e}", bin.display()));
+        Proc {
+            child,
+            log: log.to_owned(),
+            name: name.into(),
+        }
+    }
+
+    pub fn pid(&self) -> i32 {
+        self.child.id() as i32
+    }
+
+    /// SIGKILL: no chance to flush anything.
+    pub fn kill9(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+
+    /// SIGTERM, then wait up to `timeout` for a clean exit; returns the exit status code.
+    pub fn terminate(&mut self, timeout: Duration) -> Option<i32> {
+        // SAFETY: kill(2) on our own child's pid with a valid signal number.
+        unsafe {
+            libc::kill(self.pid(), libc::SIGTERM);
+        }
+        let deadline = Instant::now() + timeout;
+        while Instant::now() < deadline {
+            if let Ok(Some(status)) = self.child.try_wait() {
+                return status.code();
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        self.kill9();
+        None
+    }
+
+    /// Whether the process has exited.
+    pub fn exited(&mut self) -> bool {
+        matches!(self.child.try_wait(), Ok(Some(_)))
+    }
+
+    /// The log so far (for assertions and failure messages).
+    pub fn log_text(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        self.kill9();
+    }
+}
+
+/// `GET path` over plain HTTP/1.1; returns the body (panics with context on failure).
+pub fn http_get(addr: &str, path: &str) -> String {
+    let mut s = std::net::TcpStream::connect(addr)
+        .unwrap_or_else(|e| panic!("connect to {addr}: {e}"));
+    s.set_read_timeout(Some(Duration::from_secs(10))).ok();
+    write!(s, "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n")
+        .expect("send request");
+    let mut out = String::new();
+    s.read_to_string(&mut out).expect("read response");
+    match out.split_once("\r\n\r\n") {
+        Some((head, body)) if head.starts_with("HTTP/1.1 200") => body.to_string(),
+        _ => panic!("bad response from http://{addr}{path}: {out}"),
+    }
+}
+
+/// Reads the metrics address the process logged (`metrics at http://ADDR/metrics`).
+pub fn logged_metrics_addr(p: &Proc, timeout: Duration) -> Option<String> {
+    let mut found = None;
+    wait_for(timeout, || {
+        found = p.log_text().lines().find_map(|l| {
+            let i = l.find("metrics at http://")?;
+            let rest = &l[i + "metrics at http://".len()..];
+            Some(rest.split('/').next()?.to_string())
+        });
+        found.is_some()
+    });
+    found
+}

@@ -1,0 +1,169 @@
+//! Command-line arguments: shared flags and one subcommand per role or tool.
+
+use armada_common::{Config, Task};
+use clap::{Args, Parser, Subcommand};
+use std::path::PathBuf;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "armada",
+    version,
+    about = "Distributed reinforcement learning for robot manipulation (push-grasp, pick-place)",
+    long_about = "Armada runs actors (physics rollouts), a prioritized replay service and a \
+learner as processes that talk over Zenoh.\n\nEvery process takes the shared flags below; \
+`armada config` prints every configuration key with its default and meaning."
+)]
+pub struct Cli {
+    #[command(flatten)]
+    pub common: CommonArgs,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Flags every subcommand takes.
+#[derive(Args, Debug, Clone, Default)]
+pub struct CommonArgs {
+    /// TOML configuration file (missing keys take their defaults).
+    #[arg(long, global = true, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Task: push-grasp or pick-place.
+    #[arg(long, global = true, value_name = "TASK")]
+    pub task: Option<Task>,
+    /// Run id: all Zenoh keys live under armada/<RUN_ID>/.
+    #[arg(long, global = true, value_name = "ID")]
+    pub run_id: Option<String>,
+    /// Folder that holds the run folders.
+    #[arg(long, global = true, value_name = "DIR")]
+    pub run_dir: Option<PathBuf>,
+    /// Address of the Prometheus /metrics endpoint ("" disables, port 0 picks one).
+    #[arg(long, global = true, value_name = "HOST:PORT")]
+    pub metrics_addr: Option<String>,
+    /// Zenoh endpoint to connect to (repeatable), e.g. tcp/127.0.0.1:7447.
+    #[arg(long, global = true, value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// Zenoh endpoint to listen on (repeatable), e.g. tcp/0.0.0.0:7447.
+    #[arg(long, global = true, value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// Zenoh session mode: peer, client, router or in-process.
+    #[arg(long = "bus-mode", global = true, value_name = "MODE")]
+    pub bus_mode: Option<String>,
+    /// Master seed.
+    #[arg(long, global = true, value_name = "N")]
+    pub seed: Option<u64>,
+    /// Raw Zenoh setting (repeatable), e.g. --zenoh 'transport/link/tx/lease=5000'.
+    #[arg(long, global = true, value_name = "KEY=JSON5")]
+    pub zenoh: Vec<String>,
+    /// Any configuration key (repeatable), e.g. --set replay.push-grasp.capacity=5000.
+    #[arg(long = "set", global = true, value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+}
+
+impl CommonArgs {
+    /// The configuration: file, then `--set`, then the dedicated flags.
+    pub fn load_config(&self) -> anyhow::Result<Config> {
+        let mut overrides = self.set.clone();
+        if let Some(v) = &self.run_id {
+            overrides.push(format!("run.id={}", toml_string(v)));
+        }
+        if let Some(v) = &self.run_dir {
+            overrides.push(format!("run.dir={}", toml_string(&v.display().to_string())));
+        }
+        if let Some(v) = self.seed {
+            overrides.push(format!("run.seed={v}"));
+        }
+        if let Some(v) = &self.metrics_addr {
+            overrides.push(format!("metrics.addr={}", toml_string(v)));
+        }
+        if let Some(v) = &self.bus_mode {
+            overrides.push(format!("bus.mode={}", toml_string(v)));
+        }
+        let list = |v: &[String]| {
+            format!(
+                "[{}]",
+                v.iter().map(|s| toml_string(s)).collect::<Vec<_>>().join(",")
+            )
+        };
+        if !self.connect.is_empty() {
+            overrides.push(format!("bus.connect={}", list(&self.connect)));
+        }
+        if !self.listen.is_empty() {
+            overrides.push(format!("bus.listen={}", list(&self.listen)));
+        }
+        for z in &self.zenoh {
+            let (k, v) = z
+                .split_once('=')
+                .ok_or_else(|| anyhow::anyhow!("--zenoh `{z}`: expected KEY=JSON5"))?;
+            overrides.push(format!("bus.zenoh.{k}={}", toml_string(v)));
+        }
+        Ok(Config::load(self.config.as_deref(), &overrides)?)
+    }
+}
+
+fn toml_string(s: &str) -> String {
+    toml::Value::String(s.to_string()).to_string()
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Run the prioritized replay service (both task tables) until Ctrl-C / SIGTERM.
+    Replay(ReplayArgs),
+    /// Print the complete default configuration as documented TOML.
+    Config(ConfigArgs),
+    /// Run benchmarks; each prints {"bench", "value", "unit"} JSON lines with --json.
+    Bench(BenchArgs),
+    /// List the processes alive on the run's bus (liveliness tokens).
+    Status(StatusArgs),
+    /// Benchmark helper: the receiving end of `bench bus` (started by it).
+    #[command(hide = true)]
+    BenchSink(SinkArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct ReplayArgs {
+    /// Folder of the replay's segment logs and snapshots (default: <run>/replay).
+    #[arg(long, value_name = "DIR")]
+    pub data_dir: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+pub struct ConfigArgs {
+    /// Print the effective configuration (after --config and flags) instead of the
+    /// documented defaults.
+    #[arg(long)]
+    pub effective: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct BenchArgs {
+    /// What to measure.
+    #[arg(value_enum)]
+    pub what: BenchWhat,
+    /// Print one JSON object per measurement instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Scale the number of operations (1.0 = the documented sizes).
+    #[arg(long, default_value_t = 1.0)]
+    pub scale: f64,
+}
+
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BenchWhat {
+    /// Sum tree (in process) and the replay service fed from another process.
+    Replay,
+    /// Raw Zenoh between two processes.
+    Bus,
+}
+
+#[derive(Args, Debug)]
+pub struct StatusArgs {
+    /// Seconds to wait for liveliness replies.
+    #[arg(long, default_value_t = 2.0)]
+    pub wait: f64,
+}
+
+#[derive(Args, Debug)]
+pub struct SinkArgs {
+    /// Key to count messages on.
+    #[arg(long)]
+    pub key: String,
+}

@@ -1,0 +1,371 @@
+//! `armada bench replay|bus`: throughput measurements, one JSON line per figure with
+//! `--json`. Multi-process figures start a second `armada` process on loopback.
+
+use crate::cli::{BenchArgs, BenchWhat, CommonArgs, SinkArgs};
+use crate::process;
+use anyhow::{bail, Context};
+use armada_actor::{Adder, Step};
+use armada_common::config::BusMode;
+use armada_common::wire::{self, Action, HeightmapObs, Observation, Primitive, Transition};
+use armada_common::{Bus, Config, Metrics, Task};
+use armada_learner::ReplayClient;
+use armada_replay::sum_tree::SumTree;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{mpsc, Arc};
+use std::time::{Duration, Instant};
+
+struct Reporter {
+    json: bool,
+}
+
+impl Reporter {
+    fn emit(&self, name: &str, value: f64, unit: &str) {
+        if self.json {
+            println!(
+                "{}",
+                serde_json::json!({"bench": name, "value": value, "unit": unit})
+            );
+        } else {
+            println!("{name:<34} {value:>16.1} {unit}");
+        }
+    }
+    fn note(&self, text: &str) {
+        if !self.json {
+            eprintln!("{text}");
+        } else {
+            tracing::info!("{text}");
+        }
+    }
+}
+
+pub fn run(common: &CommonArgs, args: &BenchArgs) -> anyhow::Result<()> {
+    let r = Reporter { json: args.json };
+    match args.what {
+        BenchWhat::Replay => bench_replay(common, args.scale, &r),
+        BenchWhat::Bus => bench_bus(common, args.scale, &r),
+    }
+}
+
+fn scaled(n: f64, scale: f64) -> usize {
+    ((n * scale).round() as usize).max(1)
+}
+
+fn free_port() -> anyhow::Result<u16> {
+    Ok(std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
+}
+
+/// A child `armada` process, killed when dropped.
+struct ChildProc(Child);
+
+impl Drop for ChildProc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn spawn_self(args: &[String], log: &std::path::Path) -> anyhow::Result<ChildProc> {
+    let exe = std::env::current_exe().context("locating the armada binary")?;
+    let out = std::fs::File::create(log)?;
+    let child = Command::new(exe)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(out.try_clone()?)
+        .stderr(out)
+        .spawn()
+        .context("starting a child armada process")?;
+    Ok(ChildProc(child))
+}
+
+fn client_config(run_id: &str, port: u16) -> Config {
+    let mut cfg = Config::default();
+    cfg.run.id = run_id.into();
+    cfg.bus.mode = BusMode::Peer;
+    cfg.bus.connect = vec![format!("tcp/127.0.0.1:{port}")];
+    cfg.metrics.addr.clear();
+    cfg
+}
+
+fn wait_alive(bus: &Bus, role: &str, timeout: Duration) -> anyhow::Result<()> {
+    let deadline = Instant::now() + timeout;
+    while Instant::now() < deadline {
+        if bus
+            .alive(Duration::from_millis(500))?
+            .iter()
+            .any(|(r, _)| r == role)
+        {
+            return Ok(());
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    bail!("no {role} process appeared on the bus within {timeout:?}")
+}
+
+/// A push-grasp observation of random (incompressible) bytes, `side_h × side_w`.
+fn random_obs(rng: &mut ChaCha8Rng, h: u16, w: u16) -> Observation {
+    let n = h as usize * w as usize;
+    let colour: Vec<u8> = (0..n * 3).map(|_| rng.random()).collect();
+    let depth: Vec<f32> = (0..n).map(|_| rng.random::<f32>() * 0.3).collect();
+    Observation::PushGrasp(HeightmapObs::pack(h, w, &colour, &depth, false))
+}
+
+fn step(obs: &Observation, i: usize, episode_len: usize) -> Step {
+    Step {
+        action: Action::PushGrasp {
+            primitive: if i % 2 == 0 { Primitive::Push } else { Primitive::Grasp },
+            rotation: (i % 16) as u8,
+            row: (i % 224) as u16,
+            col: (i * 7 % 224) as u16,
+        },
+        reward: (i % 3) as f32 * 0.5,
+        next_obs: obs.clone(),
+        done: (i + 1) % episode_len == 0,
+        truncated: false,
+        change: i % 2 == 0,
+        success: false,
+        priority: 1.0 + (i % 10) as f32,
+        policy_version: 0,
+    }
+}
+
+/// Bytes one transition message takes on the wire (not the first of an episode).
+fn message_bytes(obs: &Observation) -> usize {
+    let t = Transition {
+        task: Task::PushGrasp,
+        episode: 1,
+        step: 1,
+        obs: None,
+        action: Action::PushGrasp {
+            primitive: Primitive::Push,
+            rotation: 0,
+            row: 0,
+            col: 0,
+        },
+        reward: 0.0,
+        next_obs: obs.clone(),
+        done: false,
+        truncated: false,
+        change: false,
+        success: false,
+        initial_priority: 1.0,
+        oldest_unacked: 1,
+    };
+    wire::encode("actor-0.1765000000000", 12345, 0, &t).len()
+}
+
+/// Feeds `n` transitions through an adder and waits for every acknowledgement.
+fn feed(adder: &mut Adder, obs: &Observation, n: usize, episode_len: usize) -> anyhow::Result<f64> {
+    let t0 = Instant::now();
+    for i in 0..n {
+        if i % episode_len == 0 {
+            adder.begin_episode(obs.clone());
+        }
+        adder.add(step(obs, i, episode_len))?;
+    }
+    if !adder.flush(Duration::from_secs(300)) {
+        bail!("the replay did not acknowledge every transition: {:?}", adder.stats());
+    }
+    Ok(t0.elapsed().as_secs_f64())
+}
+
+fn bench_replay(common: &CommonArgs, scale: f64, r: &Reporter) -> anyhow::Result<()> {
+    let seed = common.seed.unwrap_or(1);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+
+    // 1. Sum tree, in process, 1M items.
+    let leaves = 1 << 20;
+    let mut tree = SumTree::new(leaves);
+    for i in 0..leaves {
+        tree.set(i, rng.random::<f64>() + 1e-3);
+    }
+    let n = scaled(2_000_000.0, scale);
+    let us: Vec<f64> = (0..n).map(|_| rng.random::<f64>() * tree.total()).collect();
+    let t0 = Instant::now();
+    let mut acc = 0usize;
+    for &u in &us {
+        acc = acc.wrapping_add(tree.find(u).unwrap_or(0));
+    }
+    let dt = t0.elapsed().as_secs_f64();
+    std::hint::black_box(acc);
+    r.emit("sumtree_sample_per_s", n as f64 / dt, "samples/s");
+    let ups: Vec<(usize, f64)> = (0..n)
+        .map(|_| (rng.random_range(0..leaves), rng.random::<f64>()))
+        .collect();
+    let t0 = Instant::now();
+    for &(i, v) in &ups {
+        tree.set(i, v);
+    }
+    let dt = t0.elapsed().as_secs_f64();
+    std::hint::black_box(tree.total());
+    r.emit("sumtree_update_per_s", n as f64 / dt, "updates/s");
+
+    // 2. The replay service in its own process, fed over the bus.
+    let tmp = tempfile::tempdir()?;
+    let port = free_port()?;
+    let run_id = format!("bench-{}", std::process::id());
+    let child_args: Vec<String> = [
+        "replay",
+        "--run-id",
+        &run_id,
+        "--run-dir",
+        &tmp.path().join("runs").display().to_string(),
+        "--listen",
+        &format!("tcp/127.0.0.1:{port}"),
+        "--data-dir",
+        &tmp.path().join("replay").display().to_string(),
+        "--metrics-addr",
+        "",
+        "--set",
+        "replay.push-grasp.capacity=300000",
+        "--set",
+        "replay.push-grasp.min_size_to_sample=1",
+        "--set",
+        "replay.push-grasp.error_buffer=1e15",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let log = tmp.path().join("replay.log");
+    let _child = spawn_self(&child_args, &log)?;
+    let mut cfg = client_config(&run_id, port);
+    cfg.adder.outbox_capacity = 1 << 16;
+    cfg.adder.resend_after_ms = 30_000;
+    let metrics = Metrics::new();
+    let bus = Bus::open(&cfg, "actor", "bench", &metrics)?;
+    wait_alive(&bus, "replay", Duration::from_secs(30))
+        .with_context(|| format!("replay log: {}", log.display()))?;
+    let mut adder = Adder::new(&bus, Task::PushGrasp, &cfg.adder)?;
+    std::thread::sleep(Duration::from_millis(300));
+
+    let small = random_obs(&mut rng, 13, 14);
+    let small_bytes = message_bytes(&small);
+    r.note(&format!("1 KB case: {small_bytes} bytes per transition message"));
+    feed(&mut adder, &small, 2_000, 50)?; // warm-up
+    let n = scaled(200_000.0, scale);
+    let dt = feed(&mut adder, &small, n, 50)?;
+    r.emit("replay_insert_1kb_per_s", n as f64 / dt, "items/s");
+
+    let client = ReplayClient::new(&bus, Task::PushGrasp);
+    let rounds = scaled(400.0, scale);
+    client.try_sample(256, Duration::from_secs(10))?;
+    let t0 = Instant::now();
+    let mut items = 0usize;
+    for _ in 0..rounds {
+        let reply = client.sample(256, Duration::from_secs(10))?;
+        items += reply.items.len();
+    }
+    let dt = t0.elapsed().as_secs_f64();
+    r.emit("replay_sample_items_per_s", items as f64 / dt, "items/s");
+
+    let big = random_obs(&mut rng, 140, 143);
+    let big_bytes = message_bytes(&big);
+    r.note(&format!("100 KB case: {big_bytes} bytes per transition message"));
+    drop(adder);
+    cfg.adder.outbox_capacity = 2048;
+    let mut adder = Adder::new(&bus, Task::PushGrasp, &cfg.adder)?;
+    std::thread::sleep(Duration::from_millis(300));
+    feed(&mut adder, &big, 200, 50)?;
+    let n = scaled(20_000.0, scale);
+    let dt = feed(&mut adder, &big, n, 50)?;
+    r.emit(
+        "replay_insert_100kb_mb_per_s",
+        (n * big_bytes) as f64 / dt / 1e6,
+        "MB/s",
+    );
+    Ok(())
+}
+
+const END: &[u8] = b"END";
+
+fn bench_bus(common: &CommonArgs, scale: f64, r: &Reporter) -> anyhow::Result<()> {
+    let _ = common;
+    let tmp = tempfile::tempdir()?;
+    let port = free_port()?;
+    let run_id = format!("bench-{}", std::process::id());
+    let cfg = client_config(&run_id, port);
+    let key = format!("armada/{run_id}/bench/stream");
+    let child_args: Vec<String> = [
+        "bench-sink",
+        "--key",
+        &key,
+        "--run-id",
+        &run_id,
+        "--run-dir",
+        &tmp.path().display().to_string(),
+        "--listen",
+        &format!("tcp/127.0.0.1:{port}"),
+        "--metrics-addr",
+        "",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let log = tmp.path().join("sink.log");
+    let _child = spawn_self(&child_args, &log)?;
+    let metrics = Metrics::new();
+    let bus = Bus::open(&cfg, "bench", "source", &metrics)?;
+    wait_alive(&bus, "bench-sink", Duration::from_secs(30))
+        .with_context(|| format!("sink log: {}", log.display()))?;
+    let (tx, rx) = mpsc::channel::<(u64, u64)>();
+    let _done = bus.subscribe_raw(&format!("{key}/done"), move |b| {
+        if let Ok(s) = std::str::from_utf8(b) {
+            let mut it = s.split(',').filter_map(|x| x.parse::<u64>().ok());
+            if let (Some(n), Some(bytes)) = (it.next(), it.next()) {
+                let _ = tx.send((n, bytes));
+            }
+        }
+    })?;
+    std::thread::sleep(Duration::from_millis(500));
+
+    let run = |size: usize, n: usize| -> anyhow::Result<f64> {
+        let payload: Vec<u8> = (0..size).map(|i| (i % 251) as u8).collect();
+        let t0 = Instant::now();
+        for _ in 0..n {
+            bus.put_raw(&key, payload.clone())?;
+        }
+        bus.put_raw(&key, END.to_vec())?;
+        let (got, bytes) = rx
+            .recv_timeout(Duration::from_secs(120))
+            .context("the sink did not report")?;
+        let dt = t0.elapsed().as_secs_f64();
+        if got != n as u64 || bytes != (n * size) as u64 {
+            bail!("sent {n} messages of {size} B, the sink counted {got} ({bytes} B)");
+        }
+        Ok(dt)
+    };
+    run(64, 10_000)?; // warm-up
+    let n = scaled(1_000_000.0, scale);
+    let dt = run(64, n)?;
+    r.emit("bus_64b_msgs_per_s", n as f64 / dt, "msgs/s");
+    run(100_000, 200)?;
+    let n = scaled(20_000.0, scale);
+    let dt = run(100_000, n)?;
+    r.emit("bus_100kb_mb_per_s", (n * 100_000) as f64 / dt / 1e6, "MB/s");
+    Ok(())
+}
+
+/// The receiving end of `bench bus`: counts messages on `key` until an END marker, then
+/// publishes `count,bytes` on `<key>/done` and starts over.
+pub fn sink(common: &CommonArgs, args: &SinkArgs) -> anyhow::Result<()> {
+    let cfg = common.load_config()?;
+    let metrics = Metrics::new();
+    let bus = process::open_bus(&cfg, "bench-sink", "sink", &metrics)?;
+    let count = Arc::new(AtomicU64::new(0));
+    let bytes = Arc::new(AtomicU64::new(0));
+    let done_key = format!("{}/done", args.key);
+    let (c, b, bus2) = (count.clone(), bytes.clone(), bus.clone());
+    let _sub = bus.subscribe_raw(&args.key, move |p| {
+        if p == END {
+            let n = c.swap(0, Ordering::SeqCst);
+            let nb = b.swap(0, Ordering::SeqCst);
+            let _ = bus2.put_raw(&done_key, format!("{n},{nb}").into_bytes());
+        } else {
+            c.fetch_add(1, Ordering::Relaxed);
+            b.fetch_add(p.len() as u64, Ordering::Relaxed);
+        }
+    })?;
+    process::wait_for_shutdown()
+}

@@ -1,0 +1,56 @@
+//! The `armada` command line: help, the documented configuration, clear errors.
+
+use std::process::Command;
+
+const BIN: &str = env!("CARGO_BIN_EXE_armada");
+
+fn run(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(BIN).args(args).output().expect("run armada");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn help_lists_the_subcommands() {
+    let (ok, out, _) = run(&["--help"]);
+    assert!(ok);
+    for sub in ["replay", "config", "bench", "status"] {
+        assert!(out.contains(sub), "{out}");
+    }
+    assert!(!out.contains("bench-sink"), "internal helpers stay hidden");
+}
+
+#[test]
+fn config_prints_a_loadable_documented_file() {
+    let (ok, out, err) = run(&["config"]);
+    assert!(ok, "{err}");
+    assert!(out.contains("# Run id"));
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join("armada.toml");
+    std::fs::write(&f, &out).unwrap();
+    let (ok, eff, err) = run(&["config", "--effective", "--config", f.to_str().unwrap(), "--seed", "5"]);
+    assert!(ok, "{err}");
+    assert!(eff.contains("seed = 5"), "{eff}");
+}
+
+#[test]
+fn bad_configuration_is_refused_with_the_key_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join("bad.toml");
+    std::fs::write(&f, "[replay.push-grasp]\ncapacity = -3\n").unwrap();
+    let (ok, _, err) = run(&["config", "--config", f.to_str().unwrap()]);
+    assert!(!ok);
+    assert!(err.contains("capacity") && err.contains("bad.toml"), "{err}");
+    let (ok, _, err) = run(&["config", "--config", "/nonexistent/armada.toml"]);
+    assert!(!ok);
+    assert!(err.contains("/nonexistent/armada.toml"), "{err}");
+    let (ok, _, err) = run(&["config", "--set", "bus.moed=peer"]);
+    assert!(!ok);
+    assert!(err.contains("bus.moed"), "{err}");
+    let (ok, _, err) = run(&["config", "--task", "stack-cups"]);
+    assert!(!ok);
+    assert!(err.contains("stack-cups"), "{err}");
+}
