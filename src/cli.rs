@@ -80,7 +80,10 @@ impl CommonArgs {
         let list = |v: &[String]| {
             format!(
                 "[{}]",
-                v.iter().map(|s| toml_string(s)).collect::<Vec<_>>().join(",")
+                v.iter()
+                    .map(|s| toml_string(s))
+                    .collect::<Vec<_>>()
+                    .join(",")
             )
         };
         if !self.connect.is_empty() {

@@ -10,7 +10,9 @@
 //! replay's callback runs inside `put`, and its acknowledgement comes back through our
 //! own ack callback.
 
+use armada_common::bus::Publisher;
 use armada_common::config::AdderConfig;
+use armada_common::wire::{self as wire_codec, MessageKind};
 use armada_common::wire::{Ack, Action, Observation, Transition};
 use armada_common::{Bus, BusError, Subscription, Task};
 use std::collections::VecDeque;
@@ -76,6 +78,7 @@ pub struct Adder {
     bus: Bus,
     task: Task,
     key: String,
+    publisher: Publisher,
     cfg: AdderConfig,
     shared: Arc<Shared>,
     next_seq: u64,
@@ -114,10 +117,12 @@ impl Adder {
                 s.changed.notify_all();
             }
         })?;
+        let key = bus.keys().transitions(task);
         let mut adder = Self {
             bus: bus.clone(),
             task,
-            key: bus.keys().transitions(task),
+            publisher: bus.publisher(&key)?,
+            key,
             cfg: cfg.clone(),
             shared,
             next_seq: 1,
@@ -200,16 +205,22 @@ impl Adder {
                     .unwrap_or_else(|p| p.into_inner());
                 o = g;
             }
+            // Read under the lock; an ack arriving before the push below only makes this
+            // older than the true oldest, which keeps the replay on the safe side.
             t.oldest_unacked = o.items.front().map_or(seq, |p| p.seq);
+        }
+        let bytes = wire_codec::encode(self.bus.sender_id(), seq, s.policy_version, &t);
+        {
+            let mut o = self.shared.lock();
             o.items.push_back(Pending {
                 seq,
                 policy_version: s.policy_version,
                 sent_at: Instant::now(),
-                transition: t.clone(),
+                transition: t,
             });
             o.sent += 1;
         }
-        self.bus.put(&self.key, seq, s.policy_version, &t)?;
+        self.publisher.put_encoded(MessageKind::Transition, bytes)?;
         Ok(seq)
     }
 

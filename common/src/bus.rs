@@ -20,8 +20,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use thiserror::Error;
-use zenoh::qos::CongestionControl;
 use zenoh::Wait;
+use zenoh::qos::CongestionControl;
 
 #[derive(Debug, Error)]
 pub enum BusError {
@@ -120,6 +120,36 @@ struct Inner {
     _token: zenoh::liveliness::LivelinessToken,
 }
 
+/// A declared publisher on one key: reliable, blocking under congestion, chunking.
+pub struct Publisher {
+    bus: Bus,
+    publisher: zenoh::pubsub::Publisher<'static>,
+}
+
+impl Publisher {
+    /// Publishes a typed message.
+    pub fn put<T: Message>(&self, seq: u64, policy_version: u64, body: &T) -> Result<(), BusError> {
+        let bytes = wire::encode(&self.bus.inner.sender, seq, policy_version, body);
+        self.put_encoded(T::KIND, bytes)
+    }
+
+    /// Publishes an already encoded message of `kind`, chunked if large.
+    pub fn put_encoded(&self, kind: MessageKind, bytes: Vec<u8>) -> Result<(), BusError> {
+        if bytes.len() > self.bus.inner.chunk_bytes {
+            return self
+                .bus
+                .put_encoded(self.publisher.key_expr().as_str(), kind, bytes);
+        }
+        self.bus.inner.metrics.sent(kind, bytes.len());
+        self.put_raw(bytes)
+    }
+
+    /// Publishes raw bytes (no envelope).
+    pub fn put_raw(&self, bytes: Vec<u8>) -> Result<(), BusError> {
+        self.publisher.put(bytes).wait().map_err(zerr)
+    }
+}
+
 /// Keeps a subscription or queryable alive; dropping it undeclares.
 pub struct Subscription {
     _inner: Box<dyn Send + Sync>,
@@ -135,7 +165,7 @@ impl Responder {
     /// Sends the typed reply.
     pub fn reply<T: Message>(self, body: &T) {
         let bytes = wire::encode(&self.bus.inner.sender, 0, 0, body);
-        self.bus.inner.metrics.sent(T::KIND.as_str(), bytes.len());
+        self.bus.inner.metrics.sent(T::KIND, bytes.len());
         let key = self.query.key_expr().clone();
         if let Err(e) = self.query.reply(key, bytes).wait() {
             tracing::warn!("reply failed: {e}");
@@ -237,8 +267,13 @@ impl Bus {
     }
 
     /// Publishes bytes that are already an encoded message of `kind`.
-    pub fn put_encoded(&self, key: &str, kind: MessageKind, bytes: Vec<u8>) -> Result<(), BusError> {
-        self.inner.metrics.sent(kind.as_str(), bytes.len());
+    pub fn put_encoded(
+        &self,
+        key: &str,
+        kind: MessageKind,
+        bytes: Vec<u8>,
+    ) -> Result<(), BusError> {
+        self.inner.metrics.sent(kind, bytes.len());
         if bytes.len() <= self.inner.chunk_bytes {
             return self.put_raw(key, bytes);
         }
@@ -256,6 +291,21 @@ impl Bus {
             self.put_raw(key, wire::encode(&self.inner.sender, 0, 0, &chunk))?;
         }
         Ok(())
+    }
+
+    /// A declared publisher for a hot key (no per-message key resolution).
+    pub fn publisher(&self, key: &str) -> Result<Publisher, BusError> {
+        let publisher = self
+            .inner
+            .session
+            .declare_publisher(key.to_string())
+            .congestion_control(CongestionControl::Block)
+            .wait()
+            .map_err(zerr)?;
+        Ok(Publisher {
+            bus: self.clone(),
+            publisher,
+        })
     }
 
     /// Publishes raw bytes (no envelope): benchmarks and bad-input tests.
@@ -349,7 +399,7 @@ impl Bus {
         };
         match wire::decode::<T>(&whole, max) {
             Ok(env) => {
-                self.inner.metrics.received(T::KIND.as_str());
+                self.inner.metrics.received(T::KIND);
                 Some((env, whole))
             }
             Err(e) => self.reject(e),
@@ -370,7 +420,7 @@ impl Bus {
         timeout: Duration,
     ) -> Result<Envelope<R>, BusError> {
         let bytes = wire::encode(&self.inner.sender, 0, 0, request);
-        self.inner.metrics.sent(Q::KIND.as_str(), bytes.len());
+        self.inner.metrics.sent(Q::KIND, bytes.len());
         let replies = self
             .inner
             .session
@@ -393,7 +443,11 @@ impl Bus {
                 }
                 Err(err) => Err(BusError::ErrorReply {
                     key: key.into(),
-                    message: err.payload().try_to_string().map(|s| s.into_owned()).unwrap_or_default(),
+                    message: err
+                        .payload()
+                        .try_to_string()
+                        .map(|s| s.into_owned())
+                        .unwrap_or_default(),
                 }),
             },
             Err(_) => Err(BusError::NoReply {
@@ -426,7 +480,7 @@ impl Bus {
                 };
                 match wire::decode::<Q>(&bytes, bus.inner.max_message_bytes) {
                     Ok(env) => {
-                        bus.inner.metrics.received(Q::KIND.as_str());
+                        bus.inner.metrics.received(Q::KIND);
                         handler(env, responder)
                     }
                     Err(e) => {
@@ -457,10 +511,10 @@ impl Bus {
         while let Ok(reply) = replies.recv() {
             if let Ok(sample) = reply.result() {
                 let k = sample.key_expr().as_str();
-                if let Some(rest) = k.strip_prefix(&prefix) {
-                    if let Some((role, id)) = rest.split_once('/') {
-                        out.push((role.to_string(), id.to_string()));
-                    }
+                if let Some(rest) = k.strip_prefix(&prefix)
+                    && let Some((role, id)) = rest.split_once('/')
+                {
+                    out.push((role.to_string(), id.to_string()));
                 }
             }
         }
@@ -482,8 +536,7 @@ impl Bus {
             .declare_subscriber(self.inner.keys.alive_all())
             .callback(move |sample| {
                 let k = sample.key_expr().as_str();
-                if let Some((role, id)) = k.strip_prefix(&prefix).and_then(|r| r.split_once('/'))
-                {
+                if let Some((role, id)) = k.strip_prefix(&prefix).and_then(|r| r.split_once('/')) {
                     handler(role, id, sample.kind() == zenoh::sample::SampleKind::Put);
                 }
             })
@@ -537,7 +590,8 @@ impl Reassembly {
         timeout: Duration,
     ) -> Result<Option<Vec<u8>>, DecodeError> {
         let now = Instant::now();
-        self.pending.retain(|_, p| now.duration_since(p.started) < timeout);
+        self.pending
+            .retain(|_, p| now.duration_since(p.started) < timeout);
         let c = env.body;
         let invalid = |m: &str| DecodeError::Invalid {
             kind: "chunk",
@@ -683,7 +737,11 @@ mod tests {
         a.put(&key, 0, 2, &msg).unwrap();
         let got = rx.recv_timeout(Duration::from_secs(5)).unwrap();
         assert_eq!(got.body.weights.as_slice(), weights.as_slice());
-        assert!(metrics.render().contains("armada_bus_messages_sent_total{kind=\"weights\"} 1"));
+        assert!(
+            metrics
+                .render()
+                .contains("armada_bus_messages_sent_total{kind=\"weights\"} 1")
+        );
     }
 
     #[test]

@@ -251,6 +251,9 @@ pub struct ReplayConfig {
     pub fsync: FsyncPolicy,
     /// With `fsync = "interval"`: milliseconds between forced syncs.
     pub fsync_interval_ms: u64,
+    /// Group commit: inserts are written and acknowledged together at most this many
+    /// microseconds after the first of a group arrived.
+    pub commit_interval_us: u64,
     /// A new log segment starts once the current one reaches this size.
     pub segment_bytes: u64,
     /// Seconds between snapshots of priorities and rate-limiter state.
@@ -320,6 +323,7 @@ impl Default for ReplayConfig {
             data_dir: PathBuf::new(),
             fsync: FsyncPolicy::Interval,
             fsync_interval_ms: 200,
+            commit_interval_us: 1_000,
             segment_bytes: 256 << 20,
             snapshot_interval_s: 30.0,
             sample_timeout_ms: 2_000,
@@ -413,10 +417,12 @@ impl Config {
             let value = parse_value(raw.trim());
             set_path(&mut tree, &reference, key, value)?;
         }
-        let cfg: Config = tree.try_into().map_err(|e: toml::de::Error| ConfigError::Parse {
-            origin: "overrides".into(),
-            message: e.to_string(),
-        })?;
+        let cfg: Config = tree
+            .try_into()
+            .map_err(|e: toml::de::Error| ConfigError::Parse {
+                origin: "overrides".into(),
+                message: e.to_string(),
+            })?;
         cfg.validate()?;
         Ok(cfg)
     }
@@ -458,7 +464,10 @@ impl Config {
         {
             return Err(ConfigError::Invalid {
                 key: "metrics.addr".into(),
-                reason: format!("`{}` is not HOST:PORT (e.g. 127.0.0.1:9464)", self.metrics.addr),
+                reason: format!(
+                    "`{}` is not HOST:PORT (e.g. 127.0.0.1:9464)",
+                    self.metrics.addr
+                ),
             });
         }
         if self.replay.segment_bytes < 4096 {
@@ -467,8 +476,7 @@ impl Config {
                 reason: "must be ≥ 4096".into(),
             });
         }
-        if !(self.replay.snapshot_interval_s.is_finite() && self.replay.snapshot_interval_s > 0.0)
-        {
+        if !(self.replay.snapshot_interval_s.is_finite() && self.replay.snapshot_interval_s > 0.0) {
             return Err(ConfigError::Invalid {
                 key: "replay.snapshot_interval_s".into(),
                 reason: "must be > 0".into(),
@@ -514,7 +522,9 @@ impl Config {
 fn parse_value(raw: &str) -> toml::Value {
     let doc = format!("v = {raw}");
     match doc.parse::<toml::Table>() {
-        Ok(mut t) => t.remove("v").unwrap_or_else(|| toml::Value::String(raw.into())),
+        Ok(mut t) => t
+            .remove("v")
+            .unwrap_or_else(|| toml::Value::String(raw.into())),
         Err(_) => toml::Value::String(raw.into()),
     }
 }
@@ -598,11 +608,11 @@ mod tests {
             let l = line.trim();
             if l.starts_with('[') {
                 section = l.trim_matches(|c| c == '[' || c == ']').to_string();
-            } else if let Some((k, _)) = l.split_once('=') {
-                if !l.starts_with('#') {
-                    assert!(prev.starts_with('#'), "key `{}` has no comment", k.trim());
-                    documented.push(format!("{section}.{}", k.trim()));
-                }
+            } else if let Some((k, _)) = l.split_once('=')
+                && !l.starts_with('#')
+            {
+                assert!(prev.starts_with('#'), "key `{}` has no comment", k.trim());
+                documented.push(format!("{section}.{}", k.trim()));
             }
             if !l.is_empty() {
                 prev = l;
@@ -623,7 +633,10 @@ mod tests {
         let err = Config::default()
             .with_overrides(&["replay.push-grasp.capacityy=3".into()])
             .unwrap_err();
-        assert!(err.to_string().contains("replay.push-grasp.capacityy"), "{err}");
+        assert!(
+            err.to_string().contains("replay.push-grasp.capacityy"),
+            "{err}"
+        );
     }
 
     #[test]
@@ -631,7 +644,11 @@ mod tests {
         let err = Config::default()
             .with_overrides(&["replay.push-grasp.importance_exponent=1.5".into()])
             .unwrap_err();
-        assert!(err.to_string().contains("replay.push-grasp.importance_exponent"), "{err}");
+        assert!(
+            err.to_string()
+                .contains("replay.push-grasp.importance_exponent"),
+            "{err}"
+        );
         let err = Config::from_toml_str("[run]\nseed = \"x\"\n", "t").unwrap_err();
         assert!(err.to_string().contains("seed"), "{err}");
         let err = Config::default()

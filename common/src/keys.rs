@@ -87,8 +87,14 @@ mod tests {
     #[test]
     fn keys_are_under_the_run() {
         let k = KeySpace::new("r1");
-        assert_eq!(k.transitions(Task::PushGrasp), "armada/r1/transitions/push-grasp");
-        assert_eq!(k.sample(Task::PickPlace), "armada/r1/replay/pick-place/sample");
+        assert_eq!(
+            k.transitions(Task::PushGrasp),
+            "armada/r1/transitions/push-grasp"
+        );
+        assert_eq!(
+            k.sample(Task::PickPlace),
+            "armada/r1/replay/pick-place/sample"
+        );
         assert_eq!(k.alive("actor", "a0"), "armada/r1/alive/actor/a0");
     }
 

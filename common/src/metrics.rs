@@ -5,9 +5,10 @@
 //! The endpoint is a small HTTP/1.1 server on a dedicated thread running a tokio
 //! current-thread runtime, so it never competes with physics or training threads.
 
+use crate::wire::MessageKind;
 use prometheus::{
-    CounterVec, Encoder, GaugeVec, HistogramOpts, HistogramVec, IntCounterVec, IntGaugeVec, Opts,
-    Registry, TextEncoder,
+    CounterVec, Encoder, GaugeVec, HistogramOpts, HistogramVec, IntCounter, IntCounterVec,
+    IntGaugeVec, Opts, Registry, TextEncoder,
 };
 use std::any::Any;
 use std::collections::HashMap;
@@ -39,9 +40,30 @@ struct Inner {
     /// table in one process shares one family per name.
     families: Mutex<HashMap<String, Box<dyn Any + Send + Sync>>>,
     rejected: IntCounterVec,
-    sent: IntCounterVec,
-    sent_bytes: IntCounterVec,
-    received: IntCounterVec,
+    /// Per-kind handles, resolved once (the hot path does no label lookup).
+    sent: Vec<IntCounter>,
+    sent_bytes: Vec<IntCounter>,
+    received: Vec<IntCounter>,
+}
+
+/// Every message kind, in `MessageKind as usize - 1` order.
+const KINDS: [MessageKind; 9] = [
+    MessageKind::Transition,
+    MessageKind::Ack,
+    MessageKind::SampleRequest,
+    MessageKind::SampleReply,
+    MessageKind::PriorityUpdate,
+    MessageKind::Weights,
+    MessageKind::Chunk,
+    MessageKind::StatsRequest,
+    MessageKind::StatsReply,
+];
+
+fn per_kind(vec: &IntCounterVec) -> Vec<IntCounter> {
+    KINDS
+        .iter()
+        .map(|k| vec.with_label_values(&[k.as_str()]))
+        .collect()
 }
 
 impl Default for Metrics {
@@ -86,7 +108,9 @@ impl Metrics {
         )
         .expect("valid metric");
         for c in [&rejected, &sent, &sent_bytes, &received] {
-            registry.register(Box::new(c.clone())).expect("unique metric");
+            registry
+                .register(Box::new(c.clone()))
+                .expect("unique metric");
         }
         // Pre-create the reasons so that a zero reads as zero, not as absent.
         for r in [
@@ -105,9 +129,9 @@ impl Metrics {
                 registry,
                 families: Mutex::new(HashMap::new()),
                 rejected,
-                sent,
-                sent_bytes,
-                received,
+                sent: per_kind(&sent),
+                sent_bytes: per_kind(&sent_bytes),
+                received: per_kind(&received),
             }),
         }
     }
@@ -130,7 +154,11 @@ impl Metrics {
         T: prometheus::core::Collector + Clone + Send + Sync + 'static,
         F: FnOnce() -> T,
     {
-        let mut fams = self.inner.families.lock().unwrap_or_else(|p| p.into_inner());
+        let mut fams = self
+            .inner
+            .families
+            .lock()
+            .unwrap_or_else(|p| p.into_inner());
         if let Some(f) = fams.get(name).and_then(|b| b.downcast_ref::<T>()) {
             return f.clone();
         }
@@ -188,15 +216,13 @@ impl Metrics {
     pub fn rejected_count(&self, reason: &str) -> u64 {
         self.inner.rejected.with_label_values(&[reason]).get()
     }
-    pub fn sent(&self, kind: &str, bytes: usize) {
-        self.inner.sent.with_label_values(&[kind]).inc();
-        self.inner
-            .sent_bytes
-            .with_label_values(&[kind])
-            .inc_by(bytes as u64);
+    pub fn sent(&self, kind: MessageKind, bytes: usize) {
+        let i = kind as usize - 1;
+        self.inner.sent[i].inc();
+        self.inner.sent_bytes[i].inc_by(bytes as u64);
     }
-    pub fn received(&self, kind: &str) {
-        self.inner.received.with_label_values(&[kind]).inc();
+    pub fn received(&self, kind: MessageKind) {
+        self.inner.received[kind as usize - 1].inc();
     }
 
     /// The registry in the Prometheus text exposition format.
@@ -222,10 +248,12 @@ impl Metrics {
                 addr: addr.into(),
                 source,
             })?;
-        let bound = std_listener.local_addr().map_err(|source| MetricsError::Bind {
-            addr: addr.into(),
-            source,
-        })?;
+        let bound = std_listener
+            .local_addr()
+            .map_err(|source| MetricsError::Bind {
+                addr: addr.into(),
+                source,
+            })?;
         let me = self.clone();
         std::thread::Builder::new()
             .name("metrics-http".into())
@@ -327,7 +355,8 @@ mod tests {
         m.rejected("malformed");
         let addr = m.serve("127.0.0.1:0").unwrap();
         let mut s = std::net::TcpStream::connect(addr).unwrap();
-        s.write_all(b"GET /metrics HTTP/1.1\r\nHost: x\r\n\r\n").unwrap();
+        s.write_all(b"GET /metrics HTTP/1.1\r\nHost: x\r\n\r\n")
+            .unwrap();
         let mut out = String::new();
         s.read_to_string(&mut out).unwrap();
         assert!(out.starts_with("HTTP/1.1 200 OK"), "{out}");

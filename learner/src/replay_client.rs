@@ -1,8 +1,7 @@
 //! The learner's side of the replay: sample batches, send priorities back, read stats.
 
 use armada_common::wire::{
-    KeyPriority, PriorityUpdate, SampleReply, SampleRequest, SampleStatus, StatsReply,
-    StatsRequest,
+    KeyPriority, PriorityUpdate, SampleReply, SampleRequest, SampleStatus, StatsReply, StatsRequest,
 };
 use armada_common::{Bus, BusError, Task};
 use std::time::{Duration, Instant};

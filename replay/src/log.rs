@@ -83,6 +83,24 @@ pub struct SegmentLog {
     writer: BufWriter<File>,
     written: u64,
     dirty: bool,
+    background: Option<std::sync::mpsc::SyncSender<File>>,
+}
+
+/// A thread that fsyncs file handles handed to it, so that the `interval` policy never
+/// stalls the table worker (a sync of a busy segment can take tens of milliseconds).
+fn spawn_syncer() -> Option<std::sync::mpsc::SyncSender<File>> {
+    let (tx, rx) = std::sync::mpsc::sync_channel::<File>(1);
+    std::thread::Builder::new()
+        .name("replay-fsync".into())
+        .spawn(move || {
+            for f in rx {
+                if let Err(e) = f.sync_data() {
+                    tracing::error!("background fsync of the replay log failed: {e}");
+                }
+            }
+        })
+        .ok()?;
+    Some(tx)
 }
 
 /// What [`SegmentLog::open`] read back.
@@ -156,6 +174,7 @@ impl SegmentLog {
                 writer: BufWriter::with_capacity(1 << 20, file),
                 written: 0,
                 dirty: false,
+                background: None,
             },
             Recovered { records, damage },
         ))
@@ -199,9 +218,29 @@ impl SegmentLog {
         Ok(())
     }
 
-    /// Forces written data to disk (the `interval` policy's timer).
+    /// Forces written data to disk.
     pub fn sync(&mut self) -> Result<(), LogError> {
         self.commit(true)
+    }
+
+    /// Hands the current segment to a background thread to fsync (the `interval`
+    /// policy's timer); returns at once. Skipped while a previous sync still runs.
+    pub fn sync_in_background(&mut self) -> Result<(), LogError> {
+        self.commit(false)?;
+        if !self.dirty {
+            return Ok(());
+        }
+        if self.background.is_none() {
+            self.background = spawn_syncer();
+        }
+        let path = self.segments.last().expect("one segment").path.clone();
+        let handle = self.writer.get_ref().try_clone().map_err(io(&path))?;
+        match self.background.as_ref().map(|tx| tx.try_send(handle)) {
+            Some(Ok(())) => self.dirty = false,
+            Some(Err(std::sync::mpsc::TrySendError::Full(_))) => {}
+            _ => self.sync()?,
+        }
+        Ok(())
     }
 
     /// Closes the current segment and starts the next one.
@@ -306,7 +345,10 @@ fn read_segment(path: &Path, is_last: bool) -> Result<(Vec<Vec<u8>>, Vec<Damage>
 }
 
 fn truncate(path: &Path, len: u64) -> Result<(), LogError> {
-    let f = OpenOptions::new().write(true).open(path).map_err(io(path))?;
+    let f = OpenOptions::new()
+        .write(true)
+        .open(path)
+        .map_err(io(path))?;
     f.set_len(len).map_err(io(path))?;
     let mut f = f;
     f.seek(SeekFrom::End(0)).map_err(io(path))?;
@@ -362,7 +404,10 @@ mod tests {
         }
         let (_log, rec) = SegmentLog::open(d.path(), 1 << 20).unwrap();
         assert_eq!(rec.records.len(), 4);
-        assert!(matches!(rec.damage[..], [Damage::TornTail { offset: 432, .. }]));
+        assert!(matches!(
+            rec.damage[..],
+            [Damage::TornTail { offset: 432, .. }]
+        ));
         assert_eq!(std::fs::metadata(&seg).unwrap().len(), 432);
     }
 
@@ -377,11 +422,13 @@ mod tests {
         let (_log, rec) = SegmentLog::open(d.path(), 1 << 20).unwrap();
         assert_eq!(rec.records.len(), 3);
         match &rec.damage[..] {
-            [Damage::Corrupt {
-                file,
-                offset,
-                moved_to,
-            }] => {
+            [
+                Damage::Corrupt {
+                    file,
+                    offset,
+                    moved_to,
+                },
+            ] => {
                 assert_eq!(file, &seg);
                 assert_eq!(*offset, 324);
                 assert_eq!(std::fs::read(moved_to).unwrap().len(), 7 * 108);

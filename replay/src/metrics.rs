@@ -32,9 +32,12 @@ pub struct TableMetrics {
 impl TableMetrics {
     pub fn new(m: &Metrics, table: &str) -> Self {
         let t = &[table][..];
-        let gauge = |name: &str, help: &str| m.int_gauge_vec(name, help, &["table"]).with_label_values(t);
-        let counter =
-            |name: &str, help: &str| m.int_counter_vec(name, help, &["table"]).with_label_values(t);
+        let gauge =
+            |name: &str, help: &str| m.int_gauge_vec(name, help, &["table"]).with_label_values(t);
+        let counter = |name: &str, help: &str| {
+            m.int_counter_vec(name, help, &["table"])
+                .with_label_values(t)
+        };
         let requests = m.int_counter_vec(
             "armada_replay_sample_requests_total",
             "Sample requests answered, by outcome (ok, retry).",
@@ -88,7 +91,10 @@ impl TableMetrics {
                     &["table"],
                 )
                 .with_label_values(t),
-            log_bytes: counter("armada_replay_log_bytes_total", "Bytes appended to the log."),
+            log_bytes: counter(
+                "armada_replay_log_bytes_total",
+                "Bytes appended to the log.",
+            ),
             commit_seconds: m
                 .histogram_vec(
                     "armada_replay_commit_seconds",

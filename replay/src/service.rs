@@ -1,9 +1,9 @@
 //! The replay service on the bus: one worker thread per table, fed by subscriptions
 //! (transitions, priority updates) and queryables (sample, stats).
 
+use crate::ReplayError;
 use crate::metrics::TableMetrics;
 use crate::worker::{Command, Worker};
-use crate::ReplayError;
 use armada_common::wire::{PriorityUpdate, SampleRequest, StatsRequest, Transition};
 use armada_common::{Bus, Config, Subscription, Task};
 use std::sync::mpsc::{self, SyncSender};

@@ -48,10 +48,10 @@ impl Snapshot {
             f.sync_all()?;
         }
         std::fs::rename(&tmp, path)?;
-        if let Some(dir) = path.parent() {
-            if let Ok(d) = std::fs::File::open(dir) {
-                let _ = d.sync_all();
-            }
+        if let Some(dir) = path.parent()
+            && let Ok(d) = std::fs::File::open(dir)
+        {
+            let _ = d.sync_all();
         }
         Ok(())
     }
@@ -103,6 +103,9 @@ mod tests {
         b[n - 1] ^= 1;
         std::fs::write(&p, b).unwrap();
         let err = Snapshot::read(&p).unwrap_err();
-        assert!(err.contains("snapshot.bin") && err.contains("checksum"), "{err}");
+        assert!(
+            err.contains("snapshot.bin") && err.contains("checksum"),
+            "{err}"
+        );
     }
 }

@@ -403,7 +403,11 @@ mod tests {
         for it in t.sample(2_000).unwrap() {
             let k = it.key as usize;
             seen[k] = true;
-            assert!((it.weight - expected_w[k]).abs() < 1e-6, "{k}: {}", it.weight);
+            assert!(
+                (it.weight - expected_w[k]).abs() < 1e-6,
+                "{k}: {}",
+                it.weight
+            );
             assert!((it.probability - expected_p[k]).abs() < 1e-9);
         }
         assert!(seen.iter().all(|&s| s));
@@ -448,7 +452,13 @@ mod tests {
                 priority: 2.0,
             },
         ]);
-        assert_eq!(out, UpdateOutcome { applied: 1, stale: 1 });
+        assert_eq!(
+            out,
+            UpdateOutcome {
+                applied: 1,
+                stale: 1
+            }
+        );
         assert!((t.probability(3).unwrap() - 0.5).abs() < 1e-9);
         assert!(t.probability(0).is_none());
     }

@@ -2,12 +2,12 @@
 //! bookkeeping, and processes commands in groups (group commit): write every insert of
 //! the group to the log, commit once, acknowledge, then serve waiting sample requests.
 
+use crate::ReplayError;
 use crate::log::{Damage, SegmentLog};
 use crate::metrics::TableMetrics;
 use crate::record::LogRecord;
 use crate::snapshot::{SenderState, Snapshot};
 use crate::table::Table;
-use crate::ReplayError;
 use armada_common::config::{FsyncPolicy, ReplayConfig};
 use armada_common::wire::{
     self, Ack, Envelope, Observation, PriorityUpdate, SampleReply, SampleRequest, SampleStatus,
@@ -17,8 +17,8 @@ use armada_common::{Bus, Responder, Task};
 use serde_bytes::ByteBuf;
 use std::collections::{BTreeSet, HashMap, VecDeque};
 use std::path::{Path, PathBuf};
-use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender};
 use std::sync::Arc;
+use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender};
 use std::time::{Duration, Instant};
 
 /// Work for a table worker.
@@ -74,6 +74,9 @@ pub struct Worker {
     last_sync: Instant,
     last_snapshot: Instant,
     unsynced: bool,
+    /// Inserts handled since the last commit, and when the first of them came.
+    uncommitted: usize,
+    uncommitted_since: Option<Instant>,
 }
 
 impl Worker {
@@ -106,6 +109,8 @@ impl Worker {
             last_sync: Instant::now(),
             last_snapshot: Instant::now(),
             unsynced: false,
+            uncommitted: 0,
+            uncommitted_since: None,
         };
         for d in &recovered.damage {
             match d {
@@ -150,8 +155,8 @@ impl Worker {
                 if key < self.table.next_key() {
                     return Err(format!("item key {key} out of order"));
                 }
-                let env = wire::decode::<Transition>(&message, usize::MAX)
-                    .map_err(|e| e.to_string())?;
+                let env =
+                    wire::decode::<Transition>(&message, usize::MAX).map_err(|e| e.to_string())?;
                 let sender = env.header.sender.clone();
                 let obs = self
                     .resolve_obs(&sender, &env.body)
@@ -189,7 +194,11 @@ impl Worker {
             if snap.last_seq >= st.last_seq {
                 *st = SenderState {
                     stored: st.stored.max(snap.stored),
-                    first_seq: if st.stored == 0 { snap.first_seq } else { st.first_seq.min(snap.first_seq) },
+                    first_seq: if st.stored == 0 {
+                        snap.first_seq
+                    } else {
+                        st.first_seq.min(snap.first_seq)
+                    },
                     ..snap
                 };
             }
@@ -202,6 +211,7 @@ impl Worker {
     /// The worker loop; returns after a shutdown command or when every sender is gone.
     pub fn run(mut self, rx: Receiver<Command>) {
         let mut batch = Vec::with_capacity(GROUP);
+        let commit_every = Duration::from_micros(self.cfg.commit_interval_us);
         loop {
             let wait = self.next_timer();
             match rx.recv_timeout(wait) {
@@ -219,10 +229,15 @@ impl Worker {
                 }
             }
             let mut shutdown = None;
-            let mut wrote = false;
             for cmd in batch.drain(..) {
                 match cmd {
-                    Command::Insert { env, bytes } => wrote |= self.insert(env, bytes),
+                    Command::Insert { env, bytes } => {
+                        let wrote = self.insert(env, bytes);
+                        if wrote || !self.to_ack.is_empty() {
+                            self.uncommitted += 1;
+                            self.uncommitted_since.get_or_insert_with(Instant::now);
+                        }
+                    }
                     Command::Sample { env, responder } => self.pending.push_back(Pending {
                         batch: env.body.batch_size as usize,
                         responder,
@@ -237,8 +252,19 @@ impl Worker {
                     Command::Shutdown(done) => shutdown = Some(done),
                 }
             }
-            if let Err(e) = self.commit(wrote) {
-                tracing::error!(table = %self.task, "replay log write failed: {e}");
+            // Group commit: write, sync (per policy) and acknowledge once a group is
+            // large or old enough, so acks and syscalls are not paid per item.
+            let due = self
+                .uncommitted_since
+                .is_some_and(|t| t.elapsed() >= commit_every)
+                || self.uncommitted >= GROUP
+                || shutdown.is_some();
+            if due && self.uncommitted > 0 {
+                if let Err(e) = self.commit(true) {
+                    tracing::error!(table = %self.task, "replay log write failed: {e}");
+                }
+                self.uncommitted = 0;
+                self.uncommitted_since = None;
             }
             self.serve_pending();
             self.timers();
@@ -253,11 +279,15 @@ impl Worker {
 
     fn next_timer(&self) -> Duration {
         let mut wait = Duration::from_millis(50);
+        if let Some(t) = self.uncommitted_since {
+            let deadline = t + Duration::from_micros(self.cfg.commit_interval_us);
+            wait = wait.min(deadline.saturating_duration_since(Instant::now()));
+        }
         if let Some(p) = self.pending.front() {
             let deadline = p.arrived + Duration::from_millis(self.cfg.sample_timeout_ms);
             wait = wait.min(deadline.saturating_duration_since(Instant::now()));
         }
-        wait.max(Duration::from_millis(1))
+        wait.max(Duration::from_micros(50))
     }
 
     fn admit(&self, sender: &str, seq: u64, oldest_unacked: u64) -> Admit {
@@ -448,17 +478,21 @@ impl Worker {
     }
 
     fn commit(&mut self, wrote: bool) -> Result<(), ReplayError> {
-        if wrote || !self.to_ack.is_empty() {
+        {
             let t0 = Instant::now();
             let sync = self.cfg.fsync == FsyncPolicy::Always;
             self.log.commit(sync)?;
             self.unsynced |= wrote && !sync;
             if wrote {
-                self.metrics.commit_seconds.observe(t0.elapsed().as_secs_f64());
+                self.metrics
+                    .commit_seconds
+                    .observe(t0.elapsed().as_secs_f64());
             }
         }
         for sender in std::mem::take(&mut self.to_ack) {
-            let Some(st) = self.senders.get(&sender) else { continue };
+            let Some(st) = self.senders.get(&sender) else {
+                continue;
+            };
             let ack = Ack {
                 task: self.task,
                 highest_seq: st.last_seq,
@@ -509,7 +543,7 @@ impl Worker {
         if self.unsynced
             && self.last_sync.elapsed() >= Duration::from_millis(self.cfg.fsync_interval_ms)
         {
-            match self.log.sync() {
+            match self.log.sync_in_background() {
                 Ok(()) => self.unsynced = false,
                 Err(e) => tracing::error!(table = %self.task, "log sync failed: {e}"),
             }
@@ -566,7 +600,9 @@ impl Worker {
     fn refresh_metrics(&self) {
         self.metrics.items.set(self.table.len() as i64);
         self.metrics.bytes.set(self.table.bytes() as i64);
-        self.metrics.spi_actual.set(self.table.limiter().actual_ratio());
+        self.metrics
+            .spi_actual
+            .set(self.table.limiter().actual_ratio());
     }
 
     fn stats(&self) -> StatsReply {

@@ -3,7 +3,7 @@
 
 use crate::cli::{BenchArgs, BenchWhat, CommonArgs, SinkArgs};
 use crate::process;
-use anyhow::{bail, Context};
+use anyhow::{Context, bail};
 use armada_actor::{Adder, Step};
 use armada_common::config::BusMode;
 use armada_common::wire::{self, Action, HeightmapObs, Observation, Primitive, Transition};
@@ -14,7 +14,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{mpsc, Arc};
+use std::sync::{Arc, mpsc};
 use std::time::{Duration, Instant};
 
 struct Reporter {
@@ -54,7 +54,9 @@ fn scaled(n: f64, scale: f64) -> usize {
 }
 
 fn free_port() -> anyhow::Result<u16> {
-    Ok(std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
+    Ok(std::net::TcpListener::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port())
 }
 
 /// A child `armada` process, killed when dropped.
@@ -115,16 +117,20 @@ fn random_obs(rng: &mut ChaCha8Rng, h: u16, w: u16) -> Observation {
 fn step(obs: &Observation, i: usize, episode_len: usize) -> Step {
     Step {
         action: Action::PushGrasp {
-            primitive: if i % 2 == 0 { Primitive::Push } else { Primitive::Grasp },
+            primitive: if i.is_multiple_of(2) {
+                Primitive::Push
+            } else {
+                Primitive::Grasp
+            },
             rotation: (i % 16) as u8,
             row: (i % 224) as u16,
             col: (i * 7 % 224) as u16,
         },
         reward: (i % 3) as f32 * 0.5,
         next_obs: obs.clone(),
-        done: (i + 1) % episode_len == 0,
+        done: (i + 1).is_multiple_of(episode_len),
         truncated: false,
-        change: i % 2 == 0,
+        change: i.is_multiple_of(2),
         success: false,
         priority: 1.0 + (i % 10) as f32,
         policy_version: 0,
@@ -165,10 +171,16 @@ fn feed(adder: &mut Adder, obs: &Observation, n: usize, episode_len: usize) -> a
         }
         adder.add(step(obs, i, episode_len))?;
     }
+    let sent = t0.elapsed().as_secs_f64();
     if !adder.flush(Duration::from_secs(300)) {
-        bail!("the replay did not acknowledge every transition: {:?}", adder.stats());
+        bail!(
+            "the replay did not acknowledge every transition: {:?}",
+            adder.stats()
+        );
     }
-    Ok(t0.elapsed().as_secs_f64())
+    let total = t0.elapsed().as_secs_f64();
+    tracing::debug!("{n} transitions: sent in {sent:.3} s, all acknowledged after {total:.3} s");
+    Ok(total)
 }
 
 fn bench_replay(common: &CommonArgs, scale: f64, r: &Reporter) -> anyhow::Result<()> {
@@ -202,7 +214,15 @@ fn bench_replay(common: &CommonArgs, scale: f64, r: &Reporter) -> anyhow::Result
     std::hint::black_box(tree.total());
     r.emit("sumtree_update_per_s", n as f64 / dt, "updates/s");
 
-    // 2. The replay service in its own process, fed over the bus.
+    // 2. Bytes of one push-grasp transition (224×224 heightmaps) on the wire.
+    let (raw, lz4, first) = push_grasp_transition_bytes(&mut rng);
+    r.emit("pg_transition_bytes", raw as f64, "bytes");
+    r.emit("pg_transition_lz4_bytes", lz4 as f64, "bytes");
+    r.note(&format!(
+        "push-grasp: the first step of an episode also carries s_0: {first} bytes with lz4"
+    ));
+
+    // 3. The replay service in its own process, fed over the bus.
     let tmp = tempfile::tempdir()?;
     let port = free_port()?;
     let run_id = format!("bench-{}", std::process::id());
@@ -242,7 +262,9 @@ fn bench_replay(common: &CommonArgs, scale: f64, r: &Reporter) -> anyhow::Result
 
     let small = random_obs(&mut rng, 13, 14);
     let small_bytes = message_bytes(&small);
-    r.note(&format!("1 KB case: {small_bytes} bytes per transition message"));
+    r.note(&format!(
+        "1 KB case: {small_bytes} bytes per transition message"
+    ));
     feed(&mut adder, &small, 2_000, 50)?; // warm-up
     let n = scaled(200_000.0, scale);
     let dt = feed(&mut adder, &small, n, 50)?;
@@ -262,7 +284,9 @@ fn bench_replay(common: &CommonArgs, scale: f64, r: &Reporter) -> anyhow::Result
 
     let big = random_obs(&mut rng, 140, 143);
     let big_bytes = message_bytes(&big);
-    r.note(&format!("100 KB case: {big_bytes} bytes per transition message"));
+    r.note(&format!(
+        "100 KB case: {big_bytes} bytes per transition message"
+    ));
     drop(adder);
     cfg.adder.outbox_capacity = 2048;
     let mut adder = Adder::new(&bus, Task::PushGrasp, &cfg.adder)?;
@@ -276,6 +300,70 @@ fn bench_replay(common: &CommonArgs, scale: f64, r: &Reporter) -> anyhow::Result
         "MB/s",
     );
     Ok(())
+}
+
+/// A synthetic 224×224 clutter heightmap (black empty table, ten blocks of 5 × 5 cm with
+/// palette colours and 2.5–5 cm heights, lightly shaded edges) until the simulator's
+/// own heightmaps replace it. Returns (raw, lz4, lz4 with s_0) message sizes.
+fn push_grasp_transition_bytes(rng: &mut ChaCha8Rng) -> (usize, usize, usize) {
+    const PALETTE: [[u8; 3]; 10] = [
+        [78, 121, 167],
+        [89, 161, 79],
+        [156, 117, 95],
+        [242, 142, 43],
+        [237, 201, 72],
+        [186, 176, 172],
+        [255, 87, 89],
+        [176, 122, 161],
+        [118, 183, 178],
+        [255, 157, 167],
+    ];
+    let side = 224usize;
+    let mut colour = vec![0u8; side * side * 3];
+    let mut depth = vec![0f32; side * side];
+    for (k, c) in PALETTE.iter().enumerate() {
+        let (r0, c0) = (
+            rng.random_range(50..150usize),
+            rng.random_range(50..150usize),
+        );
+        let h = 0.025 + 0.025 * (k % 2) as f32;
+        for r in r0..r0 + 25 {
+            for cc in c0..c0 + 25 {
+                let edge = r == r0 || r == r0 + 24 || cc == c0 || cc == c0 + 24;
+                let shade = if edge { 0.8 } else { 1.0 };
+                let i = r * side + cc;
+                depth[i] = h;
+                for ch in 0..3 {
+                    colour[i * 3 + ch] = (c[ch] as f32 * shade) as u8;
+                }
+            }
+        }
+    }
+    let make = |compress: bool, first: bool| {
+        let o = Observation::PushGrasp(HeightmapObs::pack(224, 224, &colour, &depth, compress));
+        let t = Transition {
+            task: Task::PushGrasp,
+            episode: 1,
+            step: if first { 0 } else { 1 },
+            obs: first.then(|| o.clone()),
+            action: Action::PushGrasp {
+                primitive: Primitive::Grasp,
+                rotation: 3,
+                row: 100,
+                col: 120,
+            },
+            reward: 1.0,
+            next_obs: o,
+            done: false,
+            truncated: false,
+            change: true,
+            success: true,
+            initial_priority: 1.0,
+            oldest_unacked: 1,
+        };
+        wire::encode("actor-0.1765000000000", 12345, 3, &t).len()
+    };
+    (make(false, false), make(true, false), make(true, true))
 }
 
 const END: &[u8] = b"END";
@@ -320,13 +408,14 @@ fn bench_bus(common: &CommonArgs, scale: f64, r: &Reporter) -> anyhow::Result<()
     })?;
     std::thread::sleep(Duration::from_millis(500));
 
+    let publisher = bus.publisher(&key)?;
     let run = |size: usize, n: usize| -> anyhow::Result<f64> {
         let payload: Vec<u8> = (0..size).map(|i| (i % 251) as u8).collect();
         let t0 = Instant::now();
         for _ in 0..n {
-            bus.put_raw(&key, payload.clone())?;
+            publisher.put_raw(payload.clone())?;
         }
-        bus.put_raw(&key, END.to_vec())?;
+        publisher.put_raw(END.to_vec())?;
         let (got, bytes) = rx
             .recv_timeout(Duration::from_secs(120))
             .context("the sink did not report")?;
@@ -340,10 +429,17 @@ fn bench_bus(common: &CommonArgs, scale: f64, r: &Reporter) -> anyhow::Result<()
     let n = scaled(1_000_000.0, scale);
     let dt = run(64, n)?;
     r.emit("bus_64b_msgs_per_s", n as f64 / dt, "msgs/s");
+    let n = scaled(300_000.0, scale);
+    let dt = run(1_000, n)?;
+    r.emit("bus_1kb_msgs_per_s", n as f64 / dt, "msgs/s");
     run(100_000, 200)?;
     let n = scaled(20_000.0, scale);
     let dt = run(100_000, n)?;
-    r.emit("bus_100kb_mb_per_s", (n * 100_000) as f64 / dt / 1e6, "MB/s");
+    r.emit(
+        "bus_100kb_mb_per_s",
+        (n * 100_000) as f64 / dt / 1e6,
+        "MB/s",
+    );
     Ok(())
 }
 

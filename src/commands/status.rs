@@ -9,11 +9,20 @@ pub fn run(common: &CommonArgs, args: &StatusArgs) -> anyhow::Result<()> {
     let mut cfg = common.load_config()?;
     cfg.metrics.addr.clear();
     let metrics = Metrics::new();
-    let bus = process::open_bus(&cfg, "status", &format!("status-{}", std::process::id()), &metrics)?;
+    let bus = process::open_bus(
+        &cfg,
+        "status",
+        &format!("status-{}", std::process::id()),
+        &metrics,
+    )?;
     // Give the session a moment to connect before asking.
     std::thread::sleep(Duration::from_millis(300));
     let alive = bus.alive(Duration::from_secs_f64(args.wait))?;
-    println!("run {}: {} process(es) alive", cfg.run.id, alive.iter().filter(|(r, _)| r != "status").count());
+    println!(
+        "run {}: {} process(es) alive",
+        cfg.run.id,
+        alive.iter().filter(|(r, _)| r != "status").count()
+    );
     for (role, id) in alive.iter().filter(|(r, _)| r != "status") {
         println!("  {role:<8} {id}");
     }

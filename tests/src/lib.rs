@@ -6,8 +6,8 @@
 //! `[[test]]` entries), so that Cargo builds the `armada` binary first and passes its
 //! path as `CARGO_BIN_EXE_armada`.
 
-use armada_common::config::BusMode;
 use armada_common::Config;
+use armada_common::config::BusMode;
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -119,11 +119,14 @@ impl Drop for Proc {
 
 /// `GET path` over plain HTTP/1.1; returns the body (panics with context on failure).
 pub fn http_get(addr: &str, path: &str) -> String {
-    let mut s = std::net::TcpStream::connect(addr)
-        .unwrap_or_else(|e| panic!("connect to {addr}: {e}"));
+    let mut s =
+        std::net::TcpStream::connect(addr).unwrap_or_else(|e| panic!("connect to {addr}: {e}"));
     s.set_read_timeout(Some(Duration::from_secs(10))).ok();
-    write!(s, "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n")
-        .expect("send request");
+    write!(
+        s,
+        "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n"
+    )
+    .expect("send request");
     let mut out = String::new();
     s.read_to_string(&mut out).expect("read response");
     match out.split_once("\r\n\r\n") {

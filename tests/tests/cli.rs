@@ -31,7 +31,14 @@ fn config_prints_a_loadable_documented_file() {
     let dir = tempfile::tempdir().unwrap();
     let f = dir.path().join("armada.toml");
     std::fs::write(&f, &out).unwrap();
-    let (ok, eff, err) = run(&["config", "--effective", "--config", f.to_str().unwrap(), "--seed", "5"]);
+    let (ok, eff, err) = run(&[
+        "config",
+        "--effective",
+        "--config",
+        f.to_str().unwrap(),
+        "--seed",
+        "5",
+    ]);
     assert!(ok, "{err}");
     assert!(eff.contains("seed = 5"), "{eff}");
 }
@@ -43,7 +50,10 @@ fn bad_configuration_is_refused_with_the_key_named() {
     std::fs::write(&f, "[replay.push-grasp]\ncapacity = -3\n").unwrap();
     let (ok, _, err) = run(&["config", "--config", f.to_str().unwrap()]);
     assert!(!ok);
-    assert!(err.contains("capacity") && err.contains("bad.toml"), "{err}");
+    assert!(
+        err.contains("capacity") && err.contains("bad.toml"),
+        "{err}"
+    );
     let (ok, _, err) = run(&["config", "--config", "/nonexistent/armada.toml"]);
     assert!(!ok);
     assert!(err.contains("/nonexistent/armada.toml"), "{err}");

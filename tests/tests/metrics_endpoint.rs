@@ -1,7 +1,7 @@
 //! A real `armada replay` process serves `/metrics` in the Prometheus text format, and
 //! `promtool check metrics` (Debian package `prometheus`, installed by .ci/run) accepts it.
 
-use armada_tests::{free_port, http_get, logged_metrics_addr, Proc};
+use armada_tests::{Proc, free_port, http_get, logged_metrics_addr};
 use std::io::Write;
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -27,7 +27,12 @@ fn replay_metrics_pass_promtool() {
     .iter()
     .map(|s| s.to_string())
     .collect();
-    let mut p = Proc::spawn(Path::new(BIN), &args, &dir.path().join("replay.log"), "replay");
+    let mut p = Proc::spawn(
+        Path::new(BIN),
+        &args,
+        &dir.path().join("replay.log"),
+        "replay",
+    );
     let addr = logged_metrics_addr(&p, Duration::from_secs(30))
         .unwrap_or_else(|| panic!("no metrics address logged:\n{}", p.log_text()));
     let body = http_get(&addr, "/metrics");
@@ -49,7 +54,12 @@ fn replay_metrics_pass_promtool() {
         .spawn()
     {
         Ok(mut child) => {
-            child.stdin.take().unwrap().write_all(body.as_bytes()).unwrap();
+            child
+                .stdin
+                .take()
+                .unwrap()
+                .write_all(body.as_bytes())
+                .unwrap();
             let out = child.wait_with_output().unwrap();
             assert!(
                 out.status.success(),
@@ -62,5 +72,10 @@ fn replay_metrics_pass_promtool() {
             "SKIPPED the promtool check: promtool not found ({e}); install Debian's `prometheus` package (.ci/run does)"
         ),
     }
-    assert_eq!(p.terminate(Duration::from_secs(20)), Some(0), "{}", p.log_text());
+    assert_eq!(
+        p.terminate(Duration::from_secs(20)),
+        Some(0),
+        "{}",
+        p.log_text()
+    );
 }

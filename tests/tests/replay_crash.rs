@@ -6,10 +6,10 @@ use armada_actor::{Adder, Step};
 use armada_common::wire::{Action, HeightmapObs, Observation, Primitive};
 use armada_common::{Bus, Metrics, Task};
 use armada_learner::ReplayClient;
-use armada_tests::{free_port, peer_config, wait_for, Proc};
+use armada_tests::{Proc, free_port, peer_config, wait_for};
 use std::path::Path;
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 const BIN: &str = env!("CARGO_BIN_EXE_armada");
@@ -40,7 +40,9 @@ fn replay_args(run: &str, port: u16, dir: &Path) -> Vec<String> {
 
 fn obs(i: u32) -> Observation {
     let colour: Vec<u8> = (0..16 * 16 * 3).map(|k| (k as u32 ^ i) as u8).collect();
-    let depth: Vec<f32> = (0..16 * 16).map(|k| ((k as u32 + i) % 50) as f32 * 1e-3).collect();
+    let depth: Vec<f32> = (0..16 * 16)
+        .map(|k| ((k as u32 + i) % 50) as f32 * 1e-3)
+        .collect();
     Observation::PushGrasp(HeightmapObs::pack(16, 16, &colour, &depth, true))
 }
 
@@ -50,7 +52,12 @@ fn sigkill_of_the_replay_loses_and_duplicates_nothing() {
     let port = free_port();
     let run = "crash";
     let log = dir.path().join("replay.log");
-    let mut replay = Proc::spawn(Path::new(BIN), &replay_args(run, port, dir.path()), &log, "replay");
+    let mut replay = Proc::spawn(
+        Path::new(BIN),
+        &replay_args(run, port, dir.path()),
+        &log,
+        "replay",
+    );
 
     let mut cfg = peer_config(run, port);
     cfg.adder.outbox_capacity = 512;
@@ -104,13 +111,19 @@ fn sigkill_of_the_replay_loses_and_duplicates_nothing() {
 
     // Kill the replay in the middle of the stream, then bring it back on the same data.
     assert!(
-        wait_for(Duration::from_secs(60), || acked.load(Ordering::Relaxed) > 800),
+        wait_for(Duration::from_secs(60), || acked.load(Ordering::Relaxed)
+            > 800),
         "no progress before the kill; replay log:\n{}",
         replay.log_text()
     );
     replay.kill9();
     std::thread::sleep(Duration::from_millis(700));
-    let mut replay = Proc::spawn(Path::new(BIN), &replay_args(run, port, dir.path()), &log, "replay");
+    let mut replay = Proc::spawn(
+        Path::new(BIN),
+        &replay_args(run, port, dir.path()),
+        &log,
+        "replay",
+    );
 
     let mut resent = 0;
     for h in handles {
@@ -132,9 +145,17 @@ fn sigkill_of_the_replay_loses_and_duplicates_nothing() {
         let st = &stats.senders[s];
         assert_eq!(st.first_seq, 1, "{s}: {st:?}");
         assert_eq!(st.last_seq, PER_SENDER as u64, "{s}: {st:?}");
-        assert_eq!(st.stored, PER_SENDER as u64, "{s}: stored exactly once: {st:?}");
+        assert_eq!(
+            st.stored, PER_SENDER as u64,
+            "{s}: stored exactly once: {st:?}"
+        );
     }
     assert_eq!(stats.items, 2 * PER_SENDER as u64);
     assert_eq!(stats.inserts, 2 * PER_SENDER as u64);
-    assert_eq!(replay.terminate(Duration::from_secs(20)), Some(0), "{}", replay.log_text());
+    assert_eq!(
+        replay.terminate(Duration::from_secs(20)),
+        Some(0),
+        "{}",
+        replay.log_text()
+    );
 }

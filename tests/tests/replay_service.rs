@@ -80,7 +80,10 @@ fn inserts_share_observations_sample_and_survive_a_restart() {
     let stats = client.stats(Duration::from_secs(5)).unwrap();
     assert_eq!(stats.items, 10);
     let s = &stats.senders[actor_bus.sender_id()];
-    assert_eq!((s.stored, s.first_seq, s.last_seq, s.duplicates), (10, 1, 10, 0));
+    assert_eq!(
+        (s.stored, s.first_seq, s.last_seq, s.duplicates),
+        (10, 1, 10, 0)
+    );
 
     // Observations were resolved: step i's s_t is step i-1's s_{t+1}.
     let reply = client.sample(8, Duration::from_secs(5)).unwrap();
@@ -99,17 +102,28 @@ fn inserts_share_observations_sample_and_survive_a_restart() {
     let r = client.sample(12, Duration::from_secs(5)).unwrap();
     assert_eq!(r.items.len(), 12);
     let r = client.try_sample(4, Duration::from_secs(5)).unwrap();
-    assert!(matches!(r.status, SampleStatus::Retry { .. }), "rate limiter must hold: {r:?}");
+    assert!(
+        matches!(r.status, SampleStatus::Retry { .. }),
+        "rate limiter must hold: {r:?}"
+    );
 
     // Priority updates flow back; stale keys are ignored.
     let mut c2 = client.clone();
     c2.update_priorities(vec![
-        KeyPriority { key: 3, priority: 50.0 },
-        KeyPriority { key: 999, priority: 1.0 },
+        KeyPriority {
+            key: 3,
+            priority: 50.0,
+        },
+        KeyPriority {
+            key: 999,
+            priority: 1.0,
+        },
     ])
     .unwrap();
     assert!(armada_tests::wait_for(Duration::from_secs(5), || {
-        metrics.render().contains("armada_replay_stale_priority_updates_total{table=\"push-grasp\"} 1")
+        metrics
+            .render()
+            .contains("armada_replay_stale_priority_updates_total{table=\"push-grasp\"} 1")
     }));
 
     // A resent transition (same sender and sequence) is stored once.
@@ -118,7 +132,12 @@ fn inserts_share_observations_sample_and_survive_a_restart() {
         episode: 1,
         step: 0,
         obs: Some(obs(0)),
-        action: Action::PushGrasp { primitive: Primitive::Push, rotation: 0, row: 0, col: 0 },
+        action: Action::PushGrasp {
+            primitive: Primitive::Push,
+            rotation: 0,
+            row: 0,
+            col: 0,
+        },
         reward: 0.0,
         next_obs: obs(1),
         done: false,
@@ -130,16 +149,28 @@ fn inserts_share_observations_sample_and_survive_a_restart() {
     };
     let bytes = wire::encode(actor_bus.sender_id(), 3, 7, &dup);
     actor_bus
-        .put_encoded(&actor_bus.keys().transitions(Task::PushGrasp), wire::MessageKind::Transition, bytes)
+        .put_encoded(
+            &actor_bus.keys().transitions(Task::PushGrasp),
+            wire::MessageKind::Transition,
+            bytes,
+        )
         .unwrap();
     // Garbage, and a message of the wrong kind, on the same key.
-    actor_bus.put_raw(&actor_bus.keys().transitions(Task::PushGrasp), vec![0xde, 0xad]).unwrap();
+    actor_bus
+        .put_raw(
+            &actor_bus.keys().transitions(Task::PushGrasp),
+            vec![0xde, 0xad],
+        )
+        .unwrap();
     actor_bus
         .put(
             &actor_bus.keys().transitions(Task::PushGrasp),
             1,
             0,
-            &wire::Ack { task: Task::PushGrasp, highest_seq: 1 },
+            &wire::Ack {
+                task: Task::PushGrasp,
+                highest_seq: 1,
+            },
         )
         .unwrap();
     assert!(armada_tests::wait_for(Duration::from_secs(5), || {
@@ -161,6 +192,9 @@ fn inserts_share_observations_sample_and_survive_a_restart() {
     let stats = client2.stats(Duration::from_secs(5)).unwrap();
     assert_eq!(stats.items, 10);
     assert_eq!(stats.senders[actor_bus.sender_id()].last_seq, 10);
-    assert_eq!(stats.samples, 20, "sampled-item count restored from the snapshot");
+    assert_eq!(
+        stats.samples, 20,
+        "sampled-item count restored from the snapshot"
+    );
     service2.shutdown();
 }

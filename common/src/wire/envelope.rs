@@ -158,11 +158,9 @@ pub fn decode_header(bytes: &[u8], max_len: usize) -> Result<(Header, usize), De
     if header.schema != SCHEMA_VERSION {
         return Err(DecodeError::BadVersion { got: header.schema });
     }
-    crate::keys::validate_chunk(&header.sender, "sender id").map_err(|m| {
-        DecodeError::Invalid {
-            kind: header.kind.as_str(),
-            message: m,
-        }
+    crate::keys::validate_chunk(&header.sender, "sender id").map_err(|m| DecodeError::Invalid {
+        kind: header.kind.as_str(),
+        message: m,
     })?;
     Ok((header, used))
 }

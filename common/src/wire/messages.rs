@@ -39,7 +39,10 @@ impl Action {
         match (self, task) {
             (Action::PushGrasp { .. }, Task::PushGrasp) => Ok(()),
             (Action::PickPlace { action }, Task::PickPlace) => {
-                if action.iter().all(|a| a.is_finite() && (-1.0..=1.0).contains(a)) {
+                if action
+                    .iter()
+                    .all(|a| a.is_finite() && (-1.0..=1.0).contains(a))
+                {
                     Ok(())
                 } else {
                     Err("pick-place action outside [-1, 1]".into())
@@ -135,7 +138,10 @@ impl Message for SampleRequest {
     const KIND: MessageKind = MessageKind::SampleRequest;
     fn validate(&self) -> Result<(), String> {
         if self.batch_size == 0 || self.batch_size > MAX_BATCH {
-            return Err(format!("batch size {} outside 1..={MAX_BATCH}", self.batch_size));
+            return Err(format!(
+                "batch size {} outside 1..={MAX_BATCH}",
+                self.batch_size
+            ));
         }
         Ok(())
     }
@@ -173,7 +179,9 @@ pub struct SampledItem {
 pub enum SampleStatus {
     Ok,
     /// Not served this time (too few items, or the rate limiter held it); ask again.
-    Retry { reason: String },
+    Retry {
+        reason: String,
+    },
 }
 
 /// Replay → learner query reply.
@@ -218,7 +226,10 @@ impl Message for PriorityUpdate {
     const KIND: MessageKind = MessageKind::PriorityUpdate;
     fn validate(&self) -> Result<(), String> {
         if self.updates.len() > MAX_PRIORITY_UPDATES {
-            return Err(format!("{} priority updates in one message", self.updates.len()));
+            return Err(format!(
+                "{} priority updates in one message",
+                self.updates.len()
+            ));
         }
         if self
             .updates

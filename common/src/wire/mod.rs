@@ -5,8 +5,8 @@ mod messages;
 mod observation;
 
 pub use envelope::{
-    decode, decode_header, encode, DecodeError, Envelope, Header, Message, MessageKind, MAGIC,
-    SCHEMA_VERSION,
+    DecodeError, Envelope, Header, MAGIC, Message, MessageKind, SCHEMA_VERSION, decode,
+    decode_header, encode,
 };
 pub use messages::*;
 pub use observation::*;

@@ -230,7 +230,9 @@ mod tests {
     fn heightmap_round_trip_quantises_to_a_tenth_of_a_millimetre() {
         let (h, w) = (8u16, 5u16);
         let colour: Vec<u8> = (0..h as usize * w as usize * 3).map(|i| i as u8).collect();
-        let depth: Vec<f32> = (0..h as usize * w as usize).map(|i| i as f32 * 0.00123).collect();
+        let depth: Vec<f32> = (0..h as usize * w as usize)
+            .map(|i| i as f32 * 0.00123)
+            .collect();
         for compress in [false, true] {
             let o = HeightmapObs::pack(h, w, &colour, &depth, compress);
             o.validate().unwrap();
