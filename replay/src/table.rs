@@ -235,7 +235,7 @@ impl Table {
         for u in updates {
             let slot = self.slot(u.key);
             let live = matches!(&self.slots[slot], Some(item) if item.key == u.key);
-            if !live || !(u.priority.is_finite() && u.priority >= 0.0) {
+            if !(live && u.priority.is_finite() && u.priority >= 0.0) {
                 out.stale += 1;
                 continue;
             }
