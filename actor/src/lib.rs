@@ -5,5 +5,6 @@
 //! their issues land.
 
 pub mod adder;
+pub mod robot;
 
 pub use adder::{Adder, AdderStats, Step};
