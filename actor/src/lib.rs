@@ -6,5 +6,6 @@
 
 pub mod adder;
 pub mod robot;
+pub mod sim;
 
 pub use adder::{Adder, AdderStats, Step};

@@ -41,6 +41,134 @@ pub struct Config {
     pub metrics: MetricsConfig,
     pub replay: ReplayConfig,
     pub adder: AdderConfig,
+    pub sim: SimConfig,
+}
+
+/// Simulation settings, one table per task.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimConfig {
+    #[serde(rename = "push-grasp")]
+    pub push_grasp: PushGraspSimConfig,
+}
+
+/// The push-grasp scene. Values marked REFERENCE come from `../shared/REFERENCE.md`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PushGraspSimConfig {
+    /// Workspace limits in metres, world = robot frame (REFERENCE §1, simulation).
+    pub workspace_x: [f64; 2],
+    pub workspace_y: [f64; 2],
+    pub workspace_z: [f64; 2],
+    /// Heightmap cell size in metres (REFERENCE §1: 0.002 → 224 × 224).
+    pub heightmap_resolution: f64,
+    /// Pinhole intrinsics (REFERENCE §2).
+    pub camera_width: u32,
+    pub camera_height: u32,
+    pub camera_fx: f64,
+    pub camera_fy: f64,
+    pub camera_cx: f64,
+    pub camera_cy: f64,
+    /// Camera position and the point it looks at (REFERENCE §2: behind the workspace on
+    /// the −x side, 0.5 m up, pitched 45° down to meet the table at x ≈ −0.5).
+    pub camera_eye: [f64; 3],
+    pub camera_target: [f64; 3],
+    /// Standard deviation of Gaussian depth noise, metres (0: none).
+    pub depth_noise_std: f64,
+    /// Objects dropped per scene (REFERENCE §3: `--num_obj` 10).
+    pub num_objects: usize,
+    /// Drop height and the margin kept from the workspace edges (REFERENCE §3: 0.15, 0.1).
+    pub drop_height: f64,
+    pub drop_margin: f64,
+    /// Block density, kg/m³ (wooden toy blocks).
+    pub object_density: f64,
+    /// Friction coefficient of blocks, table and fingers.
+    pub friction: f64,
+    /// Angular damping of blocks (stands in for rolling resistance).
+    pub angular_damping: f64,
+    /// Physics time step, seconds.
+    pub physics_dt: f64,
+    /// Settling runs until every block is at rest (speeds below these), at most this many steps.
+    pub settle_max_steps: usize,
+    pub settle_linear_speed: f64,
+    pub settle_angular_speed: f64,
+}
+
+impl Default for PushGraspSimConfig {
+    fn default() -> Self {
+        Self {
+            workspace_x: [-0.724, -0.276],
+            workspace_y: [-0.224, 0.224],
+            workspace_z: [-0.0001, 0.4],
+            heightmap_resolution: 0.002,
+            camera_width: 640,
+            camera_height: 480,
+            camera_fx: 618.62,
+            camera_fy: 618.62,
+            camera_cx: 320.0,
+            camera_cy: 240.0,
+            camera_eye: [-1.0, 0.0, 0.5],
+            camera_target: [-0.5, 0.0, 0.0],
+            depth_noise_std: 0.0,
+            num_objects: 10,
+            drop_height: 0.15,
+            drop_margin: 0.1,
+            object_density: 700.0,
+            friction: 0.8,
+            angular_damping: 1.0,
+            physics_dt: 1.0 / 240.0,
+            settle_max_steps: 4000,
+            settle_linear_speed: 0.002,
+            settle_angular_speed: 0.02,
+        }
+    }
+}
+
+impl PushGraspSimConfig {
+    fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |k: &str, r: &str| ConfigError::Invalid {
+            key: format!("sim.push-grasp.{k}"),
+            reason: r.into(),
+        };
+        for (k, r) in [
+            ("workspace_x", self.workspace_x),
+            ("workspace_y", self.workspace_y),
+            ("workspace_z", self.workspace_z),
+        ] {
+            if !(r[0].is_finite() && r[1].is_finite() && r[0] < r[1]) {
+                return Err(bad(k, "must be [min, max] with min < max"));
+            }
+        }
+        if !(self.heightmap_resolution > 0.0 && self.heightmap_resolution < 0.1) {
+            return Err(bad("heightmap_resolution", "must be in (0, 0.1) m"));
+        }
+        if self.camera_width == 0
+            || self.camera_height == 0
+            || self.camera_width > 8192
+            || self.camera_height > 8192
+        {
+            return Err(bad("camera_width", "image sides must be in 1..=8192"));
+        }
+        if !(self.camera_fx > 0.0 && self.camera_fy > 0.0) {
+            return Err(bad("camera_fx", "focal lengths must be > 0"));
+        }
+        if self.camera_eye == self.camera_target {
+            return Err(bad("camera_target", "must differ from camera_eye"));
+        }
+        if !(self.depth_noise_std >= 0.0 && self.depth_noise_std < 0.1) {
+            return Err(bad("depth_noise_std", "must be in [0, 0.1) m"));
+        }
+        if self.num_objects > 100 {
+            return Err(bad("num_objects", "at most 100"));
+        }
+        if !(self.physics_dt > 0.0 && self.physics_dt <= 0.05) {
+            return Err(bad("physics_dt", "must be in (0, 0.05] s"));
+        }
+        if !(self.friction >= 0.0 && self.object_density > 0.0) {
+            return Err(bad("friction", "friction ≥ 0 and density > 0"));
+        }
+        Ok(())
+    }
 }
 
 /// Identity of a training run and where its files go.
@@ -488,6 +616,7 @@ impl Config {
                 reason: "must be ≥ 1".into(),
             });
         }
+        self.sim.push_grasp.validate()?;
         self.replay.push_grasp.validate("replay.push-grasp")?;
         self.replay.pick_place.validate("replay.pick-place")?;
         if self.adder.outbox_capacity == 0 {

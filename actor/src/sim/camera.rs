@@ -1,0 +1,145 @@
+//! A pinhole RGB-D camera rendered by ray casting the rapier scene: depth (z-depth in
+//! metres), shaded colour and a per-pixel object id.
+//!
+//! Camera frame as OpenCV: x right, y down, z forward. Pixel (u, v) looks along
+//! `((u − cx)/fx, (v − cy)/fy, 1)`, exactly the back-projection of REFERENCE §2, so the
+//! heightmap built from the point cloud inverts the render.
+
+use super::scene::{Scene, TABLE_COLOUR};
+use armada_common::config::PushGraspSimConfig;
+use rand::Rng;
+use rapier3d::prelude::*;
+use rayon::prelude::*;
+
+/// Intrinsics and pose (camera → world).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Camera {
+    pub width: u32,
+    pub height: u32,
+    pub fx: f32,
+    pub fy: f32,
+    pub cx: f32,
+    pub cy: f32,
+    pub pose: Pose,
+}
+
+/// One rendered frame, row-major, `height × width`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RgbdFrame {
+    pub width: u32,
+    pub height: u32,
+    /// RGB, 3 bytes per pixel.
+    pub colour: Vec<u8>,
+    /// z-depth in metres; 0 where the ray hit nothing.
+    pub depth: Vec<f32>,
+    /// Object id per pixel; 0 for the table, the robot or nothing.
+    pub ids: Vec<u32>,
+}
+
+/// Light direction (towards the light) for Lambert shading.
+const LIGHT: Vector = Vector::new(0.3, 0.2, 1.0);
+/// Ambient share of the shading.
+const AMBIENT: f32 = 0.35;
+/// Farthest distance a ray travels, metres.
+const MAX_RANGE: f32 = 10.0;
+
+impl Camera {
+    /// The camera of the push-grasp configuration (REFERENCE §2 intrinsics and pose).
+    pub fn from_config(c: &PushGraspSimConfig) -> Self {
+        let v = |a: [f64; 3]| Vector::new(a[0] as f32, a[1] as f32, a[2] as f32);
+        Self {
+            width: c.camera_width,
+            height: c.camera_height,
+            fx: c.camera_fx as f32,
+            fy: c.camera_fy as f32,
+            cx: c.camera_cx as f32,
+            cy: c.camera_cy as f32,
+            pose: look_at(v(c.camera_eye), v(c.camera_target)),
+        }
+    }
+
+    /// The world ray of pixel (u, v) (direction not normalised: its camera z is 1).
+    pub fn ray(&self, u: f32, v: f32) -> Ray {
+        let d = Vector::new((u - self.cx) / self.fx, (v - self.cy) / self.fy, 1.0);
+        Ray::new(self.pose.translation, self.pose.rotation * d)
+    }
+
+    /// Renders the scene. The scene's query structures must be current
+    /// ([`Scene::update_queries`] after teleporting bodies; stepping does it).
+    pub fn render(&self, scene: &Scene, depth_noise_std: f32, rng: &mut impl Rng) -> RgbdFrame {
+        let (w, h) = (self.width as usize, self.height as usize);
+        let rows: Vec<(Vec<u8>, Vec<f32>, Vec<u32>)> = (0..h)
+            .into_par_iter()
+            .map(|v| {
+                let q = scene.query_pipeline();
+                let mut colour = vec![0u8; w * 3];
+                let mut depth = vec![0f32; w];
+                let mut ids = vec![0u32; w];
+                for u in 0..w {
+                    let ray = self.ray(u as f32, v as f32);
+                    // With camera-z of the direction equal to 1, time of impact is z-depth.
+                    if let Some((handle, hit)) = q.cast_ray_and_get_normal(&ray, MAX_RANGE, true) {
+                        depth[u] = hit.time_of_impact;
+                        let id = scene.object_of(handle);
+                        ids[u] = id.unwrap_or(0);
+                        let base = id
+                            .and_then(|i| scene.object(i))
+                            .map_or(TABLE_COLOUR, |o| o.colour);
+                        let c = shade(base, hit.normal);
+                        colour[u * 3..u * 3 + 3].copy_from_slice(&c);
+                    }
+                }
+                (colour, depth, ids)
+            })
+            .collect();
+        let mut frame = RgbdFrame {
+            width: self.width,
+            height: self.height,
+            colour: Vec::with_capacity(w * h * 3),
+            depth: Vec::with_capacity(w * h),
+            ids: Vec::with_capacity(w * h),
+        };
+        for (c, d, i) in rows {
+            frame.colour.extend_from_slice(&c);
+            frame.depth.extend_from_slice(&d);
+            frame.ids.extend_from_slice(&i);
+        }
+        if depth_noise_std > 0.0 {
+            for d in frame.depth.iter_mut().filter(|d| **d > 0.0) {
+                *d = (*d + depth_noise_std * gaussian(rng)).max(1e-4);
+            }
+        }
+        frame
+    }
+}
+
+/// Lambert shading of a base colour by a surface normal.
+pub fn shade(base: [u8; 3], normal: Vector) -> [u8; 3] {
+    let n = normal.normalize_or_zero();
+    let k = AMBIENT + (1.0 - AMBIENT) * n.dot(LIGHT.normalize()).max(0.0);
+    base.map(|c| (c as f32 * k).round().clamp(0.0, 255.0) as u8)
+}
+
+/// A camera pose at `eye` looking at `target` (OpenCV axes; world z is up).
+pub fn look_at(eye: Vector, target: Vector) -> Pose {
+    let z = (target - eye).normalize();
+    let up = Vector::Z;
+    let x = {
+        let c = z.cross(up);
+        if c.length() < 1e-6 {
+            Vector::X
+        } else {
+            c.normalize()
+        }
+    };
+    let y = z.cross(x);
+    let m = glamx::Mat3::from_cols(x, y, z);
+    Pose::from_parts(eye, Rotation::from_mat3(&m))
+}
+
+/// A standard normal sample (Box–Muller).
+fn gaussian(rng: &mut impl Rng) -> f32 {
+    let u1: f32 = rng.random::<f32>().max(1e-12);
+    let u2: f32 = rng.random();
+    (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
+}

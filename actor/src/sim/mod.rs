@@ -1,0 +1,12 @@
+//! Physics and rendering shared by the tasks: rapier scenes, block shapes, a ray-cast
+//! pinhole camera and heightmaps.
+
+pub mod camera;
+pub mod heightmap;
+pub mod scene;
+pub mod shapes;
+
+pub use camera::{Camera, RgbdFrame};
+pub use heightmap::Heightmap;
+pub use scene::Scene;
+pub use shapes::BlockShape;

@@ -1,0 +1,245 @@
+//! The rapier scene of the push-grasp task: table, blocks, dropping and settling,
+//! workspace bookkeeping and instability checks.
+
+use super::shapes::{BlockShape, PALETTE};
+use armada_common::config::PushGraspSimConfig;
+use rand::Rng;
+use rapier3d::prelude::*;
+
+/// A block in the scene. `id` ≥ 1 (0 means "no object" in id images).
+#[derive(Debug, Clone)]
+pub struct Object {
+    pub id: u32,
+    pub shape: BlockShape,
+    pub colour: [u8; 3],
+    pub body: RigidBodyHandle,
+}
+
+/// Colour of the table surface in renders.
+pub const TABLE_COLOUR: [u8; 3] = [90, 90, 90];
+/// Collider user data of the table (objects use their id).
+const TABLE_TAG: u128 = u128::MAX;
+
+/// A physics world with a table at z = 0 and blocks on it.
+pub struct Scene {
+    pub world: PhysicsWorld,
+    pub objects: Vec<Object>,
+    pub cfg: PushGraspSimConfig,
+    /// Blocks removed because they left the workspace, in order.
+    pub left: Vec<u32>,
+    next_id: u32,
+}
+
+impl Scene {
+    /// An empty table.
+    pub fn new(cfg: &PushGraspSimConfig) -> Self {
+        let mut world = PhysicsWorld::new();
+        world.integration_parameters.dt = cfg.physics_dt as f32;
+        // z is up in the robot frame (rapier's default gravity points along −y).
+        world.gravity = Vector::new(0.0, 0.0, -9.81);
+        // The table: 1.2 × 1.2 m, top face at z = 0, centred under the workspace.
+        let cx = ((cfg.workspace_x[0] + cfg.workspace_x[1]) / 2.0) as f32;
+        let cy = ((cfg.workspace_y[0] + cfg.workspace_y[1]) / 2.0) as f32;
+        world.insert(
+            RigidBodyBuilder::fixed().translation(Vector::new(cx, cy, -0.05)),
+            ColliderBuilder::cuboid(0.6, 0.6, 0.05)
+                .friction(cfg.friction as f32)
+                .user_data(TABLE_TAG),
+        );
+        Self {
+            world,
+            objects: vec![],
+            cfg: cfg.clone(),
+            left: vec![],
+            next_id: 1,
+        }
+    }
+
+    /// Adds a dynamic block at `pose`; returns its id.
+    pub fn add_object(&mut self, shape: BlockShape, colour: [u8; 3], pose: Pose) -> u32 {
+        let id = self.next_id;
+        self.next_id += 1;
+        let (body, _) = self.world.insert(
+            RigidBodyBuilder::dynamic()
+                .pose(pose)
+                .ccd_enabled(true)
+                // Stands in for rolling resistance, which rapier does not model: without
+                // it a cylinder on its side rolls across the whole table.
+                .angular_damping(self.cfg.angular_damping as f32),
+            ColliderBuilder::new(shape.shape())
+                .density(self.cfg.object_density as f32)
+                .friction(self.cfg.friction as f32)
+                .user_data(id as u128),
+        );
+        self.objects.push(Object {
+            id,
+            shape,
+            colour,
+            body,
+        });
+        id
+    }
+
+    /// Drops `shapes` one at a time as REFERENCE §3 (x, y uniform inside the drop margin,
+    /// z = drop height, three uniform Euler angles), each settled before the next.
+    pub fn drop_objects(&mut self, shapes: &[BlockShape], rng: &mut impl Rng) {
+        let c = &self.cfg;
+        let (x0, x1) = (
+            c.workspace_x[0] + c.drop_margin,
+            c.workspace_x[1] - c.drop_margin,
+        );
+        let (y0, y1) = (
+            c.workspace_y[0] + c.drop_margin,
+            c.workspace_y[1] - c.drop_margin,
+        );
+        let z = c.drop_height as f32;
+        for (i, &shape) in shapes.iter().enumerate() {
+            let x = rng.random_range(x0..x1) as f32;
+            let y = rng.random_range(y0..y1) as f32;
+            let e: [f32; 3] = std::array::from_fn(|_| rng.random_range(0.0..std::f32::consts::TAU));
+            let rot = Rotation::from_rotation_x(e[0])
+                * Rotation::from_rotation_y(e[1])
+                * Rotation::from_rotation_z(e[2]);
+            self.add_object(
+                shape,
+                PALETTE[i % PALETTE.len()],
+                Pose::from_parts(Vector::new(x, y, z), rot),
+            );
+            self.settle();
+        }
+    }
+
+    /// Steps until every block is at rest (or asleep); false if `settle_max_steps` passed.
+    /// Blocks that leave the workspace meanwhile are removed (see [`Scene::left`]).
+    pub fn settle(&mut self) -> bool {
+        for i in 0..self.cfg.settle_max_steps {
+            self.world.step();
+            if i % 30 == 29 {
+                let gone = self.remove_outside_workspace();
+                self.left.extend(gone);
+            }
+            if self.at_rest() {
+                return true;
+            }
+        }
+        false
+    }
+
+    /// Every block asleep or slower than the settle thresholds.
+    pub fn at_rest(&self) -> bool {
+        let (lin, ang) = (
+            self.cfg.settle_linear_speed as f32,
+            self.cfg.settle_angular_speed as f32,
+        );
+        self.objects.iter().all(|o| {
+            let b = &self.world.bodies[o.body];
+            b.is_sleeping() || (b.linvel().length() < lin && b.angvel().length() < ang)
+        })
+    }
+
+    /// A query pipeline over the current scene (ray casts for cameras and primitives).
+    pub fn query_pipeline(&self) -> QueryPipeline<'_> {
+        self.world.broad_phase.as_query_pipeline(
+            self.world.narrow_phase.query_dispatcher(),
+            &self.world.bodies,
+            &self.world.colliders,
+            QueryFilter::default(),
+        )
+    }
+
+    /// Brings the query structures up to date without advancing time (after bodies were
+    /// added or moved by hand).
+    pub fn update_queries(&mut self) {
+        self.world.detect_collisions(&(), &());
+    }
+
+    /// The object a collider belongs to (`None` for the table or the robot).
+    pub fn object_of(&self, collider: ColliderHandle) -> Option<u32> {
+        let tag = self.world.colliders.get(collider)?.user_data;
+        (tag != TABLE_TAG && tag != 0).then_some(tag as u32)
+    }
+
+    pub fn object(&self, id: u32) -> Option<&Object> {
+        self.objects.iter().find(|o| o.id == id)
+    }
+
+    /// The pose of a block.
+    pub fn pose(&self, id: u32) -> Option<Pose> {
+        self.object(id)
+            .map(|o| *self.world.bodies[o.body].position())
+    }
+
+    /// Removes a block from the world.
+    pub fn remove(&mut self, id: u32) -> bool {
+        let Some(i) = self.objects.iter().position(|o| o.id == id) else {
+            return false;
+        };
+        let o = self.objects.remove(i);
+        self.world.remove_body_with_colliders(o.body, true);
+        true
+    }
+
+    /// Whether a point lies inside the workspace in x and y.
+    pub fn in_workspace(&self, p: Vector) -> bool {
+        let c = &self.cfg;
+        (c.workspace_x[0] as f32..=c.workspace_x[1] as f32).contains(&p.x)
+            && (c.workspace_y[0] as f32..=c.workspace_y[1] as f32).contains(&p.y)
+    }
+
+    /// Removes blocks whose centre left the workspace (pushed off, fallen); returns them.
+    pub fn remove_outside_workspace(&mut self) -> Vec<u32> {
+        let out: Vec<u32> = self
+            .objects
+            .iter()
+            .filter(|o| {
+                let p = self.world.bodies[o.body].translation();
+                !self.in_workspace(p) || p.z < -0.05
+            })
+            .map(|o| o.id)
+            .collect();
+        for id in &out {
+            self.remove(*id);
+        }
+        out
+    }
+
+    /// Simulator instability: a non-finite pose, a body flying (> 5 m/s) or far away.
+    pub fn unstable(&self) -> bool {
+        self.objects.iter().any(|o| {
+            let b = &self.world.bodies[o.body];
+            let p = b.translation();
+            !b.position().is_finite()
+                || !p.is_finite()
+                || b.linvel().length() > 5.0
+                || p.z < -1.0
+                || p.z > 2.0
+                || p.x.abs() > 3.0
+                || p.y.abs() > 3.0
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn dropped_blocks_settle_on_the_table_inside_the_workspace() {
+        let cfg = PushGraspSimConfig::default();
+        let mut s = Scene::new(&cfg);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        s.drop_objects(&BlockShape::TRAINING, &mut rng);
+        assert!(s.at_rest());
+        assert!(!s.unstable());
+        assert!(s.remove_outside_workspace().is_empty());
+        assert!(s.left.len() <= 2, "{:?} left the workspace", s.left);
+        assert_eq!(s.objects.len() + s.left.len(), 8);
+        for o in &s.objects {
+            let p = s.world.bodies[o.body].translation();
+            assert!(p.z > 0.0 && p.z < 0.12, "{:?} at {p:?}", o.shape);
+            assert!(s.in_workspace(p));
+        }
+    }
+}
