@@ -116,6 +116,8 @@ pub enum Command {
     Bench(BenchArgs),
     /// List the processes alive on the run's bus (liveliness tokens).
     Status(StatusArgs),
+    /// Simulation tools: `sim snapshot` writes the camera images and heightmaps as PNG.
+    Sim(SimArgs),
     /// Benchmark helper: the receiving end of `bench bus` (started by it).
     #[command(hide = true)]
     BenchSink(SinkArgs),
@@ -149,12 +151,40 @@ pub struct BenchArgs {
     pub scale: f64,
 }
 
+#[derive(Args, Debug)]
+pub struct SimArgs {
+    #[command(subcommand)]
+    pub command: SimCommand,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum SimCommand {
+    /// Build a scene and write camera colour/depth and colour/depth heightmaps as PNG.
+    Snapshot(SnapshotArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct SnapshotArgs {
+    /// A scenario: a reference preset `.txt` file or an Armada `.toml` arrangement
+    /// (default: random clutter of `sim.push-grasp.num_objects` blocks).
+    #[arg(long, value_name = "FILE")]
+    pub scenario: Option<PathBuf>,
+    /// Use the novel (never trained on) shapes for random clutter.
+    #[arg(long)]
+    pub novel: bool,
+    /// Output folder (created).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+}
+
 #[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
 pub enum BenchWhat {
     /// Sum tree (in process) and the replay service fed from another process.
     Replay,
     /// Raw Zenoh between two processes.
     Bus,
+    /// Simulation: camera render and heightmap (push-grasp).
+    Sim,
 }
 
 #[derive(Args, Debug)]

@@ -15,6 +15,7 @@ fn main() {
         Command::Config(a) => commands::config::run(&cli.common, a),
         Command::Bench(a) => commands::bench::run(&cli.common, a),
         Command::Status(a) => commands::status::run(&cli.common, a),
+        Command::Sim(a) => commands::sim::run(&cli.common, a),
         Command::BenchSink(a) => commands::bench::sink(&cli.common, a),
     };
     if let Err(e) = result {

@@ -7,5 +7,6 @@
 pub mod adder;
 pub mod robot;
 pub mod sim;
+pub mod tasks;
 
 pub use adder::{Adder, AdderStats, Step};

@@ -46,6 +46,9 @@ pub fn run(common: &CommonArgs, args: &BenchArgs) -> anyhow::Result<()> {
     match args.what {
         BenchWhat::Replay => bench_replay(common, args.scale, &r),
         BenchWhat::Bus => bench_bus(common, args.scale, &r),
+        BenchWhat::Sim => {
+            crate::commands::sim::bench(common, args.scale, &|n, v, u| r.emit(n, v, u))
+        }
     }
 }
 

@@ -1,0 +1,3 @@
+//! The tasks an actor can run.
+
+pub mod push_grasp;

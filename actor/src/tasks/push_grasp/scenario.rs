@@ -1,0 +1,294 @@
+//! Scenarios: random clutter (REFERENCE §3), the reference's preset test-case text files
+//! (REFERENCE §11) and Armada's own TOML arrangements.
+
+use crate::sim::Scene;
+use crate::sim::shapes::{BlockShape, PALETTE};
+use armada_common::config::PushGraspSimConfig;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rapier3d::prelude::*;
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+#[derive(Debug, Error)]
+pub enum ScenarioError {
+    #[error("cannot read scenario {path}: {source}")]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}:{line}: {message}")]
+    Preset {
+        path: PathBuf,
+        line: usize,
+        message: String,
+    },
+    #[error("invalid scenario {path}: {message}")]
+    Toml { path: PathBuf, message: String },
+}
+
+/// A block placed by a scenario.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlacedObject {
+    pub shape: BlockShape,
+    pub colour: [u8; 3],
+    /// Position of the block's centre, metres (z: see `lower_to_table`).
+    pub position: [f64; 3],
+    /// Euler angles (a, b, c), rotation = Rx(a)·Ry(b)·Rz(c).
+    pub euler: [f64; 3],
+    /// Lower the block until its lowest point is `position[2]` above the table
+    /// (preset files and TOML arrangements) instead of placing its centre there.
+    pub lower_to_table: bool,
+}
+
+/// How a scene is made.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Scenario {
+    /// `count` blocks dropped at random (REFERENCE §3). `novel` uses the novel shapes.
+    Random { count: usize, novel: bool },
+    /// A fixed arrangement.
+    Fixed {
+        name: String,
+        objects: Vec<PlacedObject>,
+    },
+}
+
+/// A TOML arrangement file.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ArrangementFile {
+    name: String,
+    #[serde(default)]
+    description: String,
+    #[serde(rename = "object")]
+    objects: Vec<ArrangedObject>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ArrangedObject {
+    shape: BlockShape,
+    /// x, y of the centre, metres.
+    position: [f64; 2],
+    /// Height of the lowest point above the table (stacking), metres.
+    #[serde(default)]
+    z: f64,
+    /// Rotation about the vertical axis, degrees.
+    #[serde(default)]
+    yaw_deg: f64,
+    /// Full rotation instead of yaw: Euler angles (a, b, c) in degrees, Rx·Ry·Rz.
+    #[serde(default)]
+    euler_deg: Option<[f64; 3]>,
+    /// 0–255 RGB; defaults to the palette in order.
+    #[serde(default)]
+    colour: Option<[u8; 3]>,
+}
+
+impl Scenario {
+    /// Loads a preset text file (`.txt`) or a TOML arrangement (`.toml`).
+    pub fn load(path: &Path, cfg: &PushGraspSimConfig) -> Result<Self, ScenarioError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
+        if path.extension().is_some_and(|e| e == "toml") {
+            Self::from_toml(&text, path)
+        } else {
+            Self::from_preset(&text, path, cfg)
+        }
+    }
+
+    /// The reference's preset format, one object per line:
+    /// `<mesh>.obj R G B x y z a b c` (colour 0–1, metres, radians). Objects parked
+    /// outside the workspace are absent.
+    pub fn from_preset(
+        text: &str,
+        path: &Path,
+        cfg: &PushGraspSimConfig,
+    ) -> Result<Self, ScenarioError> {
+        let err = |line: usize, message: String| ScenarioError::Preset {
+            path: path.to_owned(),
+            line,
+            message,
+        };
+        let mut objects = vec![];
+        for (i, line) in text.lines().enumerate() {
+            let fields: Vec<&str> = line.split_whitespace().collect();
+            if fields.is_empty() {
+                continue;
+            }
+            if fields.len() != 10 {
+                return Err(err(
+                    i + 1,
+                    format!("expected 10 fields, found {}", fields.len()),
+                ));
+            }
+            let shape = BlockShape::from_mesh_name(fields[0])
+                .ok_or_else(|| err(i + 1, format!("unknown mesh `{}`", fields[0])))?;
+            let mut v = [0f64; 9];
+            for (k, f) in fields[1..].iter().enumerate() {
+                v[k] = f
+                    .parse::<f64>()
+                    .ok()
+                    .filter(|x| x.is_finite())
+                    .ok_or_else(|| err(i + 1, format!("`{f}` is not a number")))?;
+            }
+            let (x, y) = (v[3], v[4]);
+            let inside = x >= cfg.workspace_x[0]
+                && x <= cfg.workspace_x[1]
+                && y >= cfg.workspace_y[0]
+                && y <= cfg.workspace_y[1];
+            if !inside {
+                continue; // parked: not part of this case
+            }
+            objects.push(PlacedObject {
+                shape,
+                colour: [v[0], v[1], v[2]].map(|c| (c.clamp(0.0, 1.0) * 255.0).round() as u8),
+                position: [x, y, 0.0],
+                euler: [v[6], v[7], v[8]],
+                lower_to_table: true,
+            });
+        }
+        let name = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        Ok(Scenario::Fixed { name, objects })
+    }
+
+    /// Armada's TOML arrangement format (see `scenarios/push-grasp/`).
+    pub fn from_toml(text: &str, path: &Path) -> Result<Self, ScenarioError> {
+        let f: ArrangementFile = toml::from_str(text).map_err(|e| ScenarioError::Toml {
+            path: path.to_owned(),
+            message: e.to_string(),
+        })?;
+        let _ = f.description;
+        let objects = f
+            .objects
+            .iter()
+            .enumerate()
+            .map(|(i, o)| PlacedObject {
+                shape: o.shape,
+                colour: o.colour.unwrap_or(PALETTE[i % PALETTE.len()]),
+                position: [o.position[0], o.position[1], o.z],
+                euler: o.euler_deg.map(|e| e.map(f64::to_radians)).unwrap_or([
+                    0.0,
+                    0.0,
+                    o.yaw_deg.to_radians(),
+                ]),
+                lower_to_table: true,
+            })
+            .collect();
+        Ok(Scenario::Fixed {
+            name: f.name,
+            objects,
+        })
+    }
+
+    /// Builds the scene: drops or places the blocks and lets everything settle.
+    pub fn build(&self, cfg: &PushGraspSimConfig, seed: u64) -> Scene {
+        let mut scene = Scene::new(cfg);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        match self {
+            Scenario::Random { count, novel } => {
+                let set: &[BlockShape] = if *novel {
+                    &BlockShape::NOVEL
+                } else {
+                    &BlockShape::TRAINING
+                };
+                // REFERENCE §3: shapes drawn uniformly with replacement.
+                let shapes: Vec<BlockShape> = (0..*count)
+                    .map(|_| set[rng.random_range(0..set.len())])
+                    .collect();
+                scene.drop_objects(&shapes, &mut rng);
+            }
+            Scenario::Fixed { objects, .. } => {
+                for o in objects {
+                    let rot = Rotation::from_rotation_x(o.euler[0] as f32)
+                        * Rotation::from_rotation_y(o.euler[1] as f32)
+                        * Rotation::from_rotation_z(o.euler[2] as f32);
+                    let mut pos = Vector::new(
+                        o.position[0] as f32,
+                        o.position[1] as f32,
+                        o.position[2] as f32,
+                    );
+                    if o.lower_to_table {
+                        // Put the lowest point of the rotated shape at the given height.
+                        let aabb = o.shape.shape().compute_aabb(&Pose::from_rotation(rot));
+                        pos.z = o.position[2] as f32 - aabb.mins.z + 1e-4;
+                    }
+                    scene.add_object(o.shape, o.colour, Pose::from_parts(pos, rot));
+                }
+                scene.settle();
+            }
+        }
+        scene.update_queries();
+        scene
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const PRESET: &str = "4.obj 0.3 0.47 0.65 -0.5 0.0 0.025 0 0 0\n\
+        6.obj 0.35 0.63 0.31 -0.45 0.0 0.025 1.5708 0 0\n\
+        8.obj 1 0 0 -0.5 0.5 0.1 0 0 0\n";
+
+    #[test]
+    fn preset_files_load_and_parked_objects_are_absent() {
+        let cfg = PushGraspSimConfig::default();
+        let s = Scenario::from_preset(PRESET, Path::new("test-10-obj-99.txt"), &cfg).unwrap();
+        let Scenario::Fixed { name, objects } = &s else {
+            panic!()
+        };
+        assert_eq!(name, "test-10-obj-99");
+        assert_eq!(objects.len(), 2, "the parked cylinder at y = 0.5 is absent");
+        assert_eq!(objects[0].shape, BlockShape::Cube);
+        assert_eq!(objects[0].colour, [77, 120, 166]);
+        let scene = s.build(&cfg, 0);
+        assert_eq!(scene.objects.len(), 2);
+        for o in &scene.objects {
+            let p = scene.world.bodies[o.body].translation();
+            assert!(p.z > 0.0 && p.z < 0.1, "{p:?}");
+        }
+    }
+
+    #[test]
+    fn bad_preset_lines_name_the_line() {
+        let cfg = PushGraspSimConfig::default();
+        let e = Scenario::from_preset("4.obj 1 1\n", Path::new("x.txt"), &cfg).unwrap_err();
+        assert!(e.to_string().contains("x.txt:1"), "{e}");
+        let e = Scenario::from_preset("5.obj 0 0 0 0 0 0 0 0 0\n", Path::new("x.txt"), &cfg)
+            .unwrap_err();
+        assert!(e.to_string().contains("5.obj"), "{e}");
+    }
+
+    #[test]
+    fn shipped_arrangements_load_and_stay_in_the_workspace() {
+        let cfg = PushGraspSimConfig::default();
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/push-grasp");
+        let mut n = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_none_or(|e| e != "toml") {
+                continue;
+            }
+            n += 1;
+            let s = Scenario::load(&path, &cfg).unwrap();
+            let Scenario::Fixed { objects, .. } = &s else {
+                panic!()
+            };
+            let scene = s.build(&cfg, 0);
+            assert!(
+                scene.left.is_empty(),
+                "{}: blocks left the workspace",
+                path.display()
+            );
+            assert_eq!(scene.objects.len(), objects.len());
+            assert!(!scene.unstable(), "{}", path.display());
+        }
+        assert!(n >= 10, "only {n} arrangements shipped");
+    }
+}

@@ -1,0 +1,159 @@
+//! `armada sim snapshot` (pictures of a scene) and `armada bench sim`.
+
+use crate::cli::{CommonArgs, SimArgs, SimCommand, SnapshotArgs};
+use anyhow::{Context, bail};
+use armada_actor::sim::{Camera, Heightmap};
+use armada_actor::tasks::push_grasp::Scenario;
+use armada_common::Task;
+use image::{ImageBuffer, Luma, Rgb};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use std::path::Path;
+use std::time::Instant;
+
+pub fn run(common: &CommonArgs, args: &SimArgs) -> anyhow::Result<()> {
+    match &args.command {
+        SimCommand::Snapshot(a) => snapshot(common, a),
+    }
+}
+
+fn snapshot(common: &CommonArgs, args: &SnapshotArgs) -> anyhow::Result<()> {
+    let cfg = common.load_config()?;
+    let task = common.task.unwrap_or(Task::PushGrasp);
+    if task != Task::PushGrasp {
+        bail!("`sim snapshot --task {task}` is not available yet: only push-grasp has a scene");
+    }
+    let sim = &cfg.sim.push_grasp;
+    let scenario = match &args.scenario {
+        Some(p) => Scenario::load(p, sim)?,
+        None => Scenario::Random {
+            count: sim.num_objects,
+            novel: args.novel,
+        },
+    };
+    let seed = cfg.run.seed;
+    let scene = scenario.build(sim, seed);
+    let cam = Camera::from_config(sim);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed);
+    let frame = cam.render(&scene, sim.depth_noise_std as f32, &mut rng);
+    let hm = Heightmap::from_camera(&frame, &cam, sim);
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    let out = &args.out;
+    save_rgb(
+        out,
+        "camera_colour.png",
+        frame.width,
+        frame.height,
+        &frame.colour,
+    )?;
+    // Raw depth as the reference stores it: 16-bit PNG in units of 1e-4 m.
+    let depth16: Vec<u16> = frame
+        .depth
+        .iter()
+        .map(|d| (d * 1e4).round().clamp(0.0, 65535.0) as u16)
+        .collect();
+    save_gray16(out, "camera_depth.png", frame.width, frame.height, &depth16)?;
+    save_rgb(
+        out,
+        "heightmap_colour.png",
+        hm.cols as u32,
+        hm.rows as u32,
+        &hm.colour,
+    )?;
+    // Heightmap depth as the reference: 16-bit PNG in units of 1e-5 m.
+    let h16: Vec<u16> = hm
+        .valid_heights()
+        .iter()
+        .map(|h| (h * 1e5).round().clamp(0.0, 65535.0) as u16)
+        .collect();
+    save_gray16(
+        out,
+        "heightmap_depth.png",
+        hm.cols as u32,
+        hm.rows as u32,
+        &h16,
+    )?;
+    // For people: heights 0–15 cm as 0–255, empty cells dark red.
+    let mut vis = Vec::with_capacity(hm.rows * hm.cols * 3);
+    for h in &hm.height {
+        if h.is_nan() {
+            vis.extend_from_slice(&[60, 0, 0]);
+        } else {
+            let g = (h / 0.15 * 255.0).clamp(0.0, 255.0) as u8;
+            vis.extend_from_slice(&[g, g, g]);
+        }
+    }
+    save_rgb(
+        out,
+        "heightmap_depth_view.png",
+        hm.cols as u32,
+        hm.rows as u32,
+        &vis,
+    )?;
+    println!(
+        "{} blocks ({} left the workspace while settling); wrote camera_colour.png, camera_depth.png, heightmap_colour.png, heightmap_depth.png, heightmap_depth_view.png to {}",
+        scene.objects.len(),
+        scene.left.len(),
+        out.display()
+    );
+    Ok(())
+}
+
+fn save_rgb(dir: &Path, name: &str, w: u32, h: u32, data: &[u8]) -> anyhow::Result<()> {
+    let img: ImageBuffer<Rgb<u8>, _> =
+        ImageBuffer::from_raw(w, h, data.to_vec()).context("image size mismatch")?;
+    let p = dir.join(name);
+    img.save(&p)
+        .with_context(|| format!("cannot write {}", p.display()))
+}
+
+fn save_gray16(dir: &Path, name: &str, w: u32, h: u32, data: &[u16]) -> anyhow::Result<()> {
+    let img: ImageBuffer<Luma<u16>, _> =
+        ImageBuffer::from_raw(w, h, data.to_vec()).context("image size mismatch")?;
+    let p = dir.join(name);
+    img.save(&p)
+        .with_context(|| format!("cannot write {}", p.display()))
+}
+
+/// `armada bench sim`: camera render and heightmap times on a 10-block scene.
+pub fn bench(
+    common: &CommonArgs,
+    scale: f64,
+    emit: &dyn Fn(&str, f64, &str),
+) -> anyhow::Result<()> {
+    let cfg = common.load_config()?;
+    let sim = &cfg.sim.push_grasp;
+    let t0 = Instant::now();
+    let scene = Scenario::Random {
+        count: sim.num_objects,
+        novel: false,
+    }
+    .build(sim, cfg.run.seed);
+    emit("pg_scene_reset_ms", t0.elapsed().as_secs_f64() * 1e3, "ms");
+    let cam = Camera::from_config(sim);
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let reps = ((20.0 * scale).round() as usize).max(1);
+    let mut frame = cam.render(&scene, 0.0, &mut rng);
+    let t0 = Instant::now();
+    for _ in 0..reps {
+        frame = cam.render(&scene, 0.0, &mut rng);
+    }
+    emit(
+        "pg_camera_render_ms",
+        t0.elapsed().as_secs_f64() * 1e3 / reps as f64,
+        "ms",
+    );
+    let t0 = Instant::now();
+    let mut cells = 0;
+    for _ in 0..reps {
+        cells += Heightmap::from_camera(&frame, &cam, sim).cells_above(0.02);
+    }
+    std::hint::black_box(cells);
+    emit(
+        "pg_heightmap_ms",
+        t0.elapsed().as_secs_f64() * 1e3 / reps as f64,
+        "ms",
+    );
+    Ok(())
+}
