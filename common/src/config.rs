@@ -86,12 +86,39 @@ pub struct PushGraspSimConfig {
     pub friction: f64,
     /// Angular damping of blocks (stands in for rolling resistance).
     pub angular_damping: f64,
+    /// Natural frequency of contact constraints, Hz (rapier's default is 30).
+    pub contact_stiffness_hz: f64,
     /// Physics time step, seconds.
     pub physics_dt: f64,
     /// Settling runs until every block is at rest (speeds below these), at most this many steps.
     pub settle_max_steps: usize,
     pub settle_linear_speed: f64,
     pub settle_angular_speed: f64,
+    /// Flange-to-fingertip distance of the gripper, metres.
+    pub tcp_offset: f64,
+    /// Gripper stroke, metres (seed 000: RG2, 0–85 mm).
+    pub gripper_max_opening: f64,
+    /// Grip force limit of each finger motor, newtons (seed 000: RG2, 20–235 N).
+    pub gripper_force: f64,
+    /// Finger closing speed (both fingers together), m/s.
+    pub gripper_speed: f64,
+    /// Fingertip speed of arm motions, m/s.
+    pub arm_speed: f64,
+    /// Push length and approach height, metres (REFERENCE §4: 0.10, 0.1).
+    pub push_length: f64,
+    pub push_approach_height: f64,
+    /// Half-width in cells of the window whose maximum sets the push height
+    /// (REFERENCE §4: round(0.01 / 0.002) = 5).
+    pub push_window_half_cells: usize,
+    /// Fingertip clearance above that maximum, metres.
+    pub push_clearance: f64,
+    /// Grasp depth below the surface and minimum fingertip height, metres
+    /// (REFERENCE §4: surface − 0.04, at least z_min + 0.02 — that 0.02 is the height of
+    /// V-REP's gripper target frame; ours is the fingertip, so it goes lower).
+    pub grasp_depth: f64,
+    pub grasp_min_height: f64,
+    /// Grasp approach and lift height above the target, metres (REFERENCE §4: 0.15).
+    pub grasp_approach_height: f64,
 }
 
 impl Default for PushGraspSimConfig {
@@ -116,10 +143,23 @@ impl Default for PushGraspSimConfig {
             object_density: 700.0,
             friction: 0.8,
             angular_damping: 1.0,
+            contact_stiffness_hz: 120.0,
             physics_dt: 1.0 / 240.0,
             settle_max_steps: 4000,
             settle_linear_speed: 0.002,
             settle_angular_speed: 0.02,
+            tcp_offset: 0.2,
+            gripper_max_opening: 0.085,
+            gripper_force: 40.0,
+            gripper_speed: 0.1,
+            arm_speed: 0.5,
+            push_length: 0.10,
+            push_approach_height: 0.10,
+            push_window_half_cells: 5,
+            push_clearance: 0.004,
+            grasp_depth: 0.04,
+            grasp_min_height: 0.005,
+            grasp_approach_height: 0.15,
         }
     }
 }

@@ -35,6 +35,12 @@ impl Scene {
     pub fn new(cfg: &PushGraspSimConfig) -> Self {
         let mut world = PhysicsWorld::new();
         world.integration_parameters.dt = cfg.physics_dt as f32;
+        // Stiffer contacts than rapier's 30 Hz default: light blocks squeezed by the
+        // fingers would otherwise sink centimetres into them.
+        world
+            .integration_parameters
+            .contact_softness
+            .natural_frequency = cfg.contact_stiffness_hz as f32;
         // z is up in the robot frame (rapier's default gravity points along −y).
         world.gravity = Vector::new(0.0, 0.0, -9.81);
         // The table: 1.2 × 1.2 m, top face at z = 0, centred under the workspace.
@@ -147,10 +153,18 @@ impl Scene {
         )
     }
 
-    /// Brings the query structures up to date without advancing time (after bodies were
-    /// added or moved by hand).
+    /// Brings the query structures (the broad-phase tree behind ray casts) up to date
+    /// after bodies were added or moved by hand: one physics step. (Running the separate
+    /// collision pipeline on a physics world corrupts its island bookkeeping.)
     pub fn update_queries(&mut self) {
-        self.world.detect_collisions(&(), &());
+        self.world.step();
+    }
+
+    /// Wakes every block.
+    pub fn wake_objects(&mut self) {
+        for o in &self.objects {
+            self.world.bodies[o.body].wake_up(true);
+        }
     }
 
     /// The object a collider belongs to (`None` for the table or the robot).

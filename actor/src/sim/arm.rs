@@ -1,0 +1,376 @@
+//! The UR5 and its parallel-jaw gripper as kinematic bodies in a scene.
+//!
+//! Every physics step the arm's joints come from inverse kinematics of the fingertip
+//! target; each link is a capsule attached to its DH frame and moved with
+//! `set_next_kinematic_position`, as is the palm, so the arm sweeps the scene and
+//! pushes whatever it meets. The two fingers are dynamic bodies on prismatic joints of
+//! the palm, driven by force-limited velocity motors: the grip force is bounded
+//! (`gripper_force`) and objects are held only by the fingers' friction — nothing is
+//! ever attached by a joint or teleported into the hand.
+//!
+//! Hand frame (at the fingertip centre): z points down the approach direction, x is the
+//! jaw axis (fingers close along ±x), y = z × x.
+
+use super::scene::Scene;
+use crate::robot::ur5::{Joints, Ur5};
+use armada_common::config::PushGraspSimConfig;
+use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use rapier3d::prelude::*;
+
+/// Finger thickness (along the jaw axis), width and length, metres.
+const FINGER: [f32; 3] = [0.01, 0.02, 0.05];
+/// Palm size (x, y, z), metres.
+const PALM: [f32; 3] = [0.115, 0.04, 0.02];
+/// Capsule radii of the upper arm and forearm, and of the wrist links.
+const ARM_RADIUS: f32 = 0.04;
+const WRIST_RADIUS: f32 = 0.035;
+/// Finger density, kg/m³ (aluminium-like).
+const FINGER_DENSITY: f32 = 2700.0;
+/// Velocity gain of the finger motors (N per m/s of speed error, before the force cap).
+const MOTOR_GAIN: f32 = 400.0;
+/// Finger motions run at least this many steps before a stall ends them.
+const MIN_FINGER_STEPS: usize = 30;
+/// Opening change per step below which the fingers count as stalled, metres.
+const STALL: f32 = 2e-5;
+/// Contact distance below which a finger counts as touching, metres.
+const TOUCH: f32 = 1.5e-3;
+/// Fastest hand rotation, rad/s.
+const MAX_TURN: f64 = 3.0;
+/// A home configuration to start IK from: elbow up, wrist down.
+const HOME_SEED: Joints = [0.0, -1.9, 1.9, -1.57, -1.57, 0.0];
+
+/// Why a motion stopped early.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stop {
+    Reached,
+    /// A guarded move touched something.
+    Blocked,
+    /// The target left the arm's reach (or joint limits).
+    Unreachable,
+}
+
+/// How a closing motion ended.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Closing {
+    /// Opening when the fingers stopped.
+    pub opening: f32,
+    /// Both fingers touched an object before closing fully.
+    pub contact: bool,
+}
+
+/// The robot in a scene.
+pub struct ArmRig {
+    pub ur5: Ur5,
+    pub q: Joints,
+    tcp_offset: f64,
+    max_opening: f32,
+    gripper_force: f32,
+    gripper_speed: f32,
+    arm_step: f64,
+    /// (link body, DH frame index 0..6).
+    links: Vec<(RigidBodyHandle, usize)>,
+    palm: RigidBodyHandle,
+    fingers: [RigidBodyHandle; 2],
+    finger_joints: [ImpulseJointHandle; 2],
+    finger_colliders: [ColliderHandle; 2],
+    palm_collider: ColliderHandle,
+}
+
+/// The hand orientation for a jaw/push angle θ in the table plane.
+pub fn hand_rotation(theta: f64) -> UnitQuaternion<f64> {
+    let x = Vector3::new(theta.cos(), theta.sin(), 0.0);
+    let z = Vector3::new(0.0, 0.0, -1.0);
+    let y = z.cross(&x);
+    UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(Matrix3::from_columns(
+        &[x, y, z],
+    )))
+}
+
+fn to_pose(iso: &Isometry3<f64>) -> Pose {
+    let t = iso.translation.vector;
+    let q = iso.rotation;
+    Pose::from_parts(
+        Vector::new(t.x as f32, t.y as f32, t.z as f32),
+        Rotation::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32),
+    )
+}
+
+impl ArmRig {
+    /// Builds the arm and gripper (open) with the fingertip at `home`, pointing down.
+    pub fn new(scene: &mut Scene, cfg: &PushGraspSimConfig, home: Vector3<f64>) -> Option<Self> {
+        let ur5 = Ur5::default();
+        let tcp = Isometry3::from_parts(Translation3::from(home), hand_rotation(0.0));
+        let flange = tcp * Isometry3::translation(0.0, 0.0, -cfg.tcp_offset);
+        let q = ur5.ik(&flange, &HOME_SEED).ok()?;
+        let dt = cfg.physics_dt;
+        let kin = || RigidBodyBuilder::kinematic_position_based();
+        let mut links = vec![];
+        // Segment between frames i and i+1, attached to frame i+1 (its endpoints are then
+        // constant in that frame: origin_i = Rx(−α)·(−a, 0, −d) of joint i+1).
+        for i in 1..6 {
+            let (a, d, al) = (ur5.a[i], ur5.d[i], ur5.alpha[i]);
+            let p = Rotation3::from_axis_angle(&Vector3::x_axis(), -al) * Vector3::new(-a, 0.0, -d);
+            if p.norm() < 1e-6 {
+                continue;
+            }
+            let r = if i <= 2 { ARM_RADIUS } else { WRIST_RADIUS };
+            let (body, _) = scene.world.insert(
+                kin(),
+                ColliderBuilder::capsule_from_endpoints(
+                    Vector::ZERO,
+                    Vector::new(p.x as f32, p.y as f32, p.z as f32),
+                    r,
+                )
+                .friction(cfg.friction as f32),
+            );
+            links.push((body, i));
+        }
+        let (palm, palm_collider) = scene.world.insert(
+            kin(),
+            ColliderBuilder::cuboid(PALM[0] / 2.0, PALM[1] / 2.0, PALM[2] / 2.0)
+                .friction(cfg.friction as f32),
+        );
+        let max_opening = cfg.gripper_max_opening as f32;
+        let pz = -(FINGER[2] + PALM[2] / 2.0);
+        let fz = -(FINGER[2] / 2.0);
+        let mut fingers = [palm; 2];
+        let mut finger_colliders = [palm_collider; 2];
+        let mut finger_joints = vec![];
+        for k in 0..2 {
+            let side = if k == 0 { 1.0 } else { -1.0 };
+            let (b, c) = scene.world.insert(
+                RigidBodyBuilder::dynamic()
+                    .gravity_scale(0.0)
+                    .ccd_enabled(true)
+                    .can_sleep(false),
+                ColliderBuilder::cuboid(FINGER[0] / 2.0, FINGER[1] / 2.0, FINGER[2] / 2.0)
+                    .density(FINGER_DENSITY)
+                    .friction(cfg.friction as f32),
+            );
+            // Finger k slides along the palm's x axis; its joint coordinate is the
+            // finger centre's x in the palm frame.
+            let lo = FINGER[0] / 2.0;
+            let hi = max_opening / 2.0 + FINGER[0] / 2.0;
+            let limits = if k == 0 { [lo, hi] } else { [-hi, -lo] };
+            let joint = PrismaticJointBuilder::new(Vector::X)
+                .local_anchor1(Vector::new(0.0, 0.0, fz - pz))
+                .local_anchor2(Vector::ZERO)
+                .limits(limits)
+                .motor_model(MotorModel::ForceBased)
+                .motor_velocity(side * cfg.gripper_speed as f32 / 2.0, MOTOR_GAIN)
+                .motor_max_force(cfg.gripper_force as f32)
+                .contacts_enabled(false);
+            let jh = scene.world.impulse_joints.insert(palm, b, joint, true);
+            fingers[k] = b;
+            finger_colliders[k] = c;
+            finger_joints.push(jh);
+        }
+        let rig = Self {
+            ur5,
+            q,
+            tcp_offset: cfg.tcp_offset,
+            max_opening,
+            gripper_force: cfg.gripper_force as f32,
+            gripper_speed: cfg.gripper_speed as f32,
+            arm_step: cfg.arm_speed * dt,
+            links,
+            palm,
+            fingers,
+            finger_joints: [finger_joints[0], finger_joints[1]],
+            finger_colliders,
+            palm_collider,
+        };
+        rig.place(scene, true);
+        Some(rig)
+    }
+
+    /// The fingertip (hand) frame in the world.
+    pub fn tcp(&self) -> Isometry3<f64> {
+        self.ur5.fk(&self.q) * Isometry3::translation(0.0, 0.0, self.tcp_offset)
+    }
+
+    /// Moves every body to the current joints and opening (teleporting when `now`).
+    fn place(&self, scene: &mut Scene, now: bool) {
+        let frames = self.ur5.frames(&self.q);
+        let tcp = frames[5] * Isometry3::translation(0.0, 0.0, self.tcp_offset);
+        let mut set = |h: RigidBodyHandle, iso: &Isometry3<f64>| {
+            let p = to_pose(iso);
+            let b = &mut scene.world.bodies[h];
+            if now {
+                b.set_position(p, true);
+            } else {
+                b.set_next_kinematic_position(p);
+            }
+        };
+        for &(h, i) in &self.links {
+            set(h, &frames[i]);
+        }
+
+        let pz = -(FINGER[2] + PALM[2] / 2.0) as f64;
+        set(self.palm, &(tcp * Isometry3::translation(0.0, 0.0, pz)));
+        if now {
+            // Fingers start open; afterwards the joints carry them.
+            let half = (self.max_opening / 2.0 + FINGER[0] / 2.0) as f64;
+            let fz = -(FINGER[2] / 2.0) as f64;
+            for (k, side) in [(0, 1.0), (1, -1.0)] {
+                let p = to_pose(&(tcp * Isometry3::translation(side * half, 0.0, fz)));
+                scene.world.bodies[self.fingers[k]].set_position(p, true);
+            }
+        }
+        // Contacts of a sleeping block are not updated: keep blocks awake while the arm
+        // moves (they fall asleep again once at rest).
+        if !now {
+            scene.wake_objects();
+        }
+    }
+
+    /// The block a collider of the hand touches now: an exact shape test of the collider
+    /// grown by `TOUCH` against the blocks (rapier's contact manifolds also hold
+    /// predicted contacts centimetres away, and are not refreshed for resting pairs).
+    fn touches(&self, scene: &Scene, collider: ColliderHandle) -> Option<u32> {
+        let col = &scene.world.colliders[collider];
+        let cuboid = col.shape().as_cuboid()?;
+        let grown = Cuboid::new(cuboid.half_extents + Vector::splat(TOUCH));
+        let q = scene.query_pipeline();
+        q.intersect_shape(*col.position(), &grown)
+            .find_map(|(h, _)| scene.object_of(h))
+    }
+
+    /// The block both fingers touch, if any.
+    pub fn pinched(&self, scene: &Scene) -> Option<u32> {
+        let a = self.touches(scene, self.finger_colliders[0])?;
+        let b = self.touches(scene, self.finger_colliders[1])?;
+        (a == b).then_some(a)
+    }
+
+    fn hand_touches(&self, scene: &Scene) -> bool {
+        self.finger_colliders
+            .iter()
+            .chain(std::iter::once(&self.palm_collider))
+            .any(|c| self.touches(scene, *c).is_some())
+    }
+
+    /// Moves the fingertip in a straight line (and the hand rotation by slerp) to
+    /// `target`; with `guarded`, stops as soon as the hand touches a block.
+    pub fn move_to(&mut self, scene: &mut Scene, target: &Isometry3<f64>, guarded: bool) -> Stop {
+        let start = self.tcp();
+        let dist = (target.translation.vector - start.translation.vector).norm();
+        let angle = start.rotation.angle_to(&target.rotation);
+        // Fingertip at `arm_speed`; the hand turns at most MAX_TURN rad/s.
+        let steps = (dist / self.arm_step)
+            .max(angle / (MAX_TURN * scene.cfg.physics_dt))
+            .ceil()
+            .max(1.0) as usize;
+        for k in 1..=steps {
+            let t = k as f64 / steps as f64;
+            let pos = start.translation.vector.lerp(&target.translation.vector, t);
+            let rot = start.rotation.slerp(&target.rotation, t);
+            let tcp = Isometry3::from_parts(Translation3::from(pos), rot);
+            let flange = tcp * Isometry3::translation(0.0, 0.0, -self.tcp_offset);
+            match self.ur5.ik(&flange, &self.q) {
+                Ok(q) => self.q = q,
+                Err(_) => return Stop::Unreachable,
+            }
+            self.place(scene, false);
+            scene.world.step();
+            if guarded && self.hand_touches(scene) {
+                return Stop::Blocked;
+            }
+        }
+        Stop::Reached
+    }
+
+    /// The distance between the fingers' inner faces.
+    pub fn opening(&self, scene: &Scene) -> f32 {
+        let a = scene.world.bodies[self.fingers[0]].translation();
+        let b = scene.world.bodies[self.fingers[1]].translation();
+        ((a - b).length() - FINGER[0]).max(0.0)
+    }
+
+    /// Drives both finger motors: `closing` towards each other, else apart.
+    fn drive(&mut self, scene: &mut Scene, closing: bool) {
+        for (k, side) in [(0usize, 1.0f32), (1, -1.0)] {
+            let v = if closing { -side } else { side } * self.gripper_speed / 2.0;
+            if let Some(j) = scene
+                .world
+                .impulse_joints
+                .get_mut(self.finger_joints[k], true)
+            {
+                j.data
+                    .set_motor_velocity(JointAxis::LinX, v, MOTOR_GAIN)
+                    .set_motor_max_force(JointAxis::LinX, self.gripper_force);
+            }
+        }
+    }
+
+    /// Steps (holding the arm still) until the fingers stop moving or `max_steps`.
+    fn run_fingers(&mut self, scene: &mut Scene, max_steps: usize) {
+        let mut last = self.opening(scene);
+        let mut still = 0;
+        for i in 0..max_steps {
+            self.place(scene, false);
+            scene.world.step();
+            let now = self.opening(scene);
+            if (now - last).abs() < STALL {
+                still += 1;
+                // Stalled (on a block, or at a limit) for a while, once the motors had
+                // time to get going.
+                if still >= 10 && i >= MIN_FINGER_STEPS {
+                    break;
+                }
+            } else {
+                still = 0;
+            }
+            last = now;
+        }
+    }
+
+    fn finger_steps(&self, scene: &Scene) -> usize {
+        // Time for a full stroke at the finger speed, plus margin.
+        (3.0 * self.max_opening as f64 / (self.gripper_speed as f64 * scene.cfg.physics_dt))
+            as usize
+            + 20
+    }
+
+    /// Opens the gripper fully.
+    pub fn open(&mut self, scene: &mut Scene) {
+        self.drive(scene, false);
+        let n = self.finger_steps(scene);
+        self.run_fingers(scene, n);
+    }
+
+    /// Closes with the bounded force `gripper_force` until the fingers stall on a block
+    /// or close fully; the motors keep squeezing afterwards (while the arm moves).
+    pub fn close(&mut self, scene: &mut Scene) -> Closing {
+        self.drive(scene, true);
+        let n = self.finger_steps(scene);
+        self.run_fingers(scene, n);
+        Closing {
+            opening: self.opening(scene),
+            contact: self.pinched(scene).is_some(),
+        }
+    }
+
+    /// Closes the gripper (pushes use closed fingers).
+    pub fn close_fully_now(&mut self, scene: &mut Scene) {
+        self.close(scene);
+    }
+
+    /// The block held between the fingers: touched by both and clear of the table.
+    pub fn held(&self, scene: &Scene) -> Option<u32> {
+        let id = self.pinched(scene)?;
+        let pose = scene.pose(id)?;
+        let lowest = scene.object(id)?.shape.shape().compute_aabb(&pose).mins.z;
+        (lowest > 0.01).then_some(id)
+    }
+
+    /// The finger bodies.
+    pub fn finger_handles(&self) -> [RigidBodyHandle; 2] {
+        self.fingers
+    }
+
+    /// Whether the fingers are fully closed (nothing between them).
+    pub fn fully_closed(&self, scene: &Scene) -> bool {
+        self.opening(scene) <= 1e-3
+    }
+}

@@ -1,0 +1,325 @@
+//! The push and grasp primitives of REFERENCE §4 (simulation variants), executed as arm
+//! motions through inverse kinematics on a physical scene.
+
+use crate::sim::arm::{ArmRig, Stop, hand_rotation};
+use crate::sim::{Heightmap, Scene};
+use armada_common::config::PushGraspSimConfig;
+use nalgebra::{Isometry3, Translation3, Vector3};
+
+/// Where the hand waits between primitives: beyond the far edge of the workspace, out
+/// of the camera's view of it.
+pub const HOME: [f64; 3] = [-0.2, 0.0, 0.35];
+
+/// What a primitive did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PrimitiveResult {
+    /// Grasp: an object was held between the fingers after the lift.
+    pub success: bool,
+    /// The block that was held (and then removed from the scene).
+    pub removed: Option<u32>,
+    /// A motion could not be completed (out of reach).
+    pub unreachable: bool,
+    /// How it went, for logs: e.g. "descent blocked", "closed on nothing", "dropped".
+    pub note: &'static str,
+}
+
+/// The world point of heightmap cell (row, col) at its height (REFERENCE §1).
+pub fn cell_point(
+    hm: &Heightmap,
+    cfg: &PushGraspSimConfig,
+    row: usize,
+    col: usize,
+) -> Vector3<f64> {
+    let h = hm.valid_heights()[row * hm.cols + col] as f64;
+    Vector3::new(
+        col as f64 * hm.resolution + cfg.workspace_x[0],
+        row as f64 * hm.resolution + cfg.workspace_y[0],
+        h + cfg.workspace_z[0],
+    )
+}
+
+fn pose(p: Vector3<f64>, theta: f64) -> Isometry3<f64> {
+    Isometry3::from_parts(Translation3::from(p), hand_rotation(theta))
+}
+
+fn go_home(rig: &mut ArmRig, scene: &mut Scene) -> bool {
+    let home = pose(Vector3::from(HOME), 0.0);
+    // Rise first so the hand never sweeps low across the table.
+    let mut up = rig.tcp();
+    up.translation.vector.z = up.translation.vector.z.max(HOME[2]);
+    rig.move_to(scene, &up, false) != Stop::Unreachable
+        && rig.move_to(scene, &home, false) != Stop::Unreachable
+}
+
+/// REFERENCE §4 push: closed fingers, fingertip at the maximum height of the window around
+/// the cell, 10 cm along (cos θ, sin θ), clamped to the workspace.
+pub fn push(
+    rig: &mut ArmRig,
+    scene: &mut Scene,
+    hm: &Heightmap,
+    cfg: &PushGraspSimConfig,
+    row: usize,
+    col: usize,
+    theta: f64,
+) -> PrimitiveResult {
+    let heights = hm.valid_heights();
+    let w = cfg.push_window_half_cells as isize;
+    let mut top = 0f32;
+    for r in (row as isize - w)..=(row as isize + w) {
+        for c in (col as isize - w)..=(col as isize + w) {
+            if r >= 0 && c >= 0 && (r as usize) < hm.rows && (c as usize) < hm.cols {
+                top = top.max(heights[r as usize * hm.cols + c as usize]);
+            }
+        }
+    }
+    let mut start = cell_point(hm, cfg, row, col);
+    start.z = top as f64 + cfg.workspace_z[0] + cfg.push_clearance;
+    let dir = Vector3::new(theta.cos(), theta.sin(), 0.0);
+    let mut end = start + cfg.push_length * dir;
+    end.x = end.x.clamp(cfg.workspace_x[0], cfg.workspace_x[1]);
+    end.y = end.y.clamp(cfg.workspace_y[0], cfg.workspace_y[1]);
+    let above = |p: Vector3<f64>| p + Vector3::new(0.0, 0.0, cfg.push_approach_height);
+    rig.close_fully_now(scene);
+    let mut unreachable =
+        rig.move_to(scene, &pose(above(start), theta), false) == Stop::Unreachable;
+    if !unreachable {
+        // Descend with a guard: a finger landing on a block stops there, as a compliant
+        // arm would, instead of driving it through the table.
+        let d = rig.move_to(scene, &pose(start, theta), true);
+        unreachable = d == Stop::Unreachable;
+        if !unreachable {
+            let mut from = rig.tcp().translation.vector;
+            from.z = from.z.max(start.z);
+            let mut to = end;
+            to.z = from.z;
+            unreachable = rig.move_to(scene, &pose(to, theta), false) == Stop::Unreachable;
+            if !unreachable {
+                unreachable =
+                    rig.move_to(scene, &pose(above(to), theta), false) == Stop::Unreachable;
+            }
+        }
+    }
+    unreachable |= !go_home(rig, scene);
+    rig.open(scene);
+    PrimitiveResult {
+        success: false,
+        removed: None,
+        unreachable,
+        note: if unreachable {
+            "out of reach"
+        } else {
+            "pushed"
+        },
+    }
+}
+
+/// REFERENCE §4 grasp: open, descend to 4 cm below the surface (at least 2 cm above the
+/// table), close with a bounded squeeze, lift 15 cm. Success: the fingers are not fully
+/// closed and a block is held between them; that block is the one removed.
+pub fn grasp(
+    rig: &mut ArmRig,
+    scene: &mut Scene,
+    hm: &Heightmap,
+    cfg: &PushGraspSimConfig,
+    row: usize,
+    col: usize,
+    theta: f64,
+) -> PrimitiveResult {
+    let surface = cell_point(hm, cfg, row, col);
+    let mut target = surface;
+    target.z = (surface.z - cfg.grasp_depth).max(cfg.workspace_z[0] + cfg.grasp_min_height);
+    let above = target + Vector3::new(0.0, 0.0, cfg.grasp_approach_height);
+    rig.open(scene);
+    let mut unreachable = rig.move_to(scene, &pose(above, theta), false) == Stop::Unreachable;
+    let mut removed = None;
+    let mut note = "out of reach";
+    if !unreachable {
+        let descent = rig.move_to(scene, &pose(target, theta), true);
+        unreachable = descent == Stop::Unreachable;
+        if !unreachable {
+            let closing = rig.close(scene);
+            note = match (descent, closing.contact) {
+                (Stop::Blocked, false) => "descent blocked, closed on nothing",
+                (Stop::Blocked, true) => "descent blocked, then pinched",
+                (_, false) => "closed on nothing",
+                _ => "pinched",
+            };
+            let lift =
+                rig.tcp().translation.vector + Vector3::new(0.0, 0.0, cfg.grasp_approach_height);
+            unreachable = rig.move_to(scene, &pose(lift, theta), false) == Stop::Unreachable;
+            // Let the held block hang for a moment: a slipping grasp shows here.
+            let here = rig.tcp();
+            for _ in 0..20 {
+                rig.move_to(scene, &here, false);
+            }
+            if closing.contact && !rig.fully_closed(scene) {
+                removed = rig.held(scene);
+                if removed.is_none() {
+                    note = "dropped during the lift";
+                }
+            }
+        }
+    }
+    if let Some(id) = removed {
+        // The grasped block leaves the scene (REFERENCE §3 moves it out of the workspace).
+        rig.open(scene);
+        scene.remove(id);
+    }
+    unreachable |= !go_home(rig, scene);
+    rig.open(scene);
+    PrimitiveResult {
+        success: removed.is_some(),
+        removed,
+        unreachable,
+        note: if removed.is_some() { "grasped" } else { note },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::Camera;
+    use crate::sim::shapes::{BlockShape, PALETTE};
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+    use rapier3d::prelude::*;
+
+    /// Oracle jaw angle from the ground-truth pose: close across the block's flat faces
+    /// (the local axis that has them), or, when that axis stands vertical, across the
+    /// narrowest horizontal width.
+    fn oracle_angle(scene: &Scene, id: u32) -> f64 {
+        let o = scene.object(id).unwrap();
+        let pose = scene.pose(id).unwrap();
+        let local = match o.shape {
+            BlockShape::Prism | BlockShape::Arch | BlockShape::HalfCylinder | BlockShape::Slab => {
+                Vector::Y
+            }
+            _ => Vector::X,
+        };
+        let a = pose.rotation * local;
+        if a.z.abs() < 0.7 {
+            return (a.y as f64).atan2(a.x as f64);
+        }
+        let aabb = o.shape.shape().compute_local_aabb();
+        let corners: Vec<Vector> = (0..8)
+            .map(|i| {
+                let p = Vector::new(
+                    if i & 1 == 0 { aabb.mins.x } else { aabb.maxs.x },
+                    if i & 2 == 0 { aabb.mins.y } else { aabb.maxs.y },
+                    if i & 4 == 0 { aabb.mins.z } else { aabb.maxs.z },
+                );
+                pose.transform_point(p)
+            })
+            .collect();
+        let width = |t: f64| {
+            let d = Vector::new(t.cos() as f32, t.sin() as f32, 0.0);
+            let proj: Vec<f32> = corners.iter().map(|c| c.dot(d)).collect();
+            proj.iter().cloned().fold(f32::MIN, f32::max)
+                - proj.iter().cloned().fold(f32::MAX, f32::min)
+        };
+        (0..64)
+            .map(|k| k as f64 * std::f64::consts::PI / 64.0)
+            .min_by(|a, b| width(*a).total_cmp(&width(*b)))
+            .unwrap()
+    }
+
+    /// Runs `trials` oracle grasps of isolated blocks (every training shape in turn, random
+    /// position and yaw); returns the successes and the failures.
+    fn oracle_grasps(trials: usize, seed: u64) -> (usize, Vec<(BlockShape, &'static str)>) {
+        let cfg = PushGraspSimConfig::default();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut ok = 0;
+        let mut failures = vec![];
+        for n in 0..trials {
+            let shape = BlockShape::TRAINING[n % 8];
+            let mut scene = Scene::new(&cfg);
+            let x = rng.random_range(-0.62..-0.38);
+            let y = rng.random_range(-0.12..0.12);
+            let yaw = rng.random_range(0.0..std::f32::consts::TAU);
+            let id = scene.add_object(
+                shape,
+                PALETTE[n % 10],
+                Pose::from_parts(Vector::new(x, y, 0.08), Rotation::from_rotation_z(yaw)),
+            );
+            scene.settle();
+            let mut rig =
+                ArmRig::new(&mut scene, &cfg, nalgebra::Vector3::from(HOME)).expect("home reachable");
+            scene.update_queries();
+            let cam = Camera::from_config(&cfg);
+            let frame = cam.render(&scene, 0.0, &mut rng);
+            let hm = Heightmap::from_camera(&frame, &cam, &cfg);
+            let p = scene.pose(id).unwrap().translation;
+            let col = ((p.x as f64 - cfg.workspace_x[0]) / cfg.heightmap_resolution) as usize;
+            let row = ((p.y as f64 - cfg.workspace_y[0]) / cfg.heightmap_resolution) as usize;
+            let theta = oracle_angle(&scene, id);
+            let r = grasp(&mut rig, &mut scene, &hm, &cfg, row, col, theta);
+            if r.success && r.removed == Some(id) && scene.object(id).is_none() {
+                ok += 1;
+            } else {
+                failures.push((shape, r.note));
+            }
+        }
+        (ok, failures)
+    }
+
+    /// Regression guard for the grasp physics (the goal, ≥ 95% over ≥ 200
+    /// grasps, is measured by `oracle_grasp_rate_200` and not yet met).
+    #[test]
+    fn oracle_grasps_isolated_blocks() {
+        let (ok, failures) = oracle_grasps(24, 9);
+        assert!(ok * 100 >= 24 * 75, "{ok}/24 grasps; failures {failures:?}");
+    }
+
+    /// The figure for the notes: `cargo test -p armada-actor --release oracle_grasp_rate_200
+    /// -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn oracle_grasp_rate_200() {
+        let (ok, failures) = oracle_grasps(200, 2024);
+        let mut by_shape = std::collections::BTreeMap::new();
+        for (s, note) in &failures {
+            *by_shape.entry(format!("{s:?}: {note}")).or_insert(0) += 1;
+        }
+        eprintln!("oracle grasps: {ok}/200 succeeded; failures {by_shape:?}");
+    }
+
+    /// A push moves the block it meets along (cos θ, sin θ).
+    #[test]
+    fn push_moves_a_block_along_the_push_direction() {
+        let cfg = PushGraspSimConfig::default();
+        let mut scene = Scene::new(&cfg);
+        let id = scene.add_object(
+            BlockShape::Cube,
+            PALETTE[0],
+            Pose::from_parts(Vector::new(-0.5, 0.0, 0.03), Rotation::IDENTITY),
+        );
+        scene.settle();
+        let mut rig = ArmRig::new(&mut scene, &cfg, nalgebra::Vector3::from(HOME)).unwrap();
+        scene.update_queries();
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let cam = Camera::from_config(&cfg);
+        let hm = Heightmap::from_camera(&cam.render(&scene, 0.0, &mut rng), &cam, &cfg);
+        // Start 5 cm on the −y side of the cube, push towards +y (θ = 90°).
+        let col = ((-0.5 - cfg.workspace_x[0]) / cfg.heightmap_resolution) as usize;
+        let row = ((-0.06 - cfg.workspace_y[0]) / cfg.heightmap_resolution) as usize;
+        let before = scene.pose(id).unwrap().translation;
+        let r = push(
+            &mut rig,
+            &mut scene,
+            &hm,
+            &cfg,
+            row,
+            col,
+            std::f64::consts::FRAC_PI_2,
+        );
+        assert!(!r.unreachable, "{r:?}");
+        scene.settle();
+        let after = scene.pose(id).unwrap().translation;
+        assert!(after.y - before.y > 0.02, "moved {:?}", after - before);
+        assert!(
+            (after.x - before.x).abs() < 0.03,
+            "moved {:?}",
+            after - before
+        );
+    }
+}
