@@ -119,6 +119,22 @@ pub struct PushGraspSimConfig {
     pub grasp_min_height: f64,
     /// Grasp approach and lift height above the target, metres (REFERENCE §4: 0.15).
     pub grasp_approach_height: f64,
+    /// Rotations of the action space: index k means θ = k·360°/n (REFERENCE §1: 16).
+    pub num_rotations: u32,
+    /// Change detection (REFERENCE §5): cells whose height changed by more than
+    /// `change_min_m` (and at most `change_max_m`) count; a change is more than
+    /// `change_min_cells` of them.
+    pub change_min_m: f64,
+    pub change_max_m: f64,
+    pub change_min_cells: usize,
+    /// Rewards (REFERENCE §5): grasp success, push that changed the scene.
+    pub grasp_reward: f64,
+    pub push_reward: f64,
+    /// Reset (REFERENCE §10): fewer than `reset_min_cells` cells above `reset_height_m`
+    /// (training; 10 in testing), or more than `reset_no_change` actions without change.
+    pub reset_height_m: f64,
+    pub reset_min_cells: usize,
+    pub reset_no_change: u32,
 }
 
 impl Default for PushGraspSimConfig {
@@ -160,6 +176,15 @@ impl Default for PushGraspSimConfig {
             grasp_depth: 0.04,
             grasp_min_height: 0.005,
             grasp_approach_height: 0.15,
+            num_rotations: 16,
+            change_min_m: 0.01,
+            change_max_m: 0.3,
+            change_min_cells: 300,
+            grasp_reward: 1.0,
+            push_reward: 0.5,
+            reset_height_m: 0.02,
+            reset_min_cells: 300,
+            reset_no_change: 10,
         }
     }
 }
@@ -197,6 +222,12 @@ impl PushGraspSimConfig {
         }
         if !(self.depth_noise_std >= 0.0 && self.depth_noise_std < 0.1) {
             return Err(bad("depth_noise_std", "must be in [0, 0.1) m"));
+        }
+        if self.num_rotations == 0
+            || self.num_rotations > 64
+            || !self.num_rotations.is_multiple_of(2)
+        {
+            return Err(bad("num_rotations", "must be even and in 2..=64"));
         }
         if self.num_objects > 100 {
             return Err(bad("num_objects", "at most 100"));

@@ -1,7 +1,10 @@
-//! Push-grasp (seed 000): scenes, scenarios and — as the issue progresses — the
-//! UR5 primitives, rewards and the environment API.
+//! Push-grasp (seed 000): scenarios, the UR5 push and grasp primitives, change
+//! detection and rewards, and the environment API.
 
+pub mod change;
+pub mod env;
 pub mod primitives;
 pub mod scenario;
 
+pub use env::{EnvError, Outcome, PgAction, PushGraspEnv};
 pub use scenario::{PlacedObject, Scenario, ScenarioError};

@@ -230,8 +230,11 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut ok = 0;
         let mut failures = vec![];
-        for n in 0..trials {
-            let shape = BlockShape::TRAINING[n % 8];
+        let mut n = 0;
+        let mut done = 0;
+        while done < trials {
+            n += 1;
+            let shape = BlockShape::TRAINING[done % 8];
             let mut scene = Scene::new(&cfg);
             let x = rng.random_range(-0.62..-0.38);
             let y = rng.random_range(-0.12..0.12);
@@ -242,8 +245,12 @@ mod tests {
                 Pose::from_parts(Vector::new(x, y, 0.08), Rotation::from_rotation_z(yaw)),
             );
             scene.settle();
-            let mut rig =
-                ArmRig::new(&mut scene, &cfg, nalgebra::Vector3::from(HOME)).expect("home reachable");
+            if scene.object(id).is_none() {
+                continue; // it rolled out of the workspace while settling: place another
+            }
+            done += 1;
+            let mut rig = ArmRig::new(&mut scene, &cfg, nalgebra::Vector3::from(HOME))
+                .expect("home reachable");
             scene.update_queries();
             let cam = Camera::from_config(&cfg);
             let frame = cam.render(&scene, 0.0, &mut rng);

@@ -1,0 +1,322 @@
+//! The push-grasp environment the actor and evaluation share: `reset(seed)`,
+//! `observe()`, `step(action) -> Outcome`, executed physically.
+
+use super::change::scene_changed;
+use super::primitives::{HOME, grasp, push};
+use super::scenario::Scenario;
+use crate::sim::arm::ArmRig;
+use crate::sim::{Camera, Heightmap, Scene};
+use armada_common::config::PushGraspSimConfig;
+use armada_common::wire::Primitive;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use thiserror::Error;
+
+#[derive(Debug, Error)]
+pub enum EnvError {
+    #[error("the arm cannot reach its home pose {HOME:?}")]
+    HomeUnreachable,
+    #[error("action outside the {rows}×{cols}×{rotations} action space: {what}")]
+    BadAction {
+        rows: usize,
+        cols: usize,
+        rotations: u32,
+        what: String,
+    },
+}
+
+/// One executed action.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PgAction {
+    pub primitive: Primitive,
+    /// Rotation index k: θ = k·360°/num_rotations.
+    pub rotation: u32,
+    pub row: usize,
+    pub col: usize,
+}
+
+/// What one action did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Outcome {
+    pub reward: f32,
+    pub grasp_success: bool,
+    /// REFERENCE §5 change (or a successful grasp).
+    pub change: bool,
+    /// Blocks left in the workspace.
+    pub objects_left: usize,
+    /// The block removed by a successful grasp.
+    pub removed: Option<u32>,
+    /// Blocks that left the workspace during this action (pushed off), removed.
+    pub left_workspace: Vec<u32>,
+    /// The simulation became unstable and the scene was rebuilt.
+    pub restarted: bool,
+    /// REFERENCE §10: the workspace is (nearly) empty or too many actions changed nothing.
+    pub needs_reset: bool,
+}
+
+/// The environment.
+pub struct PushGraspEnv {
+    pub cfg: PushGraspSimConfig,
+    scenario: Scenario,
+    seed: u64,
+    scene: Scene,
+    rig: ArmRig,
+    camera: Camera,
+    rng: ChaCha8Rng,
+    heightmap: Heightmap,
+    /// Consecutive no-change outcomes per primitive [push, grasp] (REFERENCE §10).
+    pub no_change: [u32; 2],
+    /// Simulator restarts since construction.
+    pub restarts: u32,
+}
+
+impl PushGraspEnv {
+    pub fn new(cfg: &PushGraspSimConfig, scenario: Scenario, seed: u64) -> Result<Self, EnvError> {
+        let (scene, rig) = Self::build(cfg, &scenario, seed)?;
+        let camera = Camera::from_config(cfg);
+        let mut env = Self {
+            cfg: cfg.clone(),
+            scenario,
+            seed,
+            heightmap: Heightmap::top_down(&scene, cfg),
+            scene,
+            rig,
+            camera,
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0xca3e_5eed),
+            no_change: [0, 0],
+            restarts: 0,
+        };
+        env.capture();
+        Ok(env)
+    }
+
+    fn build(
+        cfg: &PushGraspSimConfig,
+        scenario: &Scenario,
+        seed: u64,
+    ) -> Result<(Scene, ArmRig), EnvError> {
+        let mut scene = scenario.build(cfg, seed);
+        let rig = ArmRig::new(&mut scene, cfg, nalgebra::Vector3::from(HOME))
+            .ok_or(EnvError::HomeUnreachable)?;
+        scene.update_queries();
+        Ok((scene, rig))
+    }
+
+    fn capture(&mut self) {
+        let frame = self
+            .camera
+            .render(&self.scene, self.cfg.depth_noise_std as f32, &mut self.rng);
+        self.heightmap = Heightmap::from_camera(&frame, &self.camera, &self.cfg);
+    }
+
+    /// Rebuilds the scene from the scenario with a new seed.
+    pub fn reset(&mut self, seed: u64) -> Result<(), EnvError> {
+        self.seed = seed;
+        let (scene, rig) = Self::build(&self.cfg, &self.scenario, seed)?;
+        self.scene = scene;
+        self.rig = rig;
+        self.rng = ChaCha8Rng::seed_from_u64(seed ^ 0xca3e_5eed);
+        self.no_change = [0, 0];
+        self.capture();
+        Ok(())
+    }
+
+    /// The current colour and depth heightmaps.
+    pub fn observe(&self) -> &Heightmap {
+        &self.heightmap
+    }
+
+    /// The physics scene (ground truth for oracles and tests).
+    pub fn scene(&self) -> &Scene {
+        &self.scene
+    }
+
+    /// Executes one primitive and returns its outcome.
+    pub fn step(&mut self, a: &PgAction) -> Result<Outcome, EnvError> {
+        let (rows, cols) = (self.heightmap.rows, self.heightmap.cols);
+        if a.row >= rows || a.col >= cols || a.rotation >= self.cfg.num_rotations {
+            return Err(EnvError::BadAction {
+                rows,
+                cols,
+                rotations: self.cfg.num_rotations,
+                what: format!("{a:?}"),
+            });
+        }
+        let theta = a.rotation as f64 * std::f64::consts::TAU / self.cfg.num_rotations as f64;
+        let before = self.heightmap.height.clone();
+        let left_before = self.scene.left.len();
+        let result = match a.primitive {
+            Primitive::Push => push(
+                &mut self.rig,
+                &mut self.scene,
+                &self.heightmap,
+                &self.cfg,
+                a.row,
+                a.col,
+                theta,
+            ),
+            Primitive::Grasp => grasp(
+                &mut self.rig,
+                &mut self.scene,
+                &self.heightmap,
+                &self.cfg,
+                a.row,
+                a.col,
+                theta,
+            ),
+        };
+        self.scene.settle();
+        let mut restarted = false;
+        if self.scene.unstable() {
+            // REFERENCE §10: restart the simulation and re-add the objects.
+            tracing::warn!("simulator unstable; rebuilding the scene");
+            self.restarts += 1;
+            let seed = self.seed;
+            self.reset(seed)?;
+            restarted = true;
+        } else {
+            let gone = self.scene.remove_outside_workspace();
+            self.scene.left.extend(gone);
+            self.capture();
+        }
+        let left_workspace = self.scene.left[left_before.min(self.scene.left.len())..].to_vec();
+        let change = result.success || scene_changed(&before, &self.heightmap.height, &self.cfg);
+        let k = match a.primitive {
+            Primitive::Push => 0,
+            Primitive::Grasp => 1,
+        };
+        if change {
+            self.no_change[k] = 0;
+        } else {
+            self.no_change[k] += 1;
+        }
+        let reward = match a.primitive {
+            Primitive::Grasp if result.success => self.cfg.grasp_reward,
+            Primitive::Push if change => self.cfg.push_reward,
+            _ => 0.0,
+        } as f32;
+        let needs_reset = self.heightmap.cells_above(self.cfg.reset_height_m as f32)
+            < self.cfg.reset_min_cells
+            || self.no_change[0] + self.no_change[1] > self.cfg.reset_no_change;
+        Ok(Outcome {
+            reward,
+            grasp_success: result.success,
+            change,
+            objects_left: self.scene.objects.len(),
+            removed: result.removed,
+            left_workspace,
+            restarted,
+            needs_reset,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(seed: u64) -> (Vec<Outcome>, Heightmap) {
+        let cfg = PushGraspSimConfig::default();
+        let mut env = PushGraspEnv::new(
+            &cfg,
+            Scenario::Random {
+                count: 4,
+                novel: false,
+            },
+            seed,
+        )
+        .unwrap();
+        let mut outs = vec![];
+        for (i, prim) in [Primitive::Push, Primitive::Grasp].into_iter().enumerate() {
+            // Aim at the highest cell of the current heightmap.
+            let hm = env.observe();
+            let best = hm
+                .valid_heights()
+                .iter()
+                .enumerate()
+                .max_by(|a, b| a.1.total_cmp(b.1))
+                .map(|(i, _)| i)
+                .unwrap();
+            let a = PgAction {
+                primitive: prim,
+                rotation: (i * 4) as u32,
+                row: best / hm.cols,
+                col: best % hm.cols,
+            };
+            outs.push(env.step(&a).unwrap());
+        }
+        (outs, env.observe().clone())
+    }
+
+    /// Same seed and actions: the same outcomes and bit-identical heightmaps.
+    #[test]
+    fn deterministic_by_seed() {
+        let (a, ha) = run(17);
+        let (b, hb) = run(17);
+        assert_eq!(a, b);
+        assert_eq!(ha.colour, hb.colour);
+        assert!(
+            ha.height
+                .iter()
+                .zip(&hb.height)
+                .all(|(x, y)| x.to_bits() == y.to_bits())
+        );
+    }
+
+    #[test]
+    fn bad_actions_are_errors() {
+        let cfg = PushGraspSimConfig::default();
+        let mut env = PushGraspEnv::new(
+            &cfg,
+            Scenario::Random {
+                count: 1,
+                novel: false,
+            },
+            1,
+        )
+        .unwrap();
+        let e = env.step(&PgAction {
+            primitive: Primitive::Push,
+            rotation: 16,
+            row: 0,
+            col: 0,
+        });
+        assert!(matches!(e, Err(EnvError::BadAction { .. })));
+    }
+
+    #[test]
+    fn grasping_the_highest_block_of_an_isolated_cube_clears_the_scene() {
+        let cfg = PushGraspSimConfig::default();
+        let objects = vec![super::super::scenario::PlacedObject {
+            shape: crate::sim::BlockShape::Cube,
+            colour: [200, 50, 50],
+            position: [-0.5, 0.0, 0.0],
+            euler: [0.0, 0.0, 0.0],
+            lower_to_table: true,
+        }];
+        let mut env = PushGraspEnv::new(
+            &cfg,
+            Scenario::Fixed {
+                name: "one".into(),
+                objects,
+            },
+            3,
+        )
+        .unwrap();
+        let col = ((-0.5 - cfg.workspace_x[0]) / cfg.heightmap_resolution) as usize;
+        let row = ((0.0 - cfg.workspace_y[0]) / cfg.heightmap_resolution) as usize;
+        let out = env
+            .step(&PgAction {
+                primitive: Primitive::Grasp,
+                rotation: 0,
+                row,
+                col,
+            })
+            .unwrap();
+        assert!(out.grasp_success, "{out:?}");
+        assert_eq!(out.reward, 1.0);
+        assert_eq!(out.objects_left, 0);
+        assert!(out.change);
+        assert!(out.needs_reset, "an empty workspace asks for a reset");
+    }
+}
