@@ -3,8 +3,9 @@
 use crate::cli::{CommonArgs, SimArgs, SimCommand, SnapshotArgs};
 use anyhow::{Context, bail};
 use armada_actor::sim::{Camera, Heightmap};
-use armada_actor::tasks::push_grasp::Scenario;
+use armada_actor::tasks::push_grasp::{PgAction, PushGraspEnv, Scenario};
 use armada_common::Task;
+use armada_common::wire::Primitive;
 use image::{ImageBuffer, Luma, Rgb};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -155,5 +156,60 @@ pub fn bench(
         t0.elapsed().as_secs_f64() * 1e3 / reps as f64,
         "ms",
     );
+
+    // Whole actions (motion, settling, render, heightmap, change detection) on a
+    // 10-block scene, aimed at the highest cells; the renderer uses rayon on all cores.
+    let mut env = PushGraspEnv::new(
+        sim,
+        Scenario::Random {
+            count: sim.num_objects,
+            novel: false,
+        },
+        cfg.run.seed,
+    )?;
+    let actions = ((20.0 * scale).round() as usize).max(2);
+    let (mut push_s, mut grasp_s, mut pushes, mut grasps) = (0.0, 0.0, 0, 0);
+    let t_all = Instant::now();
+    for i in 0..actions {
+        let hm = env.observe();
+        let best = hm
+            .valid_heights()
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .map(|(k, _)| k)
+            .unwrap_or(0);
+        let primitive = if i % 2 == 0 {
+            Primitive::Push
+        } else {
+            Primitive::Grasp
+        };
+        let a = PgAction {
+            primitive,
+            rotation: (i % sim.num_rotations as usize) as u32,
+            row: best / hm.cols,
+            col: best % hm.cols,
+        };
+        let t0 = Instant::now();
+        let out = env.step(&a)?;
+        let dt = t0.elapsed().as_secs_f64();
+        match primitive {
+            Primitive::Push => {
+                push_s += dt;
+                pushes += 1;
+            }
+            Primitive::Grasp => {
+                grasp_s += dt;
+                grasps += 1;
+            }
+        }
+        if out.needs_reset {
+            env.reset(cfg.run.seed + i as u64 + 1)?;
+        }
+    }
+    let total = t_all.elapsed().as_secs_f64();
+    emit("pg_push_ms", push_s * 1e3 / pushes.max(1) as f64, "ms");
+    emit("pg_grasp_ms", grasp_s * 1e3 / grasps.max(1) as f64, "ms");
+    emit("pg_actions_per_s", actions as f64 / total, "actions/s");
     Ok(())
 }
