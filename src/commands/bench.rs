@@ -4,6 +4,8 @@
 use crate::cli::{BenchArgs, BenchWhat, CommonArgs, SinkArgs};
 use crate::process;
 use anyhow::{Context, bail};
+use armada_actor::sim::{Camera, Heightmap};
+use armada_actor::tasks::push_grasp::Scenario;
 use armada_actor::{Adder, Step};
 use armada_common::config::BusMode;
 use armada_common::wire::{self, Action, HeightmapObs, Observation, Primitive, Transition};
@@ -218,7 +220,7 @@ fn bench_replay(common: &CommonArgs, scale: f64, r: &Reporter) -> anyhow::Result
     r.emit("sumtree_update_per_s", n as f64 / dt, "updates/s");
 
     // 2. Bytes of one push-grasp transition (224×224 heightmaps) on the wire.
-    let (raw, lz4, first) = push_grasp_transition_bytes(&mut rng);
+    let (raw, lz4, first) = push_grasp_transition_bytes(&common.load_config()?);
     r.emit("pg_transition_bytes", raw as f64, "bytes");
     r.emit("pg_transition_lz4_bytes", lz4 as f64, "bytes");
     r.note(&format!(
@@ -305,43 +307,19 @@ fn bench_replay(common: &CommonArgs, scale: f64, r: &Reporter) -> anyhow::Result
     Ok(())
 }
 
-/// A synthetic 224×224 clutter heightmap (black empty table, ten blocks of 5 × 5 cm with
-/// palette colours and 2.5–5 cm heights, lightly shaded edges) until the simulator's
-/// own heightmaps replace it. Returns (raw, lz4, lz4 with s_0) message sizes.
-fn push_grasp_transition_bytes(rng: &mut ChaCha8Rng) -> (usize, usize, usize) {
-    const PALETTE: [[u8; 3]; 10] = [
-        [78, 121, 167],
-        [89, 161, 79],
-        [156, 117, 95],
-        [242, 142, 43],
-        [237, 201, 72],
-        [186, 176, 172],
-        [255, 87, 89],
-        [176, 122, 161],
-        [118, 183, 178],
-        [255, 157, 167],
-    ];
-    let side = 224usize;
-    let mut colour = vec![0u8; side * side * 3];
-    let mut depth = vec![0f32; side * side];
-    for (k, c) in PALETTE.iter().enumerate() {
-        let (r0, c0) = (
-            rng.random_range(50..150usize),
-            rng.random_range(50..150usize),
-        );
-        let h = 0.025 + 0.025 * (k % 2) as f32;
-        for r in r0..r0 + 25 {
-            for cc in c0..c0 + 25 {
-                let edge = r == r0 || r == r0 + 24 || cc == c0 || cc == c0 + 24;
-                let shade = if edge { 0.8 } else { 1.0 };
-                let i = r * side + cc;
-                depth[i] = h;
-                for ch in 0..3 {
-                    colour[i * 3 + ch] = (c[ch] as f32 * shade) as u8;
-                }
-            }
-        }
+/// Message sizes of one push-grasp transition with the simulator's own 224×224
+/// heightmaps of a 10-block random scene: (raw, lz4, lz4 with s_0).
+fn push_grasp_transition_bytes(cfg: &Config) -> (usize, usize, usize) {
+    let sim = &cfg.sim.push_grasp;
+    let scene = Scenario::Random {
+        count: sim.num_objects,
+        novel: false,
     }
+    .build(sim, cfg.run.seed);
+    let cam = Camera::from_config(sim);
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.run.seed);
+    let hm = Heightmap::from_camera(&cam.render(&scene, 0.0, &mut rng), &cam, sim);
+    let (colour, depth) = (hm.colour.clone(), hm.valid_heights());
     let make = |compress: bool, first: bool| {
         let o = Observation::PushGrasp(HeightmapObs::pack(224, 224, &colour, &depth, compress));
         let t = Transition {

@@ -171,14 +171,7 @@ pub fn bench(
     let (mut push_s, mut grasp_s, mut pushes, mut grasps) = (0.0, 0.0, 0, 0);
     let t_all = Instant::now();
     for i in 0..actions {
-        let hm = env.observe();
-        let best = hm
-            .valid_heights()
-            .iter()
-            .enumerate()
-            .max_by(|a, b| a.1.total_cmp(b.1))
-            .map(|(k, _)| k)
-            .unwrap_or(0);
+        let (row, col) = env.observe().highest_cell();
         let primitive = if i % 2 == 0 {
             Primitive::Push
         } else {
@@ -187,8 +180,8 @@ pub fn bench(
         let a = PgAction {
             primitive,
             rotation: (i % sim.num_rotations as usize) as u32,
-            row: best / hm.cols,
-            col: best % hm.cols,
+            row,
+            col,
         };
         let t0 = Instant::now();
         let out = env.step(&a)?;

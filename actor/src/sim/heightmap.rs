@@ -105,6 +105,17 @@ impl Heightmap {
             .collect()
     }
 
+    /// The (row, col) of the highest cell.
+    pub fn highest_cell(&self) -> (usize, usize) {
+        let best = self
+            .valid_heights()
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .map_or(0, |(k, _)| k);
+        (best / self.cols, best % self.cols)
+    }
+
     /// Cells higher than `threshold` metres (REFERENCE §10's emptiness test uses 0.02).
     pub fn cells_above(&self, threshold: f32) -> usize {
         self.height.iter().filter(|h| **h > threshold).count()

@@ -229,19 +229,12 @@ mod tests {
         let mut outs = vec![];
         for (i, prim) in [Primitive::Push, Primitive::Grasp].into_iter().enumerate() {
             // Aim at the highest cell of the current heightmap.
-            let hm = env.observe();
-            let best = hm
-                .valid_heights()
-                .iter()
-                .enumerate()
-                .max_by(|a, b| a.1.total_cmp(b.1))
-                .map(|(i, _)| i)
-                .unwrap();
+            let (row, col) = env.observe().highest_cell();
             let a = PgAction {
                 primitive: prim,
                 rotation: (i * 4) as u32,
-                row: best / hm.cols,
-                col: best % hm.cols,
+                row,
+                col,
             };
             outs.push(env.step(&a).unwrap());
         }
