@@ -11,7 +11,7 @@
 //! Hand frame (at the fingertip centre): z points down the approach direction, x is the
 //! jaw axis (fingers close along ±x), y = z × x.
 
-use super::scene::Scene;
+use super::scene::{FINGER_GROUP, Scene, TABLE_GROUP};
 use crate::robot::ur5::{Joints, Ur5};
 use armada_common::config::PushGraspSimConfig;
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
@@ -144,6 +144,11 @@ impl ArmRig {
                     .ccd_enabled(true)
                     .can_sleep(false),
                 ColliderBuilder::cuboid(FINGER[0] / 2.0, FINGER[1] / 2.0, FINGER[2] / 2.0)
+                    .collision_groups(InteractionGroups::new(
+                        FINGER_GROUP,
+                        Group::ALL.difference(TABLE_GROUP),
+                        InteractionTestMode::And,
+                    ))
                     .density(FINGER_DENSITY)
                     .friction(cfg.friction as f32),
             );

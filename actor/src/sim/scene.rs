@@ -19,6 +19,10 @@ pub struct Object {
 pub const TABLE_COLOUR: [u8; 3] = [90, 90, 90];
 /// Collider user data of the table (objects use their id).
 const TABLE_TAG: u128 = u128::MAX;
+/// Collision group of the table; fingers (`FINGER_GROUP`) never interact with it, so a
+/// fingertip skimming the table cannot brake the fingers through predicted contacts.
+pub const TABLE_GROUP: Group = Group::GROUP_1;
+pub const FINGER_GROUP: Group = Group::GROUP_2;
 
 /// A physics world with a table at z = 0 and blocks on it.
 pub struct Scene {
@@ -50,6 +54,11 @@ impl Scene {
             RigidBodyBuilder::fixed().translation(Vector::new(cx, cy, -0.05)),
             ColliderBuilder::cuboid(0.6, 0.6, 0.05)
                 .friction(cfg.friction as f32)
+                .collision_groups(InteractionGroups::new(
+                    TABLE_GROUP,
+                    Group::ALL.difference(FINGER_GROUP),
+                    InteractionTestMode::And,
+                ))
                 .user_data(TABLE_TAG),
         );
         Self {
