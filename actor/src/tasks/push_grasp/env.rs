@@ -145,26 +145,19 @@ impl PushGraspEnv {
         let theta = a.rotation as f64 * std::f64::consts::TAU / self.cfg.num_rotations as f64;
         let before = self.heightmap.height.clone();
         let left_before = self.scene.left.len();
-        let result = match a.primitive {
-            Primitive::Push => push(
-                &mut self.rig,
-                &mut self.scene,
-                &self.heightmap,
-                &self.cfg,
-                a.row,
-                a.col,
-                theta,
-            ),
-            Primitive::Grasp => grasp(
-                &mut self.rig,
-                &mut self.scene,
-                &self.heightmap,
-                &self.cfg,
-                a.row,
-                a.col,
-                theta,
-            ),
+        let primitive = match a.primitive {
+            Primitive::Push => push,
+            Primitive::Grasp => grasp,
         };
+        let result = primitive(
+            &mut self.rig,
+            &mut self.scene,
+            &self.heightmap,
+            &self.cfg,
+            a.row,
+            a.col,
+            theta,
+        );
         self.scene.settle();
         let mut restarted = false;
         if self.scene.unstable() {
