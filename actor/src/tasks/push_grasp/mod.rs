@@ -3,6 +3,7 @@
 
 pub mod change;
 pub mod env;
+pub mod oracle;
 pub mod primitives;
 pub mod scenario;
 

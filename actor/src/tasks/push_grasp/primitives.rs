@@ -184,45 +184,6 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
     use rapier3d::prelude::*;
 
-    /// Oracle jaw angle from the ground-truth pose: close across the block's flat faces
-    /// (the local axis that has them), or, when that axis stands vertical, across the
-    /// narrowest horizontal width.
-    fn oracle_angle(scene: &Scene, id: u32) -> f64 {
-        let o = scene.object(id).unwrap();
-        let pose = scene.pose(id).unwrap();
-        let local = match o.shape {
-            BlockShape::Prism | BlockShape::Arch | BlockShape::HalfCylinder | BlockShape::Slab => {
-                Vector::Y
-            }
-            _ => Vector::X,
-        };
-        let a = pose.rotation * local;
-        if a.z.abs() < 0.7 {
-            return (a.y as f64).atan2(a.x as f64);
-        }
-        let aabb = o.shape.shape().compute_local_aabb();
-        let corners: Vec<Vector> = (0..8)
-            .map(|i| {
-                let p = Vector::new(
-                    if i & 1 == 0 { aabb.mins.x } else { aabb.maxs.x },
-                    if i & 2 == 0 { aabb.mins.y } else { aabb.maxs.y },
-                    if i & 4 == 0 { aabb.mins.z } else { aabb.maxs.z },
-                );
-                pose.transform_point(p)
-            })
-            .collect();
-        let width = |t: f64| {
-            let d = Vector::new(t.cos() as f32, t.sin() as f32, 0.0);
-            let proj: Vec<f32> = corners.iter().map(|c| c.dot(d)).collect();
-            proj.iter().cloned().fold(f32::MIN, f32::max)
-                - proj.iter().cloned().fold(f32::MAX, f32::min)
-        };
-        (0..64)
-            .map(|k| k as f64 * std::f64::consts::PI / 64.0)
-            .min_by(|a, b| width(*a).total_cmp(&width(*b)))
-            .unwrap()
-    }
-
     /// Runs `trials` oracle grasps of isolated blocks (every training shape in turn, random
     /// position and yaw); returns the successes and the failures.
     fn oracle_grasps(trials: usize, seed: u64) -> (usize, Vec<(BlockShape, &'static str)>) {
@@ -258,7 +219,7 @@ mod tests {
             let p = scene.pose(id).unwrap().translation;
             let col = ((p.x as f64 - cfg.workspace_x[0]) / cfg.heightmap_resolution) as usize;
             let row = ((p.y as f64 - cfg.workspace_y[0]) / cfg.heightmap_resolution) as usize;
-            let theta = oracle_angle(&scene, id);
+            let theta = super::super::oracle::grasp_angle(&scene, id);
             let r = grasp(&mut rig, &mut scene, &hm, &cfg, row, col, theta);
             if r.success && r.removed == Some(id) && scene.object(id).is_none() {
                 ok += 1;
