@@ -35,15 +35,21 @@ fn replay_metrics_pass_promtool() {
     );
     let addr = logged_metrics_addr(&p, Duration::from_secs(30))
         .unwrap_or_else(|| panic!("no metrics address logged:\n{}", p.log_text()));
-    let body = http_get(&addr, "/metrics");
-    for name in [
+    let names = [
         "armada_replay_items{table=\"push-grasp\"} 0",
         "armada_replay_items{table=\"pick-place\"} 0",
         "armada_replay_inserts_total",
         "armada_replay_samples_per_insert_target{table=\"pick-place\"} 256",
         "armada_messages_rejected_total{reason=\"malformed\"} 0",
         "armada_replay_commit_seconds_bucket",
-    ] {
+    ];
+    // The endpoint is up before the tables have restored and registered their families.
+    let mut body = String::new();
+    armada_tests::wait_for(Duration::from_secs(20), || {
+        body = http_get(&addr, "/metrics");
+        names.iter().all(|n| body.contains(n))
+    });
+    for name in names {
         assert!(body.contains(name), "missing `{name}` in:\n{body}");
     }
     match Command::new("promtool")
