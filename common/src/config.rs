@@ -551,8 +551,6 @@ pub struct AdderConfig {
     pub outbox_capacity: usize,
     /// Unacknowledged transitions older than this are sent again.
     pub resend_after_ms: u64,
-    /// Compress observations with lz4 on the wire and in the replay.
-    pub compress: bool,
 }
 
 impl Default for AdderConfig {
@@ -560,7 +558,6 @@ impl Default for AdderConfig {
         Self {
             outbox_capacity: 4_096,
             resend_after_ms: 2_000,
-            compress: true,
         }
     }
 }
