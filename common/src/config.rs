@@ -696,6 +696,17 @@ impl Config {
         Ok(())
     }
 
+    /// Defaults for a peer of run `run_id` that connects to `127.0.0.1:<port>`, without a
+    /// metrics endpoint (benchmarks and tests that drive another process).
+    pub fn loopback_peer(run_id: &str, port: u16) -> Self {
+        let mut cfg = Config::default();
+        cfg.run.id = run_id.into();
+        cfg.bus.mode = BusMode::Peer;
+        cfg.bus.connect = vec![format!("tcp/127.0.0.1:{port}")];
+        cfg.metrics.addr.clear();
+        cfg
+    }
+
     /// The run folder, `<run.dir>/<run.id>`.
     pub fn run_path(&self) -> PathBuf {
         self.run.dir.join(&self.run.id)

@@ -161,7 +161,7 @@ impl Worker {
                 let obs = self
                     .resolve_obs(&sender, &env.body)
                     .ok_or("previous observation missing")?;
-                self.store(key, env, obs, message.len());
+                self.store(key, env, obs);
                 self.log.set_last_key(segment, key);
             }
             LogRecord::Skip { sender, seq } => {
@@ -355,7 +355,6 @@ impl Worker {
                     return true;
                 };
                 let key = self.table.next_key();
-                let len = bytes.len();
                 let rec = LogRecord::Insert {
                     key,
                     message: ByteBuf::from(bytes),
@@ -363,7 +362,7 @@ impl Worker {
                 let Some(full) = self.append(&rec.encode(), Some(key)) else {
                     return false;
                 };
-                self.store(key, env, obs, len);
+                self.store(key, env, obs);
                 self.to_ack.insert(sender);
                 // Rotate only now, so the new segment's anchors include this step.
                 if full {
@@ -418,7 +417,7 @@ impl Worker {
     }
 
     /// Puts an accepted transition into the table and the bookkeeping.
-    fn store(&mut self, key: u64, env: Envelope<Transition>, obs: Arc<Observation>, len: usize) {
+    fn store(&mut self, key: u64, env: Envelope<Transition>, obs: Arc<Observation>) {
         let Envelope { header, body: t } = env;
         let next_obs = Arc::new(t.next_obs);
         let bytes = next_obs.stored_len() + t.obs.as_ref().map_or(0, |o| o.stored_len());
@@ -432,7 +431,6 @@ impl Worker {
             change: t.change,
             success: t.success,
         };
-        let _ = len;
         let (_, evicted) = self.table.insert_at(
             key,
             stored,

@@ -7,7 +7,6 @@ use anyhow::{Context, bail};
 use armada_actor::sim::{Camera, Heightmap};
 use armada_actor::tasks::push_grasp::Scenario;
 use armada_actor::{Adder, Step};
-use armada_common::config::BusMode;
 use armada_common::wire::{self, Action, HeightmapObs, Observation, Primitive, Transition};
 use armada_common::{Bus, Config, Metrics, Task};
 use armada_learner::ReplayClient;
@@ -87,15 +86,6 @@ fn spawn_self(args: &[String], log: &std::path::Path) -> anyhow::Result<ChildPro
     Ok(ChildProc(child))
 }
 
-fn client_config(run_id: &str, port: u16) -> Config {
-    let mut cfg = Config::default();
-    cfg.run.id = run_id.into();
-    cfg.bus.mode = BusMode::Peer;
-    cfg.bus.connect = vec![format!("tcp/127.0.0.1:{port}")];
-    cfg.metrics.addr.clear();
-    cfg
-}
-
 fn wait_alive(bus: &Bus, role: &str, timeout: Duration) -> anyhow::Result<()> {
     let deadline = Instant::now() + timeout;
     while Instant::now() < deadline {
@@ -142,29 +132,29 @@ fn step(obs: &Observation, i: usize, episode_len: usize) -> Step {
     }
 }
 
-/// Bytes one transition message takes on the wire (not the first of an episode).
-fn message_bytes(obs: &Observation) -> usize {
+/// Bytes one transition message takes on the wire; `first` steps also carry s_0.
+fn message_bytes(obs: &Observation, first: bool) -> usize {
     let t = Transition {
         task: Task::PushGrasp,
         episode: 1,
-        step: 1,
-        obs: None,
+        step: if first { 0 } else { 1 },
+        obs: first.then(|| obs.clone()),
         action: Action::PushGrasp {
-            primitive: Primitive::Push,
-            rotation: 0,
-            row: 0,
-            col: 0,
+            primitive: Primitive::Grasp,
+            rotation: 3,
+            row: 100,
+            col: 120,
         },
-        reward: 0.0,
+        reward: 1.0,
         next_obs: obs.clone(),
         done: false,
         truncated: false,
-        change: false,
-        success: false,
+        change: true,
+        success: true,
         initial_priority: 1.0,
         oldest_unacked: 1,
     };
-    wire::encode("actor-0.1765000000000", 12345, 0, &t).len()
+    wire::encode("actor-0.1765000000000", 12345, 3, &t).len()
 }
 
 /// Feeds `n` transitions through an adder and waits for every acknowledgement.
@@ -255,7 +245,7 @@ fn bench_replay(common: &CommonArgs, scale: f64, r: &Reporter) -> anyhow::Result
     .collect();
     let log = tmp.path().join("replay.log");
     let _child = spawn_self(&child_args, &log)?;
-    let mut cfg = client_config(&run_id, port);
+    let mut cfg = Config::loopback_peer(&run_id, port);
     cfg.adder.outbox_capacity = 1 << 16;
     cfg.adder.resend_after_ms = 30_000;
     let metrics = Metrics::new();
@@ -266,7 +256,7 @@ fn bench_replay(common: &CommonArgs, scale: f64, r: &Reporter) -> anyhow::Result
     std::thread::sleep(Duration::from_millis(300));
 
     let small = random_obs(&mut rng, 13, 14);
-    let small_bytes = message_bytes(&small);
+    let small_bytes = message_bytes(&small, false);
     r.note(&format!(
         "1 KB case: {small_bytes} bytes per transition message"
     ));
@@ -288,7 +278,7 @@ fn bench_replay(common: &CommonArgs, scale: f64, r: &Reporter) -> anyhow::Result
     r.emit("replay_sample_items_per_s", items as f64 / dt, "items/s");
 
     let big = random_obs(&mut rng, 140, 143);
-    let big_bytes = message_bytes(&big);
+    let big_bytes = message_bytes(&big, false);
     r.note(&format!(
         "100 KB case: {big_bytes} bytes per transition message"
     ));
@@ -319,32 +309,12 @@ fn push_grasp_transition_bytes(cfg: &Config) -> (usize, usize, usize) {
     let cam = Camera::from_config(sim);
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.run.seed);
     let hm = Heightmap::from_camera(&cam.render(&scene, 0.0, &mut rng), &cam, sim);
-    let (colour, depth) = (hm.colour.clone(), hm.valid_heights());
-    let make = |compress: bool, first: bool| {
-        let o = Observation::PushGrasp(HeightmapObs::pack(224, 224, &colour, &depth, compress));
-        let t = Transition {
-            task: Task::PushGrasp,
-            episode: 1,
-            step: if first { 0 } else { 1 },
-            obs: first.then(|| o.clone()),
-            action: Action::PushGrasp {
-                primitive: Primitive::Grasp,
-                rotation: 3,
-                row: 100,
-                col: 120,
-            },
-            reward: 1.0,
-            next_obs: o,
-            done: false,
-            truncated: false,
-            change: true,
-            success: true,
-            initial_priority: 1.0,
-            oldest_unacked: 1,
-        };
-        wire::encode("actor-0.1765000000000", 12345, 3, &t).len()
-    };
-    (make(false, false), make(true, false), make(true, true))
+    let obs = |compress| Observation::PushGrasp(hm.to_obs(compress));
+    (
+        message_bytes(&obs(false), false),
+        message_bytes(&obs(true), false),
+        message_bytes(&obs(true), true),
+    )
 }
 
 const END: &[u8] = b"END";
@@ -354,7 +324,7 @@ fn bench_bus(common: &CommonArgs, scale: f64, r: &Reporter) -> anyhow::Result<()
     let tmp = tempfile::tempdir()?;
     let port = free_port()?;
     let run_id = format!("bench-{}", std::process::id());
-    let cfg = client_config(&run_id, port);
+    let cfg = Config::loopback_peer(&run_id, port);
     let key = format!("armada/{run_id}/bench/stream");
     let child_args: Vec<String> = [
         "bench-sink",

@@ -7,7 +7,6 @@
 //! path as `CARGO_BIN_EXE_armada`.
 
 use armada_common::Config;
-use armada_common::config::BusMode;
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -35,12 +34,7 @@ pub fn wait_for(timeout: Duration, mut cond: impl FnMut() -> bool) -> bool {
 
 /// A configuration for a test-side peer that connects to `port` on loopback.
 pub fn peer_config(run_id: &str, port: u16) -> Config {
-    let mut cfg = Config::default();
-    cfg.run.id = run_id.into();
-    cfg.bus.mode = BusMode::Peer;
-    cfg.bus.connect = vec![format!("tcp/127.0.0.1:{port}")];
-    cfg.metrics.addr.clear();
-    cfg
+    Config::loopback_peer(run_id, port)
 }
 
 /// A running `armada` process whose output goes to a log file. Killed when dropped.

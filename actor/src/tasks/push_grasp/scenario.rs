@@ -59,8 +59,9 @@ pub enum Scenario {
 #[serde(deny_unknown_fields)]
 struct ArrangementFile {
     name: String,
-    #[serde(default)]
-    description: String,
+    /// For people reading the file; not used by the loader.
+    #[serde(default, rename = "description")]
+    _description: String,
     #[serde(rename = "object")]
     objects: Vec<ArrangedObject>,
 }
@@ -163,7 +164,6 @@ impl Scenario {
             path: path.to_owned(),
             message: e.to_string(),
         })?;
-        let _ = f.description;
         let objects = f
             .objects
             .iter()
