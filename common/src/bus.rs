@@ -347,7 +347,7 @@ impl Bus {
             .declare_subscriber(key)
             .callback(move |sample| {
                 let bytes = sample.payload().to_bytes();
-                if let Some((env, whole)) = bus.decode_or_reassemble::<T>(&bytes, &reassembly) {
+                if let Some((env, whole)) = bus.decode_or_reassemble::<T>(bytes, &reassembly) {
                     handler(env, whole);
                 }
             })
@@ -377,13 +377,13 @@ impl Bus {
 
     fn decode_or_reassemble<T: Message>(
         &self,
-        bytes: &[u8],
+        bytes: std::borrow::Cow<'_, [u8]>,
         reassembly: &Mutex<Reassembly>,
     ) -> Option<(Envelope<T>, Vec<u8>)> {
         let max = self.inner.max_message_bytes;
-        let whole = match wire::decode_header(bytes, max) {
+        let whole = match wire::decode_header(&bytes, max) {
             Ok((h, _)) if h.kind == MessageKind::Chunk => {
-                let chunk = match wire::decode::<Chunk>(bytes, max) {
+                let chunk = match wire::decode::<Chunk>(&bytes, max) {
                     Ok(c) => c,
                     Err(e) => return self.reject(e),
                 };
@@ -394,7 +394,8 @@ impl Bus {
                     Err(e) => return self.reject(e),
                 }
             }
-            Ok(_) => bytes.to_vec(),
+            // Owned already when Zenoh reassembled fragments: no second copy then.
+            Ok(_) => bytes.into_owned(),
             Err(e) => return self.reject(e),
         };
         match wire::decode::<T>(&whole, max) {
