@@ -5,6 +5,7 @@ pub mod bus;
 pub mod config;
 pub mod keys;
 pub mod metrics;
+pub mod nets;
 pub mod task;
 pub mod wire;
 

@@ -1,0 +1,217 @@
+//! DenseNet feature trunks (Huang et al.; torchvision's `densenet121().features` layout
+//! and parameter names), configurable so that one type serves the exact `reference`
+//! DenseNet-121 of REFERENCE §6 and the `compact` network that trains on 2 CPU cores.
+
+use super::layers::{Conv, Norm, NormStats, avg_pool_2x2, max_pool_3x3_s2};
+use candle_core::{Result, Tensor};
+use candle_nn::VarBuilder;
+use serde::{Deserialize, Serialize};
+
+/// The shape of a DenseNet feature extractor.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DenseNetSpec {
+    /// Layers per dense block (DenseNet-121: 6, 12, 24, 16).
+    pub blocks: Vec<usize>,
+    /// Channels each dense layer adds (DenseNet-121: 32).
+    pub growth: usize,
+    /// Bottleneck width as a multiple of `growth` (DenseNet-121: 4).
+    pub bn_size: usize,
+    /// Channels of the stem convolution (DenseNet-121: 64).
+    pub init_features: usize,
+    /// Kernel of the stride-2 stem convolution (DenseNet-121: 7).
+    pub stem_kernel: usize,
+}
+
+impl DenseNetSpec {
+    /// DenseNet-121 exactly (REFERENCE §6: torchvision `densenet121().features`).
+    pub fn densenet121() -> Self {
+        Self {
+            blocks: vec![6, 12, 24, 16],
+            growth: 32,
+            bn_size: 4,
+            init_features: 64,
+            stem_kernel: 7,
+        }
+    }
+
+    /// A small DenseNet for 2 CPU cores: three short blocks, stride 16.
+    pub fn compact() -> Self {
+        Self {
+            blocks: vec![2, 2, 2],
+            growth: 8,
+            bn_size: 2,
+            init_features: 16,
+            stem_kernel: 3,
+        }
+    }
+
+    /// Output stride: stem conv (2) · stem pool (2) · one 2× pool per transition.
+    pub fn stride(&self) -> usize {
+        4 << (self.blocks.len().saturating_sub(1))
+    }
+
+    /// Channels of the final feature map.
+    pub fn out_channels(&self) -> usize {
+        let mut c = self.init_features;
+        for (i, &n) in self.blocks.iter().enumerate() {
+            c += n * self.growth;
+            if i + 1 < self.blocks.len() {
+                c /= 2;
+            }
+        }
+        c
+    }
+
+    pub fn validate(&self) -> std::result::Result<(), String> {
+        if self.blocks.is_empty() || self.blocks.iter().any(|&b| b == 0) {
+            return Err("blocks must be a non-empty list of positive layer counts".into());
+        }
+        if self.growth == 0 || self.bn_size == 0 || self.init_features == 0 {
+            return Err("growth, bn_size and init_features must be > 0".into());
+        }
+        if self.stem_kernel % 2 == 0 {
+            return Err("stem_kernel must be odd".into());
+        }
+        Ok(())
+    }
+}
+
+struct DenseLayer {
+    norm1: Norm,
+    conv1: Conv,
+    norm2: Norm,
+    conv2: Conv,
+}
+
+struct Transition {
+    norm: Norm,
+    conv: Conv,
+}
+
+/// `features` of a DenseNet: stem, dense blocks with transitions, final BatchNorm (no
+/// final ReLU, as torchvision's `.features`).
+pub struct DenseNet {
+    conv0: Conv,
+    norm0: Norm,
+    blocks: Vec<Vec<DenseLayer>>,
+    transitions: Vec<Transition>,
+    norm5: Norm,
+    spec: DenseNetSpec,
+}
+
+impl DenseNet {
+    /// Builds the trunk under `vb` with torchvision's names (`conv0`, `denseblock1.
+    /// denselayer1.norm1`, `transition1.conv`, `norm5`, ...).
+    pub fn new(spec: &DenseNetSpec, vb: VarBuilder) -> Result<Self> {
+        let k = spec.stem_kernel;
+        let conv0 = Conv::new(3, spec.init_features, k, 2, k / 2, vb.pp("conv0"))?;
+        let norm0 = Norm::new(spec.init_features, vb.pp("norm0"))?;
+        let mut c = spec.init_features;
+        let mut blocks = vec![];
+        let mut transitions = vec![];
+        for (b, &n) in spec.blocks.iter().enumerate() {
+            let bvb = vb.pp(format!("denseblock{}", b + 1));
+            let mut layers = vec![];
+            for l in 0..n {
+                let lvb = bvb.pp(format!("denselayer{}", l + 1));
+                let inner = spec.bn_size * spec.growth;
+                layers.push(DenseLayer {
+                    norm1: Norm::new(c, lvb.pp("norm1"))?,
+                    conv1: Conv::new(c, inner, 1, 1, 0, lvb.pp("conv1"))?,
+                    norm2: Norm::new(inner, lvb.pp("norm2"))?,
+                    conv2: Conv::new(inner, spec.growth, 3, 1, 1, lvb.pp("conv2"))?,
+                });
+                c += spec.growth;
+            }
+            blocks.push(layers);
+            if b + 1 < spec.blocks.len() {
+                let tvb = vb.pp(format!("transition{}", b + 1));
+                transitions.push(Transition {
+                    norm: Norm::new(c, tvb.pp("norm"))?,
+                    conv: Conv::new(c, c / 2, 1, 1, 0, tvb.pp("conv"))?,
+                });
+                c /= 2;
+            }
+        }
+        let norm5 = Norm::new(c, vb.pp("norm5"))?;
+        Ok(Self {
+            conv0,
+            norm0,
+            blocks,
+            transitions,
+            norm5,
+            spec: spec.clone(),
+        })
+    }
+
+    pub fn spec(&self) -> &DenseNetSpec {
+        &self.spec
+    }
+
+    /// (N, 3, H, W) → (N, C_out, H/stride, W/stride). A one-channel input stands for
+    /// that plane copied into all three channels (the reference's depth input).
+    pub fn forward(&self, x: &Tensor, stats: NormStats, update: bool) -> Result<Tensor> {
+        let x = if x.dim(1)? == 1 {
+            self.conv0.forward_replicated(x)?
+        } else {
+            self.conv0.forward(x)?
+        };
+        let x = self.norm0.forward(&x, stats, update)?.relu()?;
+        let mut x = max_pool_3x3_s2(&x)?;
+        for (b, layers) in self.blocks.iter().enumerate() {
+            for l in layers {
+                let y = l.norm1.forward(&x, stats, update)?.relu()?;
+                let y = l.conv1.forward(&y)?;
+                let y = l.norm2.forward(&y, stats, update)?.relu()?;
+                let y = l.conv2.forward(&y)?;
+                x = Tensor::cat(&[&x, &y], 1)?;
+            }
+            if let Some(t) = self.transitions.get(b) {
+                let y = t.norm.forward(&x, stats, update)?.relu()?;
+                x = avg_pool_2x2(&t.conv.forward(&y)?)?;
+            }
+        }
+        self.norm5.forward(&x, stats, update)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{DType, Device};
+    use candle_nn::VarMap;
+
+    fn trainable_params(vm: &VarMap) -> usize {
+        vm.data()
+            .lock()
+            .unwrap()
+            .iter()
+            .filter(|(k, _)| !k.contains("running_"))
+            .map(|(_, v)| v.elem_count())
+            .sum()
+    }
+
+    /// torchvision's `densenet121().features` has 6,953,856 parameters.
+    #[test]
+    fn densenet121_has_torchvisions_parameter_count() {
+        let vm = VarMap::new();
+        let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
+        let spec = DenseNetSpec::densenet121();
+        let _net = DenseNet::new(&spec, vb).unwrap();
+        assert_eq!(trainable_params(&vm), 6_953_856);
+        assert_eq!(spec.out_channels(), 1024);
+        assert_eq!(spec.stride(), 32);
+    }
+
+    #[test]
+    fn compact_shapes() {
+        let vm = VarMap::new();
+        let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
+        let spec = DenseNetSpec::compact();
+        let net = DenseNet::new(&spec, vb).unwrap();
+        let x = Tensor::zeros((2, 3, 64, 64), DType::F32, &Device::Cpu).unwrap();
+        let y = net.forward(&x, NormStats::PerImage, false).unwrap();
+        assert_eq!(y.dims(), &[2, spec.out_channels(), 4, 4]);
+    }
+}

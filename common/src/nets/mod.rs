@@ -1,0 +1,33 @@
+//! Networks shared by the actor (acting) and the learner (training), in candle.
+//!
+//! - [`densenet`]: DenseNet feature trunks (`reference` = DenseNet-121, `compact`).
+//! - [`push_grasp`]: the two fully convolutional Q-networks of REFERENCE §6.
+//! - [`rotation`]: input/output rotation by precomputed gather indices (no grid_sample).
+//! - [`layers`]: convolution (1×1 as matmul, 3×3 through im2col), normalisation, pooling
+//!   with the backward passes candle 0.11 lacks.
+//! - [`sgd`]: SGD with momentum and weight decay (PyTorch semantics).
+//! - [`checkpoint`]: safetensors weights + optimizer state, atomic writes, validation.
+
+pub mod checkpoint;
+pub mod densenet;
+pub mod layers;
+pub mod push_grasp;
+pub mod rotation;
+pub mod sgd;
+
+pub use checkpoint::{Checkpoint, CheckpointError};
+pub use densenet::{DenseNet, DenseNetSpec};
+pub use push_grasp::{PushGraspNet, QMaps};
+pub use sgd::Sgd;
+
+use candle_core::Device;
+
+/// The device networks run on: CUDA when built with the `cuda` feature and a GPU is
+/// present, else the CPU.
+pub fn default_device() -> Device {
+    #[cfg(feature = "cuda")]
+    if let Ok(d) = Device::new_cuda(0) {
+        return d;
+    }
+    Device::Cpu
+}

@@ -1,0 +1,475 @@
+//! Push-Net and Grasp-Net (REFERENCE §6): per primitive a colour trunk and a depth
+//! trunk (DenseNet features), concatenated, then BN → ReLU → 1×1 conv → BN → ReLU →
+//! 1×1 conv to one Q value per cell, evaluated at every rotation of the input and mapped
+//! back onto the heightmap. Pixel-wise Q maps, 16 × rows × cols per primitive.
+
+use super::densenet::{DenseNet, DenseNetSpec};
+use super::layers::{Conv, Norm, NormStats};
+use super::rotation::RotationTables;
+use candle_core::{DType, Device, Result, Tensor, Var};
+use candle_nn::{VarBuilder, VarMap};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// ImageNet normalisation of the colour input (REFERENCE §6).
+const COLOUR_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
+const COLOUR_STD: [f32; 3] = [0.229, 0.224, 0.225];
+/// Depth input normalisation: (d − 0.01) / 0.03 (REFERENCE §6).
+const DEPTH_MEAN: f32 = 0.01;
+const DEPTH_STD: f32 = 0.03;
+
+/// Which statistics the BatchNorm layers use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BatchNormMode {
+    /// The reference: train mode always, per-image statistics, also when acting.
+    AlwaysTrain,
+    /// Per-image statistics in learner updates; running statistics when acting and for
+    /// targets.
+    EvalWhenActing,
+}
+
+/// Everything that fixes the network's shape and behaviour.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PushGraspNetSpec {
+    /// Name checked when weights arrive (`compact`, `reference`).
+    pub name: String,
+    pub trunk: DenseNetSpec,
+    /// Width of the head's hidden 1×1 layer (reference 64).
+    pub head_hidden: usize,
+    /// Nearest upsampling of the heightmap before padding (reference 2).
+    pub input_scale: usize,
+    pub rotations: usize,
+    /// One colour and one depth trunk for both primitives instead of two each.
+    pub share_trunk: bool,
+    pub batchnorm: BatchNormMode,
+    /// Rotations per forward pass when computing all Q maps.
+    pub inference_batch: usize,
+}
+
+impl PushGraspNetSpec {
+    /// The reference network: four DenseNet-121 trunks at 2× input scale.
+    pub fn reference(rotations: usize) -> Self {
+        Self {
+            name: "reference".into(),
+            trunk: DenseNetSpec::densenet121(),
+            head_hidden: 64,
+            input_scale: 2,
+            rotations,
+            share_trunk: false,
+            batchnorm: BatchNormMode::AlwaysTrain,
+            inference_batch: 1,
+        }
+    }
+
+    /// The 2-core network: compact DenseNet trunks at heightmap resolution.
+    pub fn compact(rotations: usize) -> Self {
+        Self {
+            name: "compact".into(),
+            trunk: DenseNetSpec::compact(),
+            head_hidden: 32,
+            input_scale: 1,
+            rotations,
+            share_trunk: false,
+            batchnorm: BatchNormMode::AlwaysTrain,
+            inference_batch: 8,
+        }
+    }
+
+    /// A tiny network for tests.
+    pub fn tiny(rotations: usize) -> Self {
+        Self {
+            name: "tiny".into(),
+            trunk: DenseNetSpec {
+                blocks: vec![1, 1],
+                growth: 4,
+                bn_size: 1,
+                init_features: 4,
+                stem_kernel: 3,
+            },
+            head_hidden: 4,
+            input_scale: 1,
+            rotations,
+            share_trunk: true,
+            batchnorm: BatchNormMode::AlwaysTrain,
+            inference_batch: 4,
+        }
+    }
+}
+
+struct Head {
+    norm0: Norm,
+    conv0: Conv,
+    norm1: Norm,
+    conv1: Conv,
+}
+
+impl Head {
+    fn new(c: usize, hidden: usize, vb: VarBuilder) -> Result<Self> {
+        Ok(Self {
+            norm0: Norm::new(c, vb.pp("norm0"))?,
+            conv0: Conv::new(c, hidden, 1, 1, 0, vb.pp("conv0"))?,
+            norm1: Norm::new(hidden, vb.pp("norm1"))?,
+            conv1: Conv::new(hidden, 1, 1, 1, 0, vb.pp("conv1"))?,
+        })
+    }
+
+    fn forward(&self, x: &Tensor, s: NormStats, u: bool) -> Result<Tensor> {
+        let x = self.norm0.forward(x, s, u)?.relu()?;
+        let x = self.conv0.forward(&x)?;
+        let x = self.norm1.forward(&x, s, u)?.relu()?;
+        self.conv1.forward(&x)
+    }
+}
+
+/// A heightmap pair ready for the network: normalised, channel-planar.
+#[derive(Debug, Clone)]
+pub struct PreparedInput {
+    colour: Vec<f32>,
+    depth: Vec<f32>,
+}
+
+/// Q maps of both primitives: `rotations × rows × cols`, row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct QMaps {
+    pub rotations: usize,
+    pub rows: usize,
+    pub cols: usize,
+    pub push: Vec<f32>,
+    pub grasp: Vec<f32>,
+}
+
+impl QMaps {
+    /// (value, rotation, row, col) of the largest entry of one map.
+    pub fn argmax(map: &[f32], rows: usize, cols: usize) -> (f32, usize, usize, usize) {
+        let (i, v) = map
+            .iter()
+            .enumerate()
+            .fold((0, f32::NEG_INFINITY), |(bi, bv), (i, &v)| {
+                if v > bv { (i, v) } else { (bi, bv) }
+            });
+        (v, i / (rows * cols), (i / cols) % rows, i % cols)
+    }
+
+    pub fn max_push(&self) -> f32 {
+        self.push.iter().copied().fold(f32::NEG_INFINITY, f32::max)
+    }
+    pub fn max_grasp(&self) -> f32 {
+        self.grasp.iter().copied().fold(f32::NEG_INFINITY, f32::max)
+    }
+}
+
+/// One pixel to evaluate with gradients: the executed action of a transition.
+pub struct PixelQuery<'a> {
+    pub input: &'a PreparedInput,
+    /// false = push, true = grasp.
+    pub grasp: bool,
+    pub rotation: usize,
+    pub row: usize,
+    pub col: usize,
+}
+
+/// The two Q-networks, their variables and rotation tables.
+pub struct PushGraspNet {
+    spec: PushGraspNetSpec,
+    tables: RotationTables,
+    varmap: VarMap,
+    device: Device,
+    /// Colour and depth trunks: [push_colour, push_depth, grasp_colour, grasp_depth],
+    /// or two when shared.
+    trunks: Vec<DenseNet>,
+    push_head: Head,
+    grasp_head: Head,
+}
+
+impl PushGraspNet {
+    /// A freshly initialised network for `rows × cols` heightmaps.
+    pub fn new(spec: &PushGraspNetSpec, rows: usize, cols: usize, device: &Device) -> Result<Self> {
+        spec.trunk.validate().map_err(candle_core::Error::Msg)?;
+        if spec.rotations == 0 || spec.input_scale == 0 || spec.inference_batch == 0 {
+            candle_core::bail!("rotations, input_scale and inference_batch must be > 0");
+        }
+        let varmap = VarMap::new();
+        let vb = VarBuilder::from_varmap(&varmap, DType::F32, device);
+        let names: &[&str] = if spec.share_trunk {
+            &["shared.colour", "shared.depth"]
+        } else {
+            &["push.colour", "push.depth", "grasp.colour", "grasp.depth"]
+        };
+        let trunks = names
+            .iter()
+            .map(|n| DenseNet::new(&spec.trunk, vb.pp(*n)))
+            .collect::<Result<Vec<_>>>()?;
+        let c = 2 * spec.trunk.out_channels();
+        let push_head = Head::new(c, spec.head_hidden, vb.pp("push.head"))?;
+        let grasp_head = Head::new(c, spec.head_hidden, vb.pp("grasp.head"))?;
+        let tables = RotationTables::new(
+            rows,
+            cols,
+            spec.input_scale,
+            spec.trunk.stride(),
+            spec.rotations,
+        );
+        Ok(Self {
+            spec: spec.clone(),
+            tables,
+            varmap,
+            device: device.clone(),
+            trunks,
+            push_head,
+            grasp_head,
+        })
+    }
+
+    pub fn spec(&self) -> &PushGraspNetSpec {
+        &self.spec
+    }
+
+    pub fn tables(&self) -> &RotationTables {
+        &self.tables
+    }
+
+    /// Every variable by name (trainable parameters and BatchNorm running statistics).
+    pub fn variables(&self) -> Vec<(String, Var)> {
+        let data = self.varmap.data().lock().unwrap_or_else(|p| p.into_inner());
+        let mut v: Vec<_> = data.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+        v.sort_by(|a, b| a.0.cmp(&b.0));
+        v
+    }
+
+    /// The parameters the optimizer updates (running statistics excluded).
+    pub fn parameters(&self) -> Vec<(String, Var)> {
+        self.variables()
+            .into_iter()
+            .filter(|(k, _)| !k.contains("running_"))
+            .collect()
+    }
+
+    /// A copy of every variable (for checkpoints and broadcasts).
+    pub fn snapshot(&self) -> Result<BTreeMap<String, Tensor>> {
+        self.variables()
+            .into_iter()
+            .map(|(k, v)| Ok((k, v.as_tensor().to_device(&Device::Cpu)?.copy()?)))
+            .collect()
+    }
+
+    /// Normalises one observation: `colour` is rows × cols × 3 u8, `depth` rows × cols
+    /// metres (non-finite → 0).
+    pub fn prepare(&self, colour: &[u8], depth: &[f32]) -> PreparedInput {
+        let n = self.tables.rows * self.tables.cols;
+        assert_eq!(colour.len(), 3 * n, "colour heightmap size");
+        assert_eq!(depth.len(), n, "depth heightmap size");
+        let mut c = Vec::with_capacity(3 * n);
+        for ch in 0..3 {
+            c.extend(
+                colour
+                    .chunks_exact(3)
+                    .map(|px| (px[ch] as f32 / 255.0 - COLOUR_MEAN[ch]) / COLOUR_STD[ch]),
+            );
+        }
+        let d = depth
+            .iter()
+            .map(|&v| (if v.is_finite() { v } else { 0.0 } - DEPTH_MEAN) / DEPTH_STD)
+            .collect();
+        PreparedInput { colour: c, depth: d }
+    }
+
+    fn colour_pad() -> [f32; 3] {
+        [0, 1, 2].map(|c| -COLOUR_MEAN[c] / COLOUR_STD[c])
+    }
+
+    /// Rotated input tensors (colour N×3×S×S, depth N×1×S×S) for (input, rotation) pairs.
+    fn batch_inputs(&self, items: &[(&PreparedInput, usize)]) -> Result<(Tensor, Tensor)> {
+        let s = self.tables.side;
+        let mut c = Vec::with_capacity(items.len() * 3 * s * s);
+        let mut d = Vec::with_capacity(items.len() * s * s);
+        let cpad = Self::colour_pad();
+        let dpad = [-DEPTH_MEAN / DEPTH_STD];
+        for (inp, k) in items {
+            self.tables.rotate_input(&inp.colour, 3, &cpad, *k, &mut c);
+            self.tables.rotate_input(&inp.depth, 1, &dpad, *k, &mut d);
+        }
+        let n = items.len();
+        Ok((
+            Tensor::from_vec(c, (n, 3, s, s), &self.device)?,
+            Tensor::from_vec(d, (n, 1, s, s), &self.device)?,
+        ))
+    }
+
+    /// Head output (N×1×G×G, in the rotated frame) of one primitive's branch.
+    fn branch(&self, grasp: bool, colour: &Tensor, depth: &Tensor, s: NormStats, u: bool) -> Result<Tensor> {
+        let base = if self.spec.share_trunk || !grasp { 0 } else { 2 };
+        let fc = self.trunks[base].forward(colour, s, u)?;
+        // The depth input is one plane standing for the reference's three identical
+        // copies; the stem sums its kernel over input channels, which is exact.
+        let fd = self.trunks[base + 1].forward(depth, s, u)?;
+        let f = Tensor::cat(&[&fc, &fd], 1)?;
+        if grasp {
+            self.grasp_head.forward(&f, s, u)
+        } else {
+            self.push_head.forward(&f, s, u)
+        }
+    }
+
+    fn acting_stats(&self) -> NormStats {
+        match self.spec.batchnorm {
+            BatchNormMode::AlwaysTrain => NormStats::PerImage,
+            BatchNormMode::EvalWhenActing => NormStats::Running,
+        }
+    }
+
+    /// Q maps of both primitives at every rotation (acting, and targets), no update of
+    /// the running statistics.
+    pub fn q_maps(&self, input: &PreparedInput) -> Result<QMaps> {
+        let (rows, cols) = (self.tables.rows, self.tables.cols);
+        let r = self.spec.rotations;
+        let mut push = Vec::with_capacity(r * rows * cols);
+        let mut grasp = Vec::with_capacity(r * rows * cols);
+        let stats = self.acting_stats();
+        let g2 = self.tables.grid * self.tables.grid;
+        let mut k0 = 0;
+        while k0 < r {
+            let ks: Vec<usize> = (k0..(k0 + self.spec.inference_batch).min(r)).collect();
+            let items: Vec<_> = ks.iter().map(|&k| (input, k)).collect();
+            let (c, d) = self.batch_inputs(&items)?;
+            for (is_grasp, out) in [(false, &mut push), (true, &mut grasp)] {
+                let h = self.branch(is_grasp, &c, &d, stats, false)?.detach();
+                let flat = h.flatten_all()?.to_vec1::<f32>()?;
+                for (i, &k) in ks.iter().enumerate() {
+                    self.tables
+                        .output_to_heightmap(&flat[i * g2..(i + 1) * g2], k, out);
+                }
+            }
+            k0 += ks.len();
+        }
+        Ok(QMaps {
+            rotations: r,
+            rows,
+            cols,
+            push,
+            grasp,
+        })
+    }
+
+    /// Q values of the given pixels, with gradients (learner updates; BatchNorm with
+    /// per-image statistics, running statistics updated). Returns a tensor of `len`.
+    pub fn q_at(&self, queries: &[PixelQuery]) -> Result<Tensor> {
+        let g2 = self.tables.grid * self.tables.grid;
+        let mut parts: Vec<(Vec<usize>, Tensor)> = vec![];
+        for grasp in [false, true] {
+            let idx: Vec<usize> = (0..queries.len())
+                .filter(|&i| queries[i].grasp == grasp)
+                .collect();
+            if idx.is_empty() {
+                continue;
+            }
+            let items: Vec<_> = idx
+                .iter()
+                .map(|&i| (queries[i].input, queries[i].rotation))
+                .collect();
+            let (c, d) = self.batch_inputs(&items)?;
+            let h = self.branch(grasp, &c, &d, NormStats::PerImage, true)?;
+            let n = idx.len();
+            // Append a zero column for taps that fall outside the rotated grid.
+            let h = Tensor::cat(
+                &[&h.reshape((n, g2))?, &Tensor::zeros((n, 1), DType::F32, &self.device)?],
+                1,
+            )?;
+            let mut gi = Vec::with_capacity(n * 4);
+            let mut gw = Vec::with_capacity(n * 4);
+            for &i in &idx {
+                let q = &queries[i];
+                for (cell, w) in self.tables.taps(q.rotation, q.row, q.col) {
+                    gi.push(cell.unwrap_or(g2 as u32));
+                    gw.push(w);
+                }
+            }
+            let gi = Tensor::from_vec(gi, (n, 4), &self.device)?;
+            let gw = Tensor::from_vec(gw, (n, 4), &self.device)?;
+            let v = (h.gather(&gi, 1)? * gw)?.sum(1)?;
+            parts.push((idx, v));
+        }
+        // Back to the order of `queries`.
+        let mut order = vec![0u32; queries.len()];
+        let mut pos = 0u32;
+        let mut tensors = vec![];
+        for (idx, v) in &parts {
+            for &i in idx {
+                order[i] = pos;
+                pos += 1;
+            }
+            tensors.push(v.clone());
+        }
+        let all = Tensor::cat(&tensors, 0)?;
+        all.index_select(&Tensor::new(order, &self.device)?, 0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scene(rows: usize, cols: usize) -> (Vec<u8>, Vec<f32>) {
+        let mut colour = vec![0u8; rows * cols * 3];
+        let mut depth = vec![0.0f32; rows * cols];
+        for r in 10..18 {
+            for c in 20..26 {
+                depth[r * cols + c] = 0.05;
+                colour[(r * cols + c) * 3] = 200;
+            }
+        }
+        (colour, depth)
+    }
+
+    /// The Q value of one pixel with gradients equals the same pixel of the full maps.
+    #[test]
+    fn pixel_values_agree_with_full_maps() {
+        let (rows, cols) = (32, 40);
+        let net = PushGraspNet::new(&PushGraspNetSpec::tiny(8), rows, cols, &Device::Cpu).unwrap();
+        let (c, d) = scene(rows, cols);
+        let inp = net.prepare(&c, &d);
+        let maps = net.q_maps(&inp).unwrap();
+        assert_eq!(maps.push.len(), 8 * rows * cols);
+        let picks = [(false, 3usize, 12usize, 22usize), (true, 5, 0, 39), (true, 0, 31, 0)];
+        let queries: Vec<_> = picks
+            .iter()
+            .map(|&(grasp, rotation, row, col)| PixelQuery {
+                input: &inp,
+                grasp,
+                rotation,
+                row,
+                col,
+            })
+            .collect();
+        let v = net.q_at(&queries).unwrap().to_vec1::<f32>().unwrap();
+        for (i, &(grasp, k, r, c)) in picks.iter().enumerate() {
+            let m = if grasp { &maps.grasp } else { &maps.push };
+            let want = m[(k * rows + r) * cols + c];
+            assert!((v[i] - want).abs() < 1e-4, "{i}: {} vs {want}", v[i]);
+        }
+    }
+
+    #[test]
+    fn gradients_reach_every_trainable_parameter_of_the_branch() {
+        let (rows, cols) = (32, 32);
+        let mut spec = PushGraspNetSpec::tiny(4);
+        spec.share_trunk = false;
+        let net = PushGraspNet::new(&spec, rows, cols, &Device::Cpu).unwrap();
+        let (c, d) = scene(rows, cols);
+        let inp = net.prepare(&c, &d);
+        let q = net
+            .q_at(&[PixelQuery {
+                input: &inp,
+                grasp: true,
+                rotation: 1,
+                row: 14,
+                col: 22,
+            }])
+            .unwrap();
+        let grads = q.sum_all().unwrap().backward().unwrap();
+        for (name, var) in net.parameters() {
+            let has = grads.get(&var).is_some();
+            assert_eq!(has, name.starts_with("grasp."), "{name}");
+        }
+    }
+}
