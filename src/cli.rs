@@ -108,6 +108,13 @@ fn toml_string(s: &str) -> String {
 
 #[derive(Subcommand, Debug)]
 pub enum Command {
+    /// Train in one process: replay, learner and actors on the in-process bus.
+    Train(TrainArgs),
+    /// Run the learner (push-grasp DQN) until Ctrl-C / SIGTERM; resumes from the run's
+    /// newest checkpoint.
+    Learner(LearnerArgs),
+    /// Run one actor (physics rollouts) until Ctrl-C / SIGTERM.
+    Actor(ActorArgs),
     /// Run the prioritized replay service (both task tables) until Ctrl-C / SIGTERM.
     Replay(ReplayArgs),
     /// Print the complete default configuration as documented TOML.
@@ -121,6 +128,36 @@ pub enum Command {
     /// Benchmark helper: the receiving end of `bench bus` (started by it).
     #[command(hide = true)]
     BenchSink(SinkArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct TrainArgs {
+    /// Actor threads (default: train.actors).
+    #[arg(long, value_name = "N")]
+    pub actors: Option<usize>,
+    /// Stop when the run holds this many actions (default: train.max_actions; 0 = until
+    /// Ctrl-C).
+    #[arg(long, value_name = "N")]
+    pub max_actions: Option<u64>,
+    /// Continue the run from its newest checkpoint, replay data and action log.
+    #[arg(long)]
+    pub resume: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct LearnerArgs {}
+
+#[derive(Args, Debug)]
+pub struct ActorArgs {
+    /// Index of this actor: its seed derives from the run seed and this.
+    #[arg(long, default_value_t = 0)]
+    pub index: u64,
+    /// Bus id (default: actor-<index>).
+    #[arg(long)]
+    pub id: Option<String>,
+    /// Stop after this many actions in this session (0: until Ctrl-C).
+    #[arg(long, default_value_t = 0)]
+    pub max_actions: u64,
 }
 
 #[derive(Args, Debug)]
@@ -149,6 +186,9 @@ pub struct BenchArgs {
     /// Scale the number of operations (1.0 = the documented sizes).
     #[arg(long, default_value_t = 1.0)]
     pub scale: f64,
+    /// `bench net`: which push-grasp network, compact or reference (default: both).
+    #[arg(long, value_name = "NAME")]
+    pub net: Option<String>,
 }
 
 #[derive(Args, Debug)]
@@ -185,6 +225,8 @@ pub enum BenchWhat {
     Bus,
     /// Simulation: camera render and heightmap (push-grasp).
     Sim,
+    /// Networks: Q-map decisions, DQN update, DenseNet-121 forward and train step.
+    Net,
 }
 
 #[derive(Args, Debug)]

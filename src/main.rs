@@ -1,8 +1,11 @@
 //! `armada`: one binary, a subcommand per role or tool. See `armada --help`.
 
+mod action_log;
 mod cli;
 mod commands;
+mod plots;
 mod process;
+mod train_stats;
 
 use clap::Parser;
 use cli::{Cli, Command};
@@ -11,6 +14,9 @@ fn main() {
     let cli = Cli::parse();
     process::init_logging();
     let result = match &cli.command {
+        Command::Train(a) => commands::train::run(&cli.common, a),
+        Command::Learner(a) => commands::learner::run(&cli.common, a),
+        Command::Actor(a) => commands::actor::run(&cli.common, a),
         Command::Replay(a) => commands::replay::run(&cli.common, a),
         Command::Config(a) => commands::config::run(&cli.common, a),
         Command::Bench(a) => commands::bench::run(&cli.common, a),

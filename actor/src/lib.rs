@@ -1,12 +1,16 @@
 //! The actor role: steps environments and sends what happened to the replay.
 //!
-//! This crate holds the [`adder`] (sequence numbers, shared observations, bounded outbox,
-//! resend). The push-grasp and pick-place environments and the rollout loop join it as
-//! their issues land.
+//! - [`adder`]: sequence numbers, shared observations, bounded outbox, resend;
+//! - [`sim`], [`robot`], [`tasks`]: the physics scenes and environments;
+//! - [`policy`]: ε-greedy over Q maps;
+//! - [`rollout`]: the actor loop (observe → act → send → swap weights).
 
 pub mod adder;
+pub mod policy;
 pub mod robot;
+pub mod rollout;
 pub mod sim;
 pub mod tasks;
 
 pub use adder::{Adder, AdderStats, Step};
+pub use rollout::{ActionRecord, RolloutError, RolloutOptions, run_push_grasp};

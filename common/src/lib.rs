@@ -7,6 +7,7 @@ pub mod keys;
 pub mod metrics;
 pub mod nets;
 pub mod task;
+pub mod weights;
 pub mod wire;
 
 pub use bus::{Bus, BusError, Responder, Subscription};

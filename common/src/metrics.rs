@@ -47,7 +47,7 @@ struct Inner {
 }
 
 /// Every message kind, in `MessageKind as usize - 1` order.
-const KINDS: [MessageKind; 9] = [
+const KINDS: [MessageKind; 10] = [
     MessageKind::Transition,
     MessageKind::Ack,
     MessageKind::SampleRequest,
@@ -57,6 +57,7 @@ const KINDS: [MessageKind; 9] = [
     MessageKind::Chunk,
     MessageKind::StatsRequest,
     MessageKind::StatsReply,
+    MessageKind::WeightsRequest,
 ];
 
 fn per_kind(vec: &IntCounterVec) -> Vec<IntCounter> {

@@ -1,9 +1,14 @@
 //! The learner role: samples from the replay, updates networks, sends priorities back
 //! and broadcasts weights.
 //!
-//! This crate holds the [`replay_client`]; the DQN and SAC learners join it as their
-//! issues land.
+//! - [`dqn`]: deep Q-learning of the push-grasp networks, one update top to bottom;
+//! - [`run`]: the learner loop (sample → update → priorities → broadcast → checkpoint);
+//! - [`replay_client`]: typed access to a replay table over the bus.
 
+pub mod dqn;
+pub mod metrics;
 pub mod replay_client;
+pub mod run;
 
 pub use replay_client::{ClientError, ReplayClient};
+pub use run::{LearnerError, LearnerHandle, LearnerSummary, spawn_push_grasp};

@@ -47,6 +47,9 @@ pub fn run(common: &CommonArgs, args: &BenchArgs) -> anyhow::Result<()> {
     match args.what {
         BenchWhat::Replay => bench_replay(common, args.scale, &r),
         BenchWhat::Bus => bench_bus(common, args.scale, &r),
+        BenchWhat::Net => {
+            crate::commands::bench_net::bench(common, args, &|n, v, u| r.emit(n, v, u))
+        }
         BenchWhat::Sim => {
             crate::commands::sim::bench(common, args.scale, &|n, v, u| r.emit(n, v, u))
         }

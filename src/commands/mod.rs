@@ -1,7 +1,11 @@
 //! One module per subcommand.
 
+pub mod actor;
 pub mod bench;
+pub mod bench_net;
 pub mod config;
+pub mod learner;
 pub mod replay;
 pub mod sim;
 pub mod status;
+pub mod train;

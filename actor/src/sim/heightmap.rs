@@ -22,8 +22,7 @@ pub struct Heightmap {
 impl Heightmap {
     fn empty(cfg: &PushGraspSimConfig) -> Self {
         let res = cfg.heightmap_resolution;
-        let rows = ((cfg.workspace_y[1] - cfg.workspace_y[0]) / res).round() as usize;
-        let cols = ((cfg.workspace_x[1] - cfg.workspace_x[0]) / res).round() as usize;
+        let (rows, cols) = cfg.heightmap_shape();
         Self {
             rows,
             cols,

@@ -5,6 +5,13 @@
 //! identical. Unknown keys are refused by serde (`deny_unknown_fields`), bad values
 //! by [`Config::validate`], each error naming the key.
 
+mod learning;
+
+pub use learning::{
+    ActorConfig, DqnConfig, LearnerConfig, NetConfig, NetPreset, PushGraspActorConfig,
+    PushGraspNetConfig, TrainConfig,
+};
+
 use crate::task::Task;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -42,6 +49,10 @@ pub struct Config {
     pub replay: ReplayConfig,
     pub adder: AdderConfig,
     pub sim: SimConfig,
+    pub net: NetConfig,
+    pub learner: LearnerConfig,
+    pub actor: ActorConfig,
+    pub train: TrainConfig,
 }
 
 /// Simulation settings, one table per task.
@@ -190,6 +201,15 @@ impl Default for PushGraspSimConfig {
 }
 
 impl PushGraspSimConfig {
+    /// Heightmap (rows, cols): rows index y, columns x (REFERENCE §2: 224 × 224).
+    pub fn heightmap_shape(&self) -> (usize, usize) {
+        let res = self.heightmap_resolution;
+        (
+            ((self.workspace_y[1] - self.workspace_y[0]) / res).round() as usize,
+            ((self.workspace_x[1] - self.workspace_x[0]) / res).round() as usize,
+        )
+    }
+
     fn validate(&self) -> Result<(), ConfigError> {
         let bad = |k: &str, r: &str| ConfigError::Invalid {
             key: format!("sim.push-grasp.{k}"),
@@ -685,6 +705,7 @@ impl Config {
             });
         }
         self.sim.push_grasp.validate()?;
+        learning::validate(&self.net, &self.learner, &self.actor, &self.train)?;
         self.replay.push_grasp.validate("replay.push-grasp")?;
         self.replay.pick_place.validate("replay.pick-place")?;
         if self.adder.outbox_capacity == 0 {
@@ -718,6 +739,15 @@ impl Config {
             self.run_path().join("replay")
         } else {
             self.replay.data_dir.clone()
+        }
+    }
+
+    /// Folder of the learner's checkpoints.
+    pub fn checkpoint_dir(&self) -> PathBuf {
+        if self.learner.checkpoint_dir.as_os_str().is_empty() {
+            self.run_path().join("checkpoints")
+        } else {
+            self.learner.checkpoint_dir.clone()
         }
     }
 

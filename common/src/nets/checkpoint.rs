@@ -102,7 +102,10 @@ pub fn assign(
             ));
         }
         if t.dtype() != var.dtype() {
-            return Err(mismatch(name, format!("dtype {:?}, expected {:?}", t.dtype(), var.dtype())));
+            return Err(mismatch(
+                name,
+                format!("dtype {:?}, expected {:?}", t.dtype(), var.dtype()),
+            ));
         }
         let finite = t
             .flatten_all()
@@ -118,7 +121,9 @@ pub fn assign(
         return Err(mismatch(extra, "not a tensor of this network".into()));
     }
     for (name, var) in vars {
-        let t = tensors[name].to_device(var.device()).map_err(|e| mismatch(name, e.to_string()))?;
+        let t = tensors[name]
+            .to_device(var.device())
+            .map_err(|e| mismatch(name, e.to_string()))?;
         var.set(&t).map_err(|e| mismatch(name, e.to_string()))?;
     }
     Ok(())
@@ -141,7 +146,10 @@ impl Checkpoint {
         let _ = std::fs::remove_dir_all(&tmp);
         std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
         write_file(&tmp.join("model.safetensors"), &to_bytes(&self.model)?)?;
-        write_file(&tmp.join("optimizer.safetensors"), &to_bytes(&self.optimizer)?)?;
+        write_file(
+            &tmp.join("optimizer.safetensors"),
+            &to_bytes(&self.optimizer)?,
+        )?;
         let meta = serde_json::to_vec_pretty(&self.meta).expect("meta serialises");
         write_file(&tmp.join("meta.json"), &meta)?;
         let dst = root.join(&name);
@@ -211,12 +219,17 @@ mod tests {
     fn vars() -> Vec<(String, Var)> {
         vec![
             ("a".into(), Var::new(&[1.0f32, 2.0], &Device::Cpu).unwrap()),
-            ("b.weight".into(), Var::new(&[[3.0f32]], &Device::Cpu).unwrap()),
+            (
+                "b.weight".into(),
+                Var::new(&[[3.0f32]], &Device::Cpu).unwrap(),
+            ),
         ]
     }
 
     fn snapshot(v: &[(String, Var)]) -> BTreeMap<String, Tensor> {
-        v.iter().map(|(n, v)| (n.clone(), v.as_tensor().copy().unwrap())).collect()
+        v.iter()
+            .map(|(n, v)| (n.clone(), v.as_tensor().copy().unwrap()))
+            .collect()
     }
 
     #[test]
@@ -244,7 +257,9 @@ mod tests {
         assert!(!dir.path().join("000000010").exists(), "pruned");
         assert!(dir.path().join("000000020").exists());
         let w = vars();
-        w[0].1.set(&Tensor::new(&[0.0f32, 0.0], &Device::Cpu).unwrap()).unwrap();
+        w[0].1
+            .set(&Tensor::new(&[0.0f32, 0.0], &Device::Cpu).unwrap())
+            .unwrap();
         assign(&w, &c.model, "t").unwrap();
         assert_eq!(w[0].1.to_vec1::<f32>().unwrap(), vec![1.0, 2.0]);
     }
@@ -274,17 +289,34 @@ mod tests {
         assert!(e.contains("model.safetensors"), "{e}");
         // Wrong shape names the tensor; nothing is assigned.
         let mut t = snapshot(&v);
-        t.insert("b.weight".into(), Tensor::new(&[[1.0f32, 2.0]], &Device::Cpu).unwrap());
-        t.insert("a".into(), Tensor::new(&[9.0f32, 9.0], &Device::Cpu).unwrap());
+        t.insert(
+            "b.weight".into(),
+            Tensor::new(&[[1.0f32, 2.0]], &Device::Cpu).unwrap(),
+        );
+        t.insert(
+            "a".into(),
+            Tensor::new(&[9.0f32, 9.0], &Device::Cpu).unwrap(),
+        );
         let e = assign(&v, &t, "file.safetensors").unwrap_err().to_string();
-        assert!(e.contains("b.weight") && e.contains("file.safetensors"), "{e}");
+        assert!(
+            e.contains("b.weight") && e.contains("file.safetensors"),
+            "{e}"
+        );
         assert_eq!(v[0].1.to_vec1::<f32>().unwrap(), vec![1.0, 2.0]);
         // A missing tensor and a NaN are refused too.
         let mut t = snapshot(&v);
         t.remove("a");
         assert!(assign(&v, &t, "f").unwrap_err().to_string().contains("`a`"));
         let mut t = snapshot(&v);
-        t.insert("a".into(), Tensor::new(&[f32::NAN, 0.0], &Device::Cpu).unwrap());
-        assert!(assign(&v, &t, "f").unwrap_err().to_string().contains("non-finite"));
+        t.insert(
+            "a".into(),
+            Tensor::new(&[f32::NAN, 0.0], &Device::Cpu).unwrap(),
+        );
+        assert!(
+            assign(&v, &t, "f")
+                .unwrap_err()
+                .to_string()
+                .contains("non-finite")
+        );
     }
 }

@@ -61,9 +61,17 @@ impl Norm {
                 (xn, Some(mean), Some(var))
             }
             NormStats::Running => {
-                let m = self.running_mean.as_detached_tensor().reshape((1, c, 1, 1))?;
-                let v = self.running_var.as_detached_tensor().reshape((1, c, 1, 1))?;
-                let xn = x.broadcast_sub(&m)?.broadcast_div(&(v + self.eps)?.sqrt()?)?;
+                let m = self
+                    .running_mean
+                    .as_detached_tensor()
+                    .reshape((1, c, 1, 1))?;
+                let v = self
+                    .running_var
+                    .as_detached_tensor()
+                    .reshape((1, c, 1, 1))?;
+                let xn = x
+                    .broadcast_sub(&m)?
+                    .broadcast_div(&(v + self.eps)?.sqrt()?)?;
                 (xn, None, None)
             }
         };
@@ -111,7 +119,10 @@ impl Conv {
         let weight = vb.get_with_hints(
             (out_c, in_c, kernel, kernel),
             "weight",
-            Init::Randn { mean: 0.0, stdev: std },
+            Init::Randn {
+                mean: 0.0,
+                stdev: std,
+            },
         )?;
         Ok(Self {
             weight,
@@ -154,7 +165,9 @@ impl Conv {
 pub fn im2col_conv(x: &Tensor, weight: &Tensor, kernel: usize, padding: usize) -> Result<Tensor> {
     let (n, c, h, w) = x.dims4()?;
     let out_c = weight.dim(0)?;
-    let xp = x.pad_with_zeros(2, padding, padding)?.pad_with_zeros(3, padding, padding)?;
+    let xp = x
+        .pad_with_zeros(2, padding, padding)?
+        .pad_with_zeros(3, padding, padding)?;
     let mut patches = Vec::with_capacity(kernel * kernel);
     for dy in 0..kernel {
         for dx in 0..kernel {
@@ -200,7 +213,9 @@ pub fn max_pool_3x3_s2(x: &Tensor) -> Result<Tensor> {
             .narrow(3, 0, 1)?
             .squeeze(3)
     };
-    let r = rows(&xp, 0)?.maximum(&rows(&xp, 1)?)?.maximum(&rows(&xp, 2)?)?;
+    let r = rows(&xp, 0)?
+        .maximum(&rows(&xp, 1)?)?
+        .maximum(&rows(&xp, 2)?)?;
     let cols = |t: &Tensor, off: usize| -> Result<Tensor> {
         t.narrow(3, off, 2 * ow)?
             .reshape((n, c, oh, ow, 2))?
@@ -294,7 +309,13 @@ mod tests {
             assert_eq!(y.flatten_all().unwrap().to_vec1::<f32>().unwrap(), expect);
             // d(sum y)/dx is 1 at every argmax (random values: no ties).
             let g = y.sum_all().unwrap().backward().unwrap();
-            let gx = g.get(&x).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+            let gx = g
+                .get(&x)
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap();
             let mut want = vec![0f32; xv.len()];
             for a in argmax {
                 want[a] += 1.0;

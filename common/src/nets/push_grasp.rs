@@ -97,7 +97,8 @@ impl PushGraspNetSpec {
     }
 }
 
-struct Head {
+/// The VPG head: BN → ReLU → 1×1 conv → BN → ReLU → 1×1 conv to one channel.
+pub struct Head {
     norm0: Norm,
     conv0: Conv,
     norm1: Norm,
@@ -105,7 +106,7 @@ struct Head {
 }
 
 impl Head {
-    fn new(c: usize, hidden: usize, vb: VarBuilder) -> Result<Self> {
+    pub fn new(c: usize, hidden: usize, vb: VarBuilder) -> Result<Self> {
         Ok(Self {
             norm0: Norm::new(c, vb.pp("norm0"))?,
             conv0: Conv::new(c, hidden, 1, 1, 0, vb.pp("conv0"))?,
@@ -114,7 +115,7 @@ impl Head {
         })
     }
 
-    fn forward(&self, x: &Tensor, s: NormStats, u: bool) -> Result<Tensor> {
+    pub fn forward(&self, x: &Tensor, s: NormStats, u: bool) -> Result<Tensor> {
         let x = self.norm0.forward(x, s, u)?.relu()?;
         let x = self.conv0.forward(&x)?;
         let x = self.norm1.forward(&x, s, u)?.relu()?;
@@ -271,7 +272,10 @@ impl PushGraspNet {
             .iter()
             .map(|&v| (if v.is_finite() { v } else { 0.0 } - DEPTH_MEAN) / DEPTH_STD)
             .collect();
-        PreparedInput { colour: c, depth: d }
+        PreparedInput {
+            colour: c,
+            depth: d,
+        }
     }
 
     fn colour_pad() -> [f32; 3] {
@@ -297,8 +301,19 @@ impl PushGraspNet {
     }
 
     /// Head output (N×1×G×G, in the rotated frame) of one primitive's branch.
-    fn branch(&self, grasp: bool, colour: &Tensor, depth: &Tensor, s: NormStats, u: bool) -> Result<Tensor> {
-        let base = if self.spec.share_trunk || !grasp { 0 } else { 2 };
+    fn branch(
+        &self,
+        grasp: bool,
+        colour: &Tensor,
+        depth: &Tensor,
+        s: NormStats,
+        u: bool,
+    ) -> Result<Tensor> {
+        let base = if self.spec.share_trunk || !grasp {
+            0
+        } else {
+            2
+        };
         let fc = self.trunks[base].forward(colour, s, u)?;
         // The depth input is one plane standing for the reference's three identical
         // copies; the stem sums its kernel over input channels, which is exact.
@@ -372,7 +387,10 @@ impl PushGraspNet {
             let n = idx.len();
             // Append a zero column for taps that fall outside the rotated grid.
             let h = Tensor::cat(
-                &[&h.reshape((n, g2))?, &Tensor::zeros((n, 1), DType::F32, &self.device)?],
+                &[
+                    &h.reshape((n, g2))?,
+                    &Tensor::zeros((n, 1), DType::F32, &self.device)?,
+                ],
                 1,
             )?;
             let mut gi = Vec::with_capacity(n * 4);
@@ -430,7 +448,11 @@ mod tests {
         let inp = net.prepare(&c, &d);
         let maps = net.q_maps(&inp).unwrap();
         assert_eq!(maps.push.len(), 8 * rows * cols);
-        let picks = [(false, 3usize, 12usize, 22usize), (true, 5, 0, 39), (true, 0, 31, 0)];
+        let picks = [
+            (false, 3usize, 12usize, 22usize),
+            (true, 5, 0, 39),
+            (true, 0, 31, 0),
+        ];
         let queries: Vec<_> = picks
             .iter()
             .map(|&(grasp, rotation, row, col)| PixelQuery {

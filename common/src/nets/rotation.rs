@@ -53,7 +53,10 @@ fn from_norm(v: f64, n: usize) -> f64 {
 /// Nearest pixel of normalised (x, y) in an n×n image, if inside. Rounds half to even
 /// as PyTorch's `nearbyint`.
 fn nearest(x: f64, y: f64, n: usize) -> Option<(usize, usize)> {
-    let (c, r) = (from_norm(x, n).round_ties_even(), from_norm(y, n).round_ties_even());
+    let (c, r) = (
+        from_norm(x, n).round_ties_even(),
+        from_norm(y, n).round_ties_even(),
+    );
     if c < 0.0 || r < 0.0 || c >= n as f64 || r >= n as f64 {
         None
     } else {
@@ -146,7 +149,14 @@ impl RotationTables {
 
     /// Builds the rotated, padded input of one channel-planar image: `planes` holds
     /// `channels` planes of `rows × cols`; `pad[c]` is channel c's value for padding.
-    pub fn rotate_input(&self, planes: &[f32], channels: usize, pad: &[f32], k: usize, out: &mut Vec<f32>) {
+    pub fn rotate_input(
+        &self,
+        planes: &[f32],
+        channels: usize,
+        pad: &[f32],
+        k: usize,
+        out: &mut Vec<f32>,
+    ) {
         let n = self.rows * self.cols;
         debug_assert_eq!(planes.len(), channels * n);
         for ch in 0..channels {

@@ -56,7 +56,10 @@ impl Sgd {
 
     /// Restores momentum buffers; names must be parameters of this optimizer with the
     /// same shapes.
-    pub fn load_state(&mut self, state: BTreeMap<String, Tensor>) -> std::result::Result<(), String> {
+    pub fn load_state(
+        &mut self,
+        state: BTreeMap<String, Tensor>,
+    ) -> std::result::Result<(), String> {
         for (name, t) in &state {
             let Some((_, v)) = self.params.iter().find(|(n, _)| n == name) else {
                 return Err(format!("optimizer state for unknown parameter `{name}`"));

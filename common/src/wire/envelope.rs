@@ -30,6 +30,7 @@ pub enum MessageKind {
     Chunk = 7,
     StatsRequest = 8,
     StatsReply = 9,
+    WeightsRequest = 10,
 }
 
 impl MessageKind {
@@ -44,6 +45,7 @@ impl MessageKind {
             MessageKind::Chunk => "chunk",
             MessageKind::StatsRequest => "stats_request",
             MessageKind::StatsReply => "stats_reply",
+            MessageKind::WeightsRequest => "weights_request",
         }
     }
 }

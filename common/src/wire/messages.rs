@@ -265,6 +265,16 @@ impl Message for WeightsAnnounce {
     }
 }
 
+/// Anyone → learner query: the latest weights of a task (a new actor asks once).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct WeightsRequest {
+    pub task: Task,
+}
+
+impl Message for WeightsRequest {
+    const KIND: MessageKind = MessageKind::WeightsRequest;
+}
+
 /// One piece of a message larger than `bus.chunk_bytes`.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Chunk {

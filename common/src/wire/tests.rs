@@ -158,6 +158,7 @@ fn decode_all(bytes: &[u8]) {
     let _ = decode::<Chunk>(bytes, MAX);
     let _ = decode::<StatsRequest>(bytes, MAX);
     let _ = decode::<StatsReply>(bytes, MAX);
+    let _ = decode::<WeightsRequest>(bytes, MAX);
     if let Ok(Envelope { body, .. }) = decode::<Transition>(bytes, MAX) {
         for o in body.obs.iter().chain(std::iter::once(&body.next_obs)) {
             if let Observation::PushGrasp(h) = o {

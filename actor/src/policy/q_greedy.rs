@@ -1,0 +1,102 @@
+//! ε-greedy over pixel-wise Q maps (REFERENCE §8): the primitive is chosen at random
+//! with probability ε, otherwise push if max Q_push > max Q_grasp, else grasp; the pixel
+//! and rotation are always the argmax of the chosen primitive's map.
+
+use armada_common::nets::QMaps;
+use armada_common::wire::Primitive;
+use rand::Rng;
+
+/// One decision.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Choice {
+    pub primitive: Primitive,
+    pub rotation: usize,
+    pub row: usize,
+    pub col: usize,
+    /// Q of the chosen pixel (the reference's "predicted value").
+    pub q: f32,
+    /// The primitive was drawn at random.
+    pub explored: bool,
+}
+
+/// The decision rule; ε is the caller's (it follows the action count).
+pub struct QGreedy;
+
+impl QGreedy {
+    pub fn choose(maps: &QMaps, epsilon: f64, rng: &mut impl Rng) -> Choice {
+        let explored = rng.random::<f64>() < epsilon;
+        let primitive = if explored {
+            if rng.random::<bool>() {
+                Primitive::Push
+            } else {
+                Primitive::Grasp
+            }
+        } else if maps.max_push() > maps.max_grasp() {
+            Primitive::Push
+        } else {
+            Primitive::Grasp
+        };
+        let map = match primitive {
+            Primitive::Push => &maps.push,
+            Primitive::Grasp => &maps.grasp,
+        };
+        let (q, rotation, row, col) = QMaps::argmax(map, maps.rows, maps.cols);
+        Choice {
+            primitive,
+            rotation,
+            row,
+            col,
+            q,
+            explored,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    fn maps() -> QMaps {
+        let (r, h, w) = (4, 3, 5);
+        let mut push = vec![0.0; r * h * w];
+        let mut grasp = vec![0.0; r * h * w];
+        push[(2 * h + 1) * w + 3] = 0.9;
+        grasp[(3 * h + 2) * w] = 0.4;
+        QMaps {
+            rotations: r,
+            rows: h,
+            cols: w,
+            push,
+            grasp,
+        }
+    }
+
+    #[test]
+    fn greedy_takes_the_better_primitive_at_its_argmax() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let c = QGreedy::choose(&maps(), 0.0, &mut rng);
+        assert_eq!(
+            (c.primitive, c.rotation, c.row, c.col),
+            (Primitive::Push, 2, 1, 3)
+        );
+        assert!(!c.explored);
+    }
+
+    /// Exploring draws the primitive, never the pixel: a random grasp still goes to the
+    /// grasp map's argmax.
+    #[test]
+    fn exploring_picks_the_primitive_only() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+        let mut grasps = 0;
+        for _ in 0..200 {
+            let c = QGreedy::choose(&maps(), 1.0, &mut rng);
+            assert!(c.explored);
+            if c.primitive == Primitive::Grasp {
+                grasps += 1;
+                assert_eq!((c.rotation, c.row, c.col), (3, 2, 0));
+            }
+        }
+        assert!((60..140).contains(&grasps), "{grasps}");
+    }
+}

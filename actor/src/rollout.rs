@@ -1,0 +1,319 @@
+//! The push-grasp actor loop: observe → Q maps → ε-greedy action → physics → transition
+//! to the replay, swapping in newer weights between actions. The same loop runs as a
+//! thread of `armada train` and as the process `armada actor`.
+
+use crate::adder::{Adder, Step};
+use crate::policy::QGreedy;
+use crate::tasks::push_grasp::{EnvError, PgAction, PushGraspEnv, Scenario};
+use armada_common::nets::checkpoint;
+use armada_common::nets::push_grasp::PreparedInput;
+use armada_common::nets::{PushGraspNet, QMaps};
+use armada_common::weights::WeightsReceiver;
+use armada_common::wire::{Action, HeightmapObs, Observation, Primitive};
+use armada_common::{Bus, BusError, Config, Task};
+use prometheus::{IntCounter, IntGauge};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+use thiserror::Error;
+
+#[derive(Debug, Error)]
+pub enum RolloutError {
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    #[error(transparent)]
+    Bus(#[from] BusError),
+    #[error("network: {0}")]
+    Net(#[from] candle_core::Error),
+    #[error("heightmap: {0}")]
+    Observation(String),
+}
+
+/// One executed action, as the per-action log and the progress line see it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ActionRecord {
+    pub actor: String,
+    /// Actions of this actor so far, this one included.
+    pub action: u64,
+    pub episode: u64,
+    pub primitive: &'static str,
+    pub rotation: usize,
+    pub row: usize,
+    pub col: usize,
+    pub explored: bool,
+    pub epsilon: f64,
+    pub q: f32,
+    pub reward: f32,
+    pub grasp_success: bool,
+    pub change: bool,
+    pub objects_left: usize,
+    /// The scene was reset after this action (cleared, or too long without change).
+    pub reset: bool,
+    /// The workspace was cleared.
+    pub cleared: bool,
+    pub policy_version: u64,
+    pub seconds: f64,
+}
+
+struct ActorMetrics {
+    actions: IntCounter,
+    grasps_ok: IntCounter,
+    grasps: IntCounter,
+    version: IntGauge,
+    episodes: IntCounter,
+}
+
+impl ActorMetrics {
+    fn new(bus: &Bus) -> Self {
+        let m = bus.metrics();
+        let l = &["push-grasp", bus.id()][..];
+        Self {
+            actions: m
+                .int_counter_vec(
+                    "armada_actor_actions_total",
+                    "Actions executed.",
+                    &["task", "actor"],
+                )
+                .with_label_values(l),
+            grasps: m
+                .int_counter_vec(
+                    "armada_actor_grasps_total",
+                    "Grasps attempted.",
+                    &["task", "actor"],
+                )
+                .with_label_values(l),
+            grasps_ok: m
+                .int_counter_vec(
+                    "armada_actor_grasp_successes_total",
+                    "Grasps that lifted an object.",
+                    &["task", "actor"],
+                )
+                .with_label_values(l),
+            episodes: m
+                .int_counter_vec(
+                    "armada_actor_episodes_total",
+                    "Episodes finished.",
+                    &["task", "actor"],
+                )
+                .with_label_values(l),
+            version: m
+                .int_gauge_vec(
+                    "armada_actor_weights_version",
+                    "Weights version the actor acts with.",
+                    &["task", "actor"],
+                )
+                .with_label_values(l),
+        }
+    }
+}
+
+/// How to run one actor.
+pub struct RolloutOptions {
+    /// Index of this actor (its seed is derived from the run seed and this).
+    pub index: u64,
+    pub stop: Arc<AtomicBool>,
+    /// Receives every action record (progress, logs); a closed receiver is ignored.
+    pub records: Option<std::sync::mpsc::Sender<ActionRecord>>,
+    /// Actions this actor did in an earlier session of the run (ε continues from there).
+    pub start_action: u64,
+}
+
+fn to_obs(env: &PushGraspEnv) -> Observation {
+    let h = env.observe();
+    Observation::PushGrasp(HeightmapObs::pack(
+        h.rows as u16,
+        h.cols as u16,
+        &h.colour,
+        &h.height,
+        true,
+    ))
+}
+
+/// The network sees exactly what the learner will see: the packed (quantised) maps.
+fn prepare(net: &PushGraspNet, o: &Observation) -> Result<PreparedInput, RolloutError> {
+    let Observation::PushGrasp(h) = o else {
+        return Err(RolloutError::Observation("not a heightmap".into()));
+    };
+    let c = h.colour().map_err(RolloutError::Observation)?;
+    let d = h.depth_m().map_err(RolloutError::Observation)?;
+    Ok(net.prepare(&c, &d))
+}
+
+/// Swaps in newer weights if the learner published some; bad weights are refused and
+/// the actor goes on with what it has.
+fn refresh(net: &PushGraspNet, rx: &WeightsReceiver, version: &mut u64) {
+    let Some(w) = rx.newer_than(*version) else {
+        return;
+    };
+    if w.network != net.spec().name {
+        tracing::warn!(
+            "ignoring weights v{} for network `{}` (this actor runs `{}`)",
+            w.version,
+            w.network,
+            net.spec().name
+        );
+        *version = w.version;
+        return;
+    }
+    let origin = format!("weights v{}", w.version);
+    let res = checkpoint::from_bytes(&w.weights, &origin)
+        .and_then(|t| checkpoint::assign(&net.variables(), &t, &origin));
+    match res {
+        Ok(()) => tracing::debug!("acting with weights v{}", w.version),
+        Err(e) => tracing::warn!("refused {origin}: {e}"),
+    }
+    *version = w.version;
+}
+
+/// Runs the push-grasp actor until `opts.stop` is set.
+pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u64, RolloutError> {
+    let sim = &cfg.sim.push_grasp;
+    let (rows, cols) = sim.heightmap_shape();
+    let spec = cfg.net.push_grasp.spec(sim.num_rotations as usize);
+    let device = armada_common::nets::default_device();
+    let net = PushGraspNet::new(&spec, rows, cols, &device)?;
+    let metrics = ActorMetrics::new(bus);
+    let seed = cfg
+        .run
+        .seed
+        .wrapping_mul(0x9e37_79b9_7f4a_7c15)
+        .wrapping_add(opts.index + 1);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let acfg = &cfg.actor.push_grasp;
+    let discount = cfg.learner.push_grasp.discount as f32;
+
+    // The learner's latest weights, if it answers in time.
+    let rx = WeightsReceiver::new(bus, Task::PushGrasp)?;
+    let mut version = 0;
+    let deadline = Instant::now() + Duration::from_secs_f64(acfg.initial_weights_wait_s);
+    while !opts.stop.load(Ordering::Relaxed) {
+        if rx.fetch(Duration::from_millis(500)).is_ok() {
+            break;
+        }
+        if Instant::now() >= deadline {
+            tracing::warn!("no weights from a learner yet; acting with initial weights");
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    refresh(&net, &rx, &mut version);
+    metrics.version.set(version as i64);
+
+    let mut adder = Adder::new(bus, Task::PushGrasp, &cfg.adder)?;
+    let scenario = Scenario::Random {
+        count: sim.num_objects,
+        novel: false,
+    };
+    let mut env = PushGraspEnv::new(sim, scenario, rng.random())?;
+    let mut obs = to_obs(&env);
+    adder.begin_episode(obs.clone());
+    let mut episode = 1;
+    let mut maps: QMaps = net.q_maps(&prepare(&net, &obs)?)?;
+    let mut t: u64 = opts.start_action;
+    while !opts.stop.load(Ordering::Relaxed) {
+        let started = Instant::now();
+        let epsilon = acfg.epsilon(t);
+        let c = QGreedy::choose(&maps, epsilon, &mut rng);
+        let out = env.step(&PgAction {
+            primitive: c.primitive,
+            rotation: c.rotation as u32,
+            row: c.row,
+            col: c.col,
+        })?;
+        t += 1;
+        let next = to_obs(&env);
+        let cleared = out.objects_left == 0;
+        // Ape-X: the actor's own |TD| estimate as the initial priority; the next state's
+        // maps are needed for the next action anyway.
+        let next_maps = if out.needs_reset {
+            None
+        } else {
+            Some(net.q_maps(&prepare(&net, &next)?)?)
+        };
+        let future = match &next_maps {
+            Some(m) if out.change || out.grasp_success => {
+                discount * m.max_push().max(m.max_grasp())
+            }
+            _ => 0.0,
+        };
+        let priority = (out.reward + future - c.q).abs().max(1e-3);
+        adder.add(Step {
+            action: Action::PushGrasp {
+                primitive: c.primitive,
+                rotation: c.rotation as u8,
+                row: c.row as u16,
+                col: c.col as u16,
+            },
+            reward: out.reward,
+            next_obs: next.clone(),
+            done: out.needs_reset && cleared,
+            truncated: out.needs_reset && !cleared,
+            change: out.change,
+            success: out.grasp_success,
+            priority,
+            policy_version: version,
+        })?;
+        metrics.actions.inc();
+        if c.primitive == Primitive::Grasp {
+            metrics.grasps.inc();
+            if out.grasp_success {
+                metrics.grasps_ok.inc();
+            }
+        }
+        let record = ActionRecord {
+            actor: bus.id().to_string(),
+            action: t,
+            episode,
+            primitive: match c.primitive {
+                Primitive::Push => "push",
+                Primitive::Grasp => "grasp",
+            },
+            rotation: c.rotation,
+            row: c.row,
+            col: c.col,
+            explored: c.explored,
+            epsilon,
+            q: c.q,
+            reward: out.reward,
+            grasp_success: out.grasp_success,
+            change: out.change,
+            objects_left: out.objects_left,
+            reset: out.needs_reset,
+            cleared,
+            policy_version: version,
+            seconds: started.elapsed().as_secs_f64(),
+        };
+        if let Some(tx) = &opts.records {
+            let _ = tx.send(record);
+        }
+        // Newer weights are swapped in between actions.
+        let before = version;
+        refresh(&net, &rx, &mut version);
+        metrics.version.set(version as i64);
+        if out.needs_reset {
+            metrics.episodes.inc();
+            env.reset(rng.random())?;
+            obs = to_obs(&env);
+            adder.begin_episode(obs.clone());
+            episode += 1;
+            maps = net.q_maps(&prepare(&net, &obs)?)?;
+        } else {
+            obs = next;
+            // Recompute when the weights changed since the maps were made.
+            maps = match next_maps {
+                Some(m) if version == before => m,
+                _ => net.q_maps(&prepare(&net, &obs)?)?,
+            };
+        }
+    }
+    if !adder.flush(Duration::from_secs(5)) {
+        tracing::warn!(
+            "actor stopped with unacknowledged transitions: {:?}",
+            adder.stats()
+        );
+    }
+    Ok(t)
+}

@@ -1,0 +1,296 @@
+//! Configuration of networks, learners, actors and the single-process `train` run.
+//! Values marked REFERENCE come from `../shared/REFERENCE.md`.
+
+use super::ConfigError;
+use crate::nets::push_grasp::{BatchNormMode, PushGraspNetSpec};
+use serde::{Deserialize, Serialize};
+
+/// Network settings, one table per task.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct NetConfig {
+    #[serde(rename = "push-grasp")]
+    pub push_grasp: PushGraspNetConfig,
+}
+
+/// Named push-grasp network configurations.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum NetPreset {
+    /// REFERENCE §6: four DenseNet-121 trunks, 2× input scale, 640 px padded input.
+    Reference,
+    /// Small DenseNet trunks at heightmap resolution: practical on 2 CPU cores.
+    Compact,
+    /// A very small network for tests and smoke runs.
+    Tiny,
+}
+
+/// The push-grasp Q-networks.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PushGraspNetConfig {
+    pub preset: NetPreset,
+    /// Nearest upsampling of the heightmap before padding; 0 = the preset's
+    /// (reference 2, compact 1).
+    pub input_scale: usize,
+    /// One colour and one depth trunk for both primitives.
+    pub share_trunk: bool,
+    /// always-train (REFERENCE §6: BatchNorm never leaves train mode) |
+    /// eval-when-acting (running statistics for acting and targets).
+    pub batchnorm: BatchNormMode,
+    /// Rotations per forward pass when computing all Q maps (0 = the preset's).
+    pub inference_batch: usize,
+}
+
+impl Default for PushGraspNetConfig {
+    fn default() -> Self {
+        Self {
+            preset: NetPreset::Compact,
+            input_scale: 0,
+            share_trunk: false,
+            batchnorm: BatchNormMode::AlwaysTrain,
+            inference_batch: 0,
+        }
+    }
+}
+
+impl PushGraspNetConfig {
+    /// The full network description for `rotations` rotations.
+    pub fn spec(&self, rotations: usize) -> PushGraspNetSpec {
+        let mut s = match self.preset {
+            NetPreset::Reference => PushGraspNetSpec::reference(rotations),
+            NetPreset::Compact => PushGraspNetSpec::compact(rotations),
+            NetPreset::Tiny => PushGraspNetSpec::tiny(rotations),
+        };
+        if self.input_scale > 0 {
+            s.input_scale = self.input_scale;
+        }
+        if self.inference_batch > 0 {
+            s.inference_batch = self.inference_batch;
+        }
+        s.share_trunk = self.share_trunk || self.preset == NetPreset::Tiny;
+        s.batchnorm = self.batchnorm;
+        s
+    }
+
+    fn validate(&self) -> Result<(), ConfigError> {
+        if self.input_scale > 4 {
+            return Err(ConfigError::Invalid {
+                key: "net.push-grasp.input_scale".into(),
+                reason: "must be 0 (preset) or 1..=4".into(),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Learner settings, one table per task.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LearnerConfig {
+    #[serde(rename = "push-grasp")]
+    pub push_grasp: DqnConfig,
+    /// Checkpoint folder; "" means <run.dir>/<run.id>/checkpoints.
+    pub checkpoint_dir: std::path::PathBuf,
+    /// Checkpoints kept (older ones are deleted).
+    pub keep_checkpoints: usize,
+    /// Seconds between checkpoints (also written on shutdown).
+    pub checkpoint_interval_s: f64,
+    /// Updates between weight broadcasts (and the version bump).
+    pub broadcast_every: u64,
+    /// Seconds a sample request may wait for data before the learner logs and retries.
+    pub sample_patience_s: f64,
+}
+
+/// Deep Q-learning of the push and grasp networks.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DqnConfig {
+    /// Transitions per update.
+    pub batch_size: u32,
+    /// γ (REFERENCE §5: `--future_reward_discount` 0.5).
+    pub discount: f64,
+    /// SGD (REFERENCE §7: lr 1e-4, momentum 0.9, weight decay 2e-5).
+    pub learning_rate: f64,
+    pub momentum: f64,
+    pub weight_decay: f64,
+    /// Huber loss threshold (REFERENCE §7: SmoothL1, δ = 1).
+    pub huber_delta: f64,
+    /// Train grasps at rotations k and k + n/2 (REFERENCE §7).
+    pub grasp_symmetry: bool,
+    /// Add the push reward to push targets (REFERENCE §5: `--push_rewards`).
+    pub push_rewards: bool,
+    /// Drop the future term when a step neither changed the scene nor grasped
+    /// (REFERENCE §5).
+    pub future_only_on_change: bool,
+    /// Compute max Q(s′) with a target network copied every `target_update_every`
+    /// updates instead of the current weights (REFERENCE: no target network).
+    pub target_network: bool,
+    pub target_update_every: u64,
+}
+
+impl Default for DqnConfig {
+    fn default() -> Self {
+        Self {
+            batch_size: 2,
+            discount: 0.5,
+            learning_rate: 1e-4,
+            momentum: 0.9,
+            weight_decay: 2e-5,
+            huber_delta: 1.0,
+            grasp_symmetry: true,
+            push_rewards: true,
+            future_only_on_change: true,
+            target_network: false,
+            target_update_every: 100,
+        }
+    }
+}
+
+impl Default for LearnerConfig {
+    fn default() -> Self {
+        Self {
+            push_grasp: DqnConfig::default(),
+            checkpoint_dir: std::path::PathBuf::new(),
+            keep_checkpoints: 3,
+            checkpoint_interval_s: 120.0,
+            broadcast_every: 5,
+            sample_patience_s: 30.0,
+        }
+    }
+}
+
+impl LearnerConfig {
+    fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |k: &str, r: &str| ConfigError::Invalid {
+            key: format!("learner.{k}"),
+            reason: r.into(),
+        };
+        let d = &self.push_grasp;
+        if d.batch_size == 0 || d.batch_size > 256 {
+            return Err(bad("push-grasp.batch_size", "must be in 1..=256"));
+        }
+        if !(0.0..1.0).contains(&d.discount) {
+            return Err(bad("push-grasp.discount", "must be in [0, 1)"));
+        }
+        if !(d.learning_rate > 0.0 && d.learning_rate.is_finite()) {
+            return Err(bad("push-grasp.learning_rate", "must be > 0"));
+        }
+        if !(0.0..1.0).contains(&d.momentum) || d.weight_decay < 0.0 {
+            return Err(bad(
+                "push-grasp.momentum",
+                "momentum in [0, 1), weight decay ≥ 0",
+            ));
+        }
+        if d.huber_delta <= 0.0 {
+            return Err(bad("push-grasp.huber_delta", "must be > 0"));
+        }
+        if self.broadcast_every == 0 {
+            return Err(bad("broadcast_every", "must be ≥ 1"));
+        }
+        if !(self.checkpoint_interval_s > 0.0) {
+            return Err(bad("checkpoint_interval_s", "must be > 0"));
+        }
+        Ok(())
+    }
+}
+
+/// Actor settings, one table per task.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct ActorConfig {
+    #[serde(rename = "push-grasp")]
+    pub push_grasp: PushGraspActorConfig,
+}
+
+/// ε-greedy acting over the Q maps (REFERENCE §8).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PushGraspActorConfig {
+    /// ε = max(epsilon_start · epsilon_decay^t, epsilon_min) with `--explore_rate_decay`
+    /// (REFERENCE §8: 0.5, 0.9998, 0.1); t counts this actor's actions.
+    pub epsilon_start: f64,
+    pub epsilon_decay: f64,
+    pub epsilon_min: f64,
+    /// Seconds a new actor waits for the learner's first weights before acting with
+    /// its own initial ones.
+    pub initial_weights_wait_s: f64,
+}
+
+impl Default for PushGraspActorConfig {
+    fn default() -> Self {
+        Self {
+            epsilon_start: 0.5,
+            epsilon_decay: 0.9998,
+            epsilon_min: 0.1,
+            initial_weights_wait_s: 10.0,
+        }
+    }
+}
+
+impl PushGraspActorConfig {
+    /// ε after `t` actions.
+    pub fn epsilon(&self, t: u64) -> f64 {
+        (self.epsilon_start * self.epsilon_decay.powf(t as f64)).max(self.epsilon_min)
+    }
+
+    fn validate(&self) -> Result<(), ConfigError> {
+        let ok = |v: f64| (0.0..=1.0).contains(&v);
+        if !(ok(self.epsilon_start) && ok(self.epsilon_decay) && ok(self.epsilon_min)) {
+            return Err(ConfigError::Invalid {
+                key: "actor.push-grasp.epsilon_start".into(),
+                reason: "epsilon_start, epsilon_decay and epsilon_min must be in [0, 1]".into(),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// The single-process run (`armada train`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Actor threads.
+    pub actors: usize,
+    /// Stop after this many actions over all actors (0: run until Ctrl-C).
+    pub max_actions: u64,
+    /// Print a progress line every this many actions.
+    pub progress_every: u64,
+    /// Window of the grasp success rate (REFERENCE §10 plots: 200).
+    pub success_window: usize,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            actors: 1,
+            max_actions: 2500,
+            progress_every: 10,
+            success_window: 200,
+        }
+    }
+}
+
+pub(super) fn validate(
+    net: &NetConfig,
+    learner: &LearnerConfig,
+    actor: &ActorConfig,
+    train: &TrainConfig,
+) -> Result<(), ConfigError> {
+    net.push_grasp.validate()?;
+    learner.validate()?;
+    actor.push_grasp.validate()?;
+    if train.actors == 0 || train.actors > 64 {
+        return Err(ConfigError::Invalid {
+            key: "train.actors".into(),
+            reason: "must be in 1..=64".into(),
+        });
+    }
+    if train.success_window == 0 || train.progress_every == 0 {
+        return Err(ConfigError::Invalid {
+            key: "train.success_window".into(),
+            reason: "success_window and progress_every must be ≥ 1".into(),
+        });
+    }
+    Ok(())
+}

@@ -1,0 +1,424 @@
+//! Deep Q-learning of the push and grasp networks (REFERENCE §5, §7), one update read
+//! top to bottom in [`Dqn::update`]:
+//!
+//! 1. expand each sampled transition's heightmaps;
+//! 2. target y = r + γ · max(max Q_push(s′), max Q_grasp(s′)), recomputed now with the
+//!    current (or target) weights — the reference stored stale labels; the future term
+//!    is dropped for terminal steps and, as the reference, for steps that neither
+//!    changed the scene nor grasped;
+//! 3. Q(s, a) at the executed pixel and rotation, with gradients; grasps also at the
+//!    symmetric rotation k + n/2 (REFERENCE §7);
+//! 4. loss = Σ IS-weight · Huber(Q − y); backward; SGD with momentum and weight decay;
+//! 5. new priorities |Q(s, a) − y| for the replay.
+
+use armada_common::config::{DqnConfig, PushGraspNetConfig};
+use armada_common::nets::PushGraspNet;
+use armada_common::nets::checkpoint::{self, CheckpointError};
+use armada_common::nets::push_grasp::{PixelQuery, PreparedInput};
+use armada_common::nets::sgd::{Sgd, SgdParams};
+use armada_common::wire::{Action, Observation, Primitive, SampledItem};
+use candle_core::{Device, Tensor};
+use std::collections::BTreeMap;
+use thiserror::Error;
+
+#[derive(Debug, Error)]
+pub enum DqnError {
+    #[error("network: {0}")]
+    Candle(#[from] candle_core::Error),
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+}
+
+/// What one update measured.
+#[derive(Debug, Clone, PartialEq)]
+pub struct UpdateReport {
+    /// Mean weighted Huber loss per transition.
+    pub loss: f32,
+    /// |Q(s, a) − y| per sampled item, in order (items that could not be used: None).
+    pub td_errors: Vec<Option<f32>>,
+    pub mean_q: f32,
+    pub mean_target: f32,
+}
+
+/// The learner state of the push-grasp task.
+pub struct Dqn {
+    pub net: PushGraspNet,
+    target: Option<PushGraspNet>,
+    opt: Sgd,
+    cfg: DqnConfig,
+    pub updates: u64,
+}
+
+/// A sampled transition expanded for the network.
+struct Expanded {
+    obs: PreparedInput,
+    next: PreparedInput,
+    grasp: bool,
+    rotation: usize,
+    row: usize,
+    col: usize,
+    reward: f32,
+    done: bool,
+    change: bool,
+    success: bool,
+    weight: f32,
+}
+
+fn heightmaps(o: &Observation) -> Result<(Vec<u8>, Vec<f32>, usize, usize), String> {
+    match o {
+        Observation::PushGrasp(h) => Ok((
+            h.colour()?,
+            h.depth_m()?,
+            h.height as usize,
+            h.width as usize,
+        )),
+        Observation::PickPlace(_) => Err("a pick-place observation in the push-grasp table".into()),
+    }
+}
+
+impl Dqn {
+    pub fn new(
+        net_cfg: &PushGraspNetConfig,
+        cfg: &DqnConfig,
+        rows: usize,
+        cols: usize,
+        rotations: usize,
+        device: &Device,
+    ) -> Result<Self, DqnError> {
+        let spec = net_cfg.spec(rotations);
+        let net = PushGraspNet::new(&spec, rows, cols, device)?;
+        let target = if cfg.target_network {
+            let t = PushGraspNet::new(&spec, rows, cols, device)?;
+            checkpoint::assign(&t.variables(), &net.snapshot()?, "initial weights")?;
+            Some(t)
+        } else {
+            None
+        };
+        let opt = Sgd::new(
+            net.parameters(),
+            SgdParams {
+                lr: cfg.learning_rate,
+                momentum: cfg.momentum,
+                weight_decay: cfg.weight_decay,
+            },
+        );
+        Ok(Self {
+            net,
+            target,
+            opt,
+            cfg: cfg.clone(),
+            updates: 0,
+        })
+    }
+
+    fn expand(&self, it: &SampledItem) -> Result<Expanded, String> {
+        let t = &it.transition;
+        let (c, d, rows, cols) = heightmaps(&t.obs)?;
+        let (nc, nd, nr, ncols) = heightmaps(&t.next_obs)?;
+        let tables = self.net.tables();
+        if (rows, cols) != (tables.rows, tables.cols) || (nr, ncols) != (rows, cols) {
+            return Err(format!(
+                "heightmap {rows}×{cols}, the network expects {}×{}",
+                tables.rows, tables.cols
+            ));
+        }
+        let Action::PushGrasp {
+            primitive,
+            rotation,
+            row,
+            col,
+        } = t.action
+        else {
+            return Err("a pick-place action in the push-grasp table".into());
+        };
+        let (rotation, row, col) = (rotation as usize, row as usize, col as usize);
+        if rotation >= tables.rotations || row >= rows || col >= cols {
+            return Err(format!(
+                "action ({rotation}, {row}, {col}) outside the action space"
+            ));
+        }
+        Ok(Expanded {
+            obs: self.net.prepare(&c, &d),
+            next: self.net.prepare(&nc, &nd),
+            grasp: primitive == Primitive::Grasp,
+            rotation,
+            row,
+            col,
+            reward: t.reward,
+            done: t.done,
+            change: t.change,
+            success: t.success,
+            weight: it.weight,
+        })
+    }
+
+    /// The label y of one transition (REFERENCE §5).
+    fn target(&self, e: &Expanded) -> Result<f32, DqnError> {
+        let reward = if e.grasp || self.cfg.push_rewards {
+            e.reward
+        } else {
+            0.0
+        };
+        let bootstrap = !e.done && (!self.cfg.future_only_on_change || e.change || e.success);
+        if !bootstrap {
+            return Ok(reward);
+        }
+        let net = self.target.as_ref().unwrap_or(&self.net);
+        let maps = net.q_maps(&e.next)?;
+        let future = maps.max_push().max(maps.max_grasp());
+        Ok(reward + (self.cfg.discount as f32) * future)
+    }
+
+    /// One update on a sampled batch.
+    pub fn update(&mut self, items: &[SampledItem]) -> Result<UpdateReport, DqnError> {
+        // 1. Expand; a transition that cannot be used is skipped (and logged), not fatal.
+        let mut used = vec![];
+        let mut batch = vec![];
+        for (i, it) in items.iter().enumerate() {
+            match self.expand(it) {
+                Ok(e) => {
+                    used.push(i);
+                    batch.push(e);
+                }
+                Err(why) => tracing::warn!(key = it.key, "skipping a sampled transition: {why}"),
+            }
+        }
+        let mut td_errors = vec![None; items.len()];
+        if batch.is_empty() {
+            return Ok(UpdateReport {
+                loss: 0.0,
+                td_errors,
+                mean_q: 0.0,
+                mean_target: 0.0,
+            });
+        }
+        // 2. Targets with the current weights.
+        let targets = batch
+            .iter()
+            .map(|e| self.target(e))
+            .collect::<Result<Vec<_>, _>>()?;
+        // 3. Q at the executed pixels (and the symmetric grasp rotation).
+        let half = self.net.tables().rotations / 2;
+        let mut queries = vec![];
+        let mut labels = vec![];
+        let mut weights = vec![];
+        for (e, &y) in batch.iter().zip(&targets) {
+            let mut rots = vec![e.rotation];
+            if e.grasp && self.cfg.grasp_symmetry {
+                rots.push((e.rotation + half) % self.net.tables().rotations);
+            }
+            for k in rots {
+                queries.push(PixelQuery {
+                    input: &e.obs,
+                    grasp: e.grasp,
+                    rotation: k,
+                    row: e.row,
+                    col: e.col,
+                });
+                labels.push(y);
+                weights.push(e.weight);
+            }
+        }
+        let q = self.net.q_at(&queries)?;
+        let dev = q.device().clone();
+        let y = Tensor::new(labels.as_slice(), &dev)?;
+        let w = Tensor::new(weights.as_slice(), &dev)?;
+        // 4. Weighted Huber loss (SmoothL1 with δ), summed, then one SGD step.
+        let per = huber(&(&q - &y)?, self.cfg.huber_delta)?;
+        let loss = (per * &w)?.sum_all()?;
+        let grads = loss.backward()?;
+        self.opt.step(&grads)?;
+        self.updates += 1;
+        if let Some(t) = &self.target
+            && self
+                .updates
+                .is_multiple_of(self.cfg.target_update_every.max(1))
+        {
+            checkpoint::assign(&t.variables(), &self.net.snapshot()?, "target copy")?;
+        }
+        // 5. Priorities: |Q(s, a) − y| at the executed rotation.
+        let qv = q.to_vec1::<f32>()?;
+        let mut j = 0;
+        for (b, e) in batch.iter().enumerate() {
+            td_errors[used[b]] = Some((qv[j] - targets[b]).abs());
+            j += if e.grasp && self.cfg.grasp_symmetry {
+                2
+            } else {
+                1
+            };
+        }
+        Ok(UpdateReport {
+            loss: loss.to_scalar::<f32>()? / batch.len() as f32,
+            td_errors,
+            mean_q: qv.iter().sum::<f32>() / qv.len() as f32,
+            mean_target: targets.iter().sum::<f32>() / targets.len() as f32,
+        })
+    }
+
+    /// Model and optimizer tensors for a checkpoint.
+    pub fn state(&self) -> Result<(BTreeMap<String, Tensor>, BTreeMap<String, Tensor>), DqnError> {
+        let opt = self
+            .opt
+            .state()
+            .iter()
+            .map(|(k, v)| Ok((k.clone(), v.to_device(&Device::Cpu)?)))
+            .collect::<Result<_, candle_core::Error>>()?;
+        Ok((self.net.snapshot()?, opt))
+    }
+
+    /// Restores weights and optimizer state (checked by name and shape).
+    pub fn restore(
+        &mut self,
+        model: &BTreeMap<String, Tensor>,
+        optimizer: BTreeMap<String, Tensor>,
+        origin: &str,
+    ) -> Result<(), DqnError> {
+        checkpoint::assign(&self.net.variables(), model, origin)?;
+        if let Some(t) = &self.target {
+            checkpoint::assign(&t.variables(), model, origin)?;
+        }
+        let dev = self
+            .net
+            .variables()
+            .first()
+            .map(|(_, v)| v.device().clone())
+            .unwrap_or(Device::Cpu);
+        let optimizer = optimizer
+            .into_iter()
+            .map(|(k, v)| Ok((k, v.to_device(&dev)?)))
+            .collect::<Result<_, candle_core::Error>>()?;
+        self.opt
+            .load_state(optimizer)
+            .map_err(|reason| CheckpointError::Meta {
+                origin: origin.into(),
+                reason,
+            })?;
+        Ok(())
+    }
+}
+
+/// Element-wise Huber loss: ½x² for |x| ≤ δ, δ(|x| − ½δ) beyond (PyTorch SmoothL1 with
+/// beta = δ multiplies the quadratic part by 1/δ; at δ = 1 both agree).
+pub fn huber(x: &Tensor, delta: f64) -> candle_core::Result<Tensor> {
+    let a = x.abs()?;
+    let quad = (x.sqr()? * 0.5)?;
+    let lin = ((&a - 0.5 * delta)? * delta)?;
+    a.le(delta)?.where_cond(&quad, &lin)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use armada_common::config::NetPreset;
+    use armada_common::wire::{HeightmapObs, StoredTransition};
+    use std::sync::Arc;
+
+    fn obs(rows: usize, cols: usize, block: Option<(usize, usize)>) -> Arc<Observation> {
+        let mut colour = vec![30u8; rows * cols * 3];
+        let mut depth = vec![0.0f32; rows * cols];
+        if let Some((r0, c0)) = block {
+            for r in r0..r0 + 6 {
+                for c in c0..c0 + 6 {
+                    depth[r * cols + c] = 0.04;
+                    colour[(r * cols + c) * 3 + 1] = 220;
+                }
+            }
+        }
+        Arc::new(Observation::PushGrasp(HeightmapObs::pack(
+            rows as u16,
+            cols as u16,
+            &colour,
+            &depth,
+            true,
+        )))
+    }
+
+    fn item(key: u64, grasp: bool, reward: f32, done: bool) -> SampledItem {
+        SampledItem {
+            key,
+            probability: 0.5,
+            weight: 1.0,
+            behaviour_version: 0,
+            transition: StoredTransition {
+                obs: obs(32, 32, Some((10, 12))),
+                action: Action::PushGrasp {
+                    primitive: if grasp {
+                        Primitive::Grasp
+                    } else {
+                        Primitive::Push
+                    },
+                    rotation: 1,
+                    row: 12,
+                    col: 14,
+                },
+                reward,
+                next_obs: obs(32, 32, None),
+                done,
+                truncated: false,
+                change: true,
+                success: grasp && reward > 0.0,
+            },
+        }
+    }
+
+    fn tiny() -> Dqn {
+        let net = PushGraspNetConfig {
+            preset: NetPreset::Tiny,
+            ..Default::default()
+        };
+        let cfg = DqnConfig {
+            learning_rate: 0.01,
+            ..Default::default()
+        };
+        Dqn::new(&net, &cfg, 32, 32, 8, &Device::Cpu).unwrap()
+    }
+
+    #[test]
+    fn huber_matches_smooth_l1() {
+        let x = Tensor::new(&[-3.0f32, -0.5, 0.0, 0.25, 2.0], &Device::Cpu).unwrap();
+        let h = huber(&x, 1.0).unwrap().to_vec1::<f32>().unwrap();
+        assert_eq!(h, vec![2.5, 0.125, 0.0, 0.03125, 1.5]);
+    }
+
+    /// Repeated updates on one fixed batch lower its loss.
+    #[test]
+    fn updates_lower_the_loss_on_a_fixed_batch() {
+        let mut dqn = tiny();
+        let batch = vec![item(1, true, 1.0, true), item(2, false, 0.0, true)];
+        let first = dqn.update(&batch).unwrap();
+        let mut last = first.clone();
+        for _ in 0..30 {
+            last = dqn.update(&batch).unwrap();
+        }
+        assert!(
+            last.loss < first.loss * 0.5,
+            "{} → {}",
+            first.loss,
+            last.loss
+        );
+        assert!(last.td_errors.iter().all(|t| t.is_some()));
+        assert_eq!(dqn.updates, 31);
+    }
+
+    /// Terminal targets are the reward; bootstrapped ones add γ·max Q(s′).
+    #[test]
+    fn targets_follow_reference_formula() {
+        let dqn = tiny();
+        let e = dqn.expand(&item(1, true, 1.0, true)).unwrap();
+        assert_eq!(dqn.target(&e).unwrap(), 1.0);
+        let e = dqn.expand(&item(2, false, 0.5, false)).unwrap();
+        let maps = dqn.net.q_maps(&e.next).unwrap();
+        let want = 0.5 + 0.5 * maps.max_push().max(maps.max_grasp());
+        assert!((dqn.target(&e).unwrap() - want).abs() < 1e-5);
+    }
+
+    #[test]
+    fn unusable_items_are_skipped_not_fatal() {
+        let mut dqn = tiny();
+        let mut bad = item(1, true, 1.0, true);
+        bad.transition.obs = obs(16, 16, None);
+        let r = dqn.update(&[bad, item(2, true, 0.0, true)]).unwrap();
+        assert_eq!(r.td_errors[0], None);
+        assert!(r.td_errors[1].is_some());
+    }
+}

@@ -1,0 +1,165 @@
+//! The per-action log of a push-grasp run (`actions.jsonl`, one JSON object per
+//! action), the progress line, and the learning-curve PNG drawn from them. On
+//! `--resume` the existing log is read back so figures and curves continue.
+
+use crate::plots::{Series, line_chart};
+use crate::train_stats::{ActionSummary, TrainStats};
+use anyhow::Context;
+use armada_actor::ActionRecord;
+use plotters::style::RGBColor;
+use std::io::{BufRead, Write};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+pub struct ActionLog {
+    path: PathBuf,
+    file: std::fs::File,
+    pub stats: TrainStats,
+    /// Actions read back from an earlier session of this run.
+    pub resumed_actions: u64,
+    started: Instant,
+}
+
+fn summary(v: &serde_json::Value) -> Option<(String, bool, bool, bool, bool, f64)> {
+    Some((
+        v.get("actor")?.as_str()?.to_string(),
+        v.get("primitive")?.as_str()? == "grasp",
+        v.get("grasp_success")?.as_bool()?,
+        v.get("reset")?.as_bool()?,
+        v.get("cleared")?.as_bool()?,
+        v.get("epsilon")?.as_f64()?,
+    ))
+}
+
+impl ActionLog {
+    /// Opens `path` for appending; with `resume`, replays its lines into the stats
+    /// (unreadable lines, e.g. a torn last line, are skipped).
+    pub fn open(path: &Path, window: usize, resume: bool) -> anyhow::Result<Self> {
+        let mut stats = TrainStats::new(window);
+        let mut resumed = 0;
+        if resume && path.exists() {
+            let f = std::fs::File::open(path)
+                .with_context(|| format!("cannot read {}", path.display()))?;
+            for line in std::io::BufReader::new(f).lines() {
+                let Ok(line) = line else { break };
+                let Some((actor, grasp, success, reset, cleared, epsilon)) =
+                    serde_json::from_str::<serde_json::Value>(&line)
+                        .ok()
+                        .as_ref()
+                        .and_then(summary)
+                else {
+                    continue;
+                };
+                stats.add(&ActionSummary {
+                    actor: &actor,
+                    grasp,
+                    success,
+                    reset,
+                    cleared,
+                    epsilon,
+                });
+                resumed += 1;
+            }
+        } else if path.exists() {
+            std::fs::remove_file(path)
+                .with_context(|| format!("cannot replace {}", path.display()))?;
+        }
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        Ok(Self {
+            path: path.to_owned(),
+            file,
+            stats,
+            resumed_actions: resumed,
+            started: Instant::now(),
+        })
+    }
+
+    pub fn record(&mut self, r: &ActionRecord) -> anyhow::Result<()> {
+        let line = serde_json::to_string(r)?;
+        writeln!(self.file, "{line}")
+            .with_context(|| format!("cannot write {}", self.path.display()))?;
+        self.stats.add(&ActionSummary {
+            actor: &r.actor,
+            grasp: r.primitive == "grasp",
+            success: r.grasp_success,
+            reset: r.reset,
+            cleared: r.cleared,
+            epsilon: r.epsilon,
+        });
+        Ok(())
+    }
+
+    /// Actions per second in this session.
+    pub fn actions_per_s(&self) -> f64 {
+        (self.stats.actions - self.resumed_actions) as f64
+            / self.started.elapsed().as_secs_f64().max(1e-9)
+    }
+
+    /// One progress line.
+    pub fn progress(
+        &self,
+        max_actions: u64,
+        updates: u64,
+        updates_per_s: f64,
+        loss: f64,
+    ) -> String {
+        let s = &self.stats;
+        let of = if max_actions > 0 {
+            format!("/{max_actions}")
+        } else {
+            String::new()
+        };
+        format!(
+            "[{}{of}] grasp {:5.1}% (last {} grasps)  push→grasp {:5.1}%  ε {:.3}  episodes {} (cleared {})  {:.2} actions/s  {} updates ({:.2}/s)  loss {:.4}",
+            s.actions,
+            100.0 * s.grasp_success(),
+            s.grasps_in_window(),
+            100.0 * s.push_then_grasp(),
+            s.epsilon,
+            s.episodes,
+            s.clears,
+            self.actions_per_s(),
+            updates,
+            updates_per_s,
+            loss,
+        )
+    }
+
+    /// Draws the learning curve (grasp success, push-then-grasp success, ε) as PNG.
+    pub fn plot(&self, path: &Path, window: usize) -> anyhow::Result<()> {
+        let c = &self.stats.curve;
+        let pick = |f: fn(&crate::train_stats::CurvePoint) -> f64| {
+            c.iter()
+                .map(|p| (p.action as f64, f(p)))
+                .collect::<Vec<_>>()
+        };
+        line_chart(
+            path,
+            "Push-grasp training",
+            "actions",
+            "rate",
+            (0.0, 1.0),
+            &[
+                Series {
+                    name: &format!("grasp success (last {window} grasps)"),
+                    points: pick(|p| p.grasp_success),
+                    colour: RGBColor(31, 119, 180),
+                },
+                Series {
+                    name: "push-then-grasp success",
+                    points: pick(|p| p.push_then_grasp),
+                    colour: RGBColor(255, 127, 14),
+                },
+                Series {
+                    name: "ε",
+                    points: pick(|p| p.epsilon),
+                    colour: RGBColor(120, 120, 120),
+                },
+            ],
+        )
+    }
+}

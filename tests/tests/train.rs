@@ -1,0 +1,99 @@
+//! `armada train` end to end on a tiny network: a few real physics actions through
+//! the in-process replay, learner and actor; the per-action log, checkpoint and learning
+//! curve land in the run folder; `--resume` continues the run (update count, weights
+//! version and action count go on), and an existing run is not overwritten by accident.
+
+use std::process::Command;
+
+const BIN: &str = env!("CARGO_BIN_EXE_armada");
+
+fn train(run_dir: &std::path::Path, extra: &[&str]) -> (bool, String) {
+    let mut args = vec![
+        "--run-dir",
+        run_dir.to_str().unwrap(),
+        "--run-id",
+        "t",
+        "--metrics-addr",
+        "",
+        "--set",
+        "net.push-grasp.preset=tiny",
+        "--set",
+        "sim.push-grasp.num_objects=3",
+        "--set",
+        "train.progress_every=1",
+        "--set",
+        "learner.broadcast_every=1",
+        "--set",
+        "actor.push-grasp.initial_weights_wait_s=5",
+        "train",
+    ];
+    args.extend_from_slice(extra);
+    let out = Command::new(BIN).args(&args).output().expect("run armada");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn lines(p: &std::path::Path) -> usize {
+    std::fs::read_to_string(p)
+        .map(|s| s.lines().count())
+        .unwrap_or(0)
+}
+
+#[test]
+fn single_process_training_runs_and_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let (ok, err) = train(dir.path(), &["--max-actions", "5"]);
+    assert!(ok, "{err}");
+    let run = dir.path().join("t");
+    let log = run.join("actions.jsonl");
+    assert!(lines(&log) >= 5, "{err}");
+    let first: serde_json::Value = serde_json::from_str(
+        std::fs::read_to_string(&log)
+            .unwrap()
+            .lines()
+            .next()
+            .unwrap(),
+    )
+    .unwrap();
+    for key in [
+        "primitive",
+        "rotation",
+        "row",
+        "col",
+        "reward",
+        "epsilon",
+        "policy_version",
+    ] {
+        assert!(first.get(key).is_some(), "{key} missing in {first}");
+    }
+    assert!(err.contains("[5/5]"), "progress lines: {err}");
+    assert!(run.join("checkpoints").join("latest").is_file());
+    let png = run.join("plots").join("learning_curve.png");
+    assert!(image_size(&png).0 > 100, "learning curve");
+    assert!(err.contains("learner:"), "{err}");
+
+    // The same command again refuses to overwrite the run.
+    let (ok, err2) = train(dir.path(), &["--max-actions", "5"]);
+    assert!(!ok);
+    assert!(err2.contains("--resume"), "{err2}");
+
+    // --resume continues to the new total.
+    let (ok, err3) = train(dir.path(), &["--max-actions", "8", "--resume"]);
+    assert!(ok, "{err3}");
+    assert!(lines(&log) >= 8, "{err3}");
+    assert!(err3.contains("resumed from update"), "{err3}");
+}
+
+fn image_size(p: &std::path::Path) -> (u32, u32) {
+    let bytes = std::fs::read(p).unwrap_or_default();
+    // PNG IHDR: width and height at bytes 16..24.
+    if bytes.len() < 24 || &bytes[1..4] != b"PNG" {
+        return (0, 0);
+    }
+    (
+        u32::from_be_bytes(bytes[16..20].try_into().unwrap()),
+        u32::from_be_bytes(bytes[20..24].try_into().unwrap()),
+    )
+}
