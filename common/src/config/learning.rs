@@ -25,16 +25,26 @@ pub enum NetPreset {
     Tiny,
 }
 
+/// Whether the primitives share their trunks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Sharing {
+    Preset,
+    Yes,
+    No,
+}
+
 /// The push-grasp Q-networks.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PushGraspNetConfig {
     pub preset: NetPreset,
-    /// Nearest upsampling of the heightmap before padding; 0 = the preset's
-    /// (reference 2, compact 1).
-    pub input_scale: usize,
-    /// One colour and one depth trunk for both primitives.
-    pub share_trunk: bool,
+    /// Nearest resampling of the heightmap before padding; 0 = the preset's
+    /// (reference 2, compact 0.5).
+    pub input_scale: f64,
+    /// One colour and one depth trunk for both primitives: "preset" (reference no,
+    /// compact yes), "yes" or "no".
+    pub share_trunk: Sharing,
     /// always-train (REFERENCE §6: BatchNorm never leaves train mode) |
     /// eval-when-acting (running statistics for acting and targets).
     pub batchnorm: BatchNormMode,
@@ -46,8 +56,8 @@ impl Default for PushGraspNetConfig {
     fn default() -> Self {
         Self {
             preset: NetPreset::Compact,
-            input_scale: 0,
-            share_trunk: false,
+            input_scale: 0.0,
+            share_trunk: Sharing::Preset,
             batchnorm: BatchNormMode::AlwaysTrain,
             inference_batch: 0,
         }
@@ -62,22 +72,26 @@ impl PushGraspNetConfig {
             NetPreset::Compact => PushGraspNetSpec::compact(rotations),
             NetPreset::Tiny => PushGraspNetSpec::tiny(rotations),
         };
-        if self.input_scale > 0 {
+        if self.input_scale > 0.0 {
             s.input_scale = self.input_scale;
         }
         if self.inference_batch > 0 {
             s.inference_batch = self.inference_batch;
         }
-        s.share_trunk = self.share_trunk || self.preset == NetPreset::Tiny;
+        match self.share_trunk {
+            Sharing::Preset => {}
+            Sharing::Yes => s.share_trunk = true,
+            Sharing::No => s.share_trunk = false,
+        }
         s.batchnorm = self.batchnorm;
         s
     }
 
     fn validate(&self) -> Result<(), ConfigError> {
-        if self.input_scale > 4 {
+        if !(self.input_scale == 0.0 || (0.25..=4.0).contains(&self.input_scale)) {
             return Err(ConfigError::Invalid {
                 key: "net.push-grasp.input_scale".into(),
-                reason: "must be 0 (preset) or 1..=4".into(),
+                reason: "must be 0 (preset) or in [0.25, 4]".into(),
             });
         }
         Ok(())

@@ -8,7 +8,7 @@
 mod learning;
 
 pub use learning::{
-    ActorConfig, DqnConfig, LearnerConfig, NetConfig, NetPreset, PushGraspActorConfig,
+    ActorConfig, DqnConfig, LearnerConfig, NetConfig, NetPreset, PushGraspActorConfig, Sharing,
     PushGraspNetConfig, TrainConfig,
 };
 

@@ -35,11 +35,11 @@ impl DenseNetSpec {
         }
     }
 
-    /// A small DenseNet for 2 CPU cores: three short blocks, stride 16.
+    /// A small DenseNet for 2 CPU cores: two short blocks, stride 8.
     pub fn compact() -> Self {
         Self {
-            blocks: vec![2, 2, 2],
-            growth: 8,
+            blocks: vec![2, 2],
+            growth: 12,
             bn_size: 2,
             init_features: 16,
             stem_kernel: 3,
@@ -212,6 +212,7 @@ mod tests {
         let net = DenseNet::new(&spec, vb).unwrap();
         let x = Tensor::zeros((2, 3, 64, 64), DType::F32, &Device::Cpu).unwrap();
         let y = net.forward(&x, NormStats::PerImage, false).unwrap();
-        assert_eq!(y.dims(), &[2, spec.out_channels(), 4, 4]);
+        assert_eq!(spec.stride(), 8);
+        assert_eq!(y.dims(), &[2, spec.out_channels(), 8, 8]);
     }
 }

@@ -37,8 +37,9 @@ pub struct PushGraspNetSpec {
     pub trunk: DenseNetSpec,
     /// Width of the head's hidden 1×1 layer (reference 64).
     pub head_hidden: usize,
-    /// Nearest upsampling of the heightmap before padding (reference 2).
-    pub input_scale: usize,
+    /// Nearest resampling of the heightmap before padding (reference 2: 1 mm pixels;
+    /// compact 0.5: 4 mm pixels).
+    pub input_scale: f64,
     pub rotations: usize,
     /// One colour and one depth trunk for both primitives instead of two each.
     pub share_trunk: bool,
@@ -54,7 +55,7 @@ impl PushGraspNetSpec {
             name: "reference".into(),
             trunk: DenseNetSpec::densenet121(),
             head_hidden: 64,
-            input_scale: 2,
+            input_scale: 2.0,
             rotations,
             share_trunk: false,
             batchnorm: BatchNormMode::AlwaysTrain,
@@ -62,15 +63,16 @@ impl PushGraspNetSpec {
         }
     }
 
-    /// The 2-core network: compact DenseNet trunks at heightmap resolution.
+    /// The 2-core network: compact DenseNet trunks shared by both primitives, on 4 mm
+    /// pixels; its Q grid has the reference's 32 mm cells (stride 8 at 4 mm).
     pub fn compact(rotations: usize) -> Self {
         Self {
             name: "compact".into(),
             trunk: DenseNetSpec::compact(),
             head_hidden: 32,
-            input_scale: 1,
+            input_scale: 0.5,
             rotations,
-            share_trunk: false,
+            share_trunk: true,
             batchnorm: BatchNormMode::AlwaysTrain,
             inference_batch: 8,
         }
@@ -88,7 +90,7 @@ impl PushGraspNetSpec {
                 stem_kernel: 3,
             },
             head_hidden: 4,
-            input_scale: 1,
+            input_scale: 1.0,
             rotations,
             share_trunk: true,
             batchnorm: BatchNormMode::AlwaysTrain,
@@ -187,7 +189,7 @@ impl PushGraspNet {
     /// A freshly initialised network for `rows × cols` heightmaps.
     pub fn new(spec: &PushGraspNetSpec, rows: usize, cols: usize, device: &Device) -> Result<Self> {
         spec.trunk.validate().map_err(candle_core::Error::Msg)?;
-        if spec.rotations == 0 || spec.input_scale == 0 || spec.inference_batch == 0 {
+        if spec.rotations == 0 || !(spec.input_scale > 0.0) || spec.inference_batch == 0 {
             candle_core::bail!("rotations, input_scale and inference_batch must be > 0");
         }
         let varmap = VarMap::new();
@@ -300,30 +302,28 @@ impl PushGraspNet {
         ))
     }
 
-    /// Head output (N×1×G×G, in the rotated frame) of one primitive's branch.
-    fn branch(
-        &self,
-        grasp: bool,
-        colour: &Tensor,
-        depth: &Tensor,
-        s: NormStats,
-        u: bool,
-    ) -> Result<Tensor> {
-        let base = if self.spec.share_trunk || !grasp {
-            0
-        } else {
-            2
-        };
+    /// Concatenated colour and depth features of one primitive's trunks.
+    fn features(&self, grasp: bool, colour: &Tensor, depth: &Tensor, s: NormStats, u: bool) -> Result<Tensor> {
+        let base = if self.spec.share_trunk || !grasp { 0 } else { 2 };
         let fc = self.trunks[base].forward(colour, s, u)?;
         // The depth input is one plane standing for the reference's three identical
         // copies; the stem sums its kernel over input channels, which is exact.
         let fd = self.trunks[base + 1].forward(depth, s, u)?;
-        let f = Tensor::cat(&[&fc, &fd], 1)?;
+        Tensor::cat(&[&fc, &fd], 1)
+    }
+
+    fn head(&self, grasp: bool, f: &Tensor, s: NormStats, u: bool) -> Result<Tensor> {
         if grasp {
-            self.grasp_head.forward(&f, s, u)
+            self.grasp_head.forward(f, s, u)
         } else {
-            self.push_head.forward(&f, s, u)
+            self.push_head.forward(f, s, u)
         }
+    }
+
+    /// Head output (N×1×G×G, in the rotated frame) of one primitive's branch.
+    fn branch(&self, grasp: bool, colour: &Tensor, depth: &Tensor, s: NormStats, u: bool) -> Result<Tensor> {
+        let f = self.features(grasp, colour, depth, s, u)?;
+        self.head(grasp, &f, s, u)
     }
 
     fn acting_stats(&self) -> NormStats {
@@ -347,8 +347,18 @@ impl PushGraspNet {
             let ks: Vec<usize> = (k0..(k0 + self.spec.inference_batch).min(r)).collect();
             let items: Vec<_> = ks.iter().map(|&k| (input, k)).collect();
             let (c, d) = self.batch_inputs(&items)?;
+            // Shared trunks run once for both heads.
+            let shared = if self.spec.share_trunk {
+                Some(self.features(false, &c, &d, stats, false)?)
+            } else {
+                None
+            };
             for (is_grasp, out) in [(false, &mut push), (true, &mut grasp)] {
-                let h = self.branch(is_grasp, &c, &d, stats, false)?.detach();
+                let h = match &shared {
+                    Some(f) => self.head(is_grasp, f, stats, false)?,
+                    None => self.branch(is_grasp, &c, &d, stats, false)?,
+                }
+                .detach();
                 let flat = h.flatten_all()?.to_vec1::<f32>()?;
                 for (i, &k) in ks.iter().enumerate() {
                     self.tables

@@ -65,11 +65,15 @@ fn nearest(x: f64, y: f64, n: usize) -> Option<(usize, usize)> {
 }
 
 impl RotationTables {
-    /// `scale`: nearest upsampling of the heightmap before padding (reference: 2);
-    /// `stride`: the trunk's output stride. The padded side is the smallest multiple of
-    /// `stride` that covers the diagonal of the scaled heightmap (reference: 640).
-    pub fn new(rows: usize, cols: usize, scale: usize, stride: usize, rotations: usize) -> Self {
-        let (sr, sc) = (rows * scale, cols * scale);
+    /// `scale`: nearest resampling of the heightmap before padding (reference: 2, the
+    /// compact network 0.5); `stride`: the trunk's output stride. The padded side is the
+    /// smallest multiple of `stride` that covers the diagonal of the scaled heightmap
+    /// (reference: 640).
+    pub fn new(rows: usize, cols: usize, scale: f64, stride: usize, rotations: usize) -> Self {
+        let (sr, sc) = (
+            (rows as f64 * scale).round() as usize,
+            (cols as f64 * scale).round() as usize,
+        );
         let diag = ((sr * sr + sc * sc) as f64).sqrt();
         let side = (diag / stride as f64).ceil() as usize * stride;
         let grid = side / stride;
@@ -90,7 +94,11 @@ impl RotationTables {
                             if hr < 0 || hc < 0 || hr >= sr as i64 || hc >= sc as i64 {
                                 Source::Pad
                             } else {
-                                let (hr, hc) = (hr as usize / scale, hc as usize / scale);
+                                // Nearest: the heightmap cell under the scaled pixel's centre.
+                                let near = |p: i64, n: usize| {
+                                    (((p as f64 + 0.5) / scale) as usize).min(n - 1)
+                                };
+                                let (hr, hc) = (near(hr, rows), near(hc, cols));
                                 Source::Cell((hr * cols + hc) as u32)
                             }
                         }
@@ -113,8 +121,8 @@ impl RotationTables {
         }
         // Bilinear ×(stride/scale) upsampling (align_corners = False), then the crop that
         // puts heightmap pixel (r, c) at (r + crop_r, c + crop_c) of the upsampled map.
-        let factor = stride as f64 / scale as f64;
-        let (crop_r, crop_c) = (pad_r as f64 / scale as f64, pad_c as f64 / scale as f64);
+        let factor = stride as f64 / scale;
+        let (crop_r, crop_c) = (pad_r as f64 / scale, pad_c as f64 / scale);
         let axis = |u: f64| -> (usize, usize, f32) {
             let src = ((u + 0.5) / factor - 0.5).max(0.0);
             let i0 = (src.floor() as usize).min(grid - 1);
@@ -197,11 +205,11 @@ mod tests {
 
     #[test]
     fn reference_geometry() {
-        let t = RotationTables::new(224, 224, 2, 32, 16);
+        let t = RotationTables::new(224, 224, 2.0, 32, 16);
         assert_eq!(t.side, 640);
         assert_eq!(t.grid, 20);
-        let c = RotationTables::new(224, 224, 1, 16, 16);
-        assert_eq!(c.side, 320);
+        let c = RotationTables::new(224, 224, 0.5, 8, 16);
+        assert_eq!(c.side, 160);
         assert_eq!(c.grid, 20);
     }
 
@@ -210,7 +218,7 @@ mod tests {
     #[test]
     fn rotated_right_is_the_push_direction() {
         let n = 64;
-        let t = RotationTables::new(n, n, 1, 8, 16);
+        let t = RotationTables::new(n, n, 1.0, 8, 16);
         for k in [0usize, 2, 4, 5, 8, 12] {
             let th = k as f64 * std::f64::consts::TAU / 16.0;
             let d = 20.0;
@@ -238,7 +246,7 @@ mod tests {
     /// only a few cells at the borders of cells), and the taps agree with the full map.
     #[test]
     fn output_round_trip() {
-        let t = RotationTables::new(40, 40, 1, 1, 16);
+        let t = RotationTables::new(40, 40, 1.0, 1, 16);
         let n = 40;
         // A smooth field on the heightmap.
         let field: Vec<f32> = (0..n * n)
