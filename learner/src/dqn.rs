@@ -29,6 +29,9 @@ pub enum DqnError {
     Checkpoint(#[from] CheckpointError),
 }
 
+/// Named tensors (weights or optimizer state).
+pub type Tensors = BTreeMap<String, Tensor>;
+
 /// What one update measured.
 #[derive(Debug, Clone, PartialEq)]
 pub struct UpdateReport {
@@ -256,7 +259,7 @@ impl Dqn {
     }
 
     /// Model and optimizer tensors for a checkpoint.
-    pub fn state(&self) -> Result<(BTreeMap<String, Tensor>, BTreeMap<String, Tensor>), DqnError> {
+    pub fn state(&self) -> Result<(Tensors, Tensors), DqnError> {
         let opt = self
             .opt
             .state()

@@ -202,7 +202,7 @@ impl LearnerConfig {
         if self.broadcast_every == 0 {
             return Err(bad("broadcast_every", "must be ≥ 1"));
         }
-        if !(self.checkpoint_interval_s > 0.0) {
+        if self.checkpoint_interval_s.is_nan() || self.checkpoint_interval_s <= 0.0 {
             return Err(bad("checkpoint_interval_s", "must be > 0"));
         }
         Ok(())

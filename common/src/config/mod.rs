@@ -8,8 +8,8 @@
 mod learning;
 
 pub use learning::{
-    ActorConfig, DqnConfig, LearnerConfig, NetConfig, NetPreset, PushGraspActorConfig, Sharing,
-    PushGraspNetConfig, TrainConfig,
+    ActorConfig, DqnConfig, LearnerConfig, NetConfig, NetPreset, PushGraspActorConfig,
+    PushGraspNetConfig, Sharing, TrainConfig,
 };
 
 use crate::task::Task;

@@ -64,13 +64,13 @@ impl DenseNetSpec {
     }
 
     pub fn validate(&self) -> std::result::Result<(), String> {
-        if self.blocks.is_empty() || self.blocks.iter().any(|&b| b == 0) {
+        if self.blocks.is_empty() || self.blocks.contains(&0) {
             return Err("blocks must be a non-empty list of positive layer counts".into());
         }
         if self.growth == 0 || self.bn_size == 0 || self.init_features == 0 {
             return Err("growth, bn_size and init_features must be > 0".into());
         }
-        if self.stem_kernel % 2 == 0 {
+        if self.stem_kernel.is_multiple_of(2) {
             return Err("stem_kernel must be odd".into());
         }
         Ok(())

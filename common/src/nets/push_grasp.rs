@@ -189,7 +189,11 @@ impl PushGraspNet {
     /// A freshly initialised network for `rows × cols` heightmaps.
     pub fn new(spec: &PushGraspNetSpec, rows: usize, cols: usize, device: &Device) -> Result<Self> {
         spec.trunk.validate().map_err(candle_core::Error::Msg)?;
-        if spec.rotations == 0 || !(spec.input_scale > 0.0) || spec.inference_batch == 0 {
+        if spec.rotations == 0
+            || spec.input_scale.is_nan()
+            || spec.input_scale <= 0.0
+            || spec.inference_batch == 0
+        {
             candle_core::bail!("rotations, input_scale and inference_batch must be > 0");
         }
         let varmap = VarMap::new();
@@ -303,8 +307,19 @@ impl PushGraspNet {
     }
 
     /// Concatenated colour and depth features of one primitive's trunks.
-    fn features(&self, grasp: bool, colour: &Tensor, depth: &Tensor, s: NormStats, u: bool) -> Result<Tensor> {
-        let base = if self.spec.share_trunk || !grasp { 0 } else { 2 };
+    fn features(
+        &self,
+        grasp: bool,
+        colour: &Tensor,
+        depth: &Tensor,
+        s: NormStats,
+        u: bool,
+    ) -> Result<Tensor> {
+        let base = if self.spec.share_trunk || !grasp {
+            0
+        } else {
+            2
+        };
         let fc = self.trunks[base].forward(colour, s, u)?;
         // The depth input is one plane standing for the reference's three identical
         // copies; the stem sums its kernel over input channels, which is exact.
@@ -321,7 +336,14 @@ impl PushGraspNet {
     }
 
     /// Head output (N×1×G×G, in the rotated frame) of one primitive's branch.
-    fn branch(&self, grasp: bool, colour: &Tensor, depth: &Tensor, s: NormStats, u: bool) -> Result<Tensor> {
+    fn branch(
+        &self,
+        grasp: bool,
+        colour: &Tensor,
+        depth: &Tensor,
+        s: NormStats,
+        u: bool,
+    ) -> Result<Tensor> {
         let f = self.features(grasp, colour, depth, s, u)?;
         self.head(grasp, &f, s, u)
     }
