@@ -17,7 +17,9 @@ fn run(args: &[&str]) -> (bool, String, String) {
 fn help_lists_the_subcommands() {
     let (ok, out, _) = run(&["--help"]);
     assert!(ok);
-    for sub in ["replay", "config", "bench", "status"] {
+    for sub in [
+        "train", "learner", "actor", "replay", "config", "bench", "status",
+    ] {
         assert!(out.contains(sub), "{out}");
     }
     assert!(!out.contains("bench-sink"), "internal helpers stay hidden");
@@ -63,4 +65,27 @@ fn bad_configuration_is_refused_with_the_key_named() {
     let (ok, _, err) = run(&["config", "--task", "stack-cups"]);
     assert!(!ok);
     assert!(err.contains("stack-cups"), "{err}");
+}
+
+/// `bench net --json` prints one {"bench", "value", "unit"} object per line with the
+/// documented names (compact only: the reference network is minutes per decision).
+#[test]
+fn bench_net_prints_json_lines() {
+    let (ok, out, err) = run(&[
+        "bench", "net", "--net", "compact", "--scale", "0.2", "--json",
+    ]);
+    assert!(ok, "{err}");
+    let names: Vec<String> = out
+        .lines()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).expect("a JSON line");
+            assert!(v["value"].as_f64().is_some_and(|x| x > 0.0), "{l}");
+            assert_eq!(v["unit"], "ms");
+            v["bench"].as_str().unwrap().to_string()
+        })
+        .collect();
+    assert_eq!(names, ["compact_decision_ms", "compact_train_step_ms"]);
+    let (ok, _, err) = run(&["bench", "net", "--net", "huge"]);
+    assert!(!ok);
+    assert!(err.contains("huge"), "{err}");
 }

@@ -124,7 +124,9 @@ pub struct DqnConfig {
     pub batch_size: u32,
     /// γ (REFERENCE §5: `--future_reward_discount` 0.5).
     pub discount: f64,
-    /// SGD (REFERENCE §7: lr 1e-4, momentum 0.9, weight decay 2e-5).
+    /// SGD (REFERENCE §7: lr 1e-4, momentum 0.9, weight decay 2e-5). The default lr is
+    /// 1e-3: the reference's 1e-4 fine-tunes ImageNet-pretrained trunks; the compact
+    /// network starts from scratch and barely moved at 1e-4 (README, "Training").
     pub learning_rate: f64,
     pub momentum: f64,
     pub weight_decay: f64,
@@ -148,7 +150,7 @@ impl Default for DqnConfig {
         Self {
             batch_size: 2,
             discount: 0.5,
-            learning_rate: 1e-4,
+            learning_rate: 1e-3,
             momentum: 0.9,
             weight_decay: 2e-5,
             huber_delta: 1.0,
