@@ -3,7 +3,8 @@
 # separate `armada` processes on loopback (the replay listens, the others connect).
 #
 #   deploy/local.sh [start] [--task push-grasp] [--actors N] [--run-dir DIR] [--run-id ID]
-#                   [--port P] [--metrics-port P] [-- extra armada flags, e.g. --set k=v]
+#                   [--port P] [--metrics-port P] [--prometheus-port P]
+#                   [-- extra armada flags, e.g. --set k=v]
 #   deploy/local.sh stop   [--run-dir DIR] [--run-id ID]   # stops what `start` started
 #   deploy/local.sh status [--run-dir DIR] [--run-id ID]   # processes + bus liveliness
 #
@@ -20,7 +21,7 @@ root=$(cd "$here/.." && pwd)
 cmd=start
 case "${1:-}" in start|stop|status) cmd=$1; shift ;; esac
 
-task=push-grasp actors=2 run_dir=runs run_id=local port=7447 metrics_port=9464 extra=()
+task=push-grasp actors=2 run_dir=runs run_id=local port=7447 metrics_port=9464 prom_port=9090 extra=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --task) task=$2; shift 2 ;;
@@ -29,8 +30,9 @@ while [ $# -gt 0 ]; do
     --run-id) run_id=$2; shift 2 ;;
     --port) port=$2; shift 2 ;;
     --metrics-port) metrics_port=$2; shift 2 ;;
+    --prometheus-port) prom_port=$2; shift 2 ;;
     --) shift; extra=("$@"); break ;;
-    -h|--help) sed -n '2,17p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,18p' "$0"; exit 0 ;;
     *) echo "local.sh: unknown argument $1 (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -112,9 +114,9 @@ if command -v prometheus >/dev/null 2>&1; then
   list=$(printf "'%s', " "${targets[@]}"); list="[${list%, }]"
   sed "s|__TARGETS__|$list|" "$here/prometheus.yml" > "$run/prometheus.yml"
   prometheus --config.file "$run/prometheus.yml" --storage.tsdb.path "$run/prometheus" \
-    --web.listen-address 127.0.0.1:9090 > "$run/logs/prometheus.log" 2>&1 &
+    --web.listen-address "127.0.0.1:$prom_port" > "$run/logs/prometheus.log" 2>&1 &
   echo "prometheus $!" >> "$pids"
-  echo "prometheus pid $! at http://127.0.0.1:9090 (config $run/prometheus.yml)"
+  echo "prometheus pid $! at http://127.0.0.1:$prom_port (config $run/prometheus.yml)"
 else
   echo "(no prometheus binary on PATH: apt install prometheus to get one started here)"
 fi

@@ -8,6 +8,11 @@ use std::time::Duration;
 pub fn run(common: &CommonArgs, args: &StatusArgs) -> anyhow::Result<()> {
     let mut cfg = common.load_config()?;
     cfg.metrics.addr.clear();
+    // A peer that does not listen sees only the processes it connects to; as a client
+    // of a router it sees everything the router knows.
+    if common.bus_mode.is_none() && !cfg.bus.connect.is_empty() {
+        cfg.bus.mode = armada_common::config::BusMode::Client;
+    }
     let metrics = Metrics::new();
     let bus = process::open_bus(
         &cfg,

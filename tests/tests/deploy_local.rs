@@ -1,0 +1,266 @@
+//! `deploy/local.sh` with real processes on loopback (a tiny network so that it is
+//! quick): weights cross processes, Prometheus scrapes an Armada metric (when the
+//! `prometheus` binary is installed), and the run survives faults:
+//! 1. SIGKILL of one of two actors: the other actor and the learner go on; a restarted
+//!    actor rejoins and liveliness shows it;
+//! 2. SIGKILL of the learner: the actors go on acting on their last weights; the
+//!    restarted learner resumes from its checkpoint (updates and weights version go
+//!    on, not from zero).
+
+use armada_tests::{Proc, free_port, http_get, wait_for};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+const BIN: &str = env!("CARGO_BIN_EXE_armada");
+
+fn lines(p: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(p)
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect()
+}
+
+fn pid_of(run: &Path, name: &str) -> i32 {
+    std::fs::read_to_string(run.join("pids"))
+        .unwrap_or_default()
+        .lines()
+        .find_map(|l| {
+            let (n, p) = l.split_once(' ')?;
+            (n == name).then(|| p.trim().parse().ok())?
+        })
+        .unwrap_or_else(|| panic!("{name} not in the pids file"))
+}
+
+fn kill9(pid: i32) {
+    // SAFETY: kill(2) with a valid signal on a pid this test's script started.
+    unsafe {
+        libc::kill(pid, libc::SIGKILL);
+    }
+}
+
+fn metric(addr: &str, name: &str) -> f64 {
+    let body = std::panic::catch_unwind(|| http_get(addr, "/metrics")).unwrap_or_default();
+    body.lines()
+        .filter(|l| l.starts_with(name))
+        .filter_map(|l| l.rsplit(' ').next()?.parse::<f64>().ok())
+        .fold(0.0, f64::max)
+}
+
+fn status(port: u16, run_dir: &Path) -> String {
+    let out = std::process::Command::new(BIN)
+        .args([
+            "--run-id",
+            "t",
+            "--run-dir",
+            run_dir.to_str().unwrap(),
+            "--metrics-addr",
+            "",
+        ])
+        .args(["--connect", &format!("tcp/127.0.0.1:{port}"), "status"])
+        .output()
+        .expect("armada status");
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn role_args(run_dir: &Path, port: u16) -> Vec<String> {
+    let mut a: Vec<String> = ["--run-id", "t", "--run-dir", run_dir.to_str().unwrap()]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    a.extend(["--metrics-addr".into(), "127.0.0.1:0".into()]);
+    a.extend([
+        "--bus-mode".into(),
+        "client".into(),
+        "--connect".into(),
+        format!("tcp/127.0.0.1:{port}"),
+    ]);
+    a.extend(settings());
+    a
+}
+
+fn settings() -> Vec<String> {
+    [
+        "net.push-grasp.preset=tiny",
+        "sim.push-grasp.num_objects=3",
+        "learner.checkpoint_interval_s=1",
+        "learner.broadcast_every=1",
+        "replay.push-grasp.min_size_to_sample=2",
+        "train.progress_every=1",
+    ]
+    .iter()
+    .flat_map(|s| ["--set".to_string(), s.to_string()])
+    .collect()
+}
+
+#[test]
+fn local_run_scrapes_and_survives_actor_and_learner_kills() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir: PathBuf = dir.path().into();
+    let run = run_dir.join("t");
+    let (port, mport, pport) = (free_port(), free_port(), free_port());
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/deploy/local.sh");
+    let mut args: Vec<String> = vec![script.into()];
+    for (k, v) in [
+        ("--run-dir", run_dir.to_str().unwrap().to_string()),
+        ("--run-id", "t".into()),
+        ("--actors", "2".into()),
+        ("--port", port.to_string()),
+        ("--metrics-port", mport.to_string()),
+        ("--prometheus-port", pport.to_string()),
+    ] {
+        args.push(k.into());
+        args.push(v);
+    }
+    args.push("--".into());
+    args.extend(settings());
+    std::fs::create_dir_all(&run_dir).unwrap();
+    // SAFETY: set before any thread of this test reads the environment.
+    unsafe { std::env::set_var("ARMADA", BIN) };
+    let mut local = Proc::spawn(
+        Path::new("bash"),
+        &args,
+        &run_dir.join("local.log"),
+        "local.sh",
+    );
+    let a0 = run.join("actions-actor-0.jsonl");
+    let a1 = run.join("actions-actor-1.jsonl");
+    let versions = |p: &Path| {
+        lines(p)
+            .iter()
+            .filter_map(|v| v["policy_version"].as_u64())
+            .max()
+            .unwrap_or(0)
+    };
+    let ok = wait_for(Duration::from_secs(180), || {
+        versions(&a0) >= 2 && versions(&a1) >= 2
+    });
+    assert!(
+        ok,
+        "weights did not reach both actor processes:\n{}",
+        local.log_text()
+    );
+    let learner_metrics = format!("127.0.0.1:{}", mport + 1);
+
+    // Prometheus (started by local.sh when installed) reads an Armada metric back.
+    if which("prometheus") {
+        let q = "/api/v1/query?query=armada_actor_actions_total";
+        let prom = format!("127.0.0.1:{pport}");
+        let ok = wait_for(Duration::from_secs(60), || {
+            std::panic::catch_unwind(|| http_get(&prom, q))
+                .is_ok_and(|b| b.contains("\"result\":[{"))
+        });
+        assert!(ok, "Prometheus did not scrape armada_actor_actions_total");
+    } else {
+        eprintln!("SKIPPED the Prometheus part: no `prometheus` binary (apt install prometheus)");
+    }
+
+    // 1. SIGKILL actor-1: actor-0 and the learner go on.
+    kill9(pid_of(&run, "actor-1"));
+    let (n0, u0) = (
+        lines(&a0).len(),
+        metric(&learner_metrics, "armada_learner_updates_total"),
+    );
+    let ok = wait_for(Duration::from_secs(90), || {
+        lines(&a0).len() >= n0 + 2 && metric(&learner_metrics, "armada_learner_updates_total") > u0
+    });
+    assert!(ok, "training stopped after an actor died");
+    let mut actor1 = Proc::spawn(
+        Path::new(BIN),
+        &[
+            role_args(&run_dir, port),
+            vec!["actor".into(), "--index".into(), "1".into()],
+        ]
+        .concat(),
+        &run_dir.join("actor-1b.log"),
+        "actor-1 (restarted)",
+    );
+    let ok = wait_for(Duration::from_secs(60), || {
+        status(port, &run_dir).contains("actor-1")
+    });
+    assert!(
+        ok,
+        "the restarted actor is not on the bus: {}",
+        status(port, &run_dir)
+    );
+
+    // 2. SIGKILL the learner once it has a checkpoint: actors go on; a new learner resumes.
+    let latest = run.join("checkpoints").join("latest");
+    assert!(
+        wait_for(Duration::from_secs(60), || latest.is_file()),
+        "no checkpoint"
+    );
+    std::thread::sleep(Duration::from_millis(1500));
+    kill9(pid_of(&run, "learner"));
+    let ckpt = std::fs::read_to_string(&latest).unwrap();
+    let meta: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(run.join("checkpoints").join(ckpt.trim()).join("meta.json"))
+            .unwrap(),
+    )
+    .unwrap();
+    let (updates, version) = (
+        meta["updates"].as_u64().unwrap(),
+        meta["version"].as_u64().unwrap(),
+    );
+    assert!(updates >= 1);
+    let n0 = lines(&a0).len();
+    assert!(
+        wait_for(Duration::from_secs(60), || lines(&a0).len() >= n0 + 2),
+        "actors stopped acting without a learner"
+    );
+    let mut learner = Proc::spawn(
+        Path::new(BIN),
+        &[role_args(&run_dir, port), vec!["learner".into()]].concat(),
+        &run_dir.join("learner-b.log"),
+        "learner (restarted)",
+    );
+    let ok = wait_for(Duration::from_secs(60), || {
+        learner.log_text().contains("learner resumed from")
+    });
+    assert!(ok, "{}", learner.log_text());
+    let text = learner.log_text();
+    let resumed_at: u64 = text
+        .split("(update ")
+        .nth(1)
+        .and_then(|r| r.split(',').next())
+        .and_then(|n| n.trim().parse().ok())
+        .unwrap_or(0);
+    assert!(
+        resumed_at >= updates,
+        "resumed at update {resumed_at}, checkpoint had {updates}"
+    );
+    // The actors receive versions above the checkpoint's.
+    let ok = wait_for(Duration::from_secs(90), || versions(&a0) > version);
+    assert!(ok, "no weights after the restart above version {version}");
+
+    // Clean stop of everything local.sh started; then the restarted ones.
+    let stop = std::process::Command::new("bash")
+        .args([
+            script,
+            "stop",
+            "--run-dir",
+            run_dir.to_str().unwrap(),
+            "--run-id",
+            "t",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        stop.status.success(),
+        "{}",
+        String::from_utf8_lossy(&stop.stderr)
+    );
+    assert_eq!(
+        learner.terminate(Duration::from_secs(30)),
+        Some(0),
+        "{}",
+        learner.log_text()
+    );
+    actor1.terminate(Duration::from_secs(30));
+    local.terminate(Duration::from_secs(10));
+}
+
+fn which(bin: &str) -> bool {
+    std::env::var_os("PATH")
+        .is_some_and(|p| std::env::split_paths(&p).any(|d| d.join(bin).is_file()))
+}
