@@ -155,6 +155,32 @@ fn local_run_scrapes_and_survives_actor_and_learner_kills() {
         eprintln!("SKIPPED the Prometheus part: no `prometheus` binary (apt install prometheus)");
     }
 
+    // Every metric the Grafana dashboard plots is served by some process of the run.
+    let served: String = [0, 1, 2, 3]
+        .iter()
+        .map(|i| {
+            let addr = format!("127.0.0.1:{}", mport + i);
+            std::panic::catch_unwind(|| http_get(&addr, "/metrics")).unwrap_or_default()
+        })
+        .collect();
+    let dashboard = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/deploy/grafana/armada.json"
+    ))
+    .unwrap();
+    let dash: serde_json::Value = serde_json::from_str(&dashboard).expect("dashboard is JSON");
+    for panel in dash["panels"].as_array().unwrap() {
+        for t in panel["targets"].as_array().unwrap() {
+            let expr = t["expr"].as_str().unwrap();
+            for name in expr.split(|c: char| !(c.is_ascii_alphanumeric() || c == '_')) {
+                if name.starts_with("armada_") {
+                    let base = name.trim_end_matches("_bucket");
+                    assert!(served.contains(base), "dashboard metric {name} is not served");
+                }
+            }
+        }
+    }
+
     // 1. SIGKILL actor-1: actor-0 and the learner go on.
     kill9(pid_of(&run, "actor-1"));
     let (n0, u0) = (
