@@ -3,7 +3,7 @@
 //! thread of `armada train` and as the process `armada actor`.
 
 use crate::adder::{Adder, Step};
-use crate::policy::QGreedy;
+use crate::policy::{Heuristic, QGreedy};
 use crate::tasks::push_grasp::{EnvError, PgAction, PushGraspEnv, Scenario};
 use armada_common::nets::checkpoint;
 use armada_common::nets::push_grasp::PreparedInput;
@@ -44,6 +44,8 @@ pub struct ActionRecord {
     pub row: usize,
     pub col: usize,
     pub explored: bool,
+    /// Chosen by the depth heuristic (heuristic bootstrap).
+    pub heuristic: bool,
     pub epsilon: f64,
     pub q: f32,
     pub reward: f32,
@@ -213,10 +215,35 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
     let mut episode = 1;
     let mut maps: QMaps = net.q_maps(&prepare(&net, &obs)?)?;
     let mut t: u64 = opts.start_action;
+    let heuristic = Heuristic::default();
+    // Consecutive no-change outcomes per primitive [push, grasp] (REFERENCE §8: the
+    // training counters start at the threshold, so the first of each is heuristic).
+    let mut no_change = [acfg.bootstrap_after; 2];
     while !opts.stop.load(Ordering::Relaxed) {
         let started = Instant::now();
         let epsilon = acfg.epsilon(t);
-        let c = QGreedy::choose(&maps, epsilon, &mut rng);
+        let mut c = QGreedy::choose(&maps, epsilon, &mut rng);
+        let slot = |p: Primitive| if p == Primitive::Push { 0 } else { 1 };
+        let mut used_heuristic = false;
+        if acfg.heuristic_bootstrap && no_change[slot(c.primitive)] >= acfg.bootstrap_after {
+            let h = env.observe();
+            if let Some(hc) =
+                heuristic.choose(c.primitive, &h.height, h.rows, h.cols, maps.rotations)
+            {
+                // Keep the network's Q of that pixel as the prediction (priority).
+                let i = (hc.rotation * maps.rows + hc.row) * maps.cols + hc.col;
+                let q = match c.primitive {
+                    Primitive::Push => maps.push[i],
+                    Primitive::Grasp => maps.grasp[i],
+                };
+                c = crate::policy::Choice {
+                    q,
+                    explored: c.explored,
+                    ..hc
+                };
+                used_heuristic = true;
+            }
+        }
         let out = env.step(&PgAction {
             primitive: c.primitive,
             rotation: c.rotation as u32,
@@ -224,6 +251,11 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
             col: c.col,
         })?;
         t += 1;
+        no_change[slot(c.primitive)] = if out.change {
+            0
+        } else {
+            no_change[slot(c.primitive)] + 1
+        };
         let next = to_obs(&env);
         let cleared = out.objects_left == 0;
         // Ape-X: the actor's own |TD| estimate as the initial priority; the next state's
@@ -275,6 +307,7 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
             row: c.row,
             col: c.col,
             explored: c.explored,
+            heuristic: used_heuristic,
             epsilon,
             q: c.q,
             reward: out.reward,
@@ -296,6 +329,7 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
         if out.needs_reset {
             metrics.episodes.inc();
             env.reset(rng.random())?;
+            no_change = [0, 0];
             obs = to_obs(&env);
             adder.begin_episode(obs.clone());
             episode += 1;

@@ -175,7 +175,10 @@ fn local_run_scrapes_and_survives_actor_and_learner_kills() {
             for name in expr.split(|c: char| !(c.is_ascii_alphanumeric() || c == '_')) {
                 if name.starts_with("armada_") {
                     let base = name.trim_end_matches("_bucket");
-                    assert!(served.contains(base), "dashboard metric {name} is not served");
+                    assert!(
+                        served.contains(base),
+                        "dashboard metric {name} is not served"
+                    );
                 }
             }
         }

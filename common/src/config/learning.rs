@@ -231,6 +231,13 @@ pub struct PushGraspActorConfig {
     /// Seconds a new actor waits for the learner's first weights before acting with
     /// its own initial ones.
     pub initial_weights_wait_s: f64,
+    /// REFERENCE §8 `--heuristic_bootstrap`: after `bootstrap_after` consecutive
+    /// no-change outcomes of the chosen primitive (counters start there, so the first
+    /// push and grasp are heuristic), act with the depth heuristic instead. Off in the
+    /// reference by default; on here, because the compact network starts from scratch
+    /// rather than from ImageNet features.
+    pub heuristic_bootstrap: bool,
+    pub bootstrap_after: u32,
 }
 
 impl Default for PushGraspActorConfig {
@@ -240,6 +247,8 @@ impl Default for PushGraspActorConfig {
             epsilon_decay: 0.9998,
             epsilon_min: 0.1,
             initial_weights_wait_s: 10.0,
+            heuristic_bootstrap: true,
+            bootstrap_after: 2,
         }
     }
 }
