@@ -115,6 +115,9 @@ pub enum Command {
     Learner(LearnerArgs),
     /// Run one actor (physics rollouts) until Ctrl-C / SIGTERM.
     Actor(ActorArgs),
+    /// Evaluate a policy by the reference test protocol (completion, grasp success,
+    /// action efficiency, grasp-to-push ratio).
+    Eval(EvalArgs),
     /// Run the prioritized replay service (both task tables) until Ctrl-C / SIGTERM.
     Replay(ReplayArgs),
     /// Print the complete default configuration as documented TOML.
@@ -146,6 +149,52 @@ pub struct TrainArgs {
 
 #[derive(Args, Debug)]
 pub struct LearnerArgs {}
+
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EvalPolicy {
+    /// The trained network of --checkpoint, ε = 0.
+    Learned,
+    /// REFERENCE §8's depth heuristics: the best grasp, else the best push.
+    Heuristic,
+    /// Only the learned grasp map.
+    GraspOnly,
+    /// A random primitive at a random pixel and rotation.
+    Random,
+}
+
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    /// Checkpoint folder (a run's `checkpoints/` or one checkpoint in it).
+    #[arg(long, value_name = "DIR")]
+    pub checkpoint: Option<PathBuf>,
+    /// Random clutter of N reference blocks.
+    #[arg(long, value_name = "N")]
+    pub random: Option<usize>,
+    /// Random clutter of N novel blocks (never trained on).
+    #[arg(long, value_name = "N")]
+    pub novel: Option<usize>,
+    /// A test arrangement: a reference preset `.txt` or an Armada `.toml`.
+    #[arg(long, value_name = "FILE")]
+    pub scenario: Option<PathBuf>,
+    /// Test runs (REFERENCE §11: 30).
+    #[arg(long, default_value_t = 30)]
+    pub runs: usize,
+    #[arg(long, value_enum, default_value_t = EvalPolicy::Learned)]
+    pub policy: EvalPolicy,
+    /// A run also ends after this many actions.
+    #[arg(long, default_value_t = 100)]
+    pub max_actions: usize,
+    /// Occupied heightmap cells below which the workspace counts as clear
+    /// (REFERENCE §10: 10 when testing).
+    #[arg(long, default_value_t = 10)]
+    pub clear_cells: usize,
+    /// Report folder: report.md, metrics.json, steps.jsonl.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Print the metrics as one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
 
 #[derive(Args, Debug)]
 pub struct ActorArgs {

@@ -3,6 +3,7 @@
 mod action_log;
 mod cli;
 mod commands;
+mod eval_metrics;
 mod plots;
 mod process;
 mod train_stats;
@@ -17,6 +18,7 @@ fn main() {
         Command::Train(a) => commands::train::run(&cli.common, a),
         Command::Learner(a) => commands::learner::run(&cli.common, a),
         Command::Actor(a) => commands::actor::run(&cli.common, a),
+        Command::Eval(a) => commands::eval::run(&cli.common, a),
         Command::Replay(a) => commands::replay::run(&cli.common, a),
         Command::Config(a) => commands::config::run(&cli.common, a),
         Command::Bench(a) => commands::bench::run(&cli.common, a),

@@ -4,6 +4,7 @@ pub mod actor;
 pub mod bench;
 pub mod bench_net;
 pub mod config;
+pub mod eval;
 pub mod learner;
 pub mod replay;
 pub mod sim;

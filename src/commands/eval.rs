@@ -1,0 +1,232 @@
+//! `armada eval --task push-grasp`: the reference test protocol (REFERENCE §11–12).
+//! ε = 0; a run ends when the workspace is clear (fewer than 10 occupied cells) or after
+//! more than 10 consecutive actions without change, or at `--max-actions`; the metrics
+//! are `evaluate.py`'s. Policies: the learned network (`--checkpoint`), `heuristic`
+//! (REFERENCE §8's depth heuristics), `grasp-only` (the learned grasp map only) and
+//! `random`.
+
+use crate::cli::{CommonArgs, EvalArgs, EvalPolicy};
+use crate::eval_metrics::{RunCounts, metrics};
+use anyhow::{Context, bail};
+use armada_actor::policy::{Choice, Heuristic, QGreedy};
+use armada_actor::tasks::push_grasp::{PgAction, PushGraspEnv, Scenario};
+use armada_common::Task;
+use armada_common::nets::{Checkpoint, PushGraspNet, checkpoint, default_device};
+use armada_common::wire::{HeightmapObs, Primitive};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::io::Write;
+
+/// Clutter figures quoted in seed 000's comparison table (completion, grasp success,
+/// action efficiency), for the report.
+const PUBLISHED: &[(&str, &str)] = &[
+    ("seed 000, proposed (2024)", "100.0 | 87.0 | 91.0 | –"),
+    (
+        "VPG as quoted by seed 000 (2018, ref. 10)",
+        "100.0 | 65.4 | 59.7 | –",
+    ),
+];
+
+pub fn run(common: &CommonArgs, args: &EvalArgs) -> anyhow::Result<()> {
+    let mut cfg = common.load_config()?;
+    if common.task.unwrap_or(Task::PushGrasp) != Task::PushGrasp {
+        bail!("pick-place evaluation is not built yet (issues 5, 6, 8)");
+    }
+    // REFERENCE §10: the empty-workspace test uses 10 cells when testing.
+    cfg.sim.push_grasp.reset_min_cells = args.clear_cells;
+    let sim = cfg.sim.push_grasp.clone();
+    let (rows, cols) = sim.heightmap_shape();
+    let rotations = sim.num_rotations as usize;
+    let scenario = match (&args.scenario, args.random, args.novel) {
+        (Some(path), None, None) => Scenario::load(path, &sim)?,
+        (None, Some(n), None) => Scenario::Random {
+            count: n,
+            novel: false,
+        },
+        (None, None, Some(n)) => Scenario::Random {
+            count: n,
+            novel: true,
+        },
+        (None, None, None) => Scenario::Random {
+            count: sim.num_objects,
+            novel: false,
+        },
+        _ => bail!("give one of --scenario FILE, --random N, --novel N"),
+    };
+    let net = match args.policy {
+        EvalPolicy::Learned | EvalPolicy::GraspOnly => {
+            let dir = args
+                .checkpoint
+                .as_ref()
+                .context("--checkpoint DIR is needed for this policy")?;
+            let found = Checkpoint::find(dir)?
+                .with_context(|| format!("no checkpoint in {}", dir.display()))?;
+            let c = Checkpoint::load(&found)?;
+            let mut ncfg = cfg.net.push_grasp.clone();
+            ncfg.preset = match c.meta.network.as_str() {
+                "reference" => armada_common::config::NetPreset::Reference,
+                "compact" => armada_common::config::NetPreset::Compact,
+                "tiny" => armada_common::config::NetPreset::Tiny,
+                other => bail!("{}: unknown network `{other}`", found.display()),
+            };
+            let net = PushGraspNet::new(&ncfg.spec(rotations), rows, cols, &default_device())?;
+            checkpoint::assign(&net.variables(), &c.model, &found.display().to_string())?;
+            eprintln!(
+                "policy: {} network from {} (update {})",
+                c.meta.network,
+                found.display(),
+                c.meta.updates
+            );
+            Some(net)
+        }
+        _ => None,
+    };
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    let seed = common.seed.unwrap_or(cfg.run.seed);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xe7a1);
+    let heuristic = Heuristic::default();
+    let mut runs = vec![];
+    let mut steps = std::fs::File::create(args.out.join("steps.jsonl"))?;
+    for run in 0..args.runs {
+        let mut env = PushGraspEnv::new(&sim, scenario.clone(), seed.wrapping_add(run as u64))?;
+        let objects = env.scene().objects.len();
+        let mut counts = RunCounts {
+            objects,
+            actions: 0,
+            grasps: 0,
+            successes: 0,
+        };
+        loop {
+            let h = env.observe();
+            let choice: Choice = match (&args.policy, &net) {
+                (EvalPolicy::Learned, Some(net)) | (EvalPolicy::GraspOnly, Some(net)) => {
+                    let o = HeightmapObs::pack(
+                        h.rows as u16,
+                        h.cols as u16,
+                        &h.colour,
+                        &h.height,
+                        false,
+                    );
+                    let input = net.prepare(
+                        &o.colour().map_err(anyhow::Error::msg)?,
+                        &o.depth_m().map_err(anyhow::Error::msg)?,
+                    );
+                    let mut maps = net.q_maps(&input)?;
+                    if args.policy == EvalPolicy::GraspOnly {
+                        maps.push.iter_mut().for_each(|v| *v = f32::NEG_INFINITY);
+                    }
+                    QGreedy::choose(&maps, 0.0, &mut rng)
+                }
+                (EvalPolicy::Heuristic, _) => heuristic
+                    .choose(Primitive::Grasp, &h.height, h.rows, h.cols, rotations)
+                    .or_else(|| {
+                        heuristic.choose(Primitive::Push, &h.height, h.rows, h.cols, rotations)
+                    })
+                    .unwrap_or(Choice {
+                        primitive: Primitive::Push,
+                        rotation: 0,
+                        row: rows / 2,
+                        col: cols / 2,
+                        q: 0.0,
+                        explored: false,
+                    }),
+                (EvalPolicy::Random, _) => Choice {
+                    primitive: if rng.random::<bool>() {
+                        Primitive::Push
+                    } else {
+                        Primitive::Grasp
+                    },
+                    rotation: rng.random_range(0..rotations),
+                    row: rng.random_range(0..rows),
+                    col: rng.random_range(0..cols),
+                    q: 0.0,
+                    explored: true,
+                },
+                _ => unreachable!("learned policies have a network"),
+            };
+            let out = env.step(&PgAction {
+                primitive: choice.primitive,
+                rotation: choice.rotation as u32,
+                row: choice.row,
+                col: choice.col,
+            })?;
+            counts.actions += 1;
+            if choice.primitive == Primitive::Grasp {
+                counts.grasps += 1;
+                counts.successes += out.grasp_success as usize;
+            }
+            let line = serde_json::json!({
+                "run": run, "action": counts.actions,
+                "primitive": if choice.primitive == Primitive::Grasp { "grasp" } else { "push" },
+                "rotation": choice.rotation, "row": choice.row, "col": choice.col, "q": choice.q,
+                "grasp_success": out.grasp_success, "change": out.change, "objects_left": out.objects_left,
+            });
+            writeln!(steps, "{line}")?;
+            if out.needs_reset || counts.actions >= args.max_actions {
+                break;
+            }
+        }
+        eprintln!(
+            "run {}/{}: {} objects, {} actions, {} grasps, {} successful{}",
+            run + 1,
+            args.runs,
+            counts.objects,
+            counts.actions,
+            counts.grasps,
+            counts.successes,
+            if counts.completed() {
+                " — completed"
+            } else {
+                ""
+            }
+        );
+        runs.push(counts);
+    }
+    let m = metrics(&runs);
+    let json = serde_json::json!({
+        "task": "push-grasp",
+        "policy": format!("{:?}", args.policy).to_lowercase(),
+        "scenario": match &scenario { Scenario::Random { count, novel } => format!("random {count}{}", if *novel { " novel" } else { "" }), Scenario::Fixed { name, .. } => name.clone() },
+        "seed": seed,
+        "metrics": m,
+        "runs": runs,
+    });
+    std::fs::write(
+        args.out.join("metrics.json"),
+        serde_json::to_string_pretty(&json)?,
+    )?;
+    let f = |v: Option<f64>| v.map_or("–".into(), |x| format!("{x:.1}"));
+    let mut md = String::from("# Push-grasp evaluation\n\n");
+    md += &format!(
+        "Scenario: {}; policy: {}; {} runs; seed {seed}. Metrics as REFERENCE §12 (percent; means over completed runs).\n\n",
+        json["scenario"].as_str().unwrap_or(""),
+        json["policy"].as_str().unwrap_or(""),
+        m.runs
+    );
+    md += "| | completion | grasp success | action efficiency | grasp-to-push |\n|---|---|---|---|---|\n";
+    md += &format!(
+        "| Armada (this run) | {:.1} | {} | {} | {} |\n",
+        m.completion,
+        f(m.grasp_success),
+        f(m.action_efficiency),
+        f(m.grasp_to_push_ratio)
+    );
+    for (name, row) in PUBLISHED {
+        md += &format!("| {name} | {row} |\n");
+    }
+    std::fs::write(args.out.join("report.md"), md)?;
+    if args.json {
+        println!("{}", serde_json::to_string(&json["metrics"])?);
+    } else {
+        eprintln!(
+            "completion {:.1}%, grasp success {}%, action efficiency {}%, grasp-to-push {}% — {}",
+            m.completion,
+            f(m.grasp_success),
+            f(m.action_efficiency),
+            f(m.grasp_to_push_ratio),
+            args.out.join("report.md").display()
+        );
+    }
+    Ok(())
+}
