@@ -31,6 +31,67 @@ fn summary(v: &serde_json::Value) -> Option<(String, bool, bool, bool, bool, f64
     ))
 }
 
+/// Reads an action log into training figures (unreadable lines, e.g. a torn last
+/// line, are skipped).
+pub fn read(path: &Path, window: usize) -> anyhow::Result<TrainStats> {
+    let mut stats = TrainStats::new(window);
+    let f = std::fs::File::open(path).with_context(|| format!("cannot read {}", path.display()))?;
+    for line in std::io::BufReader::new(f).lines() {
+        let Ok(line) = line else { break };
+        let Some((actor, grasp, success, reset, cleared, epsilon)) =
+            serde_json::from_str::<serde_json::Value>(&line)
+                .ok()
+                .as_ref()
+                .and_then(summary)
+        else {
+            continue;
+        };
+        stats.add(&ActionSummary {
+            actor: &actor,
+            grasp,
+            success,
+            reset,
+            cleared,
+            epsilon,
+        });
+    }
+    Ok(stats)
+}
+
+/// Draws the learning curve (grasp success, push-then-grasp success, ε) as PNG.
+pub fn plot_curve(stats: &TrainStats, path: &Path, window: usize) -> anyhow::Result<()> {
+    let c = &stats.curve;
+    let pick = |f: fn(&crate::train_stats::CurvePoint) -> f64| {
+        c.iter()
+            .map(|p| (p.action as f64, f(p)))
+            .collect::<Vec<_>>()
+    };
+    line_chart(
+        path,
+        "Push-grasp training",
+        "actions",
+        "rate",
+        (0.0, 1.0),
+        &[
+            Series {
+                name: &format!("grasp success (last {window} grasps)"),
+                points: pick(|p| p.grasp_success),
+                colour: RGBColor(31, 119, 180),
+            },
+            Series {
+                name: "push-then-grasp success",
+                points: pick(|p| p.push_then_grasp),
+                colour: RGBColor(255, 127, 14),
+            },
+            Series {
+                name: "ε",
+                points: pick(|p| p.epsilon),
+                colour: RGBColor(120, 120, 120),
+            },
+        ],
+    )
+}
+
 impl ActionLog {
     /// Opens `path` for appending; with `resume`, replays its lines into the stats
     /// (unreadable lines, e.g. a torn last line, are skipped).
@@ -38,28 +99,8 @@ impl ActionLog {
         let mut stats = TrainStats::new(window);
         let mut resumed = 0;
         if resume && path.exists() {
-            let f = std::fs::File::open(path)
-                .with_context(|| format!("cannot read {}", path.display()))?;
-            for line in std::io::BufReader::new(f).lines() {
-                let Ok(line) = line else { break };
-                let Some((actor, grasp, success, reset, cleared, epsilon)) =
-                    serde_json::from_str::<serde_json::Value>(&line)
-                        .ok()
-                        .as_ref()
-                        .and_then(summary)
-                else {
-                    continue;
-                };
-                stats.add(&ActionSummary {
-                    actor: &actor,
-                    grasp,
-                    success,
-                    reset,
-                    cleared,
-                    epsilon,
-                });
-                resumed += 1;
-            }
+            stats = read(path, window)?;
+            resumed = stats.actions;
         } else if path.exists() {
             std::fs::remove_file(path)
                 .with_context(|| format!("cannot replace {}", path.display()))?;
@@ -131,35 +172,6 @@ impl ActionLog {
 
     /// Draws the learning curve (grasp success, push-then-grasp success, ε) as PNG.
     pub fn plot(&self, path: &Path, window: usize) -> anyhow::Result<()> {
-        let c = &self.stats.curve;
-        let pick = |f: fn(&crate::train_stats::CurvePoint) -> f64| {
-            c.iter()
-                .map(|p| (p.action as f64, f(p)))
-                .collect::<Vec<_>>()
-        };
-        line_chart(
-            path,
-            "Push-grasp training",
-            "actions",
-            "rate",
-            (0.0, 1.0),
-            &[
-                Series {
-                    name: &format!("grasp success (last {window} grasps)"),
-                    points: pick(|p| p.grasp_success),
-                    colour: RGBColor(31, 119, 180),
-                },
-                Series {
-                    name: "push-then-grasp success",
-                    points: pick(|p| p.push_then_grasp),
-                    colour: RGBColor(255, 127, 14),
-                },
-                Series {
-                    name: "ε",
-                    points: pick(|p| p.epsilon),
-                    colour: RGBColor(120, 120, 120),
-                },
-            ],
-        )
+        plot_curve(&self.stats, path, window)
     }
 }

@@ -118,6 +118,8 @@ pub enum Command {
     /// Evaluate a policy by the reference test protocol (completion, grasp success,
     /// action efficiency, grasp-to-push ratio).
     Eval(EvalArgs),
+    /// Learning curves (PNG) and report.md of a training run.
+    Report(ReportArgs),
     /// Run the prioritized replay service (both task tables) until Ctrl-C / SIGTERM.
     Replay(ReplayArgs),
     /// Print the complete default configuration as documented TOML.
@@ -149,6 +151,16 @@ pub struct TrainArgs {
 
 #[derive(Args, Debug)]
 pub struct LearnerArgs {}
+
+#[derive(Args, Debug)]
+pub struct ReportArgs {
+    /// The run folder (runs/<run-id>).
+    #[arg(long, value_name = "DIR")]
+    pub run: PathBuf,
+    /// Window of the grasp success rate.
+    #[arg(long, default_value_t = 200)]
+    pub window: usize,
+}
 
 #[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
 pub enum EvalPolicy {

@@ -19,6 +19,7 @@ fn main() {
         Command::Learner(a) => commands::learner::run(&cli.common, a),
         Command::Actor(a) => commands::actor::run(&cli.common, a),
         Command::Eval(a) => commands::eval::run(&cli.common, a),
+        Command::Report(a) => commands::report::run(&cli.common, a),
         Command::Replay(a) => commands::replay::run(&cli.common, a),
         Command::Config(a) => commands::config::run(&cli.common, a),
         Command::Bench(a) => commands::bench::run(&cli.common, a),

@@ -7,6 +7,7 @@ pub mod config;
 pub mod eval;
 pub mod learner;
 pub mod replay;
+pub mod report;
 pub mod sim;
 pub mod status;
 pub mod train;

@@ -84,6 +84,17 @@ fn single_process_training_runs_and_resumes() {
     assert!(ok, "{err3}");
     assert!(lines(&log) >= 8, "{err3}");
     assert!(err3.contains("resumed from update"), "{err3}");
+
+    // `armada report` turns the run's logs into curves and a report.
+    let out = Command::new(BIN)
+        .args(["report", "--run", run.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let md = std::fs::read_to_string(run.join("report.md")).unwrap();
+    assert!(md.contains("| actions |") && md.contains("learner.png"), "{md}");
+    assert!(image_size(&run.join("plots").join("actions_curve.png")).0 > 100);
+    assert!(image_size(&run.join("plots").join("learner.png")).0 > 100);
 }
 
 fn image_size(p: &std::path::Path) -> (u32, u32) {
