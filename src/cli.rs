@@ -206,6 +206,9 @@ pub struct EvalArgs {
     /// Print the metrics as one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
+    /// Skip the per-step Q-map pictures (learned policies draw one PNG per action).
+    #[arg(long)]
+    pub no_pictures: bool,
 }
 
 #[derive(Args, Debug)]

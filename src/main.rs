@@ -6,6 +6,7 @@ mod commands;
 mod eval_metrics;
 mod plots;
 mod process;
+mod qmap_picture;
 mod train_stats;
 
 use clap::Parser;

@@ -88,6 +88,10 @@ pub fn run(common: &CommonArgs, args: &EvalArgs) -> anyhow::Result<()> {
     let heuristic = Heuristic::default();
     let mut runs = vec![];
     let mut steps = std::fs::File::create(args.out.join("steps.jsonl"))?;
+    let pictures = args.out.join("steps");
+    if net.is_some() && !args.no_pictures {
+        std::fs::create_dir_all(&pictures)?;
+    }
     for run in 0..args.runs {
         let mut env = PushGraspEnv::new(&sim, scenario.clone(), seed.wrapping_add(run as u64))?;
         let objects = env.scene().objects.len();
@@ -116,7 +120,38 @@ pub fn run(common: &CommonArgs, args: &EvalArgs) -> anyhow::Result<()> {
                     if args.policy == EvalPolicy::GraspOnly {
                         maps.push.iter_mut().for_each(|v| *v = f32::NEG_INFINITY);
                     }
-                    QGreedy::choose(&maps, 0.0, &mut rng)
+                    let c = QGreedy::choose(&maps, 0.0, &mut rng);
+                    if !args.no_pictures {
+                        let png =
+                            pictures.join(format!("run{run:03}_step{:03}.png", counts.actions + 1));
+                        let res = sim.heightmap_resolution;
+                        crate::qmap_picture::draw(
+                            &png,
+                            &h.colour,
+                            h.rows,
+                            h.cols,
+                            &maps,
+                            &crate::qmap_picture::Decision {
+                                choice: &c,
+                                push_px: sim.push_length / res,
+                                jaw_px: sim.gripper_max_opening / res,
+                                caption: format!(
+                                    "run {run}, action {}: {} at ({}, {}), rotation {}, Q {:.3}",
+                                    counts.actions + 1,
+                                    if c.primitive == Primitive::Push {
+                                        "push"
+                                    } else {
+                                        "grasp"
+                                    },
+                                    c.row,
+                                    c.col,
+                                    c.rotation,
+                                    c.q
+                                ),
+                            },
+                        )?;
+                    }
+                    c
                 }
                 (EvalPolicy::Heuristic, _) => heuristic
                     .choose(Primitive::Grasp, &h.height, h.rows, h.cols, rotations)

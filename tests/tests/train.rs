@@ -90,11 +90,45 @@ fn single_process_training_runs_and_resumes() {
         .args(["report", "--run", run.to_str().unwrap()])
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let md = std::fs::read_to_string(run.join("report.md")).unwrap();
-    assert!(md.contains("| actions |") && md.contains("learner.png"), "{md}");
+    assert!(
+        md.contains("| actions |") && md.contains("learner.png"),
+        "{md}"
+    );
     assert!(image_size(&run.join("plots").join("actions_curve.png")).0 > 100);
     assert!(image_size(&run.join("plots").join("learner.png")).0 > 100);
+
+    // The checkpoint evaluates by the reference protocol, with a Q-map picture per step.
+    let ev = dir.path().join("eval");
+    let out = Command::new(BIN)
+        .args(["--metrics-addr", "", "eval", "--checkpoint"])
+        .arg(run.join("checkpoints"))
+        .args([
+            "--random",
+            "3",
+            "--runs",
+            "1",
+            "--max-actions",
+            "2",
+            "--json",
+            "--out",
+        ])
+        .arg(&ev)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let m: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(m["runs"], 1);
+    assert!(image_size(&ev.join("steps").join("run000_step001.png")).0 > 400);
 }
 
 fn image_size(p: &std::path::Path) -> (u32, u32) {
