@@ -4,7 +4,7 @@
 
 use crate::adder::{Adder, Step};
 use crate::policy::{Heuristic, QGreedy};
-use crate::tasks::push_grasp::{EnvError, PgAction, PushGraspEnv, Scenario};
+use crate::tasks::push_grasp::{EnvError, PushGraspEnv, Scenario};
 use armada_common::nets::checkpoint;
 use armada_common::nets::push_grasp::PreparedInput;
 use armada_common::nets::{PushGraspNet, QMaps};
@@ -244,12 +244,7 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
                 used_heuristic = true;
             }
         }
-        let out = env.step(&PgAction {
-            primitive: c.primitive,
-            rotation: c.rotation as u32,
-            row: c.row,
-            col: c.col,
-        })?;
+        let out = env.step(&c.action())?;
         t += 1;
         no_change[slot(c.primitive)] = if out.change {
             0

@@ -9,7 +9,7 @@ use crate::cli::{CommonArgs, EvalArgs, EvalPolicy};
 use crate::eval_metrics::{RunCounts, metrics};
 use anyhow::{Context, bail};
 use armada_actor::policy::{Choice, Heuristic, QGreedy};
-use armada_actor::tasks::push_grasp::{PgAction, PushGraspEnv, Scenario};
+use armada_actor::tasks::push_grasp::{PushGraspEnv, Scenario};
 use armada_common::Task;
 use armada_common::nets::{Checkpoint, PushGraspNet, checkpoint, default_device};
 use armada_common::wire::{HeightmapObs, Primitive};
@@ -180,12 +180,7 @@ pub fn run(common: &CommonArgs, args: &EvalArgs) -> anyhow::Result<()> {
                 },
                 _ => unreachable!("learned policies have a network"),
             };
-            let out = env.step(&PgAction {
-                primitive: choice.primitive,
-                rotation: choice.rotation as u32,
-                row: choice.row,
-                col: choice.col,
-            })?;
+            let out = env.step(&choice.action())?;
             counts.actions += 1;
             if choice.primitive == Primitive::Grasp {
                 counts.grasps += 1;

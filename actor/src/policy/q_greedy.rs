@@ -19,6 +19,18 @@ pub struct Choice {
     pub explored: bool,
 }
 
+impl Choice {
+    /// The environment action of this decision.
+    pub fn action(&self) -> crate::tasks::push_grasp::PgAction {
+        crate::tasks::push_grasp::PgAction {
+            primitive: self.primitive,
+            rotation: self.rotation as u32,
+            row: self.row,
+            col: self.col,
+        }
+    }
+}
+
 /// The decision rule; ε is the caller's (it follows the action count).
 pub struct QGreedy;
 
