@@ -130,8 +130,11 @@ impl PushGraspLearner {
             .open(&log_path)
             .map_err(|e| LearnerError::Io(format!("{}: {e}", log_path.display())))
             .ok();
+        let metrics = LearnerMetrics::new(bus.metrics(), Task::PushGrasp.as_str());
+        // The counter continues the run's update count (it only grows in this process).
+        metrics.updates.inc_by(dqn.updates);
         Ok(Self {
-            metrics: LearnerMetrics::new(bus.metrics(), Task::PushGrasp.as_str()),
+            metrics,
             client: ReplayClient::new(bus, Task::PushGrasp),
             publisher: WeightsPublisher::new(bus, Task::PushGrasp)?,
             cfg: cfg.clone(),
