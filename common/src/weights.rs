@@ -14,6 +14,14 @@ fn lock(l: &Latest) -> MutexGuard<'_, Option<Arc<WeightsAnnounce>>> {
     l.lock().unwrap_or_else(|p| p.into_inner())
 }
 
+/// Keeps `w` if it is newer than what `l` holds (broadcasts and replies may cross).
+fn keep_newer(l: &Latest, w: WeightsAnnounce) {
+    let mut g = lock(l);
+    if g.as_ref().is_none_or(|old| old.version < w.version) {
+        *g = Some(Arc::new(w));
+    }
+}
+
 /// Learner side.
 pub struct WeightsPublisher {
     bus: Bus,
@@ -82,12 +90,8 @@ impl WeightsReceiver {
         let l = latest.clone();
         let key = bus.keys().weights(task);
         let sub = bus.subscribe::<WeightsAnnounce, _>(&key, move |env| {
-            if env.body.task != task {
-                return;
-            }
-            let mut g = lock(&l);
-            if g.as_ref().is_none_or(|w| w.version < env.body.version) {
-                *g = Some(Arc::new(env.body));
+            if env.body.task == task {
+                keep_newer(&l, env.body);
             }
         })?;
         Ok(Self {
@@ -106,10 +110,7 @@ impl WeightsReceiver {
             &WeightsRequest { task: self.task },
             timeout,
         )?;
-        let mut g = lock(&self.latest);
-        if g.as_ref().is_none_or(|w| w.version < env.body.version) {
-            *g = Some(Arc::new(env.body));
-        }
+        keep_newer(&self.latest, env.body);
         Ok(())
     }
 

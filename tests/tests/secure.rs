@@ -176,11 +176,17 @@ fn only_certified_roles_publish_what_they_may() {
         "actor-1",
         port,
         "actor",
-        &[("connect/timeout_ms", "3000"), ("connect/exit_on_failure", "true")],
+        &[
+            ("connect/timeout_ms", "3000"),
+            ("connect/exit_on_failure", "true"),
+        ],
     );
     match intruder {
         Err(e) => eprintln!("foreign certificate refused: {e}"),
-        Ok(bus) => assert!(!send(&bus, 5), "a session with a foreign certificate got acks"),
+        Ok(bus) => assert!(
+            !send(&bus, 5),
+            "a session with a foreign certificate got acks"
+        ),
     }
     // The learner's (valid) certificate may not publish transitions.
     assert!(
