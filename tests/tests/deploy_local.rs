@@ -87,6 +87,8 @@ fn settings() -> Vec<String> {
         "learner.broadcast_every=1",
         "replay.push-grasp.min_size_to_sample=2",
         "train.progress_every=1",
+        "bus.max_message_bytes=1048576",
+        "bus.chunk_bytes=65536",
     ]
     .iter()
     .flat_map(|s| ["--set".to_string(), s.to_string()])
@@ -182,6 +184,20 @@ fn local_run_scrapes_and_survives_actor_and_learner_kills() {
                 }
             }
         }
+    }
+
+    // Bad input on every key a service reads: garbage, truncated, oversized,
+    // wrong-version and wrong-kind messages. No process crashes, the replay keeps
+    // serving, and each reason is counted.
+    bad_input(port, &run_dir, mport);
+    for name in ["replay", "learner", "actor-0", "actor-1"] {
+        let pid = pid_of(&run, name);
+        // SAFETY: signal 0 only checks that the process exists.
+        assert_eq!(
+            unsafe { libc::kill(pid, 0) },
+            0,
+            "{name} died after bad input"
+        );
     }
 
     // 1. SIGKILL actor-1: actor-0 and the learner go on.
@@ -292,4 +308,113 @@ fn local_run_scrapes_and_survives_actor_and_learner_kills() {
 fn which(bin: &str) -> bool {
     std::env::var_os("PATH")
         .is_some_and(|p| std::env::split_paths(&p).any(|d| d.join(bin).is_file()))
+}
+
+fn bad_input(port: u16, run_dir: &Path, mport: u16) {
+    use armada_common::wire::{self, Ack, KeyPriority, PriorityUpdate, StatsRequest};
+    use armada_common::{Bus, Config, Metrics, Task};
+    let mut cfg = Config::default();
+    cfg.run.id = "t".into();
+    cfg.run.dir = run_dir.into();
+    cfg.metrics.addr.clear();
+    cfg.bus.mode = armada_common::config::BusMode::Client;
+    cfg.bus.connect = vec![format!("tcp/127.0.0.1:{port}")];
+    let bus = Bus::open(&cfg, "tester", "bad-input", &Metrics::new()).unwrap();
+    let k = bus.keys().clone();
+    let good = wire::encode(
+        "bad-input",
+        1,
+        0,
+        &PriorityUpdate {
+            task: Task::PushGrasp,
+            updates: vec![KeyPriority {
+                key: 1,
+                priority: 1.0,
+            }],
+        },
+    );
+    let mut wrong_version = good.clone();
+    wrong_version[4] = 99; // schema version right after the magic
+    let inputs: Vec<(&str, Vec<u8>)> = vec![
+        ("garbage", vec![0xAB; 300]),
+        ("truncated", good[..good.len() / 2].to_vec()),
+        ("oversized", vec![7u8; 2 << 20]),
+        ("wrong version", wrong_version),
+        (
+            "wrong kind",
+            wire::encode(
+                "bad-input",
+                2,
+                0,
+                &Ack {
+                    task: Task::PushGrasp,
+                    highest_seq: 9,
+                },
+            ),
+        ),
+    ];
+    let keys = [
+        k.transitions(Task::PushGrasp),
+        k.transitions(Task::PickPlace),
+        k.priorities(Task::PushGrasp),
+        k.priorities(Task::PickPlace),
+        k.weights(Task::PushGrasp),
+    ];
+    for key in &keys {
+        for (what, bytes) in &inputs {
+            bus.put_raw(key, bytes.clone())
+                .unwrap_or_else(|e| panic!("{what} on {key}: {e}"));
+        }
+    }
+    // A query of the wrong kind on the sample key gets an error reply, not a crash.
+    let r = bus.query::<_, armada_common::wire::SampleReply>(
+        &k.sample(Task::PushGrasp),
+        &StatsRequest {
+            task: Task::PushGrasp,
+        },
+        Duration::from_secs(5),
+    );
+    assert!(
+        r.is_err(),
+        "a wrong-kind sample request was answered: {r:?}"
+    );
+    let replay = format!("127.0.0.1:{mport}");
+    let rejected = |addr: &str, reason: &str| {
+        metric(
+            addr,
+            &format!("armada_messages_rejected_total{{reason=\"{reason}\"}}"),
+        )
+    };
+    let ok = wait_for(Duration::from_secs(20), || {
+        ["malformed", "oversized", "bad_version", "wrong_kind"]
+            .iter()
+            .all(|r| rejected(&replay, r) >= 1.0)
+    });
+    assert!(
+        ok,
+        "replay rejections: malformed {}, oversized {}, bad_version {}, wrong_kind {}",
+        rejected(&replay, "malformed"),
+        rejected(&replay, "oversized"),
+        rejected(&replay, "bad_version"),
+        rejected(&replay, "wrong_kind")
+    );
+    // The actors read the weights key: they counted the bad weights too.
+    let actor0 = format!("127.0.0.1:{}", mport + 2);
+    assert!(
+        wait_for(Duration::from_secs(10), || rejected(&actor0, "malformed")
+            >= 1.0),
+        "actor-0 did not count the bad weights"
+    );
+    // The replay still serves and stores: its stats answer and items keep coming.
+    let client = armada_learner::ReplayClient::new(&bus, Task::PushGrasp);
+    let before = client
+        .stats(Duration::from_secs(5))
+        .expect("stats after bad input")
+        .items;
+    assert!(
+        wait_for(Duration::from_secs(60), || client
+            .stats(Duration::from_secs(5))
+            .is_ok_and(|s| s.items > before)),
+        "the replay stopped storing after bad input"
+    );
 }

@@ -129,6 +129,16 @@ fn single_process_training_runs_and_resumes() {
     let m: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(m["runs"], 1);
     assert!(image_size(&ev.join("steps").join("run000_step001.png")).0 > 400);
+
+    // A corrupt checkpoint at start-up is refused with the file named.
+    let ckpts = run.join("checkpoints");
+    let latest = std::fs::read_to_string(ckpts.join("latest")).unwrap();
+    let model = ckpts.join(latest.trim()).join("model.safetensors");
+    let bytes = std::fs::read(&model).unwrap();
+    std::fs::write(&model, &bytes[..bytes.len() / 3]).unwrap();
+    let (ok, err4) = train(dir.path(), &["--max-actions", "12", "--resume"]);
+    assert!(!ok, "a corrupt checkpoint was accepted");
+    assert!(err4.contains("model.safetensors"), "{err4}");
 }
 
 fn image_size(p: &std::path::Path) -> (u32, u32) {
