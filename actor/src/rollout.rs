@@ -65,6 +65,7 @@ struct ActorMetrics {
     grasps_ok: IntCounter,
     grasps: IntCounter,
     version: IntGauge,
+    weights_age: prometheus::Gauge,
     episodes: IntCounter,
 }
 
@@ -98,6 +99,13 @@ impl ActorMetrics {
                 .int_counter_vec(
                     "armada_actor_episodes_total",
                     "Episodes finished.",
+                    &["task", "actor"],
+                )
+                .with_label_values(l),
+            weights_age: m
+                .gauge_vec(
+                    "armada_actor_weights_age_seconds",
+                    "Seconds since the actor last swapped in newer weights.",
                     &["task", "actor"],
                 )
                 .with_label_values(l),
@@ -203,6 +211,7 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
     }
     refresh(&net, &rx, &mut version);
     metrics.version.set(version as i64);
+    let mut swapped_at = Instant::now();
 
     let mut adder = Adder::new(bus, Task::PushGrasp, &cfg.adder)?;
     let scenario = Scenario::Random {
@@ -321,6 +330,10 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
         let before = version;
         refresh(&net, &rx, &mut version);
         metrics.version.set(version as i64);
+        if version != before {
+            swapped_at = Instant::now();
+        }
+        metrics.weights_age.set(swapped_at.elapsed().as_secs_f64());
         if out.needs_reset {
             metrics.episodes.inc();
             env.reset(rng.random())?;
