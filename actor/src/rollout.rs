@@ -66,6 +66,9 @@ struct ActorMetrics {
     grasps: IntCounter,
     version: IntGauge,
     weights_age: prometheus::Gauge,
+    ptg: IntCounter,
+    ptg_ok: IntCounter,
+    episode_return: prometheus::Gauge,
     episodes: IntCounter,
 }
 
@@ -99,6 +102,27 @@ impl ActorMetrics {
                 .int_counter_vec(
                     "armada_actor_episodes_total",
                     "Episodes finished.",
+                    &["task", "actor"],
+                )
+                .with_label_values(l),
+            ptg: m
+                .int_counter_vec(
+                    "armada_actor_push_then_grasps_total",
+                    "Grasps right after a push (push-then-grasp attempts).",
+                    &["task", "actor"],
+                )
+                .with_label_values(l),
+            ptg_ok: m
+                .int_counter_vec(
+                    "armada_actor_push_then_grasp_successes_total",
+                    "Successful grasps right after a push.",
+                    &["task", "actor"],
+                )
+                .with_label_values(l),
+            episode_return: m
+                .gauge_vec(
+                    "armada_actor_episode_return",
+                    "Sum of rewards of the actor's last finished episode.",
                     &["task", "actor"],
                 )
                 .with_label_values(l),
@@ -212,6 +236,8 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
     refresh(&net, &rx, &mut version);
     metrics.version.set(version as i64);
     let mut swapped_at = Instant::now();
+    let mut after_push = false;
+    let mut episode_return = 0.0f64;
 
     let mut adder = Adder::new(bus, Task::PushGrasp, &cfg.adder)?;
     let scenario = Scenario::Random {
@@ -293,12 +319,20 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
             policy_version: version,
         })?;
         metrics.actions.inc();
+        episode_return += out.reward as f64;
         if c.primitive == Primitive::Grasp {
             metrics.grasps.inc();
             if out.grasp_success {
                 metrics.grasps_ok.inc();
             }
+            if after_push {
+                metrics.ptg.inc();
+                if out.grasp_success {
+                    metrics.ptg_ok.inc();
+                }
+            }
         }
+        after_push = c.primitive == Primitive::Push && !out.needs_reset;
         let record = ActionRecord {
             actor: bus.id().to_string(),
             action: t,
@@ -336,6 +370,8 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
         metrics.weights_age.set(swapped_at.elapsed().as_secs_f64());
         if out.needs_reset {
             metrics.episodes.inc();
+            metrics.episode_return.set(episode_return);
+            episode_return = 0.0;
             env.reset(rng.random())?;
             no_change = [0, 0];
             obs = to_obs(&env);
