@@ -48,7 +48,6 @@ pub fn run(_common: &CommonArgs, args: &ReportArgs) -> anyhow::Result<()> {
             s.clears,
             s.epsilon
         );
-        md += "";
         eprintln!("{}", png.display());
     }
     md += "\n";

@@ -98,9 +98,8 @@ pub fn run(common: &CommonArgs, args: &TrainArgs) -> anyhow::Result<()> {
     let lm = LearnerMetrics::new(&metrics, Task::PushGrasp.as_str());
     let started = Instant::now();
     let updates0 = lm.updates.get();
-    let max = cfg.train.max_actions;
     // max_actions counts the whole run, so --resume goes on to the same total.
-    let target = max;
+    let target = cfg.train.max_actions;
     if target > 0 && log.stats.actions >= target {
         stop.store(true, Ordering::Relaxed);
         eprintln!(

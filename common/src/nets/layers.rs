@@ -4,7 +4,7 @@
 //! the reference's batch-of-1 train-mode BatchNorm computes, but batchable), and a
 //! 3×3/2 max pool with a backward pass.
 
-use candle_core::{D, DType, Device, Result, Tensor, Var};
+use candle_core::{D, Device, Result, Tensor, Var};
 use candle_nn::{Init, VarBuilder};
 
 /// How BatchNorm layers compute their statistics.
@@ -230,14 +230,10 @@ pub fn avg_pool_2x2(x: &Tensor) -> Result<Tensor> {
     x.avg_pool2d(2)
 }
 
-/// Cast helper for tests and benches.
-pub fn zeros(shape: &[usize], dev: &Device) -> Result<Tensor> {
-    Tensor::zeros(shape, DType::F32, dev)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use candle_core::DType;
     use candle_nn::VarMap;
 
     fn rand(shape: &[usize], seed: u64) -> Tensor {
