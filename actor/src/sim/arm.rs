@@ -3,31 +3,19 @@
 //! Every physics step the arm's joints come from inverse kinematics of the fingertip
 //! target; each link is a capsule attached to its DH frame and moved with
 //! `set_next_kinematic_position`, as is the palm, so the arm sweeps the scene and
-//! pushes whatever it meets. The two fingers are dynamic bodies on prismatic joints of
-//! the palm, driven by force-limited velocity motors: the grip force is bounded
-//! (`gripper_force`) and objects are held only by the fingers' friction — nothing is
-//! ever attached by a joint or teleported into the hand.
-//!
-//! Hand frame (at the fingertip centre): z points down the approach direction, x is the
-//! jaw axis (fingers close along ±x), y = z × x.
+//! pushes whatever it meets. The hand is the shared [`Gripper`]: force-limited fingers
+//! that hold objects only by friction.
 
-use super::scene::{FINGER_GROUP, Scene, TABLE_GROUP};
+use super::gripper::{Gripper, GripperParams, to_pose};
+use super::scene::Scene;
 use crate::robot::ur5::{Joints, Ur5};
 use armada_common::config::PushGraspSimConfig;
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use rapier3d::prelude::*;
 
-/// Finger thickness (along the jaw axis), width and length, metres.
-const FINGER: [f32; 3] = [0.01, 0.02, 0.05];
-/// Palm size (x, y, z), metres.
-const PALM: [f32; 3] = [0.115, 0.04, 0.02];
 /// Capsule radii of the upper arm and forearm, and of the wrist links.
 const ARM_RADIUS: f32 = 0.04;
 const WRIST_RADIUS: f32 = 0.035;
-/// Finger density, kg/m³ (aluminium-like).
-const FINGER_DENSITY: f32 = 2700.0;
-/// Velocity gain of the finger motors (N per m/s of speed error, before the force cap).
-const MOTOR_GAIN: f32 = 400.0;
 /// Finger motions run at least this many steps before a stall ends them.
 const MIN_FINGER_STEPS: usize = 30;
 /// Opening change per step below which the fingers count as stalled, metres.
@@ -63,17 +51,11 @@ pub struct ArmRig {
     pub ur5: Ur5,
     pub q: Joints,
     tcp_offset: f64,
-    max_opening: f32,
-    gripper_force: f32,
-    gripper_speed: f32,
     arm_step: f64,
+    physics_dt: f64,
     /// (link body, DH frame index 0..6).
     links: Vec<(RigidBodyHandle, usize)>,
-    palm: RigidBodyHandle,
-    fingers: [RigidBodyHandle; 2],
-    finger_joints: [ImpulseJointHandle; 2],
-    finger_colliders: [ColliderHandle; 2],
-    palm_collider: ColliderHandle,
+    pub gripper: Gripper,
 }
 
 /// The hand orientation for a jaw/push angle θ in the table plane.
@@ -84,15 +66,6 @@ pub fn hand_rotation(theta: f64) -> UnitQuaternion<f64> {
     UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(Matrix3::from_columns(
         &[x, y, z],
     )))
-}
-
-fn to_pose(iso: &Isometry3<f64>) -> Pose {
-    let t = iso.translation.vector;
-    let q = iso.rotation;
-    Pose::from_parts(
-        Vector::new(t.x as f32, t.y as f32, t.z as f32),
-        Rotation::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32),
-    )
 }
 
 impl ArmRig {
@@ -125,65 +98,25 @@ impl ArmRig {
             );
             links.push((body, i));
         }
-        let (palm, palm_collider) = scene.world.insert(
-            kin(),
-            ColliderBuilder::cuboid(PALM[0] / 2.0, PALM[1] / 2.0, PALM[2] / 2.0)
-                .friction(cfg.friction as f32),
+        let gripper = Gripper::new(
+            scene,
+            GripperParams {
+                max_opening: cfg.gripper_max_opening as f32,
+                force: cfg.gripper_force as f32,
+                speed: cfg.gripper_speed as f32,
+                friction: cfg.friction as f32,
+                touch_distance: TOUCH,
+            },
+            &tcp,
         );
-        let max_opening = cfg.gripper_max_opening as f32;
-        let pz = -(FINGER[2] + PALM[2] / 2.0);
-        let fz = -(FINGER[2] / 2.0);
-        let mut fingers = [palm; 2];
-        let mut finger_colliders = [palm_collider; 2];
-        let mut finger_joints = vec![];
-        for k in 0..2 {
-            let side = if k == 0 { 1.0 } else { -1.0 };
-            let (b, c) = scene.world.insert(
-                RigidBodyBuilder::dynamic()
-                    .gravity_scale(0.0)
-                    .ccd_enabled(true)
-                    .can_sleep(false),
-                ColliderBuilder::cuboid(FINGER[0] / 2.0, FINGER[1] / 2.0, FINGER[2] / 2.0)
-                    .collision_groups(InteractionGroups::new(
-                        FINGER_GROUP,
-                        Group::ALL.difference(TABLE_GROUP),
-                        InteractionTestMode::And,
-                    ))
-                    .density(FINGER_DENSITY)
-                    .friction(cfg.friction as f32),
-            );
-            // Finger k slides along the palm's x axis; its joint coordinate is the
-            // finger centre's x in the palm frame.
-            let lo = FINGER[0] / 2.0;
-            let hi = max_opening / 2.0 + FINGER[0] / 2.0;
-            let limits = if k == 0 { [lo, hi] } else { [-hi, -lo] };
-            let joint = PrismaticJointBuilder::new(Vector::X)
-                .local_anchor1(Vector::new(0.0, 0.0, fz - pz))
-                .local_anchor2(Vector::ZERO)
-                .limits(limits)
-                .motor_model(MotorModel::ForceBased)
-                .motor_velocity(side * cfg.gripper_speed as f32 / 2.0, MOTOR_GAIN)
-                .motor_max_force(cfg.gripper_force as f32)
-                .contacts_enabled(false);
-            let jh = scene.world.impulse_joints.insert(palm, b, joint, true);
-            fingers[k] = b;
-            finger_colliders[k] = c;
-            finger_joints.push(jh);
-        }
         let rig = Self {
             ur5,
             q,
             tcp_offset: cfg.tcp_offset,
-            max_opening,
-            gripper_force: cfg.gripper_force as f32,
-            gripper_speed: cfg.gripper_speed as f32,
             arm_step: cfg.arm_speed * dt,
+            physics_dt: dt,
             links,
-            palm,
-            fingers,
-            finger_joints: [finger_joints[0], finger_joints[1]],
-            finger_colliders,
-            palm_collider,
+            gripper,
         };
         rig.place(scene, true);
         Some(rig)
@@ -211,17 +144,7 @@ impl ArmRig {
             set(h, &frames[i]);
         }
 
-        let pz = -(FINGER[2] + PALM[2] / 2.0) as f64;
-        set(self.palm, &(tcp * Isometry3::translation(0.0, 0.0, pz)));
-        if now {
-            // Fingers start open; afterwards the joints carry them.
-            let half = (self.max_opening / 2.0 + FINGER[0] / 2.0) as f64;
-            let fz = -(FINGER[2] / 2.0) as f64;
-            for (k, side) in [(0, 1.0), (1, -1.0)] {
-                let p = to_pose(&(tcp * Isometry3::translation(side * half, 0.0, fz)));
-                scene.world.bodies[self.fingers[k]].set_position(p, true);
-            }
-        }
+        self.gripper.place(scene, &tcp, now);
         // Contacts of a sleeping block are not updated: keep blocks awake while the arm
         // moves (they fall asleep again once at rest).
         if !now {
@@ -229,30 +152,9 @@ impl ArmRig {
         }
     }
 
-    /// The block a collider of the hand touches now: an exact shape test of the collider
-    /// grown by `TOUCH` against the blocks (rapier's contact manifolds also hold
-    /// predicted contacts centimetres away, and are not refreshed for resting pairs).
-    fn touches(&self, scene: &Scene, collider: ColliderHandle) -> Option<u32> {
-        let col = &scene.world.colliders[collider];
-        let cuboid = col.shape().as_cuboid()?;
-        let grown = Cuboid::new(cuboid.half_extents + Vector::splat(TOUCH));
-        let q = scene.query_pipeline();
-        q.intersect_shape(*col.position(), &grown)
-            .find_map(|(h, _)| scene.object_of(h))
-    }
-
     /// The block both fingers touch, if any.
     pub fn pinched(&self, scene: &Scene) -> Option<u32> {
-        let a = self.touches(scene, self.finger_colliders[0])?;
-        let b = self.touches(scene, self.finger_colliders[1])?;
-        (a == b).then_some(a)
-    }
-
-    fn hand_touches(&self, scene: &Scene) -> bool {
-        self.finger_colliders
-            .iter()
-            .chain(std::iter::once(&self.palm_collider))
-            .any(|c| self.touches(scene, *c).is_some())
+        self.gripper.pinched(scene)
     }
 
     /// Moves the fingertip in a straight line (and the hand rotation by slerp) to
@@ -263,7 +165,7 @@ impl ArmRig {
         let angle = start.rotation.angle_to(&target.rotation);
         // Fingertip at `arm_speed`; the hand turns at most MAX_TURN rad/s.
         let steps = (dist / self.arm_step)
-            .max(angle / (MAX_TURN * scene.cfg.physics_dt))
+            .max(angle / (MAX_TURN * self.physics_dt))
             .ceil()
             .max(1.0) as usize;
         for k in 1..=steps {
@@ -278,7 +180,7 @@ impl ArmRig {
             }
             self.place(scene, false);
             scene.world.step();
-            if guarded && self.hand_touches(scene) {
+            if guarded && self.gripper.hand_touches(scene) {
                 return Stop::Blocked;
             }
         }
@@ -287,25 +189,7 @@ impl ArmRig {
 
     /// The distance between the fingers' inner faces.
     pub fn opening(&self, scene: &Scene) -> f32 {
-        let a = scene.world.bodies[self.fingers[0]].translation();
-        let b = scene.world.bodies[self.fingers[1]].translation();
-        ((a - b).length() - FINGER[0]).max(0.0)
-    }
-
-    /// Drives both finger motors: `closing` towards each other, else apart.
-    fn drive(&mut self, scene: &mut Scene, closing: bool) {
-        for (k, side) in [(0usize, 1.0f32), (1, -1.0)] {
-            let v = if closing { -side } else { side } * self.gripper_speed / 2.0;
-            if let Some(j) = scene
-                .world
-                .impulse_joints
-                .get_mut(self.finger_joints[k], true)
-            {
-                j.data
-                    .set_motor_velocity(JointAxis::LinX, v, MOTOR_GAIN)
-                    .set_motor_max_force(JointAxis::LinX, self.gripper_force);
-            }
-        }
+        self.gripper.opening(scene)
     }
 
     /// Steps (holding the arm still) until the fingers stop moving or `max_steps`.
@@ -330,25 +214,24 @@ impl ArmRig {
         }
     }
 
-    fn finger_steps(&self, scene: &Scene) -> usize {
+    fn finger_steps(&self) -> usize {
         // Time for a full stroke at the finger speed, plus margin.
-        (3.0 * self.max_opening as f64 / (self.gripper_speed as f64 * scene.cfg.physics_dt))
-            as usize
-            + 20
+        let p = &self.gripper.params;
+        (3.0 * p.max_opening as f64 / (p.speed as f64 * self.physics_dt)) as usize + 20
     }
 
     /// Opens the gripper fully.
     pub fn open(&mut self, scene: &mut Scene) {
-        self.drive(scene, false);
-        let n = self.finger_steps(scene);
+        self.gripper.drive(scene, false);
+        let n = self.finger_steps();
         self.run_fingers(scene, n);
     }
 
     /// Closes with the bounded force `gripper_force` until the fingers stall on a block
     /// or close fully; the motors keep squeezing afterwards (while the arm moves).
     pub fn close(&mut self, scene: &mut Scene) -> Closing {
-        self.drive(scene, true);
-        let n = self.finger_steps(scene);
+        self.gripper.drive(scene, true);
+        let n = self.finger_steps();
         self.run_fingers(scene, n);
         Closing {
             opening: self.opening(scene),
@@ -363,19 +246,16 @@ impl ArmRig {
 
     /// The block held between the fingers: touched by both and clear of the table.
     pub fn held(&self, scene: &Scene) -> Option<u32> {
-        let id = self.pinched(scene)?;
-        let pose = scene.pose(id)?;
-        let lowest = scene.object(id)?.shape.shape().compute_aabb(&pose).mins.z;
-        (lowest > 0.01).then_some(id)
+        self.gripper.held_above(scene, 0.01)
     }
 
     /// The finger bodies.
     pub fn finger_handles(&self) -> [RigidBodyHandle; 2] {
-        self.fingers
+        self.gripper.finger_handles()
     }
 
     /// Whether the fingers are fully closed (nothing between them).
     pub fn fully_closed(&self, scene: &Scene) -> bool {
-        self.opening(scene) <= 1e-3
+        self.gripper.fully_closed(scene)
     }
 }

@@ -3,7 +3,9 @@
 
 pub mod arm;
 pub mod camera;
+pub mod gripper;
 pub mod heightmap;
+pub mod panda_arm;
 pub mod scene;
 pub mod shapes;
 

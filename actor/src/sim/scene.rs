@@ -1,4 +1,4 @@
-//! The rapier scene of the push-grasp task: table, blocks, dropping and settling,
+//! The rapier scene both tasks build on: table, blocks, dropping and settling,
 //! workspace bookkeeping and instability checks.
 
 use super::shapes::{BlockShape, PALETTE};
@@ -24,11 +24,59 @@ const TABLE_TAG: u128 = u128::MAX;
 pub const TABLE_GROUP: Group = Group::GROUP_1;
 pub const FINGER_GROUP: Group = Group::GROUP_2;
 
+/// The physics and bookkeeping parameters of a scene (each task's config provides them).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SceneParams {
+    pub physics_dt: f64,
+    /// Natural frequency of contact constraints, Hz.
+    pub contact_stiffness_hz: f64,
+    pub friction: f64,
+    pub object_density: f64,
+    pub angular_damping: f64,
+    pub settle_max_steps: usize,
+    pub settle_linear_speed: f64,
+    pub settle_angular_speed: f64,
+    /// Region (x, y) a block must stay in; blocks whose centre leaves it are removed.
+    pub bounds_x: [f64; 2],
+    pub bounds_y: [f64; 2],
+    /// Drop height and margin from the bounds for [`Scene::drop_objects`].
+    pub drop_height: f64,
+    pub drop_margin: f64,
+    /// Centre and half size (x, y) of the table top at z = 0.
+    pub table_centre: [f64; 2],
+    pub table_half: [f64; 2],
+}
+
+impl From<&PushGraspSimConfig> for SceneParams {
+    fn from(c: &PushGraspSimConfig) -> Self {
+        Self {
+            physics_dt: c.physics_dt,
+            contact_stiffness_hz: c.contact_stiffness_hz,
+            friction: c.friction,
+            object_density: c.object_density,
+            angular_damping: c.angular_damping,
+            settle_max_steps: c.settle_max_steps,
+            settle_linear_speed: c.settle_linear_speed,
+            settle_angular_speed: c.settle_angular_speed,
+            bounds_x: c.workspace_x,
+            bounds_y: c.workspace_y,
+            drop_height: c.drop_height,
+            drop_margin: c.drop_margin,
+            // A 1.2 × 1.2 m table centred under the workspace.
+            table_centre: [
+                (c.workspace_x[0] + c.workspace_x[1]) / 2.0,
+                (c.workspace_y[0] + c.workspace_y[1]) / 2.0,
+            ],
+            table_half: [0.6, 0.6],
+        }
+    }
+}
+
 /// A physics world with a table at z = 0 and blocks on it.
 pub struct Scene {
     pub world: PhysicsWorld,
     pub objects: Vec<Object>,
-    pub cfg: PushGraspSimConfig,
+    pub cfg: SceneParams,
     /// Blocks removed because they left the workspace, in order.
     pub left: Vec<u32>,
     next_id: u32,
@@ -36,7 +84,8 @@ pub struct Scene {
 
 impl Scene {
     /// An empty table.
-    pub fn new(cfg: &PushGraspSimConfig) -> Self {
+    pub fn new(params: impl Into<SceneParams>) -> Self {
+        let cfg = &params.into();
         let mut world = PhysicsWorld::new();
         world.integration_parameters.dt = cfg.physics_dt as f32;
         // Stiffer contacts than rapier's 30 Hz default: light blocks squeezed by the
@@ -47,12 +96,12 @@ impl Scene {
             .natural_frequency = cfg.contact_stiffness_hz as f32;
         // z is up in the robot frame (rapier's default gravity points along −y).
         world.gravity = Vector::new(0.0, 0.0, -9.81);
-        // The table: 1.2 × 1.2 m, top face at z = 0, centred under the workspace.
-        let cx = ((cfg.workspace_x[0] + cfg.workspace_x[1]) / 2.0) as f32;
-        let cy = ((cfg.workspace_y[0] + cfg.workspace_y[1]) / 2.0) as f32;
+        // The table, top face at z = 0.
+        let [cx, cy] = cfg.table_centre.map(|v| v as f32);
+        let [hx, hy] = cfg.table_half.map(|v| v as f32);
         world.insert(
             RigidBodyBuilder::fixed().translation(Vector::new(cx, cy, -0.05)),
-            ColliderBuilder::cuboid(0.6, 0.6, 0.05)
+            ColliderBuilder::cuboid(hx, hy, 0.05)
                 .friction(cfg.friction as f32)
                 .collision_groups(InteractionGroups::new(
                     TABLE_GROUP,
@@ -99,14 +148,8 @@ impl Scene {
     /// z = drop height, three uniform Euler angles), each settled before the next.
     pub fn drop_objects(&mut self, shapes: &[BlockShape], rng: &mut impl Rng) {
         let c = &self.cfg;
-        let (x0, x1) = (
-            c.workspace_x[0] + c.drop_margin,
-            c.workspace_x[1] - c.drop_margin,
-        );
-        let (y0, y1) = (
-            c.workspace_y[0] + c.drop_margin,
-            c.workspace_y[1] - c.drop_margin,
-        );
+        let (x0, x1) = (c.bounds_x[0] + c.drop_margin, c.bounds_x[1] - c.drop_margin);
+        let (y0, y1) = (c.bounds_y[0] + c.drop_margin, c.bounds_y[1] - c.drop_margin);
         let z = c.drop_height as f32;
         for (i, &shape) in shapes.iter().enumerate() {
             let x = rng.random_range(x0..x1) as f32;
@@ -205,8 +248,8 @@ impl Scene {
     /// Whether a point lies inside the workspace in x and y.
     pub fn in_workspace(&self, p: Vector) -> bool {
         let c = &self.cfg;
-        (c.workspace_x[0] as f32..=c.workspace_x[1] as f32).contains(&p.x)
-            && (c.workspace_y[0] as f32..=c.workspace_y[1] as f32).contains(&p.y)
+        (c.bounds_x[0] as f32..=c.bounds_x[1] as f32).contains(&p.x)
+            && (c.bounds_y[0] as f32..=c.bounds_y[1] as f32).contains(&p.y)
     }
 
     /// Removes blocks whose centre left the workspace (pushed off, fallen); returns them.

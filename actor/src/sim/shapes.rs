@@ -52,6 +52,15 @@ pub enum BlockShape {
     Cup,
     /// A plus-shaped cross, 0.09 × 0.09 × 0.025, arms 0.03 wide.
     Cross,
+    // Pick-place objects (seed 001: cubes of 4–5 cm, and other blocks).
+    /// A 0.04 cube.
+    Cube40,
+    /// A 0.045 cube.
+    Cube45,
+    /// A bar, 0.04 × 0.06 × 0.04.
+    Bar,
+    /// A 0.008-radius ball: a calibration marker.
+    Marker,
 }
 
 impl BlockShape {
@@ -75,6 +84,15 @@ impl BlockShape {
         BlockShape::Ellipsoid,
         BlockShape::Cup,
         BlockShape::Cross,
+    ];
+
+    /// The pick-place object set.
+    pub const PICK_PLACE: [BlockShape; 5] = [
+        BlockShape::Cube40,
+        BlockShape::Cube45,
+        BlockShape::Cube,
+        BlockShape::Bar,
+        BlockShape::Cylinder,
     ];
 
     /// The shape of a reference mesh file name (`0.obj` … `8.obj`).
@@ -229,6 +247,10 @@ impl BlockShape {
                 (Pose::identity(), SharedShape::cuboid(0.045, 0.015, 0.0125)),
                 (Pose::identity(), SharedShape::cuboid(0.015, 0.045, 0.0125)),
             ]),
+            BlockShape::Cube40 => SharedShape::cuboid(0.02, 0.02, 0.02),
+            BlockShape::Cube45 => SharedShape::cuboid(0.0225, 0.0225, 0.0225),
+            BlockShape::Bar => SharedShape::cuboid(0.02, 0.03, 0.02),
+            BlockShape::Marker => SharedShape::ball(0.008),
         }
     }
 }

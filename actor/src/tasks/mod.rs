@@ -1,3 +1,4 @@
 //! The tasks an actor can run.
 
+pub mod pick_place;
 pub mod push_grasp;

@@ -6,11 +6,13 @@
 //! by [`Config::validate`], each error naming the key.
 
 mod learning;
+mod pick_place;
 
 pub use learning::{
     ActorConfig, DqnConfig, LearnerConfig, NetConfig, NetPreset, PushGraspActorConfig,
     PushGraspNetConfig, Sharing, TrainConfig,
 };
+pub use pick_place::{ObjectSource, PickPlaceMode, PickPlaceSimConfig};
 
 use crate::task::Task;
 use serde::{Deserialize, Serialize};
@@ -61,6 +63,8 @@ pub struct Config {
 pub struct SimConfig {
     #[serde(rename = "push-grasp")]
     pub push_grasp: PushGraspSimConfig,
+    #[serde(rename = "pick-place")]
+    pub pick_place: PickPlaceSimConfig,
 }
 
 /// The push-grasp scene. Values marked REFERENCE come from `../shared/REFERENCE.md`.
@@ -705,6 +709,7 @@ impl Config {
             });
         }
         self.sim.push_grasp.validate()?;
+        self.sim.pick_place.validate()?;
         learning::validate(&self.net, &self.learner, &self.actor, &self.train)?;
         self.replay.push_grasp.validate("replay.push-grasp")?;
         self.replay.pick_place.validate("replay.pick-place")?;

@@ -1,0 +1,454 @@
+//! Object positions from two calibrated cameras: detections in each view (from the
+//! segmentation mask, or without ground truth from a colour-and-depth blob detector),
+//! matching across views by the epipolar constraint plus colour and an optimal
+//! assignment, and DLT triangulation.
+//!
+//! What is triangulated is the centre of each object's top face: its image point is
+//! the centroid of the blob pixels whose depth puts them within `TOP_BAND` of the
+//! blob's highest point (for a flat top that centroid is the projection of the face
+//! centre up to second-order perspective terms). The object centre is then half the
+//! object's height below it, the height measured from the tray floor.
+
+use super::calibration::{
+    CalibratedCamera, calibrate, epipolar_distance, fundamental, target_points, triangulate,
+};
+use crate::sim::camera::{Camera, RgbdFrame};
+use crate::sim::scene::{Scene, SceneParams};
+use armada_common::config::PickPlaceSimConfig;
+use nalgebra::{Matrix3, Vector2, Vector3};
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+/// Height band below a blob's top that counts as its top face, metres.
+const TOP_BAND: f64 = 0.004;
+/// Smallest blob, pixels.
+const MIN_BLOB: usize = 8;
+/// Chroma (max − min channel) above which a pixel is an object's, 0–255.
+const MIN_CHROMA: i32 = 30;
+/// Neighbouring pixels join a blob when their chromaticities differ by less than this.
+const SAME_COLOUR: f64 = 0.06;
+/// Matches farther than this from the epipolar line are rejected, pixels.
+const MAX_EPIPOLAR_PX: f64 = 4.0;
+/// Weight of colour distance (0–441) against epipolar distance (pixels) in matching.
+const COLOUR_WEIGHT: f64 = 0.05;
+
+/// How image points are found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Detector {
+    /// The renderer's object ids (seed 001's PyBullet segmentation mask).
+    Mask,
+    /// Colour and depth only: no simulator ground truth.
+    #[default]
+    Blob,
+}
+
+/// An object as perception (or ground truth) sees it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ObjectEstimate {
+    pub centre: Vector3<f64>,
+    pub half_height: f64,
+    /// Jaw axis yaw for a grasp across flat faces (radians, modulo π).
+    pub jaw_yaw: f64,
+    pub colour: [u8; 3],
+}
+
+impl ObjectEstimate {
+    /// The simulator's view of object `id`.
+    pub fn ground_truth(scene: &Scene, id: u32) -> Option<Self> {
+        let o = scene.object(id)?;
+        let pose = scene.pose(id)?;
+        let aabb = o.shape.shape().compute_aabb(&pose);
+        let t = pose.translation;
+        let x = pose.rotation * rapier3d::prelude::Vector::X;
+        Some(Self {
+            centre: Vector3::new(t.x as f64, t.y as f64, t.z as f64),
+            half_height: ((aabb.maxs.z - aabb.mins.z) / 2.0) as f64,
+            jaw_yaw: (x.y as f64).atan2(x.x as f64),
+            colour: o.colour,
+        })
+    }
+}
+
+/// One detection in one view.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Detection {
+    /// Image point of the top-face centre.
+    pub point: Vector2<f64>,
+    pub colour: [u8; 3],
+    pub pixels: usize,
+    /// Back-projected top-face points (world), for the jaw yaw.
+    pub top_points: Vec<Vector3<f64>>,
+}
+
+/// A match across the two views and its triangulated top-face centre.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Match {
+    pub left: usize,
+    pub right: usize,
+    pub epipolar_px: f64,
+    pub top: Vector3<f64>,
+}
+
+/// Everything one perception pass saw (for pictures and error reports).
+#[derive(Debug, Clone)]
+pub struct PerceptionFrame {
+    pub frames: [RgbdFrame; 2],
+    pub detections: [Vec<Detection>; 2],
+    pub matches: Vec<Match>,
+    pub estimates: Vec<ObjectEstimate>,
+}
+
+/// The two cameras, their calibration and the detector.
+pub struct StereoRig {
+    pub cameras: [Camera; 2],
+    pub calibration: [Option<CalibratedCamera>; 2],
+    pub detector: Detector,
+    pub depth_noise_std: f32,
+    /// Height of the surface objects stand on (tray floor), metres.
+    pub floor: f64,
+    fundamental: Option<Matrix3<f64>>,
+}
+
+fn chroma(c: &[u8]) -> (i32, [f64; 2]) {
+    let (r, g, b) = (c[0] as i32, c[1] as i32, c[2] as i32);
+    let s = (r + g + b).max(1) as f64;
+    (
+        r.max(g).max(b) - r.min(g).min(b),
+        [r as f64 / s, g as f64 / s],
+    )
+}
+
+/// Back-projects pixel (u, v) at z-depth `d` with a calibrated camera.
+fn back_project(c: &CalibratedCamera, u: f64, v: f64, d: f64) -> Option<Vector3<f64>> {
+    let ray = c.k.try_inverse()? * Vector3::new(u, v, 1.0);
+    let cam = ray * (d / ray.z);
+    Some(c.r.transpose() * (cam - c.t))
+}
+
+/// Jaw yaw from top-face points: across the shorter side of an elongated face (second
+/// moments), else across the faces of a square one (fourth-order moment).
+pub fn jaw_yaw(points: &[Vector3<f64>]) -> f64 {
+    if points.len() < 3 {
+        return 0.0;
+    }
+    let n = points.len() as f64;
+    let c = points.iter().fold(Vector3::zeros(), |a, p| a + p) / n;
+    let (mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0);
+    let (mut re4, mut im4) = (0.0, 0.0);
+    for p in points {
+        let (x, y) = (p.x - c.x, p.y - c.y);
+        sxx += x * x;
+        syy += y * y;
+        sxy += x * y;
+        let z2 = (x * x - y * y, 2.0 * x * y);
+        let z4 = (z2.0 * z2.0 - z2.1 * z2.1, 2.0 * z2.0 * z2.1);
+        re4 += z4.0;
+        im4 += z4.1;
+    }
+    let tr = sxx + syy;
+    let det = sxx * syy - sxy * sxy;
+    let disc = (tr * tr / 4.0 - det).max(0.0).sqrt();
+    let (l1, l2) = (tr / 2.0 + disc, tr / 2.0 - disc);
+    if l1 > 1.3 * l2.max(1e-12) {
+        // Major axis angle; the jaw closes across it.
+        let major = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+        major + std::f64::consts::FRAC_PI_2
+    } else {
+        // arg(Σ z⁴)/4 points at a corner; faces are 45° away.
+        im4.atan2(re4) / 4.0 - std::f64::consts::FRAC_PI_4
+    }
+}
+
+impl StereoRig {
+    /// Calibrates both cameras against the marker target over the trays.
+    pub fn calibrated(c: &PickPlaceSimConfig, cameras: [Camera; 2]) -> Self {
+        let params = SceneParams::from(c);
+        let centre = [
+            (c.source_tray[0] + c.destination_tray[0]) / 2.0,
+            (c.source_tray[1] + c.destination_tray[1]) / 2.0,
+        ];
+        let half = [
+            c.tray_inner[0] / 2.0,
+            (c.source_tray[1] - c.destination_tray[1]).abs() / 2.0 + c.tray_inner[1] / 2.0,
+        ];
+        let targets = target_points(centre, half);
+        let calibration = [
+            calibrate(&cameras[0], params.clone(), &targets),
+            calibrate(&cameras[1], params, &targets),
+        ];
+        let fundamental = match &calibration {
+            [Some(a), Some(b)] => fundamental(&a.p, &b.p),
+            _ => None,
+        };
+        Self {
+            cameras,
+            calibration,
+            detector: Detector::Blob,
+            depth_noise_std: c.depth_noise_std as f32,
+            floor: c.tray_floor,
+            fundamental,
+        }
+    }
+
+    /// Detections in one rendered view.
+    pub fn detect(&self, view: usize, frame: &RgbdFrame) -> Vec<Detection> {
+        let Some(cal) = &self.calibration[view] else {
+            return vec![];
+        };
+        let (w, h) = (frame.width as usize, frame.height as usize);
+        let mut label = vec![usize::MAX; w * h];
+        let mut blobs: Vec<Vec<usize>> = vec![];
+        let fg = |i: usize| match self.detector {
+            Detector::Mask => frame.ids[i] != 0,
+            Detector::Blob => chroma(&frame.colour[i * 3..i * 3 + 3]).0 > MIN_CHROMA,
+        };
+        let same = |a: usize, b: usize| match self.detector {
+            Detector::Mask => frame.ids[a] == frame.ids[b],
+            Detector::Blob => {
+                let (_, ca) = chroma(&frame.colour[a * 3..a * 3 + 3]);
+                let (_, cb) = chroma(&frame.colour[b * 3..b * 3 + 3]);
+                (ca[0] - cb[0]).hypot(ca[1] - cb[1]) < SAME_COLOUR
+            }
+        };
+        for start in 0..w * h {
+            if label[start] != usize::MAX || !fg(start) {
+                continue;
+            }
+            let id = blobs.len();
+            let mut stack = vec![start];
+            let mut pixels = vec![];
+            label[start] = id;
+            while let Some(i) = stack.pop() {
+                pixels.push(i);
+                let (u, v) = (i % w, i / w);
+                let mut visit = |j: usize| {
+                    if label[j] == usize::MAX && fg(j) && same(i, j) {
+                        label[j] = id;
+                        stack.push(j);
+                    }
+                };
+                if u > 0 {
+                    visit(i - 1);
+                }
+                if u + 1 < w {
+                    visit(i + 1);
+                }
+                if v > 0 {
+                    visit(i - w);
+                }
+                if v + 1 < h {
+                    visit(i + w);
+                }
+            }
+            blobs.push(pixels);
+        }
+        blobs
+            .into_iter()
+            .filter(|p| p.len() >= MIN_BLOB)
+            .filter_map(|pixels| {
+                let pts: Vec<(usize, Vector3<f64>)> = pixels
+                    .iter()
+                    .filter(|&&i| frame.depth[i] > 0.0)
+                    .filter_map(|&i| {
+                        let x = back_project(
+                            cal,
+                            (i % w) as f64,
+                            (i / w) as f64,
+                            frame.depth[i] as f64,
+                        )?;
+                        Some((i, x))
+                    })
+                    .collect();
+                let top = pts.iter().map(|(_, x)| x.z).fold(f64::MIN, f64::max);
+                let face: Vec<&(usize, Vector3<f64>)> =
+                    pts.iter().filter(|(_, x)| x.z >= top - TOP_BAND).collect();
+                if face.len() < 3 {
+                    return None;
+                }
+                let n = face.len() as f64;
+                let point = face.iter().fold(Vector2::zeros(), |a, (i, _)| {
+                    a + Vector2::new((i % w) as f64, (i / w) as f64)
+                }) / n;
+                let mut col = [0f64; 3];
+                for (i, _) in &face {
+                    for (k, c) in col.iter_mut().enumerate() {
+                        *c += frame.colour[i * 3 + k] as f64;
+                    }
+                }
+                Some(Detection {
+                    point,
+                    colour: col.map(|v| (v / n).round() as u8),
+                    pixels: pixels.len(),
+                    top_points: face.iter().map(|(_, x)| *x).collect(),
+                })
+            })
+            .collect()
+    }
+
+    /// Optimal one-to-one matching of the two views' detections (exhaustive over
+    /// assignments: at most a handful of objects), pairs beyond the epipolar limit
+    /// rejected.
+    pub fn match_views(&self, a: &[Detection], b: &[Detection]) -> Vec<Match> {
+        let (Some(f), [Some(c1), Some(c2)]) = (&self.fundamental, &self.calibration) else {
+            return vec![];
+        };
+        let cost = |i: usize, j: usize| -> Option<f64> {
+            let e = epipolar_distance(f, &a[i].point, &b[j].point);
+            (e <= MAX_EPIPOLAR_PX)
+                .then(|| e + COLOUR_WEIGHT * super::env::colour_distance(a[i].colour, b[j].colour))
+        };
+        // Best assignment of a's detections to distinct b's (or to none), maximising
+        // the number of pairs, then minimising the cost.
+        fn search(
+            i: usize,
+            n: usize,
+            used: &mut Vec<bool>,
+            cost: &dyn Fn(usize, usize) -> Option<f64>,
+            cur: &mut Vec<(usize, usize)>,
+            cur_cost: f64,
+            best: &mut (usize, f64, Vec<(usize, usize)>),
+        ) {
+            if i == n {
+                if cur.len() > best.0 || (cur.len() == best.0 && cur_cost < best.1) {
+                    *best = (cur.len(), cur_cost, cur.clone());
+                }
+                return;
+            }
+            search(i + 1, n, used, cost, cur, cur_cost, best);
+            for j in 0..used.len() {
+                if used[j] {
+                    continue;
+                }
+                if let Some(c) = cost(i, j) {
+                    used[j] = true;
+                    cur.push((i, j));
+                    search(i + 1, n, used, cost, cur, cur_cost + c, best);
+                    cur.pop();
+                    used[j] = false;
+                }
+            }
+        }
+        let mut best = (0, f64::MAX, vec![]);
+        if a.len() <= 7 && b.len() <= 7 {
+            search(
+                0,
+                a.len(),
+                &mut vec![false; b.len()],
+                &cost,
+                &mut vec![],
+                0.0,
+                &mut best,
+            );
+        }
+        best.2
+            .into_iter()
+            .filter_map(|(i, j)| {
+                let top = triangulate(&c1.p, &a[i].point, &c2.p, &b[j].point)?;
+                Some(Match {
+                    left: i,
+                    right: j,
+                    epipolar_px: epipolar_distance(f, &a[i].point, &b[j].point),
+                    top,
+                })
+            })
+            .collect()
+    }
+
+    /// Renders both views and returns every stage of perception.
+    pub fn perceive(&self, scene: &Scene, rng: &mut impl Rng) -> PerceptionFrame {
+        let frames = [
+            self.cameras[0].render(scene, self.depth_noise_std, rng),
+            self.cameras[1].render(scene, self.depth_noise_std, rng),
+        ];
+        let detections = [self.detect(0, &frames[0]), self.detect(1, &frames[1])];
+        let matches = self.match_views(&detections[0], &detections[1]);
+        let estimates = matches
+            .iter()
+            .map(|m| {
+                let half = ((m.top.z - self.floor) / 2.0).max(0.0);
+                let mut pts = detections[0][m.left].top_points.clone();
+                pts.extend_from_slice(&detections[1][m.right].top_points);
+                let (ca, cb) = (detections[0][m.left].colour, detections[1][m.right].colour);
+                ObjectEstimate {
+                    centre: m.top - Vector3::new(0.0, 0.0, half),
+                    half_height: half,
+                    jaw_yaw: jaw_yaw(&pts),
+                    colour: std::array::from_fn(|k| ((ca[k] as u16 + cb[k] as u16) / 2) as u8),
+                }
+            })
+            .collect();
+        PerceptionFrame {
+            frames,
+            detections,
+            matches,
+            estimates,
+        }
+    }
+
+    /// The objects both cameras see.
+    pub fn locate(&self, scene: &Scene, rng: &mut impl Rng) -> Vec<ObjectEstimate> {
+        self.perceive(scene, rng).estimates
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tasks::pick_place::env::stereo_cameras;
+    use crate::tasks::pick_place::layout::build_scene;
+    use rand::SeedableRng;
+
+    #[test]
+    fn jaw_yaw_goes_across_faces() {
+        let square = |yaw: f64, sx: f64, sy: f64| -> Vec<Vector3<f64>> {
+            let mut pts = vec![];
+            for i in 0..21 {
+                for j in 0..21 {
+                    let (x, y) = (sx * (i as f64 / 10.0 - 1.0), sy * (j as f64 / 10.0 - 1.0));
+                    let (s, c) = yaw.sin_cos();
+                    pts.push(Vector3::new(c * x - s * y, s * x + c * y, 0.05));
+                }
+            }
+            pts
+        };
+        let wrap =
+            |a: f64, period: f64| (a.rem_euclid(period) + period / 2.0) % period - period / 2.0;
+        // A square: across either face pair (period π/2).
+        let e = jaw_yaw(&square(0.3, 0.02, 0.02));
+        assert!(
+            wrap(e - 0.3, std::f64::consts::FRAC_PI_2).abs() < 0.02,
+            "{e}"
+        );
+        // An elongated face: across the short side (local x here), period π.
+        let e = jaw_yaw(&square(0.3, 0.02, 0.03));
+        assert!(wrap(e - 0.3, std::f64::consts::PI).abs() < 0.02, "{e}");
+    }
+
+    #[test]
+    fn stereo_blob_detection_locates_objects_within_3_mm() {
+        let c = PickPlaceSimConfig {
+            num_objects: 5,
+            ..Default::default()
+        };
+        let rig = StereoRig::calibrated(&c, stereo_cameras(&c));
+        let mut errors = vec![];
+        for seed in 0..3 {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let scene = build_scene(&c, &mut rng);
+            let found = rig.locate(&scene, &mut rng);
+            assert_eq!(found.len(), scene.objects.len(), "seed {seed}");
+            for o in &scene.objects {
+                let t = ObjectEstimate::ground_truth(&scene, o.id).unwrap();
+                let e = found
+                    .iter()
+                    .map(|e| (e.centre - t.centre).norm())
+                    .fold(f64::MAX, f64::min);
+                errors.push(e);
+            }
+        }
+        errors.sort_by(f64::total_cmp);
+        let median = errors[errors.len() / 2];
+        assert!(median < 0.003, "median error {median} m over {errors:?}");
+    }
+}

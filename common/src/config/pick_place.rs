@@ -1,0 +1,221 @@
+//! Configuration of the pick-place scene (seed `001_*.txt`): robot, trays, objects,
+//! control rates, cameras, stages and rewards.
+
+use super::ConfigError;
+use serde::{Deserialize, Serialize};
+
+/// Who controls which stages (seed 001 §IV-B).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PickPlaceMode {
+    /// The policy controls stages 0–1 (approach, descent); a scripted controller
+    /// grasps, lifts (and carries), as the seed's HybridRLEnv.
+    Hybrid,
+    /// The policy controls everything.
+    Pure,
+}
+
+/// Where the state vector's object position comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ObjectSource {
+    /// Two calibrated cameras, blob detection, epipolar matching, triangulation.
+    Stereo,
+    /// The simulator's object pose.
+    GroundTruth,
+}
+
+/// The pick-place scene. Seed 001 gives the task, the 64×64 image, the 26-d state, the
+/// 7-D action and the +100/+500 rewards; the rest are our choices.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PickPlaceSimConfig {
+    /// Who controls the stages.
+    pub mode: PickPlaceMode,
+    /// Objects per episode, 1–5 (1: lift and hold; more: carry to the destination tray).
+    pub num_objects: usize,
+    /// Physics step, seconds (issue 5: 240 Hz).
+    pub physics_dt: f64,
+    /// Control rate of policy actions, Hz (issue 5: 20 Hz).
+    pub control_hz: f64,
+    /// Friction coefficient of objects, trays and fingers.
+    pub friction: f64,
+    /// Object density, kg/m³.
+    pub object_density: f64,
+    /// Angular damping of objects (stands in for rolling resistance).
+    pub angular_damping: f64,
+    /// Natural frequency of contact constraints, Hz.
+    pub contact_stiffness_hz: f64,
+    /// Settling after placing objects: at most this many steps, until slower than these.
+    pub settle_max_steps: usize,
+    pub settle_linear_speed: f64,
+    pub settle_angular_speed: f64,
+    /// Tray centres (x, y) in the robot frame, metres.
+    pub source_tray: [f64; 2],
+    pub destination_tray: [f64; 2],
+    /// Inner size (x, y) of a tray, its floor thickness, wall height and thickness.
+    pub tray_inner: [f64; 2],
+    pub tray_floor: f64,
+    pub tray_wall_height: f64,
+    pub tray_wall_thickness: f64,
+    /// Flange-to-fingertip distance, metres.
+    pub tcp_offset: f64,
+    /// Gripper stroke (issue 5: 0–80 mm), force limit per finger and closing speed.
+    pub gripper_max_opening: f64,
+    pub gripper_force: f64,
+    pub gripper_speed: f64,
+    /// Gap below which a finger counts as touching an object, metres.
+    pub touch_distance: f64,
+    /// End-effector motion per control step at |action| = 1: metres, radians.
+    pub action_position_scale: f64,
+    pub action_rotation_scale: f64,
+    /// Damped-least-squares damping and iterations per control step.
+    pub ik_damping: f64,
+    pub ik_iterations: usize,
+    /// Policy image side (seed 001: 64), from a fixed camera looking at `image_target`.
+    pub image_size: u32,
+    pub image_fov_deg: f64,
+    pub image_eye: [f64; 3],
+    pub image_target: [f64; 3],
+    /// The two stereo cameras: resolution, horizontal field of view, eyes and target.
+    pub stereo_width: u32,
+    pub stereo_height: u32,
+    pub stereo_fov_deg: f64,
+    pub stereo_eyes: [[f64; 3]; 2],
+    pub stereo_target: [f64; 3],
+    /// Depth noise of the stereo cameras, metres (standard deviation).
+    pub depth_noise_std: f64,
+    /// Where the state's object position comes from, and how often (control steps)
+    /// perception runs while no object is held.
+    pub object_source: ObjectSource,
+    pub perception_every: usize,
+    /// Stage 0 → 1: hand within this horizontal distance of the object, and between
+    /// these heights above its top face, metres.
+    pub approach_radius: f64,
+    pub approach_height: [f64; 2],
+    /// Stage 3: object lifted this far above its start while both fingers hold it
+    /// (seed 001: 5 cm).
+    pub lift_height: f64,
+    /// Single-object success: held at lift height for this many control steps.
+    pub hold_steps: usize,
+    /// Rewards: potential-based distance shaping per metre, reaching stage 1, grasp
+    /// (seed 001: +100), success (+500), an object leaving the trays (penalty).
+    pub shaping_per_m: f64,
+    pub approach_reward: f64,
+    pub grasp_reward: f64,
+    pub success_reward: f64,
+    pub out_of_tray_penalty: f64,
+    /// Control steps before an episode is cut off, per object.
+    pub max_steps_per_object: usize,
+}
+
+impl Default for PickPlaceSimConfig {
+    fn default() -> Self {
+        Self {
+            mode: PickPlaceMode::Hybrid,
+            num_objects: 1,
+            physics_dt: 1.0 / 240.0,
+            control_hz: 20.0,
+            friction: 1.0,
+            object_density: 600.0,
+            angular_damping: 0.5,
+            contact_stiffness_hz: 120.0,
+            settle_max_steps: 1000,
+            settle_linear_speed: 0.002,
+            settle_angular_speed: 0.02,
+            source_tray: [0.5, -0.2],
+            destination_tray: [0.5, 0.2],
+            tray_inner: [0.26, 0.26],
+            tray_floor: 0.01,
+            tray_wall_height: 0.03,
+            tray_wall_thickness: 0.01,
+            tcp_offset: 0.1034,
+            gripper_max_opening: 0.08,
+            gripper_force: 40.0,
+            gripper_speed: 0.2,
+            touch_distance: 0.003,
+            action_position_scale: 0.03,
+            action_rotation_scale: 0.2,
+            ik_damping: 0.05,
+            ik_iterations: 4,
+            image_size: 64,
+            image_fov_deg: 60.0,
+            image_eye: [0.5, 0.0, 0.75],
+            image_target: [0.5, 0.0, 0.0],
+            stereo_width: 320,
+            stereo_height: 240,
+            stereo_fov_deg: 50.0,
+            stereo_eyes: [[0.95, -0.35, 0.55], [0.95, 0.35, 0.55]],
+            stereo_target: [0.5, 0.0, 0.0],
+            depth_noise_std: 0.0,
+            object_source: ObjectSource::Stereo,
+            perception_every: 1,
+            approach_radius: 0.02,
+            approach_height: [0.02, 0.12],
+            lift_height: 0.05,
+            hold_steps: 4,
+            shaping_per_m: 10.0,
+            approach_reward: 10.0,
+            grasp_reward: 100.0,
+            success_reward: 500.0,
+            out_of_tray_penalty: 50.0,
+            max_steps_per_object: 100,
+        }
+    }
+}
+
+impl PickPlaceSimConfig {
+    /// Physics steps per control step.
+    pub fn substeps(&self) -> usize {
+        (1.0 / (self.control_hz * self.physics_dt)).round().max(1.0) as usize
+    }
+
+    pub(super) fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |k: &str, r: &str| ConfigError::Invalid {
+            key: format!("sim.pick-place.{k}"),
+            reason: r.into(),
+        };
+        if !(1..=5).contains(&self.num_objects) {
+            return Err(bad("num_objects", "must be in 1..=5"));
+        }
+        if !(self.physics_dt > 0.0 && self.physics_dt <= 0.05) {
+            return Err(bad("physics_dt", "must be in (0, 0.05] s"));
+        }
+        if !(self.control_hz > 0.0 && self.control_hz * self.physics_dt <= 1.0) {
+            return Err(bad(
+                "control_hz",
+                "must be > 0 and at most the physics rate",
+            ));
+        }
+        if !(self.gripper_max_opening > 0.0 && self.gripper_max_opening <= 0.2) {
+            return Err(bad("gripper_max_opening", "must be in (0, 0.2] m"));
+        }
+        if !(self.image_size >= 8 && self.image_size <= 512) {
+            return Err(bad("image_size", "must be in 8..=512"));
+        }
+        if self.stereo_width < 16 || self.stereo_height < 16 || self.stereo_width > 4096 {
+            return Err(bad("stereo_width", "stereo images must be 16..=4096 px"));
+        }
+        for (k, f) in [
+            ("image_fov_deg", self.image_fov_deg),
+            ("stereo_fov_deg", self.stereo_fov_deg),
+        ] {
+            if !(f > 1.0 && f < 170.0) {
+                return Err(bad(k, "must be in (1, 170) degrees"));
+            }
+        }
+        if self.stereo_eyes[0] == self.stereo_eyes[1] {
+            return Err(bad("stereo_eyes", "the two cameras must be apart"));
+        }
+        if self.tray_inner.iter().any(|v| !(*v > 0.06 && *v < 1.0)) {
+            return Err(bad("tray_inner", "sides must be in (0.06, 1) m"));
+        }
+        if self.perception_every == 0 || self.max_steps_per_object == 0 || self.ik_iterations == 0 {
+            return Err(bad("perception_every", "counts must be ≥ 1"));
+        }
+        if !(self.friction >= 0.0 && self.object_density > 0.0) {
+            return Err(bad("friction", "friction ≥ 0 and density > 0"));
+        }
+        Ok(())
+    }
+}
