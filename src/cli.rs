@@ -128,7 +128,8 @@ pub enum Command {
     Bench(BenchArgs),
     /// List the processes alive on the run's bus (liveliness tokens).
     Status(StatusArgs),
-    /// Simulation tools: `sim snapshot` writes the camera images and heightmaps as PNG.
+    /// Simulation tools: `sim snapshot` writes the camera images and heightmaps (or, with
+    /// `--task pick-place`, both stereo views with detections and the policy image) as PNG.
     Sim(SimArgs),
     /// Benchmark helper: the receiving end of `bench bus` (started by it).
     #[command(hide = true)]
@@ -287,7 +288,8 @@ pub enum BenchWhat {
     Replay,
     /// Raw Zenoh between two processes.
     Bus,
-    /// Simulation: camera render and heightmap (push-grasp).
+    /// Simulation: camera render, heightmap and actions (push-grasp); steps/s without
+    /// images, with the policy image and with stereo perception (`--task pick-place`).
     Sim,
     /// Networks: Q-map decisions, DQN update, DenseNet-121 forward and train step.
     Net,

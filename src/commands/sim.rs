@@ -21,8 +21,15 @@ pub fn run(common: &CommonArgs, args: &SimArgs) -> anyhow::Result<()> {
 fn snapshot(common: &CommonArgs, args: &SnapshotArgs) -> anyhow::Result<()> {
     let cfg = common.load_config()?;
     let task = common.task.unwrap_or(Task::PushGrasp);
-    if task != Task::PushGrasp {
-        bail!("`sim snapshot --task {task}` is not available yet: only push-grasp has a scene");
+    if task == Task::PickPlace {
+        if args.scenario.is_some() || args.novel {
+            bail!("--scenario and --novel are push-grasp options");
+        }
+        return crate::commands::sim_pick_place::snapshot(
+            &cfg.sim.pick_place,
+            cfg.run.seed,
+            &args.out,
+        );
     }
     let sim = &cfg.sim.push_grasp;
     let scenario = match &args.scenario {
@@ -117,13 +124,22 @@ fn save_gray16(dir: &Path, name: &str, w: u32, h: u32, data: &[u16]) -> anyhow::
         .with_context(|| format!("cannot write {}", p.display()))
 }
 
-/// `armada bench sim`: camera render and heightmap times on a 10-block scene.
+/// `armada bench sim`: camera render and heightmap times on a 10-block scene (or, with
+/// `--task pick-place`, the pick-place steps/s).
 pub fn bench(
     common: &CommonArgs,
     scale: f64,
     emit: &dyn Fn(&str, f64, &str),
 ) -> anyhow::Result<()> {
     let cfg = common.load_config()?;
+    if common.task == Some(Task::PickPlace) {
+        return crate::commands::sim_pick_place::bench(
+            &cfg.sim.pick_place,
+            cfg.run.seed,
+            scale,
+            emit,
+        );
+    }
     let sim = &cfg.sim.push_grasp;
     let t0 = Instant::now();
     let scene = Scenario::Random {

@@ -89,3 +89,63 @@ fn bench_net_prints_json_lines() {
     assert!(!ok);
     assert!(err.contains("huge"), "{err}");
 }
+
+/// `sim snapshot --task pick-place` writes both stereo views and the policy image;
+/// `bench sim --task pick-place --json` prints the three steps/s figures.
+#[test]
+fn pick_place_snapshot_and_bench() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("snap");
+    let (ok, text, err) = run(&[
+        "--task",
+        "pick-place",
+        "--set",
+        "sim.pick-place.num_objects=3",
+        "sim",
+        "snapshot",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    for f in ["stereo.png", "policy_image.png", "policy_image_x4.png"] {
+        assert!(out.join(f).is_file(), "{f} missing: {text}");
+    }
+    assert_eq!(text.matches("3-D error").count(), 3, "{text}");
+    let (ok, text, err) = run(&[
+        "--task",
+        "pick-place",
+        "bench",
+        "sim",
+        "--scale",
+        "0.05",
+        "--json",
+    ]);
+    assert!(ok, "{err}");
+    let names: Vec<String> = text
+        .lines()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).unwrap();
+            assert!(v["value"].as_f64().unwrap() > 0.0);
+            v["bench"].as_str().unwrap().to_string()
+        })
+        .collect();
+    assert_eq!(
+        names,
+        [
+            "pp_steps_per_s",
+            "pp_steps_image_per_s",
+            "pp_steps_stereo_per_s"
+        ]
+    );
+    let (ok, _, err) = run(&[
+        "--task",
+        "pick-place",
+        "--set",
+        "sim.pick-place.num_objects=9",
+        "sim",
+        "snapshot",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!ok && err.contains("num_objects"), "{err}");
+}

@@ -159,7 +159,7 @@ impl Default for PickPlaceSimConfig {
             grasp_reward: 100.0,
             success_reward: 500.0,
             out_of_tray_penalty: 50.0,
-            max_steps_per_object: 100,
+            max_steps_per_object: 200,
         }
     }
 }

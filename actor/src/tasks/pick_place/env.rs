@@ -400,8 +400,11 @@ impl PickPlaceEnv {
             .iter()
             .filter(|o| !self.lost.contains(&o.id) && held != Some(o.id))
             .filter(|o| {
+                // Outside both trays and down below their floors: on the table.
                 let p = self.scene.world.bodies[o.body].translation();
+                let low = lowest(&self.scene, o.id).unwrap_or(0.0);
                 !trays.iter().any(|t| t.contains_xy(p.x as f64, p.y as f64))
+                    && low < trays[0].floor_top - 0.002
             })
             .map(|o| o.id)
             .collect();

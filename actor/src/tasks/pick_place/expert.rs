@@ -39,16 +39,18 @@ pub enum Phase {
 
 /// Height above the object's top face of the approach point, metres.
 const HOVER: f64 = 0.07;
-/// Fingertips this far below the object's top face when grasping (at most the
-/// object's half height).
-const GRIP_DEPTH: f64 = 0.025;
+/// Fingertips this far above the object's bottom when grasping, so that the fingers
+/// hold nearly its whole height.
+const GRIP_ABOVE_BOTTOM: f64 = 0.008;
 /// Lift and carry height of the fingertips above the tray floor, metres.
 const CARRY_HEIGHT: f64 = 0.16;
 /// Position and yaw tolerances for leaving a phase.
 const REACHED: f64 = 0.006;
 const ALIGNED: f64 = 0.05;
-/// Largest position action while carrying an object (slower, so it does not slip).
-const CARRY_ACTION: f32 = 0.2;
+/// Largest position action while lifting and while carrying an object sideways
+/// (slower, so that it does not slip out of the fingers).
+const LIFT_ACTION: f32 = 0.5;
+const CARRY_ACTION: f32 = 0.1;
 /// Control steps spent closing / opening.
 const GRIP_STEPS: u32 = 8;
 
@@ -119,9 +121,9 @@ impl ScriptedController {
         a
     }
 
-    fn slow(mut a: [f32; 7]) -> [f32; 7] {
+    fn slow(mut a: [f32; 7], max: f32) -> [f32; 7] {
         for v in &mut a[..3] {
-            *v = v.clamp(-CARRY_ACTION, CARRY_ACTION);
+            *v = v.clamp(-max, max);
         }
         a
     }
@@ -136,7 +138,7 @@ impl ScriptedController {
         const CLOSE: f32 = -1.0;
         let t = self.locked.unwrap_or(v.target);
         let top = t.centre.z + t.half_height;
-        let grip_z = (top - GRIP_DEPTH.min(t.half_height)).max(v.floor);
+        let grip_z = (t.centre.z - t.half_height + GRIP_ABOVE_BOTTOM).max(v.floor);
         let above = Vector3::new(t.centre.x, t.centre.y, top + HOVER);
         let carry_z = v.floor + CARRY_HEIGHT;
         match self.phase {
@@ -174,7 +176,7 @@ impl ScriptedController {
                         Phase::Done
                     };
                 }
-                Self::slow(Self::towards(v, goal, None, CLOSE))
+                Self::slow(Self::towards(v, goal, None, CLOSE), LIFT_ACTION)
             }
             Phase::Carry => {
                 let p = v.place_at.unwrap_or(t.centre);
@@ -182,16 +184,12 @@ impl ScriptedController {
                 if Self::reached(v, goal) {
                     self.phase = Phase::Lower;
                 }
-                Self::slow(Self::towards(v, goal, None, CLOSE))
+                Self::slow(Self::towards(v, goal, None, CLOSE), CARRY_ACTION)
             }
             Phase::Lower => {
                 let p = v.place_at.unwrap_or(t.centre);
                 // Fingertips so that the object's bottom is just above the floor.
-                let goal = Vector3::new(
-                    p.x,
-                    p.y,
-                    p.z + 2.0 * t.half_height - GRIP_DEPTH.min(t.half_height) + 0.01,
-                );
+                let goal = Vector3::new(p.x, p.y, p.z + GRIP_ABOVE_BOTTOM + 0.01);
                 if Self::reached(v, goal) {
                     self.phase = Phase::Release;
                     self.timer = 0;
