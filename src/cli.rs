@@ -293,6 +293,8 @@ pub enum BenchWhat {
     Sim,
     /// Networks: Q-map decisions, DQN update, DenseNet-121 forward and train step.
     Net,
+    /// Pick-place SAC: update at batch 256 and 64, NatureCNN update, one action.
+    Sac,
 }
 
 #[derive(Args, Debug)]

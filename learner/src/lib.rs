@@ -2,6 +2,7 @@
 //! and broadcasts weights.
 //!
 //! - [`dqn`]: deep Q-learning of the push-grasp networks, one update top to bottom;
+//! - [`sac`]: soft actor-critic of the pick-place networks, one update top to bottom;
 //! - [`run`]: the learner loop (sample → update → priorities → broadcast → checkpoint);
 //! - [`replay_client`]: typed access to a replay table over the bus.
 
@@ -9,6 +10,7 @@ pub mod dqn;
 pub mod metrics;
 pub mod replay_client;
 pub mod run;
+pub mod sac;
 
 pub use replay_client::{ClientError, ReplayClient};
 pub use run::{LearnerError, LearnerHandle, LearnerSummary, spawn_push_grasp};

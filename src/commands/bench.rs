@@ -50,6 +50,9 @@ pub fn run(common: &CommonArgs, args: &BenchArgs) -> anyhow::Result<()> {
         BenchWhat::Net => {
             crate::commands::bench_net::bench(common, args, &|n, v, u| r.emit(n, v, u))
         }
+        BenchWhat::Sac => {
+            crate::commands::bench_sac::bench(common, args.scale, &|n, v, u| r.emit(n, v, u))
+        }
         BenchWhat::Sim => {
             crate::commands::sim::bench(common, args.scale, &|n, v, u| r.emit(n, v, u))
         }

@@ -3,6 +3,7 @@
 pub mod actor;
 pub mod bench;
 pub mod bench_net;
+pub mod bench_sac;
 pub mod config;
 pub mod eval;
 pub mod learner;

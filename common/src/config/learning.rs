@@ -11,6 +11,8 @@ use serde::{Deserialize, Serialize};
 pub struct NetConfig {
     #[serde(rename = "push-grasp")]
     pub push_grasp: PushGraspNetConfig,
+    #[serde(rename = "pick-place")]
+    pub pick_place: super::pick_place::SacNetConfig,
 }
 
 /// Named push-grasp network configurations.
@@ -104,6 +106,8 @@ impl PushGraspNetConfig {
 pub struct LearnerConfig {
     #[serde(rename = "push-grasp")]
     pub push_grasp: DqnConfig,
+    #[serde(rename = "pick-place")]
+    pub pick_place: super::pick_place::SacConfig,
     /// Checkpoint folder; "" means <run.dir>/<run.id>/checkpoints.
     pub checkpoint_dir: std::path::PathBuf,
     /// Checkpoints kept (older ones are deleted).
@@ -167,6 +171,7 @@ impl Default for LearnerConfig {
     fn default() -> Self {
         Self {
             push_grasp: DqnConfig::default(),
+            pick_place: super::pick_place::SacConfig::default(),
             checkpoint_dir: std::path::PathBuf::new(),
             keep_checkpoints: 3,
             checkpoint_interval_s: 120.0,

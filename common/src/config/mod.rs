@@ -12,7 +12,7 @@ pub use learning::{
     ActorConfig, DqnConfig, LearnerConfig, NetConfig, NetPreset, PushGraspActorConfig,
     PushGraspNetConfig, Sharing, TrainConfig,
 };
-pub use pick_place::{ObjectSource, PickPlaceMode, PickPlaceSimConfig};
+pub use pick_place::{ObjectSource, PickPlaceMode, PickPlaceSimConfig, SacConfig, SacNetConfig};
 
 use crate::task::Task;
 use serde::{Deserialize, Serialize};

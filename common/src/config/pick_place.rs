@@ -2,6 +2,7 @@
 //! control rates, cameras, stages and rewards.
 
 use super::ConfigError;
+use crate::nets::sac::{ExtractorKind, SacSpec};
 use serde::{Deserialize, Serialize};
 
 /// Who controls which stages (seed 001 §IV-B).
@@ -217,5 +218,82 @@ impl PickPlaceSimConfig {
             return Err(bad("friction", "friction ≥ 0 and density > 0"));
         }
         Ok(())
+    }
+}
+
+/// The pick-place SAC networks (`[net.pick-place]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SacNetConfig {
+    /// Image CNN: "compact" (2 cores) or "nature-cnn" (stable-baselines3's NatureCNN).
+    pub extractor: ExtractorKind,
+    /// Widths of the image and state features after their linear layers.
+    pub image_features: usize,
+    pub state_features: usize,
+    /// Hidden layers of the actor and of each critic (stable-baselines3: [256, 256]).
+    pub hidden: Vec<usize>,
+}
+
+impl Default for SacNetConfig {
+    fn default() -> Self {
+        let s = SacSpec::compact();
+        Self {
+            extractor: s.extractor,
+            image_features: s.image_features,
+            state_features: s.state_features,
+            hidden: s.hidden,
+        }
+    }
+}
+
+impl SacNetConfig {
+    /// The network shapes for images of `image_size`.
+    pub fn spec(&self, image_size: u32) -> SacSpec {
+        SacSpec {
+            extractor: self.extractor,
+            image_size: image_size as usize,
+            state_dim: 26,
+            action_dim: 7,
+            image_features: self.image_features,
+            state_features: self.state_features,
+            hidden: self.hidden.clone(),
+        }
+    }
+}
+
+/// Soft actor-critic (`[learner.pick-place]`); defaults are stable-baselines3's SAC so
+/// that results compare.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SacConfig {
+    /// Transitions per update (SB3: 256).
+    pub batch_size: usize,
+    /// γ (SB3: 0.99).
+    pub discount: f64,
+    /// Adam learning rate of actor, critics and temperature (SB3: 3e-4).
+    pub learning_rate: f64,
+    /// Polyak coefficient of the target critics (SB3: 0.005).
+    pub tau: f64,
+    /// Entropy target (SB3: −dim(action) = −7) and the initial temperature α (SB3: 1).
+    pub target_entropy: f64,
+    pub initial_alpha: f64,
+    /// Transitions stored before the first update (SB3: 100).
+    pub learning_starts: usize,
+    /// Gradient steps per environment step (SB3: 1).
+    pub updates_per_step: f64,
+}
+
+impl Default for SacConfig {
+    fn default() -> Self {
+        Self {
+            batch_size: 256,
+            discount: 0.99,
+            learning_rate: 3e-4,
+            tau: 0.005,
+            target_entropy: -7.0,
+            initial_alpha: 1.0,
+            learning_starts: 100,
+            updates_per_step: 1.0,
+        }
     }
 }

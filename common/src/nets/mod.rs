@@ -5,19 +5,25 @@
 //! - [`rotation`]: input/output rotation by precomputed gather indices (no grid_sample).
 //! - [`layers`]: convolution (1×1 as matmul, 3×3 through im2col), normalisation, pooling
 //!   with the backward passes candle 0.11 lacks.
+//! - [`sac`]: the pick-place SAC actor and twin critics over a CNN + MLP extractor.
+//! - [`adam`]: Adam with checkpointable moments.
 //! - [`sgd`]: SGD with momentum and weight decay (PyTorch semantics).
 //! - [`checkpoint`]: safetensors weights + optimizer state, atomic writes, validation.
 
+pub mod adam;
 pub mod checkpoint;
 pub mod densenet;
 pub mod layers;
 pub mod push_grasp;
 pub mod rotation;
+pub mod sac;
 pub mod sgd;
 
+pub use adam::Adam;
 pub use checkpoint::{Checkpoint, CheckpointError};
 pub use densenet::{DenseNet, DenseNetSpec};
 pub use push_grasp::{PushGraspNet, QMaps};
+pub use sac::{SacNets, SacSpec};
 pub use sgd::Sgd;
 
 use candle_core::Device;

@@ -1,0 +1,289 @@
+//! Soft actor-critic for the pick-place task, one update top to bottom (the order of
+//! stable-baselines3's `SAC.train`):
+//!
+//! 1. sample a ~ π(·|s) with log-probability; temperature loss
+//!    `−log α · (log π(a|s) + H_target)` (automatic entropy tuning);
+//! 2. critic target `y = r + γ (1 − done) (min(Q'₁, Q'₂)(s′, a′) − α log π(a′|s′))`
+//!    with a′ ~ π(·|s′) and the Polyak-averaged target critics; critic loss
+//!    `½ (MSE(Q₁, y) + MSE(Q₂, y))`;
+//! 3. actor loss `α log π(a|s) − min(Q₁, Q₂)(s, a)` through the updated critics;
+//! 4. target ← τ·critic + (1 − τ)·target.
+
+use armada_common::config::SacConfig;
+use armada_common::nets::adam::{Adam, AdamParams};
+use armada_common::nets::sac::{SacNets, SacSpec, prepare_images};
+use candle_core::{DType, Device, Result, Tensor, Var};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// A batch of transitions as tensors.
+pub struct SacBatch {
+    /// Prepared images ([`prepare_images`]).
+    pub images: Tensor,
+    /// (B, 26) f32.
+    pub states: Tensor,
+    /// (B, 7) f32 in [−1, 1].
+    pub actions: Tensor,
+    /// (B,) f32.
+    pub rewards: Tensor,
+    pub next_images: Tensor,
+    pub next_states: Tensor,
+    /// (B,) f32: 1 where the episode ended by reaching a terminal state.
+    pub dones: Tensor,
+}
+
+/// What one update measured.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SacStats {
+    pub critic_loss: f64,
+    pub actor_loss: f64,
+    pub alpha: f64,
+    pub alpha_loss: f64,
+    /// −mean log π(a|s): the policy's entropy estimate.
+    pub entropy: f64,
+    pub q_mean: f64,
+}
+
+/// The critic target of step 2 (all inputs (B,)).
+pub fn critic_target(
+    rewards: &Tensor,
+    dones: &Tensor,
+    target_q1: &Tensor,
+    target_q2: &Tensor,
+    next_log_prob: &Tensor,
+    alpha: f64,
+    discount: f64,
+) -> Result<Tensor> {
+    let soft = (target_q1.minimum(target_q2)? - (next_log_prob * alpha)?)?;
+    let not_done = dones.affine(-1.0, 1.0)?;
+    rewards + ((not_done * soft)? * discount)?
+}
+
+/// The learner's SAC state: networks, optimisers, temperature.
+pub struct Sac {
+    pub nets: SacNets,
+    pub cfg: SacConfig,
+    actor_opt: Adam,
+    critic_opt: Adam,
+    log_alpha: Var,
+    alpha_opt: Adam,
+    rng: ChaCha8Rng,
+    device: Device,
+    pub updates: u64,
+}
+
+fn named(m: &candle_nn::VarMap) -> Vec<(String, Var)> {
+    let data = m.data().lock().map(|d| {
+        let mut v: Vec<(String, Var)> = d.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+        v.sort_by(|a, b| a.0.cmp(&b.0));
+        v
+    });
+    data.unwrap_or_default()
+}
+
+/// Standard normal noise (B, A) from a seeded generator (Box–Muller), so that runs
+/// repeat.
+pub fn normal_noise(
+    rng: &mut impl Rng,
+    rows: usize,
+    cols: usize,
+    device: &Device,
+) -> Result<Tensor> {
+    let n = rows * cols;
+    let mut v = Vec::with_capacity(n);
+    while v.len() < n {
+        let u1: f32 = rng.random::<f32>().max(1e-12);
+        let u2: f32 = rng.random();
+        let r = (-2.0 * u1.ln()).sqrt();
+        v.push(r * (std::f32::consts::TAU * u2).cos());
+        v.push(r * (std::f32::consts::TAU * u2).sin());
+    }
+    v.truncate(n);
+    Tensor::from_vec(v, (rows, cols), device)
+}
+
+fn scalar(t: &Tensor) -> Result<f64> {
+    t.to_dtype(DType::F64)?.to_scalar::<f64>()
+}
+
+impl Sac {
+    pub fn new(spec: &SacSpec, cfg: &SacConfig, seed: u64, device: &Device) -> Result<Self> {
+        let nets = SacNets::new(spec, device)?;
+        let adam = AdamParams::with_lr(cfg.learning_rate);
+        let log_alpha = Var::new(&[cfg.initial_alpha.max(1e-8).ln() as f32], device)?;
+        Ok(Self {
+            actor_opt: Adam::new(named(&nets.actor_vars), adam),
+            critic_opt: Adam::new(named(&nets.critic_vars), adam),
+            alpha_opt: Adam::new(vec![("log_alpha".into(), log_alpha.clone())], adam),
+            log_alpha,
+            nets,
+            cfg: cfg.clone(),
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            device: device.clone(),
+            updates: 0,
+        })
+    }
+
+    /// The current temperature α.
+    pub fn alpha(&self) -> Result<f64> {
+        scalar(&self.log_alpha.as_tensor().exp()?.sum_all()?)
+    }
+
+    /// Critic loss on a batch with the current networks (no update).
+    pub fn critic_loss(&mut self, b: &SacBatch) -> Result<f64> {
+        let y = self.target(b)?;
+        let (q1, q2) = self.nets.critic.q(&b.images, &b.states, &b.actions)?;
+        let loss = ((q1 - &y)?.sqr()?.mean_all()? + (q2 - &y)?.sqr()?.mean_all()?)? * 0.5;
+        scalar(&loss?)
+    }
+
+    fn target(&mut self, b: &SacBatch) -> Result<Tensor> {
+        let n = b.actions.dim(0)?;
+        let a_dim = b.actions.dim(1)?;
+        let eps = normal_noise(&mut self.rng, n, a_dim, &self.device)?;
+        let (next_a, next_logp) = self
+            .nets
+            .actor
+            .sample(&b.next_images, &b.next_states, &eps)?;
+        let (t1, t2) = self
+            .nets
+            .target
+            .q(&b.next_images, &b.next_states, &next_a)?;
+        let alpha = self.alpha()?;
+        Ok(critic_target(
+            &b.rewards,
+            &b.dones,
+            &t1,
+            &t2,
+            &next_logp,
+            alpha,
+            self.cfg.discount,
+        )?
+        .detach())
+    }
+
+    /// One SAC update (steps 1–4 above).
+    pub fn update(&mut self, b: &SacBatch) -> Result<SacStats> {
+        let n = b.actions.dim(0)?;
+        let a_dim = b.actions.dim(1)?;
+        // 1. Policy sample and temperature loss.
+        let eps = normal_noise(&mut self.rng, n, a_dim, &self.device)?;
+        let (a_pi, logp) = self.nets.actor.sample(&b.images, &b.states, &eps)?;
+        let alpha_loss = (self
+            .log_alpha
+            .as_tensor()
+            .broadcast_mul(&(logp.detach() + self.cfg.target_entropy)?)?
+            .mean_all()?
+            * -1.0)?;
+        let alpha = self.alpha()?;
+        // 2. Critics.
+        let y = self.target(b)?;
+        let (q1, q2) = self.nets.critic.q(&b.images, &b.states, &b.actions)?;
+        let q_mean = scalar(&q1.mean_all()?)?;
+        let critic_loss =
+            (((&q1 - &y)?.sqr()?.mean_all()? + (&q2 - &y)?.sqr()?.mean_all()?)? * 0.5)?;
+        let g = critic_loss.backward()?;
+        self.critic_opt.step(&g)?;
+        // 3. Actor, through the updated critics (their gradients are not applied).
+        let (p1, p2) = self.nets.critic.q(&b.images, &b.states, &a_pi)?;
+        let actor_loss = ((&logp * alpha)? - p1.minimum(&p2)?)?.mean_all()?;
+        let g = actor_loss.backward()?;
+        self.actor_opt.step(&g)?;
+        let g = alpha_loss.backward()?;
+        self.alpha_opt.step(&g)?;
+        // 4. Targets.
+        self.nets.polyak(self.cfg.tau)?;
+        self.updates += 1;
+        Ok(SacStats {
+            critic_loss: scalar(&critic_loss)?,
+            actor_loss: scalar(&actor_loss)?,
+            alpha,
+            alpha_loss: scalar(&alpha_loss)?,
+            entropy: -scalar(&logp.mean_all()?)?,
+            q_mean,
+        })
+    }
+
+    /// An action for one observation: sampled (exploration) or the mean (evaluation).
+    pub fn act(&mut self, image: &[u8], state: &[f32], deterministic: bool) -> Result<Vec<f32>> {
+        let img = prepare_images(&self.nets.spec, image, 1, &self.device)?;
+        let st = Tensor::from_slice(state, (1, state.len()), &self.device)?;
+        let a = if deterministic {
+            self.nets.actor.mean_action(&img, &st)?
+        } else {
+            let eps = normal_noise(&mut self.rng, 1, self.nets.spec.action_dim, &self.device)?;
+            self.nets.actor.sample(&img, &st, &eps)?.0
+        };
+        a.squeeze(0)?.to_vec1::<f32>()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn batch(n: usize, d: &Device, seed: u64) -> SacBatch {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let img: Vec<u8> = (0..n * 64 * 64 * 3).map(|_| rng.random()).collect();
+        let f = |rng: &mut ChaCha8Rng, k: usize| -> Vec<f32> {
+            (0..k).map(|_| rng.random_range(-1.0..1.0)).collect()
+        };
+        let spec = SacSpec::compact();
+        SacBatch {
+            images: prepare_images(&spec, &img, n, d).unwrap(),
+            states: Tensor::from_vec(f(&mut rng, n * 26), (n, 26), d).unwrap(),
+            actions: Tensor::from_vec(f(&mut rng, n * 7), (n, 7), d).unwrap(),
+            rewards: Tensor::from_vec(f(&mut rng, n), n, d).unwrap(),
+            next_images: prepare_images(&spec, &img, n, d).unwrap(),
+            next_states: Tensor::from_vec(f(&mut rng, n * 26), (n, 26), d).unwrap(),
+            dones: Tensor::from_vec(
+                (0..n)
+                    .map(|i| (i % 5 == 0) as u8 as f32)
+                    .collect::<Vec<_>>(),
+                n,
+                d,
+            )
+            .unwrap(),
+        }
+    }
+
+    #[test]
+    fn critic_target_matches_a_hand_computation() {
+        let d = Device::Cpu;
+        let t = |v: &[f32]| Tensor::new(v, &d).unwrap();
+        let y = critic_target(
+            &t(&[1.0, -0.5]),
+            &t(&[0.0, 1.0]),
+            &t(&[2.0, 3.0]),
+            &t(&[1.5, 4.0]),
+            &t(&[-0.3, 0.2]),
+            0.2,
+            0.99,
+        )
+        .unwrap()
+        .to_vec1::<f32>()
+        .unwrap();
+        // y₀ = 1 + 0.99·(min(2, 1.5) − 0.2·(−0.3)) = 1 + 0.99·1.56; y₁ = −0.5 (done).
+        assert!((y[0] - (1.0 + 0.99 * 1.56)).abs() < 1e-5, "{y:?}");
+        assert!((y[1] + 0.5).abs() < 1e-6, "{y:?}");
+    }
+
+    #[test]
+    fn repeated_updates_lower_the_critic_loss_on_a_fixed_batch() {
+        let d = Device::Cpu;
+        let cfg = SacConfig::default();
+        let mut sac = Sac::new(&SacSpec::compact(), &cfg, 3, &d).unwrap();
+        let b = batch(32, &d, 1);
+        let before = sac.critic_loss(&b).unwrap();
+        let mut last = SacStats::default();
+        for _ in 0..60 {
+            last = sac.update(&b).unwrap();
+        }
+        let after = sac.critic_loss(&b).unwrap();
+        assert!(after < 0.5 * before, "critic loss {before} → {after}");
+        assert!(last.alpha < cfg.initial_alpha, "α adapts: {}", last.alpha);
+        let a = sac.act(&vec![0u8; 64 * 64 * 3], &[0.0; 26], false).unwrap();
+        assert_eq!(a.len(), 7);
+        assert!(a.iter().all(|v| v.abs() <= 1.0));
+    }
+}
