@@ -148,6 +148,25 @@ pub struct TrainArgs {
     /// Continue the run from its newest checkpoint, replay data and action log.
     #[arg(long)]
     pub resume: bool,
+    /// Pick-place: who controls the stages (default: sim.pick-place.mode).
+    #[arg(long, value_enum)]
+    pub mode: Option<ModeArg>,
+    /// Pick-place: scripted-expert demonstration episodes per actor first (default:
+    /// train.demos).
+    #[arg(long, value_name = "N")]
+    pub demos: Option<u64>,
+    /// Pick-place: stop at this many environment steps (default: train.max_env_steps).
+    #[arg(long, value_name = "N")]
+    pub max_steps: Option<u64>,
+}
+
+/// `--mode` of pick-place.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ModeArg {
+    /// The policy approaches; a scripted controller grasps and lifts (seed 001).
+    Hybrid,
+    /// The policy controls the whole task.
+    Pure,
 }
 
 #[derive(Args, Debug)]
@@ -220,7 +239,8 @@ pub struct ActorArgs {
     /// Bus id (default: actor-<index>).
     #[arg(long)]
     pub id: Option<String>,
-    /// Stop after this many actions in this session (0: until Ctrl-C).
+    /// Stop after this many actions (pick-place: environment steps) in this session (0:
+    /// until Ctrl-C).
     #[arg(long, default_value_t = 0)]
     pub max_actions: u64,
 }

@@ -3,14 +3,17 @@
 //! - [`adder`]: sequence numbers, shared observations, bounded outbox, resend;
 //! - [`sim`], [`robot`], [`tasks`]: the physics scenes and environments;
 //! - [`policy`]: ε-greedy over Q maps;
-//! - [`rollout`]: the actor loop (observe → act → send → swap weights).
+//! - [`rollout`], [`rollout_pick_place`]: the actor loops (observe → act → send → swap
+//!   weights) of the two tasks.
 
 pub mod adder;
 pub mod policy;
 pub mod robot;
 pub mod rollout;
+pub mod rollout_pick_place;
 pub mod sim;
 pub mod tasks;
 
 pub use adder::{Adder, AdderStats, Step};
 pub use rollout::{ActionRecord, RolloutError, RolloutOptions, run_push_grasp};
+pub use rollout_pick_place::{EpisodeRecord, PickPlaceRolloutOptions, run_pick_place};

@@ -11,6 +11,8 @@ pub mod metrics;
 pub mod replay_client;
 pub mod run;
 pub mod sac;
+pub mod sac_run;
 
 pub use replay_client::{ClientError, ReplayClient};
 pub use run::{LearnerError, LearnerHandle, LearnerSummary, spawn_push_grasp};
+pub use sac_run::spawn_pick_place;

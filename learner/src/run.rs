@@ -49,6 +49,13 @@ pub struct LearnerHandle {
 }
 
 impl LearnerHandle {
+    pub(crate) fn new(
+        stop: Arc<AtomicBool>,
+        thread: std::thread::JoinHandle<Result<LearnerSummary, LearnerError>>,
+    ) -> Self {
+        Self { stop, thread }
+    }
+
     /// Asks the loop to stop, waits for its final checkpoint, returns its summary.
     pub fn stop(self) -> Result<LearnerSummary, LearnerError> {
         self.stop.store(true, Ordering::Relaxed);

@@ -129,6 +129,31 @@ impl Sac {
         scalar(&self.log_alpha.as_tensor().exp()?.sum_all()?)
     }
 
+    /// The temperature as named tensors (checkpoints).
+    pub fn temperature(&self) -> Result<std::collections::BTreeMap<String, Tensor>> {
+        let mut m = std::collections::BTreeMap::new();
+        m.insert(
+            "log_alpha".to_string(),
+            self.log_alpha.as_tensor().to_device(&Device::Cpu)?.copy()?,
+        );
+        Ok(m)
+    }
+
+    /// Restores the temperature saved by [`Sac::temperature`].
+    pub fn restore_temperature(
+        &mut self,
+        t: &std::collections::BTreeMap<String, Tensor>,
+    ) -> std::result::Result<(), String> {
+        let v = t
+            .get("log_alpha")
+            .ok_or("checkpoint lacks temperature/log_alpha")?;
+        let v = v.to_device(&self.device).map_err(|e| e.to_string())?;
+        if v.dims() != self.log_alpha.dims() {
+            return Err(format!("temperature/log_alpha has shape {:?}", v.dims()));
+        }
+        self.log_alpha.set(&v).map_err(|e| e.to_string())
+    }
+
     /// Critic loss on a batch with the current networks (no update).
     pub fn critic_loss(&mut self, b: &SacBatch) -> Result<f64> {
         let y = self.target(b)?;

@@ -13,7 +13,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 pub fn run(common: &CommonArgs, args: &ActorArgs) -> anyhow::Result<()> {
     let cfg = common.load_config()?;
     if common.task.unwrap_or(Task::PushGrasp) == Task::PickPlace {
-        bail!("the pick-place actor is not built yet; see issue 5");
+        return run_pick_place_actor(&cfg, args);
     }
     let id = args
         .id
@@ -55,6 +55,65 @@ pub fn run(common: &CommonArgs, args: &ActorArgs) -> anyhow::Result<()> {
             eprintln!("{id} {}", log.progress(0, 0, 0.0, 0.0));
         }
         if args.max_actions > 0 && session >= args.max_actions {
+            stop.store(true, Ordering::Relaxed);
+        }
+    }
+    match worker.join() {
+        Ok(r) => {
+            r.context("actor failed")?;
+        }
+        Err(_) => bail!("the actor thread panicked"),
+    }
+    Ok(())
+}
+
+/// `armada actor --task pick-place`: logs every episode to
+/// `<run>/episodes-<id>.jsonl` and prints a line per episode.
+fn run_pick_place_actor(cfg: &armada_common::Config, args: &ActorArgs) -> anyhow::Result<()> {
+    use std::io::Write;
+    let id = args
+        .id
+        .clone()
+        .unwrap_or_else(|| format!("actor-{}", args.index));
+    armada_common::keys::validate_chunk(&id, "actor id").map_err(anyhow::Error::msg)?;
+    process::prepare_run_dir(cfg, &id)?;
+    let metrics = Metrics::new();
+    process::serve_metrics(cfg, &metrics)?;
+    let bus = process::open_bus(cfg, "actor", &id, &metrics)?;
+    let log_path = cfg.run_path().join(format!("episodes-{id}.jsonl"));
+    let mut log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&log_path)
+        .with_context(|| format!("cannot open {}", log_path.display()))?;
+    let stop = Arc::new(AtomicBool::new(false));
+    let (tx, rx) = std::sync::mpsc::channel();
+    let opts = armada_actor::PickPlaceRolloutOptions {
+        index: args.index,
+        stop: stop.clone(),
+        records: Some(tx),
+        demos: cfg.train.demos,
+    };
+    let c = cfg.clone();
+    let worker = std::thread::Builder::new()
+        .name(id.clone())
+        .spawn(move || armada_actor::run_pick_place(&c, &bus, opts))
+        .context("cannot start the actor thread")?;
+    {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            if process::wait_for_shutdown().is_ok() {
+                stop.store(true, Ordering::Relaxed);
+            }
+        });
+    }
+    for r in rx {
+        writeln!(log, "{}", serde_json::to_string(&r)?)?;
+        eprintln!(
+            "{id} episode {} ({} steps): return {:.1}, success {}, stage {}",
+            r.episode, r.env_steps, r.episode_return, r.success, r.max_stage
+        );
+        if args.max_actions > 0 && r.env_steps >= args.max_actions {
             stop.store(true, Ordering::Relaxed);
         }
     }

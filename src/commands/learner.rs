@@ -3,19 +3,19 @@
 
 use crate::cli::{CommonArgs, LearnerArgs};
 use crate::process;
-use anyhow::{Context, bail};
+use anyhow::Context;
 use armada_common::{Metrics, Task};
 
 pub fn run(common: &CommonArgs, _args: &LearnerArgs) -> anyhow::Result<()> {
     let cfg = common.load_config()?;
-    if common.task.unwrap_or(Task::PushGrasp) == Task::PickPlace {
-        bail!("the pick-place (SAC) learner is not built yet; see issue 6");
-    }
     process::prepare_run_dir(&cfg, "learner")?;
     let metrics = Metrics::new();
     process::serve_metrics(&cfg, &metrics)?;
     let bus = process::open_bus(&cfg, "learner", "learner", &metrics)?;
-    let learner = armada_learner::spawn_push_grasp(&cfg, &bus)?;
+    let learner = match common.task.unwrap_or(Task::PushGrasp) {
+        Task::PushGrasp => armada_learner::spawn_push_grasp(&cfg, &bus)?,
+        Task::PickPlace => armada_learner::spawn_pick_place(&cfg, &bus)?,
+    };
     let (tx, rx) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
         let _ = process::wait_for_shutdown();

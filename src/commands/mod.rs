@@ -13,3 +13,4 @@ pub mod sim;
 pub mod sim_pick_place;
 pub mod status;
 pub mod train;
+pub mod train_pick_place;

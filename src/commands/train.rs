@@ -19,7 +19,10 @@ pub fn run(common: &CommonArgs, args: &TrainArgs) -> anyhow::Result<()> {
     let mut cfg = common.load_config()?;
     match common.task.unwrap_or(Task::PushGrasp) {
         Task::PushGrasp => {}
-        Task::PickPlace => bail!("training pick-place (SAC) is not built yet; see issue 6"),
+        Task::PickPlace => return crate::commands::train_pick_place::run(common, args),
+    }
+    if args.mode.is_some() || args.demos.is_some() || args.max_steps.is_some() {
+        bail!("--mode, --demos and --max-steps are pick-place options (add --task pick-place)");
     }
     if let Some(n) = args.actors {
         cfg.train.actors = n;

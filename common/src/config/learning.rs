@@ -288,6 +288,10 @@ pub struct TrainConfig {
     pub progress_every: u64,
     /// Window of the grasp success rate (REFERENCE §10 plots: 200).
     pub success_window: usize,
+    /// Pick-place: stop after this many environment steps over all actors (0: until
+    /// Ctrl-C), and scripted-expert demonstration episodes per actor first.
+    pub max_env_steps: u64,
+    pub demos: u64,
 }
 
 impl Default for TrainConfig {
@@ -297,6 +301,8 @@ impl Default for TrainConfig {
             max_actions: 2500,
             progress_every: 10,
             success_window: 200,
+            max_env_steps: 20_000,
+            demos: 0,
         }
     }
 }

@@ -108,6 +108,8 @@ pub struct PickPlaceSimConfig {
     pub out_of_tray_penalty: f64,
     /// Control steps before an episode is cut off, per object.
     pub max_steps_per_object: usize,
+    /// Hybrid mode: policy steps per object before the episode is cut off.
+    pub hybrid_policy_steps: usize,
 }
 
 impl Default for PickPlaceSimConfig {
@@ -150,8 +152,8 @@ impl Default for PickPlaceSimConfig {
             stereo_target: [0.5, 0.0, 0.0],
             depth_noise_std: 0.0,
             object_source: ObjectSource::Stereo,
-            perception_every: 1,
-            approach_radius: 0.02,
+            perception_every: 10,
+            approach_radius: 0.03,
             approach_height: [0.02, 0.12],
             lift_height: 0.05,
             hold_steps: 4,
@@ -161,6 +163,7 @@ impl Default for PickPlaceSimConfig {
             success_reward: 500.0,
             out_of_tray_penalty: 50.0,
             max_steps_per_object: 200,
+            hybrid_policy_steps: 40,
         }
     }
 }
@@ -281,6 +284,9 @@ pub struct SacConfig {
     pub learning_starts: usize,
     /// Gradient steps per environment step (SB3: 1).
     pub updates_per_step: f64,
+    /// Actors wait when they run more than this many environment steps ahead of
+    /// `updates_per_step` (keeps the ratio on a busy machine; 0: never wait, Ape-X).
+    pub max_steps_ahead: u64,
 }
 
 impl Default for SacConfig {
@@ -294,6 +300,7 @@ impl Default for SacConfig {
             initial_alpha: 1.0,
             learning_starts: 100,
             updates_per_step: 1.0,
+            max_steps_ahead: 50,
         }
     }
 }

@@ -54,6 +54,8 @@ impl Adam {
         let c2 = 1.0 - b2.powi(t);
         for (name, var) in &self.params {
             let Some(g) = grads.get(var) else { continue };
+            // Detached, so the moments do not keep each step's backprop graph alive.
+            let g = &g.detach();
             let m = match self.m.get(name) {
                 Some(m) => ((m * b1)? + (g * (1.0 - b1))?)?,
                 None => (g * (1.0 - b1))?,
@@ -64,8 +66,8 @@ impl Adam {
             };
             let update = ((&m / c1)? / ((&v / c2)?.sqrt()? + self.hp.eps)?)?;
             var.set(&(var.as_tensor() - (update * self.hp.lr)?)?)?;
-            self.m.insert(name.clone(), m);
-            self.v.insert(name.clone(), v);
+            self.m.insert(name.clone(), m.detach());
+            self.v.insert(name.clone(), v.detach());
         }
         Ok(())
     }

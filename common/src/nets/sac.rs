@@ -378,6 +378,61 @@ impl Critic {
     }
 }
 
+/// The variables of a parameter store, sorted by name.
+pub fn named_vars(m: &VarMap) -> Vec<(String, candle_core::Var)> {
+    let data = m.data().lock().unwrap_or_else(|p| p.into_inner());
+    let mut v: Vec<_> = data.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+    v.sort_by(|a, b| a.0.cmp(&b.0));
+    v
+}
+
+/// A CPU copy of every tensor of a parameter store (weight broadcast, checkpoints).
+pub fn snapshot(m: &VarMap) -> Result<std::collections::BTreeMap<String, Tensor>> {
+    named_vars(m)
+        .into_iter()
+        .map(|(k, v)| Ok((k, v.as_tensor().to_device(&Device::Cpu)?.copy()?)))
+        .collect()
+}
+
+/// A policy alone (what an actor needs): the actor network and its parameters.
+pub struct SacPolicy {
+    pub spec: SacSpec,
+    pub actor: Actor,
+    pub vars: VarMap,
+    device: Device,
+}
+
+impl SacPolicy {
+    pub fn new(spec: &SacSpec, device: &Device) -> Result<Self> {
+        let vars = VarMap::new();
+        let actor = Actor::new(
+            spec,
+            VarBuilder::from_varmap(&vars, DType::F32, device).pp("actor"),
+        )?;
+        Ok(Self {
+            spec: spec.clone(),
+            actor,
+            vars,
+            device: device.clone(),
+        })
+    }
+
+    /// An action for one observation: `eps` standard-normal noise, or `None` for the
+    /// mean action.
+    pub fn act(&self, image: &[u8], state: &[f32], eps: Option<&[f32]>) -> Result<Vec<f32>> {
+        let img = prepare_images(&self.spec, image, 1, &self.device)?;
+        let st = Tensor::from_slice(state, (1, state.len()), &self.device)?;
+        let a = match eps {
+            None => self.actor.mean_action(&img, &st)?,
+            Some(e) => {
+                let e = Tensor::from_slice(e, (1, e.len()), &self.device)?;
+                self.actor.sample(&img, &st, &e)?.0
+            }
+        };
+        a.squeeze(0)?.to_vec1::<f32>()
+    }
+}
+
 /// All SAC networks with their parameter stores (for optimisers, weight broadcast and
 /// checkpoints): the actor, the critic and its Polyak-averaged target.
 pub struct SacNets {
@@ -431,7 +486,7 @@ impl SacNets {
                 .get(name)
                 .ok_or_else(|| candle_core::Error::Msg(format!("target has {name}, critic not")))?;
             let v = ((s.as_tensor() * tau)? + (t.as_tensor() * (1.0 - tau))?)?;
-            t.set(&v)?;
+            t.set(&v.detach())?;
         }
         Ok(())
     }

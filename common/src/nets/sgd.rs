@@ -33,7 +33,10 @@ impl Sgd {
     pub fn step(&mut self, grads: &GradStore) -> Result<()> {
         for (name, var) in &self.params {
             let Some(g) = grads.get(var) else { continue };
-            let mut g = g.clone();
+            // Detached: a gradient (and anything computed from a variable) carries its
+            // backprop graph, and a momentum buffer built from it would keep every
+            // earlier step's graph alive — memory that grows with each update.
+            let mut g = g.detach();
             if self.hp.weight_decay != 0.0 {
                 g = (g + (var.as_tensor() * self.hp.weight_decay)?)?;
             }
@@ -43,7 +46,7 @@ impl Sgd {
             };
             var.set(&(var.as_tensor() - (&b * self.hp.lr)?)?)?;
             if self.hp.momentum != 0.0 {
-                self.buffers.insert(name.clone(), b);
+                self.buffers.insert(name.clone(), b.detach());
             }
         }
         Ok(())

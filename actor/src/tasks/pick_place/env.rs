@@ -572,7 +572,16 @@ impl PickPlaceEnv {
     pub fn step(&mut self, action: &[f32; ACTION_DIM]) -> PpStep {
         self.perceive();
         let (mut reward, mut done) = self.control_step(action);
-        if self.cfg.mode == PickPlaceMode::Hybrid && !done && self.stage() >= 1 {
+        let hybrid = self.cfg.mode == PickPlaceMode::Hybrid;
+        if hybrid
+            && !done
+            && self.stage() == 0
+            && self.info.steps - self.info.scripted_steps
+                >= self.cfg.hybrid_policy_steps * self.cfg.num_objects
+        {
+            done = true;
+        }
+        if hybrid && !done && self.stage() >= 1 {
             let target = self.target.map(|t| t.id);
             self.expert.restart();
             while !done && self.target.map(|t| t.id) == target {

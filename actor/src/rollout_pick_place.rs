@@ -1,0 +1,238 @@
+//! The pick-place actor loop: observe → SAC policy (a sample; uniform random actions
+//! before the learner's first weights) → environment step (in hybrid mode the scripted
+//! controller finishes a pick inside it) → transition to the replay, swapping in newer
+//! weights between steps. Optional demonstrations: the first `demos` episodes are the
+//! scripted expert's, sent like any other transitions. The same loop runs as a thread of
+//! `armada train --task pick-place` and as `armada actor --task pick-place`.
+
+use crate::adder::{Adder, Step};
+use crate::rollout::RolloutError;
+use crate::tasks::pick_place::{PickPlaceEnv, PpObservation};
+use armada_common::nets::checkpoint;
+use armada_common::nets::sac::{SacPolicy, named_vars};
+use armada_common::weights::WeightsReceiver;
+use armada_common::wire::{Action, ImageStateObs, Observation};
+use armada_common::{Bus, Config, Task};
+use prometheus::{IntCounter, IntGauge};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// One finished episode, as the training log and progress line see it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EpisodeRecord {
+    pub actor: String,
+    pub episode: u64,
+    /// Environment steps of this actor so far (policy steps; the scripted steps of the
+    /// hybrid mode are inside them).
+    pub env_steps: u64,
+    pub steps: usize,
+    pub scripted_steps: usize,
+    pub episode_return: f64,
+    pub success: bool,
+    pub max_stage: u8,
+    pub grasps: usize,
+    pub lift_height: f64,
+    /// A scripted-expert demonstration.
+    pub demo: bool,
+    pub policy_version: u64,
+    pub seconds: f64,
+}
+
+/// How the loop runs.
+pub struct PickPlaceRolloutOptions {
+    pub index: u64,
+    pub stop: Arc<AtomicBool>,
+    pub records: Option<std::sync::mpsc::Sender<EpisodeRecord>>,
+    /// Expert demonstration episodes before the policy takes over.
+    pub demos: u64,
+}
+
+struct Metrics {
+    steps: IntCounter,
+    episodes: IntCounter,
+    successes: IntCounter,
+    episode_return: prometheus::Gauge,
+    version: IntGauge,
+}
+
+impl Metrics {
+    fn new(bus: &Bus) -> Self {
+        let m = bus.metrics();
+        let l = &["pick-place", bus.id()][..];
+        let c = |n: &str, h: &str| {
+            m.int_counter_vec(n, h, &["task", "actor"])
+                .with_label_values(l)
+        };
+        Self {
+            steps: c("armada_env_steps_total", "Environment steps taken."),
+            episodes: c("armada_actor_episodes_total", "Episodes finished."),
+            successes: c(
+                "armada_actor_pick_place_successes_total",
+                "Pick-place episodes that succeeded.",
+            ),
+            episode_return: m
+                .gauge_vec(
+                    "armada_actor_episode_return",
+                    "Sum of rewards of the actor's last finished episode.",
+                    &["task", "actor"],
+                )
+                .with_label_values(l),
+            version: m
+                .int_gauge_vec(
+                    "armada_actor_weights_version",
+                    "Weights version the actor acts with.",
+                    &["task", "actor"],
+                )
+                .with_label_values(l),
+        }
+    }
+}
+
+fn to_obs(o: &PpObservation, side: u32) -> Observation {
+    Observation::PickPlace(ImageStateObs::pack(side as u16, &o.image, &o.state, false))
+}
+
+fn refresh(policy: &SacPolicy, rx: &WeightsReceiver, version: &mut u64) -> bool {
+    let Some(w) = rx.newer_than(*version) else {
+        return false;
+    };
+    let origin = format!("weights v{}", w.version);
+    let res = checkpoint::from_bytes(&w.weights, &origin)
+        .and_then(|t| checkpoint::assign(&named_vars(&policy.vars), &t, &origin));
+    *version = w.version;
+    match res {
+        Ok(()) => true,
+        Err(e) => {
+            tracing::warn!("refused {origin}: {e}");
+            false
+        }
+    }
+}
+
+fn normal(rng: &mut impl Rng) -> f32 {
+    let u1: f32 = rng.random::<f32>().max(1e-12);
+    let u2: f32 = rng.random();
+    (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
+}
+
+/// Runs until `opts.stop`; returns the environment steps taken.
+pub fn run_pick_place(
+    cfg: &Config,
+    bus: &Bus,
+    opts: PickPlaceRolloutOptions,
+) -> Result<u64, RolloutError> {
+    let sim = &cfg.sim.pick_place;
+    let device = armada_common::nets::default_device();
+    let policy = SacPolicy::new(&cfg.net.pick_place.spec(sim.image_size), &device)?;
+    let metrics = Metrics::new(bus);
+    let seed = cfg
+        .run
+        .seed
+        .wrapping_mul(0x9e37_79b9_7f4a_7c15)
+        .wrapping_add(opts.index + 1);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let rx = WeightsReceiver::new(bus, Task::PickPlace)?;
+    let _ = rx.fetch(Duration::from_millis(500));
+    let mut version = 0;
+    let mut trained = refresh(&policy, &rx, &mut version) && version > 1;
+    metrics.version.set(version as i64);
+    let mut adder = Adder::new(bus, Task::PickPlace, &cfg.adder)?;
+    let mut env = PickPlaceEnv::new(sim, rng.random());
+    let mut obs = env.reset(rng.random());
+    adder.begin_episode(to_obs(&obs, sim.image_size));
+    let (mut env_steps, mut episode) = (0u64, 1u64);
+    let mut episode_return = 0.0;
+    let mut started = Instant::now();
+    // Random actions until the learner has made updates (SB3's learning_starts).
+    let random_steps = cfg.learner.pick_place.learning_starts as u64;
+    let sac = &cfg.learner.pick_place;
+    let actors = cfg.train.actors.max(1) as f64;
+    while !opts.stop.load(Ordering::Relaxed) {
+        // Keep near `updates_per_step` gradient steps per environment step: wait while
+        // this actor's share of the steps runs ahead of the learner's updates.
+        if sac.max_steps_ahead > 0 && sac.updates_per_step > 0.0 {
+            loop {
+                let updates = rx.newer_than(0).map_or(0, |w| w.updates) as f64;
+                let allowed = sac.learning_starts as f64
+                    + updates / sac.updates_per_step
+                    + sac.max_steps_ahead as f64;
+                if (env_steps as f64) * actors <= allowed || opts.stop.load(Ordering::Relaxed) {
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(2));
+            }
+        }
+        let demo = episode <= opts.demos;
+        let action: [f32; 7] = if demo {
+            env.expert_action()
+        } else if !trained || env_steps < random_steps {
+            std::array::from_fn(|_| rng.random_range(-1.0..1.0))
+        } else {
+            let eps: Vec<f32> = (0..7).map(|_| normal(&mut rng)).collect();
+            let a = policy.act(&obs.image, &obs.state, Some(&eps))?;
+            std::array::from_fn(|i| a[i])
+        };
+        let out = env.step(&action);
+        env_steps += 1;
+        metrics.steps.inc();
+        episode_return += out.reward;
+        let truncated = out.done && !out.info.success && out.info.lost == 0 && !out.info.unstable;
+        adder.add(Step {
+            action: Action::PickPlace { action },
+            reward: out.reward as f32,
+            next_obs: to_obs(&out.observation, sim.image_size),
+            done: out.done && !truncated,
+            truncated,
+            change: false,
+            success: out.info.success,
+            priority: 1.0,
+            policy_version: version,
+        })?;
+        if refresh(&policy, &rx, &mut version) {
+            trained = version > 1;
+        }
+        metrics.version.set(version as i64);
+        if out.done {
+            metrics.episodes.inc();
+            if out.info.success {
+                metrics.successes.inc();
+            }
+            metrics.episode_return.set(episode_return);
+            if let Some(tx) = &opts.records {
+                let _ = tx.send(EpisodeRecord {
+                    actor: bus.id().to_string(),
+                    episode,
+                    env_steps,
+                    steps: out.info.steps,
+                    scripted_steps: out.info.scripted_steps,
+                    episode_return,
+                    success: out.info.success,
+                    max_stage: out.info.max_stage,
+                    grasps: out.info.grasps,
+                    lift_height: out.info.lift_height,
+                    demo,
+                    policy_version: version,
+                    seconds: started.elapsed().as_secs_f64(),
+                });
+            }
+            episode += 1;
+            episode_return = 0.0;
+            started = Instant::now();
+            obs = env.reset(rng.random());
+            adder.begin_episode(to_obs(&obs, sim.image_size));
+        } else {
+            obs = out.observation;
+        }
+    }
+    if !adder.flush(Duration::from_secs(5)) {
+        tracing::warn!(
+            "actor stopped with unacknowledged transitions: {:?}",
+            adder.stats()
+        );
+    }
+    Ok(env_steps)
+}

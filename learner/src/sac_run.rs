@@ -1,0 +1,287 @@
+//! The learner loop of the pick-place task: sample → SAC update → broadcast actor
+//! weights → checkpoint, on its own thread, until stopped. The same code runs inside
+//! `armada train --task pick-place` and as `armada learner --task pick-place`. The
+//! replay's rate limiter (`replay.pick-place.samples_per_insert`) sets the ratio of
+//! gradient steps to environment steps.
+
+use crate::metrics::LearnerMetrics;
+use crate::replay_client::ReplayClient;
+use crate::run::{LearnerError, LearnerHandle, LearnerSummary};
+use crate::sac::{Sac, SacBatch};
+use armada_common::nets::checkpoint::{self, Checkpoint, CheckpointMeta};
+use armada_common::nets::sac::{named_vars, prepare_images, snapshot};
+use armada_common::weights::WeightsPublisher;
+use armada_common::wire::{Action, Observation, SampleStatus, SampledItem};
+use armada_common::{Bus, Config, Task};
+use candle_core::{Device, Tensor};
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// Name of the actor network in weight broadcasts and checkpoints.
+pub fn network_name(cfg: &Config) -> String {
+    format!("sac-{:?}", cfg.net.pick_place.extractor).to_lowercase()
+}
+
+fn net_err(e: candle_core::Error) -> LearnerError {
+    LearnerError::Io(format!("network: {e}"))
+}
+
+/// Turns sampled items into a batch; items that are not pick-place are an error.
+pub fn to_batch(
+    items: &[SampledItem],
+    spec: &armada_common::nets::SacSpec,
+    device: &Device,
+) -> Result<SacBatch, String> {
+    let n = items.len();
+    let side = spec.image_size;
+    let (mut img, mut next_img) = (
+        Vec::with_capacity(n * side * side * 3),
+        Vec::with_capacity(n * side * side * 3),
+    );
+    let (mut st, mut next_st, mut act) = (vec![], vec![], vec![]);
+    let (mut rew, mut done) = (vec![], vec![]);
+    for it in items {
+        let t = &it.transition;
+        let (Observation::PickPlace(o), Observation::PickPlace(no)) =
+            (t.obs.as_ref(), t.next_obs.as_ref())
+        else {
+            return Err("a pick-place sample holds a push-grasp observation".into());
+        };
+        let Action::PickPlace { action } = t.action else {
+            return Err("a pick-place sample holds a push-grasp action".into());
+        };
+        if o.side as usize != side || no.side as usize != side {
+            return Err(format!(
+                "image side {} (the network expects {side})",
+                o.side
+            ));
+        }
+        img.extend(o.rgb.expand()?);
+        next_img.extend(no.rgb.expand()?);
+        st.extend_from_slice(&o.state);
+        next_st.extend_from_slice(&no.state);
+        act.extend_from_slice(&action);
+        rew.push(t.reward);
+        done.push(if t.done && !t.truncated { 1.0f32 } else { 0.0 });
+    }
+    let e = |e: candle_core::Error| e.to_string();
+    Ok(SacBatch {
+        images: prepare_images(spec, &img, n, device).map_err(e)?,
+        next_images: prepare_images(spec, &next_img, n, device).map_err(e)?,
+        states: Tensor::from_vec(st, (n, spec.state_dim), device).map_err(e)?,
+        next_states: Tensor::from_vec(next_st, (n, spec.state_dim), device).map_err(e)?,
+        actions: Tensor::from_vec(act, (n, spec.action_dim), device).map_err(e)?,
+        rewards: Tensor::from_vec(rew, n, device).map_err(e)?,
+        dones: Tensor::from_vec(done, n, device).map_err(e)?,
+    })
+}
+
+/// Starts the pick-place learner on `bus`, resuming from the newest checkpoint.
+pub fn spawn_pick_place(cfg: &Config, bus: &Bus) -> Result<LearnerHandle, LearnerError> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let (cfg, bus, s) = (cfg.clone(), bus.clone(), stop.clone());
+    let mut state = PickPlaceLearner::new(&cfg, &bus)?;
+    let thread = std::thread::Builder::new()
+        .name("learner-pick-place".into())
+        .spawn(move || state.run(&s))
+        .map_err(|e| LearnerError::Io(format!("cannot start the learner thread: {e}")))?;
+    Ok(LearnerHandle::new(stop, thread))
+}
+
+struct PickPlaceLearner {
+    cfg: Config,
+    sac: Sac,
+    client: ReplayClient,
+    publisher: WeightsPublisher,
+    metrics: LearnerMetrics,
+    version: u64,
+    resumed_from: Option<u64>,
+    log: Option<std::fs::File>,
+    device: Device,
+}
+
+impl PickPlaceLearner {
+    fn new(cfg: &Config, bus: &Bus) -> Result<Self, LearnerError> {
+        let device = armada_common::nets::default_device();
+        let spec = cfg.net.pick_place.spec(cfg.sim.pick_place.image_size);
+        let mut sac =
+            Sac::new(&spec, &cfg.learner.pick_place, cfg.run.seed, &device).map_err(net_err)?;
+        let mut version = 0;
+        let mut resumed_from = None;
+        if let Some(dir) = Checkpoint::find(&cfg.checkpoint_dir())? {
+            let c = Checkpoint::load(&dir)?;
+            let name = network_name(cfg);
+            if c.meta.task != Task::PickPlace.as_str() || c.meta.network != name {
+                return Err(LearnerError::WrongCheckpoint {
+                    path: dir.display().to_string(),
+                    found: format!("{} / {}", c.meta.task, c.meta.network),
+                    expected: format!("pick-place / {name}"),
+                });
+            }
+            let origin = dir.display().to_string();
+            let pick = |prefix: &str| -> BTreeMap<String, Tensor> {
+                c.model
+                    .iter()
+                    .filter_map(|(k, v)| k.strip_prefix(prefix).map(|k| (k.to_string(), v.clone())))
+                    .collect()
+            };
+            checkpoint::assign(&named_vars(&sac.nets.actor_vars), &pick("actor/"), &origin)?;
+            checkpoint::assign(
+                &named_vars(&sac.nets.critic_vars),
+                &pick("critic/"),
+                &origin,
+            )?;
+            checkpoint::assign(
+                &named_vars(&sac.nets.target_vars),
+                &pick("target/"),
+                &origin,
+            )?;
+            sac.restore_temperature(&pick("temperature/"))
+                .map_err(|e| LearnerError::Io(format!("{origin}: {e}")))?;
+            sac.updates = c.meta.updates;
+            version = c.meta.version;
+            resumed_from = Some(c.meta.updates);
+            tracing::info!(
+                "learner resumed from {origin} (update {}, weights version {version})",
+                c.meta.updates
+            );
+        }
+        let log_path = cfg.run_path().join("learner.jsonl");
+        let log = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&log_path)
+            .ok();
+        let metrics = LearnerMetrics::new(bus.metrics(), Task::PickPlace.as_str());
+        metrics.updates.inc_by(sac.updates);
+        Ok(Self {
+            metrics,
+            client: ReplayClient::new(bus, Task::PickPlace),
+            publisher: WeightsPublisher::new(bus, Task::PickPlace)?,
+            cfg: cfg.clone(),
+            sac,
+            version,
+            resumed_from,
+            log,
+            device,
+        })
+    }
+
+    fn broadcast(&mut self) -> Result<(), LearnerError> {
+        self.version += 1;
+        let bytes = checkpoint::to_bytes(&snapshot(&self.sac.nets.actor_vars).map_err(net_err)?)?;
+        self.publisher.publish(
+            self.version,
+            self.sac.updates,
+            &network_name(&self.cfg),
+            bytes,
+        )?;
+        self.metrics.version.set(self.version as i64);
+        Ok(())
+    }
+
+    fn save(&self) -> Result<(), LearnerError> {
+        let mut model = BTreeMap::new();
+        for (prefix, m) in [
+            ("actor/", &self.sac.nets.actor_vars),
+            ("critic/", &self.sac.nets.critic_vars),
+            ("target/", &self.sac.nets.target_vars),
+        ] {
+            for (k, v) in snapshot(m).map_err(net_err)? {
+                model.insert(format!("{prefix}{k}"), v);
+            }
+        }
+        for (k, v) in self.sac.temperature().map_err(net_err)? {
+            model.insert(format!("temperature/{k}"), v);
+        }
+        let c = Checkpoint {
+            meta: CheckpointMeta {
+                task: Task::PickPlace.as_str().into(),
+                network: network_name(&self.cfg),
+                updates: self.sac.updates,
+                version: self.version,
+                counters: BTreeMap::new(),
+            },
+            model,
+            // Adam's moments restart on resume (not stored).
+            optimizer: BTreeMap::new(),
+        };
+        let dir = c.save(
+            &self.cfg.checkpoint_dir(),
+            self.cfg.learner.keep_checkpoints,
+        )?;
+        self.metrics.checkpoints.inc();
+        tracing::info!("checkpoint {} (update {})", dir.display(), self.sac.updates);
+        Ok(())
+    }
+
+    fn run(&mut self, stop: &AtomicBool) -> Result<LearnerSummary, LearnerError> {
+        self.broadcast()?;
+        let batch = self.cfg.learner.pick_place.batch_size as u32;
+        let query_timeout = Duration::from_millis(self.cfg.replay.sample_timeout_ms + 3000);
+        let mut last_ckpt = Instant::now();
+        while !stop.load(Ordering::Relaxed) {
+            let reply = match self.client.try_sample(batch, query_timeout) {
+                Ok(r) if r.status == SampleStatus::Ok => r,
+                _ => {
+                    std::thread::sleep(Duration::from_millis(5));
+                    continue;
+                }
+            };
+            let t0 = Instant::now();
+            let b = match to_batch(&reply.items, &self.sac.nets.spec, &self.device) {
+                Ok(b) => b,
+                Err(e) => {
+                    tracing::warn!("skipping a batch: {e}");
+                    self.metrics.skipped.inc();
+                    continue;
+                }
+            };
+            let st = self.sac.update(&b).map_err(net_err)?;
+            self.metrics
+                .update_seconds
+                .observe(t0.elapsed().as_secs_f64());
+            self.metrics.updates.inc();
+            self.metrics.loss.set(st.critic_loss);
+            self.metrics.mean_q.set(st.q_mean);
+            for it in &reply.items {
+                self.metrics
+                    .policy_lag
+                    .observe(self.version.saturating_sub(it.behaviour_version) as f64);
+            }
+            if let Some(f) = &mut self.log {
+                let line = serde_json::json!({
+                    "update": self.sac.updates,
+                    "version": self.version,
+                    "critic_loss": st.critic_loss,
+                    "actor_loss": st.actor_loss,
+                    "alpha": st.alpha,
+                    "entropy": st.entropy,
+                    "mean_q": st.q_mean,
+                    "seconds": t0.elapsed().as_secs_f64(),
+                });
+                let _ = writeln!(f, "{line}");
+            }
+            if self
+                .sac
+                .updates
+                .is_multiple_of(self.cfg.learner.broadcast_every)
+            {
+                self.broadcast()?;
+            }
+            if last_ckpt.elapsed().as_secs_f64() > self.cfg.learner.checkpoint_interval_s {
+                self.save()?;
+                last_ckpt = Instant::now();
+            }
+        }
+        self.save()?;
+        Ok(LearnerSummary {
+            updates: self.sac.updates,
+            version: self.version,
+            resumed_from: self.resumed_from,
+        })
+    }
+}

@@ -1,0 +1,244 @@
+//! `armada train --task pick-place`: replay, SAC learner and N actors in one process on
+//! the in-process bus — the same roles and code paths as the multi-process run.
+//! Episodes go to `<run>/episodes.jsonl`; the learning curves to `<run>/plots/`.
+
+use crate::cli::{CommonArgs, ModeArg, TrainArgs};
+use crate::plots::{Series, line_chart};
+use crate::process;
+use anyhow::{Context, bail};
+use armada_actor::{EpisodeRecord, PickPlaceRolloutOptions, run_pick_place};
+use armada_common::config::{BusMode, PickPlaceMode};
+use armada_common::nets::Checkpoint;
+use armada_common::{Metrics, Task};
+use armada_learner::metrics::LearnerMetrics;
+use armada_replay::ReplayService;
+use plotters::style::RGBColor;
+use std::collections::VecDeque;
+use std::io::Write;
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// Episodes in the success-rate window of progress lines and curves.
+const WINDOW: usize = 100;
+
+pub fn run(common: &CommonArgs, args: &TrainArgs) -> anyhow::Result<()> {
+    let mut cfg = common.load_config()?;
+    if let Some(n) = args.actors {
+        cfg.train.actors = n;
+    }
+    if let Some(m) = args.mode {
+        cfg.sim.pick_place.mode = match m {
+            ModeArg::Hybrid => PickPlaceMode::Hybrid,
+            ModeArg::Pure => PickPlaceMode::Pure,
+        };
+    }
+    if let Some(n) = args.demos {
+        cfg.train.demos = n;
+    }
+    if let Some(n) = args.max_steps {
+        cfg.train.max_env_steps = n;
+    }
+    cfg.bus.mode = BusMode::InProcess;
+    cfg.validate()?;
+    if Checkpoint::find(&cfg.checkpoint_dir())?.is_some() && !args.resume {
+        bail!(
+            "{} already holds checkpoints of run `{}`: pass --resume to continue it, or choose another --run-id",
+            cfg.checkpoint_dir().display(),
+            cfg.run.id
+        );
+    }
+    if !args.resume && cfg.replay_data_dir().exists() {
+        std::fs::remove_dir_all(cfg.replay_data_dir())
+            .with_context(|| format!("cannot clear {}", cfg.replay_data_dir().display()))?;
+    }
+    process::prepare_run_dir(&cfg, "train")?;
+    let run_path = cfg.run_path();
+    let metrics = Metrics::new();
+    process::serve_metrics(&cfg, &metrics)?;
+    let bus = process::open_bus(&cfg, "replay", "replay", &metrics)?;
+    let replay = ReplayService::start(&cfg, &bus)?;
+    let learner = armada_learner::spawn_pick_place(&cfg, &bus.attach(&cfg, "learner", "learner")?)?;
+    let log_path = run_path.join("episodes.jsonl");
+    let mut log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&log_path)
+        .with_context(|| format!("cannot open {}", log_path.display()))?;
+    let stop = Arc::new(AtomicBool::new(false));
+    let (tx, rx) = std::sync::mpsc::channel::<EpisodeRecord>();
+    let mut actors = vec![];
+    for i in 0..cfg.train.actors {
+        let id = format!("actor-{i}");
+        let actor_bus = bus.attach(&cfg, "actor", &id)?;
+        let opts = PickPlaceRolloutOptions {
+            index: i as u64,
+            stop: stop.clone(),
+            records: Some(tx.clone()),
+            demos: cfg.train.demos,
+        };
+        let c = cfg.clone();
+        actors.push(
+            std::thread::Builder::new()
+                .name(id)
+                .spawn(move || run_pick_place(&c, &actor_bus, opts))
+                .context("cannot start an actor thread")?,
+        );
+    }
+    drop(tx);
+    let interrupted = Arc::new(AtomicBool::new(false));
+    {
+        let (stop, interrupted) = (stop.clone(), interrupted.clone());
+        std::thread::spawn(move || {
+            if process::wait_for_shutdown().is_ok() {
+                interrupted.store(true, Ordering::Relaxed);
+                stop.store(true, Ordering::Relaxed);
+            }
+        });
+    }
+    let mode = match cfg.sim.pick_place.mode {
+        PickPlaceMode::Hybrid => "hybrid",
+        PickPlaceMode::Pure => "pure",
+    };
+    eprintln!(
+        "training pick-place ({mode}, {} object(s), {} demo episode(s) per actor): {} actor(s), SAC batch {}, run folder {}",
+        cfg.sim.pick_place.num_objects,
+        cfg.train.demos,
+        cfg.train.actors,
+        cfg.learner.pick_place.batch_size,
+        run_path.display()
+    );
+    let lm = LearnerMetrics::new(&metrics, Task::PickPlace.as_str());
+    let started = Instant::now();
+    let target = cfg.train.max_env_steps;
+    let mut window: VecDeque<bool> = VecDeque::new();
+    let mut per_actor_steps = vec![0u64; cfg.train.actors];
+    let mut curve: Vec<(f64, f64, f64)> = vec![];
+    let mut episodes = 0u64;
+    loop {
+        match rx.recv_timeout(Duration::from_millis(500)) {
+            Ok(r) => {
+                writeln!(log, "{}", serde_json::to_string(&r)?)?;
+                episodes += 1;
+                let idx: usize = r.actor.trim_start_matches("actor-").parse().unwrap_or(0);
+                if let Some(s) = per_actor_steps.get_mut(idx) {
+                    *s = r.env_steps;
+                }
+                let steps: u64 = per_actor_steps.iter().sum();
+                if !r.demo {
+                    window.push_back(r.success);
+                    if window.len() > WINDOW {
+                        window.pop_front();
+                    }
+                }
+                let rate =
+                    window.iter().filter(|s| **s).count() as f64 / window.len().max(1) as f64;
+                curve.push((steps as f64, rate, r.episode_return));
+                if episodes.is_multiple_of(cfg.train.progress_every) {
+                    let secs = started.elapsed().as_secs_f64();
+                    eprintln!(
+                        "{steps}/{target} steps, {episodes} episodes, success {:.1}% over the last {} policy episodes, {} updates ({:.1}/s), critic loss {:.3}, {:.1} steps/s",
+                        100.0 * rate,
+                        window.len(),
+                        lm.updates.get(),
+                        lm.updates.get() as f64 / secs,
+                        lm.loss.get(),
+                        steps as f64 / secs
+                    );
+                }
+                if target > 0 && steps >= target {
+                    stop.store(true, Ordering::Relaxed);
+                }
+            }
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {
+                if learner.is_finished() {
+                    stop.store(true, Ordering::Relaxed);
+                }
+            }
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
+        }
+        if stop.load(Ordering::Relaxed) && actors.iter().all(|a| a.is_finished()) {
+            break;
+        }
+    }
+    stop.store(true, Ordering::Relaxed);
+    let mut failure = None;
+    let mut steps = 0;
+    for a in actors {
+        match a.join() {
+            Ok(Ok(n)) => steps += n,
+            Ok(Err(e)) => failure = Some(anyhow::anyhow!("actor failed: {e}")),
+            Err(_) => failure = Some(anyhow::anyhow!("an actor thread panicked")),
+        }
+    }
+    let summary = learner.stop();
+    replay.shutdown();
+    let plots = run_path.join("plots");
+    if let Err(e) = draw_curves(&plots, &curve) {
+        tracing::warn!("learning curves not drawn: {e:#}");
+    }
+    let rate = window.iter().filter(|s| **s).count() as f64 / window.len().max(1) as f64;
+    eprintln!(
+        "done: {steps} environment steps, {episodes} episodes in {:.1} min, success {:.1}% over the last {} policy episodes; curves in {}",
+        started.elapsed().as_secs_f64() / 60.0,
+        100.0 * rate,
+        window.len(),
+        plots.display()
+    );
+    let summary = summary.context("learner failed")?;
+    eprintln!(
+        "learner: {} updates, weights version {}",
+        summary.updates, summary.version
+    );
+    if interrupted.load(Ordering::Relaxed) {
+        eprintln!("interrupted; continue with the same command and --resume");
+    }
+    match failure {
+        Some(e) => Err(e),
+        None => Ok(()),
+    }
+}
+
+/// Success rate (last 100 policy episodes) and episode return against environment
+/// steps.
+fn draw_curves(dir: &Path, curve: &[(f64, f64, f64)]) -> anyhow::Result<()> {
+    if curve.is_empty() {
+        return Ok(());
+    }
+    std::fs::create_dir_all(dir)?;
+    line_chart(
+        &dir.join("success_rate.png"),
+        "pick-place: success rate over the last 100 policy episodes",
+        "environment steps",
+        "success rate",
+        (0.0, 1.0),
+        &[Series {
+            name: "success",
+            points: curve.iter().map(|c| (c.0, c.1)).collect(),
+            colour: RGBColor(31, 119, 180),
+        }],
+    )?;
+    let lo = curve
+        .iter()
+        .map(|c| c.2)
+        .fold(f64::INFINITY, f64::min)
+        .min(0.0);
+    let hi = curve
+        .iter()
+        .map(|c| c.2)
+        .fold(f64::NEG_INFINITY, f64::max)
+        .max(1.0);
+    line_chart(
+        &dir.join("episode_return.png"),
+        "pick-place: episode return",
+        "environment steps",
+        "return",
+        (lo, hi),
+        &[Series {
+            name: "return",
+            points: curve.iter().map(|c| (c.0, c.2)).collect(),
+            colour: RGBColor(214, 39, 40),
+        }],
+    )
+}
