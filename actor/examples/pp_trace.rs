@@ -8,7 +8,11 @@ fn main() {
     let cfg = PickPlaceSimConfig {
         num_objects: objs,
         gripper_force: 20.0,
-        object_source: ObjectSource::GroundTruth,
+        object_source: if std::env::var("GT").is_ok() {
+            ObjectSource::GroundTruth
+        } else {
+            ObjectSource::Stereo
+        },
         ..Default::default()
     };
     let mut env = PickPlaceEnv::new(&cfg, 0);
@@ -22,8 +26,11 @@ fn main() {
         let x = hand.rotation * nalgebra::Vector3::x();
         let rel = hand.inverse_transform_point(&t.centre.into());
         println!(
-            "{k}: {:?} fc {:?} op {:.3} yaw {:.2} rel {:.3?} hand {:.3?} q {:.2?}",
+            "{k}: {:?} est {:.4?} truth {:.4?} fc {:?} op {:.3} yaw {:.2} rel {:.3?} hand {:.3?} q {:.2?}",
             env.expert_phase(),
+            env.estimate()
+                .map(|e| (e.centre.x, e.centre.y, e.centre.z, e.half_height, e.jaw_yaw)),
+            (t.centre.x, t.centre.y, t.centre.z, t.half_height, t.jaw_yaw),
             env.rig.gripper.finger_contacts(&env.scene),
             env.rig.gripper.opening(&env.scene),
             x.y.atan2(x.x),

@@ -23,6 +23,10 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rapier3d::prelude::*;
 
+/// The hand within this horizontal distance of the object and below this height above
+/// it hides the object from the stereo cameras (perception keeps its last estimate).
+const OCCLUSION_RADIUS: f64 = 0.1;
+const OCCLUSION_HEIGHT: f64 = 0.25;
 /// How far beyond the trays the hand may be commanded, metres.
 const REACH_MARGIN: f64 = 0.06;
 
@@ -91,7 +95,7 @@ pub struct PickPlaceEnv {
     lost: Vec<u32>,
     estimate: Option<ObjectEstimate>,
     since_perception: usize,
-    /// Hand position when the estimate was last updated.
+    /// Hand position at the previous perception call (a held object moves with it).
     hand_at_estimate: Option<Vector3<f64>>,
     prev_distance: f64,
     info: StepInfo,
@@ -249,6 +253,7 @@ impl PickPlaceEnv {
             })
         });
         self.estimate = None;
+        self.hand_at_estimate = None;
         self.since_perception = usize::MAX;
         self.expert.restart();
         self.prev_distance = self.goal_distance();
@@ -263,22 +268,27 @@ impl PickPlaceEnv {
         };
         let held = self.rig.gripper.pinched(&self.scene) == Some(t.id);
         let hand = self.rig.tcp().translation.vector;
+        let previous_hand = self.hand_at_estimate.replace(hand);
         if held {
             // The hand hides a held object: it moves with the hand.
-            if let (Some(e), Some(h)) = (self.estimate.as_mut(), self.hand_at_estimate) {
+            if let (Some(e), Some(h)) = (self.estimate.as_mut(), previous_hand) {
                 e.centre += hand - h;
-                self.hand_at_estimate = Some(hand);
             }
             if self.estimate.is_some() {
                 return;
             }
         }
         let stale = self.since_perception >= self.cfg.perception_every;
-        if self.estimate.is_some() && !stale {
+        // The hand above the object hides part of it from the cameras: keep the estimate
+        // made while the view was clear.
+        let near = self.estimate.is_some_and(|e| {
+            (hand.xy() - e.centre.xy()).norm() < OCCLUSION_RADIUS
+                && hand.z - e.centre.z < OCCLUSION_HEIGHT
+        });
+        if self.estimate.is_some() && (!stale || near) {
             self.since_perception = self.since_perception.saturating_add(1);
             return;
         }
-        self.hand_at_estimate = Some(hand);
         let truth = ObjectEstimate::ground_truth(&self.scene, t.id);
         self.estimate = match self.cfg.object_source {
             ObjectSource::GroundTruth => truth,
