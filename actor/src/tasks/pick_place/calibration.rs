@@ -68,6 +68,19 @@ fn normaliser3(pts: &[Vector3<f64>]) -> nalgebra::Matrix4<f64> {
     m
 }
 
+/// The least-squares solution of `A x = 0`, |x| = 1: the right singular vector of the
+/// smallest singular value.
+fn null_vector(a: DMatrix<f64>) -> Option<Vec<f64>> {
+    let svd = a.svd(false, true);
+    let vt = svd.v_t?;
+    let (imin, _) = svd
+        .singular_values
+        .iter()
+        .enumerate()
+        .min_by(|a, b| a.1.total_cmp(b.1))?;
+    Some(vt.row(imin).iter().copied().collect())
+}
+
 /// DLT: the projection matrix from ≥ 6 pairs of world and image points.
 pub fn dlt(world: &[Vector3<f64>], image: &[Vector2<f64>]) -> Option<Matrix3x4<f64>> {
     if world.len() < 6 || world.len() != image.len() {
@@ -86,15 +99,8 @@ pub fn dlt(world: &[Vector3<f64>], image: &[Vector2<f64>]) -> Option<Matrix3x4<f
             a[(2 * i + 1, 8 + k)] = -uh.y * xh[k];
         }
     }
-    let svd = a.svd(false, true);
-    let vt = svd.v_t?;
-    let (imin, _) = svd
-        .singular_values
-        .iter()
-        .enumerate()
-        .min_by(|a, b| a.1.total_cmp(b.1))?;
-    let row = vt.row(imin);
-    let pn = Matrix3x4::from_row_slice(&row.iter().copied().collect::<Vec<_>>());
+    let row = null_vector(a)?;
+    let pn = Matrix3x4::from_row_slice(&row);
     let p = t2.try_inverse()? * pn * t3;
     // Sign: points in front of the camera have positive depth.
     let h = p * Vector4::new(world[0].x, world[0].y, world[0].z, 1.0);
@@ -215,14 +221,7 @@ pub fn triangulate(
         a.set_row(2 * r, &(x.x * p.row(2) - p.row(0)));
         a.set_row(2 * r + 1, &(x.y * p.row(2) - p.row(1)));
     }
-    let svd = a.svd(false, true);
-    let vt = svd.v_t?;
-    let (imin, _) = svd
-        .singular_values
-        .iter()
-        .enumerate()
-        .min_by(|a, b| a.1.total_cmp(b.1))?;
-    let h = vt.row(imin);
+    let h = null_vector(DMatrix::from_iterator(4, 4, a.iter().copied()))?;
     (h[3].abs() > 1e-12).then(|| Vector3::new(h[0] / h[3], h[1] / h[3], h[2] / h[3]))
 }
 
