@@ -79,6 +79,19 @@ mod tests {
     use candle_core::Device;
 
     #[test]
+    fn moments_do_not_keep_the_autograd_graph() {
+        // Built from tracked tensors, the moments would chain every step's graph (the
+        // learner's memory grew by megabytes per update before they were detached).
+        let p = Var::new(&[0.5f32, 1.5], &Device::Cpu).unwrap();
+        let mut opt = Adam::new(vec![("p".into(), p.clone())], AdamParams::with_lr(0.01));
+        for _ in 0..3 {
+            let loss = (p.as_tensor() * p.as_tensor()).unwrap().sum_all().unwrap();
+            opt.step(&loss.backward().unwrap()).unwrap();
+        }
+        assert!(opt.m.values().chain(opt.v.values()).all(|t| !t.track_op()));
+    }
+
+    #[test]
     fn matches_the_formula_by_hand() {
         let p = Var::new(&[1.0f32, -2.0], &Device::Cpu).unwrap();
         let mut opt = Adam::new(vec![("p".into(), p.clone())], AdamParams::with_lr(0.1));

@@ -87,6 +87,22 @@ mod tests {
 
     /// Two steps by hand: p = 1, ∇ = 2p (loss p²), lr 0.1, μ 0.9, λ 0.01.
     #[test]
+    fn momentum_buffers_do_not_keep_the_autograd_graph() {
+        let p = Var::new(&[0.5f32, 1.5], &candle_core::Device::Cpu).unwrap();
+        let hp = SgdParams {
+            lr: 0.1,
+            momentum: 0.9,
+            weight_decay: 0.01,
+        };
+        let mut opt = Sgd::new(vec![("p".into(), p.clone())], hp);
+        for _ in 0..3 {
+            let loss = (p.as_tensor() * p.as_tensor()).unwrap().sum_all().unwrap();
+            opt.step(&loss.backward().unwrap()).unwrap();
+        }
+        assert!(opt.state().values().all(|t| !t.track_op()));
+    }
+
+    #[test]
     fn matches_pytorch_formula() {
         let p = Var::new(&[1.0f32], &Device::Cpu).unwrap();
         let mut opt = Sgd::new(
