@@ -2,7 +2,7 @@
 # A multi-process Armada run on this machine: one replay, one learner and N actors as
 # separate `armada` processes on loopback (the replay listens, the others connect).
 #
-#   deploy/local.sh [start] [--task push-grasp] [--actors N] [--run-dir DIR] [--run-id ID]
+#   deploy/local.sh [start] [--task push-grasp|pick-place] [--actors N] [--run-dir DIR] [--run-id ID]
 #                   [--port P] [--metrics-port P] [--prometheus-port P]
 #                   [-- extra armada flags, e.g. --set k=v]
 #   deploy/local.sh stop   [--run-dir DIR] [--run-id ID]   # stops what `start` started
