@@ -62,6 +62,7 @@ pub struct ActionRecord {
 
 struct ActorMetrics {
     actions: IntCounter,
+    env_steps: IntCounter,
     grasps_ok: IntCounter,
     grasps: IntCounter,
     version: IntGauge,
@@ -77,6 +78,13 @@ impl ActorMetrics {
         let m = bus.metrics();
         let l = &["push-grasp", bus.id()][..];
         Self {
+            env_steps: m
+                .int_counter_vec(
+                    "armada_env_steps_total",
+                    "Environment steps taken.",
+                    &["task", "actor"],
+                )
+                .with_label_values(l),
             actions: m
                 .int_counter_vec(
                     "armada_actor_actions_total",
@@ -319,6 +327,7 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
             policy_version: version,
         })?;
         metrics.actions.inc();
+        metrics.env_steps.inc();
         episode_return += out.reward as f64;
         if c.primitive == Primitive::Grasp {
             metrics.grasps.inc();

@@ -175,7 +175,9 @@ fn local_run_scrapes_and_survives_actor_and_learner_kills() {
         for t in panel["targets"].as_array().unwrap() {
             let expr = t["expr"].as_str().unwrap();
             for name in expr.split(|c: char| !(c.is_ascii_alphanumeric() || c == '_')) {
-                if name.starts_with("armada_") {
+                // Pick-place metrics are checked against a pick-place actor
+                // (tests/tests/train_pick_place.rs); this run is push-grasp.
+                if name.starts_with("armada_") && !name.contains("pick_place") {
                     let base = name.trim_end_matches("_bucket");
                     assert!(
                         served.contains(base),

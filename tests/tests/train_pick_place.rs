@@ -4,7 +4,7 @@
 //! Then the same roles as separate processes (`replay`, `learner --task pick-place`,
 //! `actor --task pick-place`) over loopback: the actor acts with broadcast weights.
 
-use armada_tests::{Proc, free_port, wait_for};
+use armada_tests::{Proc, free_port, http_get, logged_metrics_addr, wait_for};
 use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
@@ -151,6 +151,29 @@ fn pick_place_roles_run_as_separate_processes() {
     );
     let run = dir.path().join("m");
     let eps = run.join("episodes-actor-0.jsonl");
+    // The pick-place metrics the Grafana dashboard plots are served by this actor.
+    let addr = logged_metrics_addr(&actor, Duration::from_secs(30)).expect("actor metrics address");
+    let dashboard = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/deploy/grafana/armada.json"
+    ))
+    .unwrap();
+    let wanted: Vec<String> = dashboard
+        .split(|c: char| !(c.is_ascii_alphanumeric() || c == '_'))
+        .filter(|w| {
+            w.starts_with("armada_") && (w.contains("pick_place") || *w == "armada_env_steps_total")
+        })
+        .map(|w| w.to_string())
+        .collect();
+    assert!(wanted.len() >= 2, "{wanted:?}");
+    let ok = wait_for(Duration::from_secs(60), || {
+        let m = std::panic::catch_unwind(|| http_get(&addr, "/metrics")).unwrap_or_default();
+        wanted.iter().all(|w| m.contains(w.as_str())) && m.contains("armada_env_steps_total{actor=")
+    });
+    assert!(
+        ok,
+        "pick-place dashboard metrics {wanted:?} not served by the actor"
+    );
     let done = wait_for(Duration::from_secs(120), || actor.exited());
     assert!(done, "actor did not finish: {}", actor.log_text());
     let recs = records(&eps);
