@@ -733,9 +733,11 @@ mod tests {
     #[test]
     fn pushing_an_object_off_the_tray_scores_no_grasp_and_no_success() {
         // The seed's reward hack: push the object until it falls over the tray edge.
-        // Low tray walls, as the seed's tray, so that the object can slide off.
+        // Low tray walls, as the seed's tray, so that the object can slide off; pure
+        // mode (the exploit is the pure-RL policy's).
         let c = PickPlaceSimConfig {
             tray_wall_height: 0.004,
+            mode: PickPlaceMode::Pure,
             ..cfg(ObjectSource::GroundTruth)
         };
         let mut env = PickPlaceEnv::new(&c, 0);
