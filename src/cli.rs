@@ -155,7 +155,8 @@ pub struct TrainArgs {
     /// train.demos).
     #[arg(long, value_name = "N")]
     pub demos: Option<u64>,
-    /// Pick-place: stop at this many environment steps (default: train.max_env_steps).
+    /// Pick-place: stop when the run holds this many environment steps, earlier sessions
+    /// included (default: train.max_env_steps).
     #[arg(long, value_name = "N")]
     pub max_steps: Option<u64>,
 }
@@ -184,13 +185,14 @@ pub struct ReportArgs {
 
 #[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
 pub enum EvalPolicy {
-    /// The trained network of --checkpoint, ε = 0.
+    /// The trained network of --checkpoint, ε = 0 (pick-place: the mean action).
     Learned,
-    /// REFERENCE §8's depth heuristics: the best grasp, else the best push.
+    /// REFERENCE §8's depth heuristics: the best grasp, else the best push (pick-place:
+    /// the scripted expert for the whole task).
     Heuristic,
     /// Only the learned grasp map.
     GraspOnly,
-    /// A random primitive at a random pixel and rotation.
+    /// A random primitive at a random pixel and rotation (pick-place: uniform actions).
     Random,
 }
 
@@ -211,6 +213,15 @@ pub struct EvalArgs {
     /// Test runs (REFERENCE §11: 30).
     #[arg(long, default_value_t = 30)]
     pub runs: usize,
+    /// Pick-place: evaluation episodes.
+    #[arg(long, default_value_t = 100)]
+    pub episodes: usize,
+    /// Pick-place: objects per episode, 1–5 (default: sim.pick-place.num_objects).
+    #[arg(long, value_name = "K")]
+    pub objects: Option<usize>,
+    /// Pick-place: who controls the stages (default: sim.pick-place.mode).
+    #[arg(long, value_enum)]
+    pub mode: Option<ModeArg>,
     #[arg(long, value_enum, default_value_t = EvalPolicy::Learned)]
     pub policy: EvalPolicy,
     /// A run also ends after this many actions.

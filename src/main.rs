@@ -3,7 +3,9 @@
 mod action_log;
 mod cli;
 mod commands;
+mod episode_log;
 mod eval_metrics;
+mod pick_place_metrics;
 mod plots;
 mod process;
 mod qmap_picture;

@@ -33,6 +33,7 @@ fn net_err(e: candle_core::Error) -> LearnerError {
 pub fn to_batch(
     items: &[SampledItem],
     spec: &armada_common::nets::SacSpec,
+    reward_scale: f32,
     device: &Device,
 ) -> Result<SacBatch, String> {
     let n = items.len();
@@ -64,7 +65,7 @@ pub fn to_batch(
         st.extend_from_slice(&o.state);
         next_st.extend_from_slice(&no.state);
         act.extend_from_slice(&action);
-        rew.push(t.reward);
+        rew.push(t.reward * reward_scale);
         done.push(if t.done && !t.truncated { 1.0f32 } else { 0.0 });
     }
     let e = |e: candle_core::Error| e.to_string();
@@ -232,7 +233,12 @@ impl PickPlaceLearner {
                 }
             };
             let t0 = Instant::now();
-            let b = match to_batch(&reply.items, &self.sac.nets.spec, &self.device) {
+            let b = match to_batch(
+                &reply.items,
+                &self.sac.nets.spec,
+                self.cfg.learner.pick_place.reward_scale as f32,
+                &self.device,
+            ) {
                 Ok(b) => b,
                 Err(e) => {
                     tracing::warn!("skipping a batch: {e}");

@@ -29,8 +29,8 @@ const PUBLISHED: &[(&str, &str)] = &[
 
 pub fn run(common: &CommonArgs, args: &EvalArgs) -> anyhow::Result<()> {
     let mut cfg = common.load_config()?;
-    if common.task.unwrap_or(Task::PushGrasp) != Task::PushGrasp {
-        bail!("pick-place evaluation is not built yet (issues 5, 6, 8)");
+    if common.task.unwrap_or(Task::PushGrasp) == Task::PickPlace {
+        return super::eval_pick_place::run(cfg, common, args);
     }
     // REFERENCE §10: the empty-workspace test uses 10 cells when testing.
     cfg.sim.push_grasp.reset_min_cells = args.clear_cells;

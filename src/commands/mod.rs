@@ -6,6 +6,7 @@ pub mod bench_net;
 pub mod bench_sac;
 pub mod config;
 pub mod eval;
+pub mod eval_pick_place;
 pub mod learner;
 pub mod replay;
 pub mod report;

@@ -3,6 +3,7 @@
 
 use crate::action_log::{plot_curve, read};
 use crate::cli::{CommonArgs, ReportArgs};
+use crate::episode_log::Curves;
 use crate::plots::{Series, line_chart};
 use anyhow::{Context, bail};
 use plotters::style::RGBColor;
@@ -23,34 +24,43 @@ pub fn run(_common: &CommonArgs, args: &ReportArgs) -> anyhow::Result<()> {
         })
         .collect();
     logs.sort();
-    if logs.is_empty() {
-        bail!("{} holds no actions*.jsonl log", run.display());
+    let episodes = run.join("episodes.jsonl");
+    if logs.is_empty() && !episodes.is_file() {
+        bail!(
+            "{} holds neither a push-grasp actions*.jsonl nor a pick-place episodes.jsonl log",
+            run.display()
+        );
     }
     let plots = run.join("plots");
     let mut md = format!("# Training report: {}\n\n", run.display());
-    md += "| log | actions | grasps | grasp success (last window) | push-then-grasp | episodes | cleared | ε |\n|---|---|---|---|---|---|---|---|\n";
-    for log in &logs {
-        let s = read(log, args.window)?;
-        let name = log
-            .file_stem()
-            .and_then(|n| n.to_str())
-            .unwrap_or("actions");
-        let png = plots.join(format!("{name}_curve.png"));
-        plot_curve(&s, &png, args.window)?;
-        md += &format!(
-            "| {name} | {} | {} | {:.1}% ({} grasps) | {:.1}% | {} | {} | {:.3} |\n",
-            s.actions,
-            s.grasps,
-            100.0 * s.grasp_success(),
-            s.grasps_in_window(),
-            100.0 * s.push_then_grasp(),
-            s.episodes,
-            s.clears,
-            s.epsilon
-        );
-        eprintln!("{}", png.display());
+    if episodes.is_file() {
+        md += &pick_place_section(&episodes, &plots)?;
     }
-    md += "\n";
+    if !logs.is_empty() {
+        md += "| log | actions | grasps | grasp success (last window) | push-then-grasp | episodes | cleared | ε |\n|---|---|---|---|---|---|---|---|\n";
+        for log in &logs {
+            let s = read(log, args.window)?;
+            let name = log
+                .file_stem()
+                .and_then(|n| n.to_str())
+                .unwrap_or("actions");
+            let png = plots.join(format!("{name}_curve.png"));
+            plot_curve(&s, &png, args.window)?;
+            md += &format!(
+                "| {name} | {} | {} | {:.1}% ({} grasps) | {:.1}% | {} | {} | {:.3} |\n",
+                s.actions,
+                s.grasps,
+                100.0 * s.grasp_success(),
+                s.grasps_in_window(),
+                100.0 * s.push_then_grasp(),
+                s.episodes,
+                s.clears,
+                s.epsilon
+            );
+            eprintln!("{}", png.display());
+        }
+        md += "\n";
+    }
     for log in &logs {
         let name = log
             .file_stem()
@@ -70,7 +80,8 @@ pub fn run(_common: &CommonArgs, args: &ReportArgs) -> anyhow::Result<()> {
             };
             if let (Some(u), Some(l), Some(m)) = (
                 v["update"].as_f64(),
-                v["loss"].as_f64(),
+                // push-grasp: the Huber loss; pick-place: SAC's critic loss.
+                v["loss"].as_f64().or(v["critic_loss"].as_f64()),
                 v["mean_q"].as_f64(),
             ) {
                 loss.push((u, l));
@@ -127,4 +138,31 @@ pub fn run(_common: &CommonArgs, args: &ReportArgs) -> anyhow::Result<()> {
     std::fs::write(&out, md).with_context(|| format!("cannot write {}", out.display()))?;
     eprintln!("{}", out.display());
     Ok(())
+}
+
+/// Pick-place: success rate, return and stage reached against environment steps.
+fn pick_place_section(
+    episodes: &std::path::Path,
+    plots: &std::path::Path,
+) -> anyhow::Result<String> {
+    let c = Curves::read(episodes)?;
+    c.draw(plots)?;
+    let last = c.points.last();
+    let mut md = "## Pick-place training\n\n| environment steps | episodes | demonstrations | success (last 100 policy episodes) | mean maximum stage (last 100) |\n|---|---|---|---|---|\n".to_string();
+    md += &format!(
+        "| {} | {} | {} | {:.1}% ({} episodes) | {:.2} |\n\n",
+        c.steps(),
+        c.episodes,
+        c.demos,
+        100.0 * c.success_rate(),
+        c.window_len(),
+        last.map_or(0.0, |p| p.mean_max_stage)
+    );
+    if !c.points.is_empty() {
+        for name in ["success_rate", "episode_return", "stage_reached"] {
+            md += &format!("![{name}](plots/{name}.png)\n\n");
+            eprintln!("{}", plots.join(format!("{name}.png")).display());
+        }
+    }
+    Ok(md)
 }

@@ -3,7 +3,7 @@
 //! Episodes go to `<run>/episodes.jsonl`; the learning curves to `<run>/plots/`.
 
 use crate::cli::{CommonArgs, ModeArg, TrainArgs};
-use crate::plots::{Series, line_chart};
+use crate::episode_log::Curves;
 use crate::process;
 use anyhow::{Context, bail};
 use armada_actor::{EpisodeRecord, PickPlaceRolloutOptions, run_pick_place};
@@ -12,16 +12,10 @@ use armada_common::nets::Checkpoint;
 use armada_common::{Metrics, Task};
 use armada_learner::metrics::LearnerMetrics;
 use armada_replay::ReplayService;
-use plotters::style::RGBColor;
-use std::collections::VecDeque;
 use std::io::Write;
-use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
-
-/// Episodes in the success-rate window of progress lines and curves.
-const WINDOW: usize = 100;
 
 pub fn run(common: &CommonArgs, args: &TrainArgs) -> anyhow::Result<()> {
     let mut cfg = common.load_config()?;
@@ -112,39 +106,31 @@ pub fn run(common: &CommonArgs, args: &TrainArgs) -> anyhow::Result<()> {
     let lm = LearnerMetrics::new(&metrics, Task::PickPlace.as_str());
     let started = Instant::now();
     let target = cfg.train.max_env_steps;
-    let mut window: VecDeque<bool> = VecDeque::new();
-    let mut per_actor_steps = vec![0u64; cfg.train.actors];
-    let mut curve: Vec<(f64, f64, f64)> = vec![];
-    let mut episodes = 0u64;
+    // On --resume the curves go on from the run's earlier episodes.
+    let mut curves = if args.resume && log_path.is_file() {
+        Curves::read(&log_path)?
+    } else {
+        Curves::default()
+    };
+    let steps_before = curves.steps();
     loop {
         match rx.recv_timeout(Duration::from_millis(500)) {
             Ok(r) => {
-                writeln!(log, "{}", serde_json::to_string(&r)?)?;
-                episodes += 1;
-                let idx: usize = r.actor.trim_start_matches("actor-").parse().unwrap_or(0);
-                if let Some(s) = per_actor_steps.get_mut(idx) {
-                    *s = r.env_steps;
-                }
-                let steps: u64 = per_actor_steps.iter().sum();
-                if !r.demo {
-                    window.push_back(r.success);
-                    if window.len() > WINDOW {
-                        window.pop_front();
-                    }
-                }
-                let rate =
-                    window.iter().filter(|s| **s).count() as f64 / window.len().max(1) as f64;
-                curve.push((steps as f64, rate, r.episode_return));
+                let line = serde_json::to_string(&r)?;
+                writeln!(log, "{line}")?;
+                curves.add(&serde_json::from_str(&line)?);
+                let (steps, episodes, rate) =
+                    (curves.steps(), curves.episodes, curves.success_rate());
                 if episodes.is_multiple_of(cfg.train.progress_every) {
                     let secs = started.elapsed().as_secs_f64();
                     eprintln!(
                         "{steps}/{target} steps, {episodes} episodes, success {:.1}% over the last {} policy episodes, {} updates ({:.1}/s), critic loss {:.3}, {:.1} steps/s",
                         100.0 * rate,
-                        window.len(),
+                        curves.window_len(),
                         lm.updates.get(),
                         lm.updates.get() as f64 / secs,
                         lm.loss.get(),
-                        steps as f64 / secs
+                        (steps - steps_before) as f64 / secs
                     );
                 }
                 if target > 0 && steps >= target {
@@ -175,15 +161,15 @@ pub fn run(common: &CommonArgs, args: &TrainArgs) -> anyhow::Result<()> {
     let summary = learner.stop();
     replay.shutdown();
     let plots = run_path.join("plots");
-    if let Err(e) = draw_curves(&plots, &curve) {
+    if let Err(e) = curves.draw(&plots) {
         tracing::warn!("learning curves not drawn: {e:#}");
     }
-    let rate = window.iter().filter(|s| **s).count() as f64 / window.len().max(1) as f64;
+    let (episodes, rate) = (curves.episodes, curves.success_rate());
     eprintln!(
         "done: {steps} environment steps, {episodes} episodes in {:.1} min, success {:.1}% over the last {} policy episodes; curves in {}",
         started.elapsed().as_secs_f64() / 60.0,
         100.0 * rate,
-        window.len(),
+        curves.window_len(),
         plots.display()
     );
     let summary = summary.context("learner failed")?;
@@ -198,47 +184,4 @@ pub fn run(common: &CommonArgs, args: &TrainArgs) -> anyhow::Result<()> {
         Some(e) => Err(e),
         None => Ok(()),
     }
-}
-
-/// Success rate (last 100 policy episodes) and episode return against environment
-/// steps.
-fn draw_curves(dir: &Path, curve: &[(f64, f64, f64)]) -> anyhow::Result<()> {
-    if curve.is_empty() {
-        return Ok(());
-    }
-    std::fs::create_dir_all(dir)?;
-    line_chart(
-        &dir.join("success_rate.png"),
-        "pick-place: success rate over the last 100 policy episodes",
-        "environment steps",
-        "success rate",
-        (0.0, 1.0),
-        &[Series {
-            name: "success",
-            points: curve.iter().map(|c| (c.0, c.1)).collect(),
-            colour: RGBColor(31, 119, 180),
-        }],
-    )?;
-    let lo = curve
-        .iter()
-        .map(|c| c.2)
-        .fold(f64::INFINITY, f64::min)
-        .min(0.0);
-    let hi = curve
-        .iter()
-        .map(|c| c.2)
-        .fold(f64::NEG_INFINITY, f64::max)
-        .max(1.0);
-    line_chart(
-        &dir.join("episode_return.png"),
-        "pick-place: episode return",
-        "environment steps",
-        "return",
-        (lo, hi),
-        &[Series {
-            name: "return",
-            points: curve.iter().map(|c| (c.0, c.2)).collect(),
-            colour: RGBColor(214, 39, 40),
-        }],
-    )
 }

@@ -68,3 +68,91 @@ fn learned_policy_without_a_checkpoint_is_a_clear_error() {
     assert!(!ok);
     assert!(err.contains("/nonexistent/ckpt"), "{err}");
 }
+
+fn eval_pick_place(out: &std::path::Path, extra: &[&str]) -> (bool, String, String) {
+    let o = Command::new(BIN)
+        .args([
+            "--metrics-addr",
+            "",
+            "--seed",
+            "4",
+            "--task",
+            "pick-place",
+            "eval",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .args(extra)
+        .output()
+        .expect("run armada eval");
+    (
+        o.status.success(),
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn pick_place_eval_draws_fig10_and_is_reproducible() {
+    let dir = tempfile::tempdir().unwrap();
+    let args = ["--policy", "heuristic", "--episodes", "3", "--json"];
+    let (ok, a, err) = eval_pick_place(&dir.path().join("a"), &args);
+    assert!(ok, "{err}");
+    let (ok, b, err) = eval_pick_place(&dir.path().join("b"), &args);
+    assert!(ok, "{err}");
+    assert_eq!(a, b, "same seed, same metrics");
+    let m: serde_json::Value = serde_json::from_str(a.trim()).unwrap();
+    assert_eq!(m["episodes"], 3);
+    let stages: u64 = m["max_stage_counts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_u64().unwrap())
+        .sum();
+    assert_eq!(stages, 3, "{m}");
+    // The expert grasps by friction in at least one of three episodes.
+    assert!(m["grasp_success"].as_f64().unwrap() > 0.0, "{m}");
+    for png in [
+        "a_return",
+        "b_success_rate",
+        "c_final_stage",
+        "d_lift_height",
+        "e_time_to_success",
+        "f_smoothness",
+        "g_max_stage",
+    ] {
+        let p = dir.path().join(format!("a/{png}.png"));
+        let img = image::open(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        assert!(img.width() > 100);
+    }
+    let report = std::fs::read_to_string(dir.path().join("a/report.md")).unwrap();
+    assert!(report.contains("seed 001") && report.contains("g_max_stage.png"));
+    let lines = std::fs::read_to_string(dir.path().join("a/episodes.jsonl")).unwrap();
+    assert_eq!(lines.lines().count(), 3);
+    // Random actions in pure mode: a different policy, a different outcome, still a report.
+    let (ok, c, err) = eval_pick_place(
+        &dir.path().join("c"),
+        &[
+            "--policy",
+            "random",
+            "--mode",
+            "pure",
+            "--episodes",
+            "1",
+            "--json",
+            "--no-pictures",
+        ],
+    );
+    assert!(ok, "{err}");
+    let m: serde_json::Value = serde_json::from_str(c.trim()).unwrap();
+    assert_eq!(m["success_rate"], 0.0);
+}
+
+#[test]
+fn pick_place_eval_refuses_a_push_grasp_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let (ok, _, err) = eval_pick_place(&dir.path().join("x"), &["--checkpoint", "/nonexistent"]);
+    assert!(!ok && err.contains("/nonexistent"), "{err}");
+    let (ok, _, err) = eval_pick_place(&dir.path().join("y"), &["--policy", "grasp-only"]);
+    assert!(!ok && err.contains("push-grasp"), "{err}");
+}

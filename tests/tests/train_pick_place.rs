@@ -85,12 +85,48 @@ fn pick_place_trains_in_one_process_and_resumes() {
     // An existing run is not overwritten; --resume continues it.
     let (ok, err) = train(dir.path(), &["--max-steps", "40"]);
     assert!(!ok && err.contains("--resume"), "{err}");
-    let (ok, err) = train(dir.path(), &["--max-steps", "40", "--resume"]);
+    let (ok, err) = train(dir.path(), &["--max-steps", "120", "--resume"]);
     assert!(ok, "{err}");
     assert!(
         last_update(&run) > updates,
         "the update count goes on: {err}"
     );
+    // The run's report: curves against steps, including the stage reached.
+    let out = Command::new(BIN)
+        .args(["report", "--run", run.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(run.join("plots/stage_reached.png").is_file());
+    let md = std::fs::read_to_string(run.join("report.md")).unwrap();
+    assert!(md.contains("Pick-place training"), "{md}");
+    // Its checkpoint evaluates: the learned policy's episodes, metrics and panels.
+    let eval_dir = dir.path().join("eval");
+    let out = Command::new(BIN)
+        .args([
+            "--task",
+            "pick-place",
+            "--metrics-addr",
+            "",
+            "eval",
+            "--checkpoint",
+        ])
+        .arg(run.join("checkpoints"))
+        .args(["--episodes", "1", "--json", "--out"])
+        .arg(&eval_dir)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("sac-compact"), "{err}");
+    let m: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
+    assert_eq!(m["episodes"], 1);
+    assert!(eval_dir.join("g_max_stage.png").is_file());
 }
 
 #[test]

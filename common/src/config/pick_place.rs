@@ -287,6 +287,10 @@ pub struct SacConfig {
     /// Actors wait when they run more than this many environment steps ahead of
     /// `updates_per_step` (keeps the ratio on a busy machine; 0: never wait, Ape-X).
     pub max_steps_ahead: u64,
+    /// Rewards are multiplied by this before they enter the critic target (not in SB3:
+    /// the seed's +500 success bonus makes Q values of hundreds, and the distance
+    /// shaping vanishes beside them; 0.01 brings them to a few units).
+    pub reward_scale: f64,
 }
 
 impl Default for SacConfig {
@@ -301,6 +305,7 @@ impl Default for SacConfig {
             learning_starts: 100,
             updates_per_step: 1.0,
             max_steps_ahead: 50,
+            reward_scale: 0.01,
         }
     }
 }

@@ -100,6 +100,9 @@ pub struct PickPlaceEnv {
     prev_distance: f64,
     info: StepInfo,
     expert: ScriptedController,
+    /// Hand (TCP) position after every control step of the episode, when recording
+    /// (evaluation's smoothness and time figures).
+    hand_trace: Option<Vec<Vector3<f64>>>,
 }
 
 /// Fields of view → focal length in pixels.
@@ -172,6 +175,7 @@ impl PickPlaceEnv {
             prev_distance: 0.0,
             info: StepInfo::default(),
             expert: ScriptedController::new(),
+            hand_trace: None,
         };
         env.start_episode();
         env
@@ -222,6 +226,9 @@ impl PickPlaceEnv {
 
     fn start_episode(&mut self) {
         self.info = StepInfo::default();
+        if let Some(t) = self.hand_trace.as_mut() {
+            t.clear();
+        }
         self.lost.clear();
         self.remaining = self.scene.objects.iter().map(|o| o.id).collect();
         self.expert.restart();
@@ -390,6 +397,9 @@ impl PickPlaceEnv {
         };
         self.rig.run_control_step(&mut self.scene, speed);
         self.info.steps += 1;
+        if let Some(t) = self.hand_trace.as_mut() {
+            t.push(self.rig.tcp().translation.vector);
+        }
         self.evaluate()
     }
 
@@ -644,6 +654,17 @@ impl PickPlaceEnv {
     /// The scripted controller's phase.
     pub fn expert_phase(&self) -> Phase {
         self.expert.phase
+    }
+
+    /// Records the hand position after every control step from the next reset on
+    /// (`false` stops and forgets).
+    pub fn record_hand_trace(&mut self, on: bool) {
+        self.hand_trace = on.then(Vec::new);
+    }
+
+    /// The hand positions recorded this episode (empty when not recording).
+    pub fn hand_trace(&self) -> &[Vector3<f64>] {
+        self.hand_trace.as_deref().unwrap_or(&[])
     }
 
     /// The info of the episode so far.
