@@ -27,7 +27,7 @@ const PUBLISHED: &str =
 enum Policy {
     Learned(Box<SacPolicy>),
     Expert,
-    Random(ChaCha8Rng),
+    Random(Box<ChaCha8Rng>),
 }
 
 /// Loads the actor of a pick-place SAC checkpoint (`actor/…` tensors).
@@ -95,7 +95,7 @@ pub fn run(mut cfg: Config, common: &CommonArgs, args: &EvalArgs) -> anyhow::Res
         EvalPolicy::Heuristic => ("scripted expert", Policy::Expert),
         EvalPolicy::Random => (
             "random",
-            Policy::Random(ChaCha8Rng::seed_from_u64(seed ^ 0x5eed)),
+            Policy::Random(Box::new(ChaCha8Rng::seed_from_u64(seed ^ 0x5eed))),
         ),
         EvalPolicy::GraspOnly => bail!("--policy grasp-only is a push-grasp baseline"),
     };
