@@ -25,6 +25,9 @@ pub struct EpisodeOutcome {
     /// Root-mean-square jerk of the hand path, m/s³ (lower is smoother).
     pub rms_jerk: f64,
     pub episode_return: f64,
+    /// Objects released in the destination tray (several-object episodes) and objects
+    /// that left the trays.
+    pub objects_delivered: usize,
     pub objects_lost: usize,
 }
 
@@ -102,6 +105,7 @@ mod tests {
             time_to_success_s: t,
             rms_jerk: 2.0,
             episode_return: if success { 600.0 } else { 0.0 },
+            objects_delivered: 0,
             objects_lost: 0,
         }
     }

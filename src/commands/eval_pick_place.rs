@@ -152,6 +152,7 @@ pub fn run(mut cfg: Config, common: &CommonArgs, args: &EvalArgs) -> anyhow::Res
             time_to_success_s: i.success.then_some(i.steps as f64 * dt),
             rms_jerk: rms_jerk(env.hand_trace(), dt),
             episode_return: ret,
+            objects_delivered: i.delivered,
             objects_lost: i.lost,
         };
         writeln!(log, "{}", serde_json::to_string(&o)?)?;

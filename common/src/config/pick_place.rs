@@ -91,7 +91,8 @@ pub struct PickPlaceSimConfig {
     pub object_source: ObjectSource,
     pub perception_every: usize,
     /// Stage 0 → 1: hand within this horizontal distance of the object, and between
-    /// these heights above its top face, metres.
+    /// these heights above its top face, metres (the seed: "hovers above the target";
+    /// the scripted controller centres the hand before it descends).
     pub approach_radius: f64,
     pub approach_height: [f64; 2],
     /// Stage 3: object lifted this far above its start while both fingers hold it
@@ -153,11 +154,11 @@ impl Default for PickPlaceSimConfig {
             depth_noise_std: 0.0,
             object_source: ObjectSource::Stereo,
             perception_every: 10,
-            approach_radius: 0.03,
-            approach_height: [0.02, 0.12],
+            approach_radius: 0.05,
+            approach_height: [0.02, 0.15],
             lift_height: 0.05,
             hold_steps: 4,
-            shaping_per_m: 10.0,
+            shaping_per_m: 100.0,
             approach_reward: 10.0,
             grasp_reward: 100.0,
             success_reward: 500.0,
@@ -277,7 +278,9 @@ pub struct SacConfig {
     pub learning_rate: f64,
     /// Polyak coefficient of the target critics (SB3: 0.005).
     pub tau: f64,
-    /// Entropy target (SB3: −dim(action) = −7) and the initial temperature α (SB3: 1).
+    /// Entropy target (SB3: −dim(action) = −7) and the initial temperature α (SB3: 1;
+    /// 0.1 here: with α = 1 the entropy bonus outweighs the scaled shaping for thousands
+    /// of updates).
     pub target_entropy: f64,
     pub initial_alpha: f64,
     /// Transitions stored before the first update (SB3: 100).
@@ -288,8 +291,8 @@ pub struct SacConfig {
     /// `updates_per_step` (keeps the ratio on a busy machine; 0: never wait, Ape-X).
     pub max_steps_ahead: u64,
     /// Rewards are multiplied by this before they enter the critic target (not in SB3:
-    /// the seed's +500 success bonus makes Q values of hundreds, and the distance
-    /// shaping vanishes beside them; 0.01 brings them to a few units).
+    /// the seed's +500 success bonus makes Q values of hundreds; 0.1 brings them to
+    /// tens).
     pub reward_scale: f64,
 }
 
@@ -301,11 +304,11 @@ impl Default for SacConfig {
             learning_rate: 3e-4,
             tau: 0.005,
             target_entropy: -7.0,
-            initial_alpha: 1.0,
+            initial_alpha: 0.1,
             learning_starts: 100,
             updates_per_step: 1.0,
             max_steps_ahead: 50,
-            reward_scale: 0.01,
+            reward_scale: 0.1,
         }
     }
 }

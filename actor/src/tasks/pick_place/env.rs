@@ -574,6 +574,15 @@ impl PickPlaceEnv {
     /// The scripted controller's next action (for the whole task: the expert, and the
     /// source of demonstrations).
     pub fn expert_action(&mut self) -> [f32; ACTION_DIM] {
+        let held = self
+            .target
+            .is_some_and(|t| self.rig.gripper.pinched(&self.scene) == Some(t.id));
+        if self.expert.phase == Phase::Done && !held {
+            // A pick that did not hold the object (missed, slipped, or not released
+            // where it counts): look again and start over.
+            self.expert.restart();
+            self.since_perception = usize::MAX;
+        }
         self.perceive();
         match self.expert_view() {
             Some(v) => self.expert.act(&v),

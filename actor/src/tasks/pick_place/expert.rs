@@ -167,6 +167,11 @@ impl ScriptedController {
                 a[..3].fill(0.0);
                 a
             }
+            Phase::Lift | Phase::Carry | Phase::Lower if !v.pinched => {
+                // The object slipped out (or the grasp missed): open, back up, retry.
+                self.phase = Phase::Retreat;
+                Self::towards(v, v.hand.translation.vector, None, OPEN)
+            }
             Phase::Lift => {
                 let goal = Vector3::new(t.centre.x, t.centre.y, carry_z);
                 if Self::reached(v, goal) {

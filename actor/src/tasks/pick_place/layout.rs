@@ -10,7 +10,10 @@ use rapier3d::prelude::*;
 /// Smallest distance between object centres when placing, metres.
 const MIN_SEPARATION: f64 = 0.10;
 /// Free margin between objects and the tray walls when placing, metres.
-const WALL_MARGIN: f64 = 0.035;
+const WALL_MARGIN: f64 = 0.04;
+/// Whole-layout restarts, and candidate spots per object in each.
+const LAYOUT_ATTEMPTS: usize = 200;
+const SPOT_TRIES: usize = 200;
 
 impl From<&PickPlaceSimConfig> for SceneParams {
     fn from(c: &PickPlaceSimConfig) -> Self {
@@ -98,6 +101,43 @@ fn add_tray(scene: &mut Scene, c: &PickPlaceSimConfig, tray: &Tray) {
     );
 }
 
+/// `n` object spots (x, y) in the tray, at least MIN_SEPARATION apart and WALL_MARGIN
+/// inside its walls.
+fn spots(src: &Tray, n: usize, rng: &mut impl Rng) -> Vec<(f64, f64)> {
+    // Spots at least MIN_SEPARATION apart. Sequential rejection sampling can paint
+    // itself into a corner with five objects, so a layout that fails starts over; after
+    // LAYOUT_ATTEMPTS the best spot found for each object is kept (never a random one).
+    let (mx, my) = (src.half[0] - WALL_MARGIN, src.half[1] - WALL_MARGIN);
+    let mut placed: Vec<(f64, f64)> = vec![];
+    for _ in 0..LAYOUT_ATTEMPTS {
+        placed.clear();
+        let mut ok = true;
+        for _ in 0..n {
+            let mut best = ((src.centre[0], src.centre[1]), f64::NEG_INFINITY);
+            for _ in 0..SPOT_TRIES {
+                let x = src.centre[0] + rng.random_range(-mx..mx);
+                let y = src.centre[1] + rng.random_range(-my..my);
+                let gap = placed
+                    .iter()
+                    .map(|(px, py)| (px - x).hypot(py - y))
+                    .fold(f64::INFINITY, f64::min);
+                if gap > best.1 {
+                    best = ((x, y), gap);
+                }
+                if gap >= MIN_SEPARATION {
+                    break;
+                }
+            }
+            ok &= best.1 >= MIN_SEPARATION;
+            placed.push(best.0);
+        }
+        if ok {
+            break;
+        }
+    }
+    placed
+}
+
 /// Builds the scene: table, trays and `c.num_objects` objects in the source tray,
 /// settled. Object i gets a distinct palette colour.
 pub fn build_scene(c: &PickPlaceSimConfig, rng: &mut impl Rng) -> Scene {
@@ -105,36 +145,52 @@ pub fn build_scene(c: &PickPlaceSimConfig, rng: &mut impl Rng) -> Scene {
     let [src, dst] = trays(c);
     add_tray(&mut scene, c, &src);
     add_tray(&mut scene, c, &dst);
-    let mut placed: Vec<(f64, f64)> = vec![];
-    let (mx, my) = (src.half[0] - WALL_MARGIN, src.half[1] - WALL_MARGIN);
-    for i in 0..c.num_objects {
-        let shape = BlockShape::PICK_PLACE[rng.random_range(0..BlockShape::PICK_PLACE.len())];
-        // Rejection sampling of a free spot; the tray holds 5 objects easily.
-        let mut spot = (src.centre[0], src.centre[1]);
-        for _ in 0..500 {
-            let x = src.centre[0] + rng.random_range(-mx..mx);
-            let y = src.centre[1] + rng.random_range(-my..my);
-            spot = (x, y);
-            if placed
-                .iter()
-                .all(|(px, py)| (px - x).hypot(py - y) >= MIN_SEPARATION)
-            {
-                break;
-            }
-        }
-        placed.push(spot);
+    let shapes: Vec<BlockShape> = (0..c.num_objects)
+        .map(|_| BlockShape::PICK_PLACE[rng.random_range(0..BlockShape::PICK_PLACE.len())])
+        .collect();
+    let placed = spots(&src, c.num_objects, rng);
+    for (i, (shape, spot)) in shapes.iter().zip(&placed).enumerate() {
         let yaw = rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
         let half_z = shape.shape().compute_local_aabb().maxs.z;
         let pose = Pose::from_parts(
-            Vector::new(
-                spot.0 as f32,
-                spot.1 as f32,
-                src.floor_top as f32 + half_z + 0.001,
-            ),
+            Vector::new(spot.0 as f32, spot.1 as f32, src.floor_top as f32 + half_z),
             Rotation::from_rotation_z(yaw),
         );
-        scene.add_object(shape, PALETTE[i % PALETTE.len()], pose);
+        scene.add_object(*shape, PALETTE[i % PALETTE.len()], pose);
     }
     scene.settle();
     scene
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn five_objects_start_apart_inside_the_source_tray() {
+        // Sequential rejection sampling used to give up and drop the fifth object next
+        // to another one (7.5 cm apart in one seed); layouts now start over instead.
+        let c = PickPlaceSimConfig {
+            num_objects: 5,
+            ..Default::default()
+        };
+        let src = trays(&c)[0];
+        for seed in 0..200 {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let xy = spots(&src, 5, &mut rng);
+            assert_eq!(xy.len(), 5);
+            for (i, a) in xy.iter().enumerate() {
+                assert!(
+                    (a.0 - src.centre[0]).abs() <= src.half[0] - WALL_MARGIN
+                        && (a.1 - src.centre[1]).abs() <= src.half[1] - WALL_MARGIN,
+                    "seed {seed}: {a:?} too near a wall"
+                );
+                for b in &xy[i + 1..] {
+                    let d = (a.0 - b.0).hypot(a.1 - b.1);
+                    assert!(d >= MIN_SEPARATION, "seed {seed}: {d:.3} m apart");
+                }
+            }
+        }
+    }
 }
