@@ -7,7 +7,7 @@ fn main() {
     let mut args = std::env::args().skip(1);
     let seed: u64 = args.next().and_then(|s| s.parse().ok()).unwrap_or(0);
     let objs: usize = args.next().and_then(|s| s.parse().ok()).unwrap_or(1);
-    let cfg = PickPlaceSimConfig {
+    let mut cfg = PickPlaceSimConfig {
         num_objects: objs,
         mode: PickPlaceMode::Pure,
         object_source: if std::env::var("GT").is_ok() {
@@ -17,6 +17,9 @@ fn main() {
         },
         ..Default::default()
     };
+    if let Ok(n) = std::env::var("MAX_STEPS") {
+        cfg.max_steps_per_object = n.parse().expect("MAX_STEPS");
+    }
     let mut env = PickPlaceEnv::new(&cfg, 0);
     env.render_image = false;
     env.reset(seed);
@@ -39,7 +42,7 @@ fn main() {
         let hand = env.rig.tcp().translation.vector;
         let i = env.info();
         println!(
-            "{k}: {:?} target {id} stage {} delivered {} lost {} contacts {:?} opening {:.3} hand {:.3?} truth {:.3?} est {:.3?}",
+            "{k}: {:?} target {id} stage {} delivered {} lost {} contacts {:?} opening {:.3} hand {:.3?} truth {:.3?} est {:.3?} q {:.2?}",
             env.expert_phase(),
             i.stage,
             i.delivered,
@@ -49,6 +52,7 @@ fn main() {
             hand.as_slice(),
             t.centre.as_slice(),
             e.map(|e| [e.x, e.y, e.z]),
+            env.rig.q,
         );
         if env.step(&a).done {
             break;

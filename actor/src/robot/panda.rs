@@ -89,6 +89,11 @@ pub struct DlsSettings {
     /// Converged below these errors (metres, radians).
     pub position_tolerance: f64,
     pub angle_tolerance: f64,
+    /// Null-space pull towards `rest` per iteration (0: none). The Panda has one
+    /// redundant joint; without a posture the elbow drifts over a long episode until
+    /// the arm folds into a configuration from which the hand cannot reach on.
+    pub posture_gain: f64,
+    pub rest: PandaJoints,
 }
 
 impl Default for DlsSettings {
@@ -99,6 +104,8 @@ impl Default for DlsSettings {
             max_iterations: 200,
             position_tolerance: 1e-6,
             angle_tolerance: 1e-6,
+            posture_gain: 0.0,
+            rest: PANDA_READY,
         }
     }
 }
@@ -183,7 +190,14 @@ impl Panda {
         let Some(inv) = jjt.try_inverse() else {
             return e;
         };
-        let dq = j.transpose() * (inv * e);
+        let pinv = j.transpose() * inv;
+        let mut dq = &pinv * e;
+        if s.posture_gain > 0.0 {
+            // (I − J⁺J) k (q_rest − q): moves only what the hand pose does not depend on.
+            let rest = nalgebra::SVector::<f64, 7>::from_fn(|i, _| s.rest[i] - q[i]);
+            let null = nalgebra::SMatrix::<f64, 7, 7>::identity() - &pinv * &j;
+            dq += null * rest * s.posture_gain;
+        }
         let scale = (s.max_step / dq.amax().max(1e-12)).min(1.0);
         for i in 0..7 {
             q[i] += scale * dq[i];

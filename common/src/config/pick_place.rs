@@ -39,8 +39,11 @@ pub struct PickPlaceSimConfig {
     pub physics_dt: f64,
     /// Control rate of policy actions, Hz (issue 5: 20 Hz).
     pub control_hz: f64,
-    /// Friction coefficient of objects, trays and fingers.
+    /// Friction coefficient of objects and trays.
     pub friction: f64,
+    /// Friction coefficient of the finger pads (rubber-like; rapier averages the two
+    /// coefficients of a contact, so pads of 2 on objects of 1 grip with 1.5).
+    pub finger_friction: f64,
     /// Object density, kg/m³.
     pub object_density: f64,
     /// Angular damping of objects (stands in for rolling resistance).
@@ -61,7 +64,8 @@ pub struct PickPlaceSimConfig {
     pub tray_wall_thickness: f64,
     /// Flange-to-fingertip distance, metres.
     pub tcp_offset: f64,
-    /// Gripper stroke (issue 5: 0–80 mm), force limit per finger and closing speed.
+    /// Gripper stroke (issue 5: 0–80 mm), force limit per finger (the Franka Hand's
+    /// continuous grasping force: 70 N) and closing speed.
     pub gripper_max_opening: f64,
     pub gripper_force: f64,
     pub gripper_speed: f64,
@@ -72,6 +76,9 @@ pub struct PickPlaceSimConfig {
     pub action_rotation_scale: f64,
     /// Damped-least-squares damping and iterations per control step.
     pub ik_damping: f64,
+    /// Null-space pull of the redundant joint towards the ready pose, per IK iteration
+    /// (keeps the elbow from drifting into a folded arm over long episodes; 0: none).
+    pub ik_posture_gain: f64,
     pub ik_iterations: usize,
     /// Policy image side (seed 001: 64), from a fixed camera looking at `image_target`.
     pub image_size: u32,
@@ -121,6 +128,7 @@ impl Default for PickPlaceSimConfig {
             physics_dt: 1.0 / 240.0,
             control_hz: 20.0,
             friction: 1.0,
+            finger_friction: 2.0,
             object_density: 600.0,
             angular_damping: 0.5,
             contact_stiffness_hz: 120.0,
@@ -135,12 +143,13 @@ impl Default for PickPlaceSimConfig {
             tray_wall_thickness: 0.01,
             tcp_offset: 0.1034,
             gripper_max_opening: 0.08,
-            gripper_force: 40.0,
+            gripper_force: 70.0,
             gripper_speed: 0.2,
             touch_distance: 0.003,
             action_position_scale: 0.03,
             action_rotation_scale: 0.2,
             ik_damping: 0.05,
+            ik_posture_gain: 0.1,
             ik_iterations: 4,
             image_size: 64,
             image_fov_deg: 60.0,
@@ -218,7 +227,7 @@ impl PickPlaceSimConfig {
         if self.perception_every == 0 || self.max_steps_per_object == 0 || self.ik_iterations == 0 {
             return Err(bad("perception_every", "counts must be ≥ 1"));
         }
-        if !(self.friction >= 0.0 && self.object_density > 0.0) {
+        if !(self.friction >= 0.0 && self.finger_friction >= 0.0 && self.object_density > 0.0) {
             return Err(bad("friction", "friction ≥ 0 and density > 0"));
         }
         Ok(())

@@ -195,6 +195,7 @@ impl PickPlaceEnv {
                 substeps: c.substeps(),
                 ik: DlsSettings {
                     damping: c.ik_damping,
+                    posture_gain: c.ik_posture_gain,
                     ..DlsSettings::default()
                 },
                 ik_iterations: c.ik_iterations,
@@ -209,7 +210,7 @@ impl PickPlaceEnv {
                 max_opening: c.gripper_max_opening as f32,
                 force: c.gripper_force as f32,
                 speed: c.gripper_speed as f32,
-                friction: c.friction as f32,
+                friction: c.finger_friction as f32,
                 touch_distance: c.touch_distance as f32,
             },
         )
@@ -568,6 +569,8 @@ impl PickPlaceEnv {
             floor: self.trays[0].floor_top + 0.004,
             position_scale: self.cfg.action_position_scale,
             rotation_scale: self.cfg.action_rotation_scale,
+            wrist: self.rig.q[6],
+            wrist_range: [self.rig.panda.lower[6], self.rig.panda.upper[6]],
         })
     }
 
@@ -581,6 +584,8 @@ impl PickPlaceEnv {
             // A pick that did not hold the object (missed, slipped, or not released
             // where it counts): look again and start over.
             self.expert.restart();
+            self.estimate = None;
+            self.hand_at_estimate = None;
             self.since_perception = usize::MAX;
         }
         self.perceive();

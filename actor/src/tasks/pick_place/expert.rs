@@ -21,6 +21,10 @@ pub struct ExpertView {
     pub floor: f64,
     pub position_scale: f64,
     pub rotation_scale: f64,
+    /// The wrist joint (Panda joint 7) and its range, radians: a jaw is symmetric under
+    /// half turns, so the controller picks the turn that keeps the wrist in range.
+    pub wrist: f64,
+    pub wrist_range: [f64; 2],
 }
 
 /// The phases of one pick (and place).
@@ -44,13 +48,29 @@ const HOVER: f64 = 0.07;
 const GRIP_ABOVE_BOTTOM: f64 = 0.008;
 /// Lift and carry height of the fingertips above the tray floor, metres.
 const CARRY_HEIGHT: f64 = 0.16;
+/// A carry that has not come closer for this many steps, within this distance of its
+/// slot, ends there.
+const STALL_STEPS: u32 = 10;
+const STALL_RADIUS: f64 = 0.03;
+/// Closest the wrist may come to its limits when turning the jaw, radians.
+const WRIST_MARGIN: f64 = 0.3;
+/// Farther than this horizontally from the next object, a low hand rises first.
+const CLEAR_RADIUS: f64 = 0.03;
 /// Position and yaw tolerances for leaving a phase.
 const REACHED: f64 = 0.006;
 const ALIGNED: f64 = 0.05;
 /// Largest position action while lifting and while carrying an object sideways
 /// (slower, so that it does not slip out of the fingers).
 const LIFT_ACTION: f32 = 0.5;
-const CARRY_ACTION: f32 = 0.1;
+/// The first centimetres of a lift go slower still.
+const LIFT_START: f64 = 0.03;
+const LIFT_START_ACTION: f32 = 0.15;
+const CARRY_ACTION: f32 = 0.15;
+/// Carrying speeds up by this much action per control step, slows down in proportion to
+/// the distance left (action per step-length), and never crawls below the minimum.
+const CARRY_RAMP: f32 = 0.03;
+const CARRY_BRAKE: f32 = 0.25;
+const CARRY_MIN_ACTION: f32 = 0.05;
 /// Control steps spent closing / opening.
 const GRIP_STEPS: u32 = 8;
 
@@ -61,6 +81,9 @@ pub struct ScriptedController {
     timer: u32,
     /// Object estimate frozen when the descent starts (the hand hides the object).
     locked: Option<ObjectEstimate>,
+    /// While carrying: the nearest the hand came to the slot, and control steps since.
+    closest: f64,
+    stalled: u32,
 }
 
 impl Default for ScriptedController {
@@ -86,12 +109,34 @@ fn jaw_error(a: f64, b: f64) -> f64 {
     d
 }
 
+/// The yaw turn (`e`, or `e ± π`: the same jaw line) that leaves the wrist farthest
+/// inside its range. With the hand pointing down, a turn by δ about the world's z axis
+/// turns joint 7 by −δ.
+fn wrist_safe_turn(v: &ExpertView, e: f64) -> f64 {
+    use std::f64::consts::PI;
+    let [lo, hi] = v.wrist_range;
+    let margin = |d: f64| {
+        let q = v.wrist - d;
+        (q - lo).min(hi - q)
+    };
+    // The shortest turn unless it brings the wrist within WRIST_MARGIN of a limit.
+    if margin(e) >= WRIST_MARGIN {
+        return e;
+    }
+    [e, e - PI, e + PI]
+        .into_iter()
+        .max_by(|a, b| margin(*a).total_cmp(&margin(*b)))
+        .unwrap_or(e)
+}
+
 impl ScriptedController {
     pub fn new() -> Self {
         Self {
             phase: Phase::Above,
             timer: 0,
             locked: None,
+            closest: f64::INFINITY,
+            stalled: 0,
         }
     }
 
@@ -112,7 +157,7 @@ impl ScriptedController {
         let tilt = z.cross(&Vector3::new(0.0, 0.0, -1.0));
         let mut w = tilt;
         if let Some(y) = yaw {
-            w.z += jaw_error(y, hand_yaw(&v.hand));
+            w.z += wrist_safe_turn(v, jaw_error(y, hand_yaw(&v.hand)));
         }
         for k in 0..3 {
             a[3 + k] = (w[k] / v.rotation_scale).clamp(-1.0, 1.0) as f32;
@@ -143,6 +188,13 @@ impl ScriptedController {
         let carry_z = v.floor + CARRY_HEIGHT;
         match self.phase {
             Phase::Above => {
+                let hand = v.hand.translation.vector;
+                if (above.xy() - hand.xy()).norm() > CLEAR_RADIUS && hand.z < carry_z - 0.02 {
+                    // Low and elsewhere (just after a release): straight up first, so
+                    // the open fingers do not sweep through what was just placed.
+                    let up = Vector3::new(hand.x, hand.y, carry_z);
+                    return Self::towards(v, up, None, OPEN);
+                }
                 let aligned = jaw_error(t.jaw_yaw, hand_yaw(&v.hand)).abs() < ALIGNED;
                 if Self::reached(v, above) && aligned {
                     self.phase = Phase::Descend;
@@ -180,16 +232,42 @@ impl ScriptedController {
                     } else {
                         Phase::Done
                     };
+                    self.timer = 0;
                 }
-                Self::slow(Self::towards(v, goal, None, CLOSE), LIFT_ACTION)
+                // Gently off the floor first, then faster.
+                let started = v.hand.translation.z - grip_z < LIFT_START;
+                let max = if started {
+                    LIFT_START_ACTION
+                } else {
+                    LIFT_ACTION
+                };
+                Self::slow(Self::towards(v, goal, None, CLOSE), max)
             }
             Phase::Carry => {
                 let p = v.place_at.unwrap_or(t.centre);
                 let goal = Vector3::new(p.x, p.y, carry_z);
-                if Self::reached(v, goal) {
-                    self.phase = Phase::Lower;
+                let left = (goal - v.hand.translation.vector).norm();
+                if left + 0.001 < self.closest {
+                    self.closest = left;
+                    self.stalled = 0;
+                } else {
+                    self.stalled += 1;
                 }
-                Self::slow(Self::towards(v, goal, None, CLOSE), CARRY_ACTION)
+                // Reached, or as near as the arm gets (an arm at its limits stalls a
+                // centimetre short of a far slot): put it down here.
+                let stuck = self.stalled >= STALL_STEPS && left < STALL_RADIUS;
+                if Self::reached(v, goal) || stuck {
+                    self.phase = Phase::Lower;
+                    self.timer = 0;
+                }
+                // Speed up and slow down gradually: a sudden start or stop shakes the
+                // object loose from a friction grasp.
+                self.timer += 1;
+                let dist = (goal - v.hand.translation.vector).norm() / v.position_scale;
+                let max = (CARRY_RAMP * self.timer as f32)
+                    .min(CARRY_BRAKE * dist as f32)
+                    .clamp(CARRY_MIN_ACTION, CARRY_ACTION);
+                Self::slow(Self::towards(v, goal, None, CLOSE), max)
             }
             Phase::Lower => {
                 let p = v.place_at.unwrap_or(t.centre);
