@@ -10,6 +10,7 @@ use crate::rollout::RolloutError;
 use crate::tasks::pick_place::{PickPlaceEnv, PpObservation};
 use armada_common::nets::checkpoint;
 use armada_common::nets::sac::{SacPolicy, named_vars};
+use armada_common::sampling::standard_normal as normal;
 use armada_common::weights::WeightsReceiver;
 use armada_common::wire::{Action, ImageStateObs, Observation};
 use armada_common::{Bus, Config, Task};
@@ -111,12 +112,6 @@ fn refresh(policy: &SacPolicy, rx: &WeightsReceiver, version: &mut u64) -> bool 
             false
         }
     }
-}
-
-fn normal(rng: &mut impl Rng) -> f32 {
-    let u1: f32 = rng.random::<f32>().max(1e-12);
-    let u2: f32 = rng.random();
-    (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
 }
 
 /// Runs until `opts.stop`; returns the environment steps taken.

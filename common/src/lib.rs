@@ -6,6 +6,7 @@ pub mod config;
 pub mod keys;
 pub mod metrics;
 pub mod nets;
+pub mod sampling;
 pub mod task;
 pub mod weights;
 pub mod wire;

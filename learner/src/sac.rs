@@ -92,11 +92,9 @@ pub fn normal_noise(
     let n = rows * cols;
     let mut v = Vec::with_capacity(n);
     while v.len() < n {
-        let u1: f32 = rng.random::<f32>().max(1e-12);
-        let u2: f32 = rng.random();
-        let r = (-2.0 * u1.ln()).sqrt();
-        v.push(r * (std::f32::consts::TAU * u2).cos());
-        v.push(r * (std::f32::consts::TAU * u2).sin());
+        let (a, b) = armada_common::sampling::standard_normal_pair(rng);
+        v.push(a);
+        v.push(b);
     }
     v.truncate(n);
     Tensor::from_vec(v, (rows, cols), device)

@@ -7,6 +7,7 @@
 
 use super::scene::{Scene, TABLE_COLOUR};
 use armada_common::config::PushGraspSimConfig;
+use armada_common::sampling::standard_normal as gaussian;
 use rand::Rng;
 use rapier3d::prelude::*;
 use rayon::prelude::*;
@@ -135,11 +136,4 @@ pub fn look_at(eye: Vector, target: Vector) -> Pose {
     let y = z.cross(x);
     let m = glamx::Mat3::from_cols(x, y, z);
     Pose::from_parts(eye, Rotation::from_mat3(&m))
-}
-
-/// A standard normal sample (Box–Muller).
-fn gaussian(rng: &mut impl Rng) -> f32 {
-    let u1: f32 = rng.random::<f32>().max(1e-12);
-    let u2: f32 = rng.random();
-    (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
 }
