@@ -240,6 +240,10 @@ pub struct EvalArgs {
     /// Skip the per-step Q-map pictures (learned policies draw one PNG per action).
     #[arg(long)]
     pub no_pictures: bool,
+    /// Push-grasp: the reference's test-time training: one learner update on each
+    /// executed action, the checkpoint's weights restored at the start of every run.
+    #[arg(long)]
+    pub adapt: bool,
 }
 
 #[derive(Args, Debug)]

@@ -12,10 +12,14 @@ use armada_actor::policy::{Choice, Heuristic, QGreedy};
 use armada_actor::tasks::push_grasp::{PushGraspEnv, Scenario};
 use armada_common::Task;
 use armada_common::nets::{Checkpoint, PushGraspNet, checkpoint, default_device};
-use armada_common::wire::{HeightmapObs, Primitive};
+use armada_common::wire::{
+    Action, HeightmapObs, Observation, Primitive, SampledItem, StoredTransition,
+};
+use armada_learner::dqn::Dqn;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::io::Write;
+use std::sync::Arc;
 
 /// Clutter figures quoted in seed 000's comparison table (completion, grasp success,
 /// action efficiency), for the report.
@@ -53,6 +57,11 @@ pub fn run(common: &CommonArgs, args: &EvalArgs) -> anyhow::Result<()> {
         },
         _ => bail!("give one of --scenario FILE, --random N, --novel N"),
     };
+    if args.adapt && args.policy != EvalPolicy::Learned {
+        bail!("--adapt trains the learned network: use it with --policy learned");
+    }
+    // The checkpoint's weights, for --adapt to restore at every run.
+    let mut adapt_from = None;
     let net = match args.policy {
         EvalPolicy::Learned | EvalPolicy::GraspOnly => {
             let dir = args
@@ -71,6 +80,7 @@ pub fn run(common: &CommonArgs, args: &EvalArgs) -> anyhow::Result<()> {
             };
             let net = PushGraspNet::new(&ncfg.spec(rotations), rows, cols, &default_device())?;
             checkpoint::assign(&net.variables(), &c.model, &found.display().to_string())?;
+            adapt_from = Some((ncfg.clone(), c.model.clone(), found.display().to_string()));
             eprintln!(
                 "policy: {} network from {} (update {})",
                 c.meta.network,
@@ -95,6 +105,23 @@ pub fn run(common: &CommonArgs, args: &EvalArgs) -> anyhow::Result<()> {
     for run in 0..args.runs {
         let mut env = PushGraspEnv::new(&sim, scenario.clone(), seed.wrapping_add(run as u64))?;
         let objects = env.scene().objects.len();
+        // --adapt: a fresh learner (weights from the checkpoint, optimizer state empty)
+        // for every run, as the reference restores its weights before each test run.
+        let mut dqn = match (&adapt_from, args.adapt) {
+            (Some((ncfg, model, origin)), true) => {
+                let d = Dqn::new(
+                    ncfg,
+                    &cfg.learner.push_grasp,
+                    rows,
+                    cols,
+                    rotations,
+                    &default_device(),
+                )?;
+                checkpoint::assign(&d.net.variables(), model, origin)?;
+                Some(d)
+            }
+            _ => None,
+        };
         let mut counts = RunCounts {
             objects,
             actions: 0,
@@ -103,15 +130,10 @@ pub fn run(common: &CommonArgs, args: &EvalArgs) -> anyhow::Result<()> {
         };
         loop {
             let h = env.observe();
-            let choice: Choice = match (&args.policy, &net) {
+            let o = HeightmapObs::pack(h.rows as u16, h.cols as u16, &h.colour, &h.height, false);
+            let acting = dqn.as_ref().map(|d| &d.net).or(net.as_ref());
+            let choice: Choice = match (&args.policy, acting) {
                 (EvalPolicy::Learned, Some(net)) | (EvalPolicy::GraspOnly, Some(net)) => {
-                    let o = HeightmapObs::pack(
-                        h.rows as u16,
-                        h.cols as u16,
-                        &h.colour,
-                        &h.height,
-                        false,
-                    );
                     let input = net.prepare(
                         &o.colour().map_err(anyhow::Error::msg)?,
                         &o.depth_m().map_err(anyhow::Error::msg)?,
@@ -182,6 +204,34 @@ pub fn run(common: &CommonArgs, args: &EvalArgs) -> anyhow::Result<()> {
             };
             let out = env.step(&choice.action())?;
             counts.actions += 1;
+            if let Some(d) = dqn.as_mut() {
+                let n = env.observe();
+                let next =
+                    HeightmapObs::pack(n.rows as u16, n.cols as u16, &n.colour, &n.height, false);
+                let cleared = out.objects_left == 0;
+                let item = SampledItem {
+                    key: 0,
+                    probability: 1.0,
+                    weight: 1.0,
+                    behaviour_version: 0,
+                    transition: StoredTransition {
+                        obs: Arc::new(Observation::PushGrasp(o.clone())),
+                        action: Action::PushGrasp {
+                            primitive: choice.primitive,
+                            rotation: choice.rotation as u8,
+                            row: choice.row as u16,
+                            col: choice.col as u16,
+                        },
+                        reward: out.reward,
+                        next_obs: Arc::new(Observation::PushGrasp(next)),
+                        done: out.needs_reset && cleared,
+                        truncated: out.needs_reset && !cleared,
+                        change: out.change,
+                        success: out.grasp_success,
+                    },
+                };
+                d.update(&[item])?;
+            }
             if choice.primitive == Primitive::Grasp {
                 counts.grasps += 1;
                 counts.successes += out.grasp_success as usize;
@@ -217,6 +267,7 @@ pub fn run(common: &CommonArgs, args: &EvalArgs) -> anyhow::Result<()> {
     let json = serde_json::json!({
         "task": "push-grasp",
         "policy": format!("{:?}", args.policy).to_lowercase(),
+        "adapt": args.adapt,
         "scenario": match &scenario { Scenario::Random { count, novel } => format!("random {count}{}", if *novel { " novel" } else { "" }), Scenario::Fixed { name, .. } => name.clone() },
         "seed": seed,
         "metrics": m,
@@ -229,9 +280,14 @@ pub fn run(common: &CommonArgs, args: &EvalArgs) -> anyhow::Result<()> {
     let f = |v: Option<f64>| v.map_or("–".into(), |x| format!("{x:.1}"));
     let mut md = String::from("# Push-grasp evaluation\n\n");
     md += &format!(
-        "Scenario: {}; policy: {}; {} runs; seed {seed}. Metrics as REFERENCE §12 (percent; means over completed runs).\n\n",
+        "Scenario: {}; policy: {}{}; {} runs; seed {seed}. Metrics as REFERENCE §12 (percent; means over completed runs).\n\n",
         json["scenario"].as_str().unwrap_or(""),
         json["policy"].as_str().unwrap_or(""),
+        if args.adapt {
+            " with test-time training (--adapt)"
+        } else {
+            ""
+        },
         m.runs
     );
     md += "| | completion | grasp success | action efficiency | grasp-to-push |\n|---|---|---|---|---|\n";

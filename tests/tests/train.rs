@@ -130,6 +130,67 @@ fn single_process_training_runs_and_resumes() {
     assert_eq!(m["runs"], 1);
     assert!(image_size(&ev.join("steps").join("run000_step001.png")).0 > 400);
 
+    // --adapt (the reference's test-time training): the network learns from each action
+    // (so later Q values differ from the fixed network's) and is restored for every run
+    // (so each run's first decision is the fixed network's).
+    let steps = |adapt: bool| -> Vec<serde_json::Value> {
+        let out_dir = dir.path().join(if adapt { "adapt" } else { "fixed" });
+        let mut c = Command::new(BIN);
+        c.args(["--metrics-addr", "", "--seed", "5", "eval", "--checkpoint"])
+            .arg(run.join("checkpoints"))
+            .args([
+                "--random",
+                "4",
+                "--runs",
+                "2",
+                "--max-actions",
+                "3",
+                "--no-pictures",
+                "--out",
+            ])
+            .arg(&out_dir);
+        if adapt {
+            c.arg("--adapt");
+        }
+        let out = c.output().unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        std::fs::read_to_string(out_dir.join("steps.jsonl"))
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect()
+    };
+    let (fixed, adapted) = (steps(false), steps(true));
+    let first = |v: &[serde_json::Value], run: u64| {
+        v.iter()
+            .find(|s| s["run"] == run && s["action"] == 1)
+            .cloned()
+            .unwrap()
+    };
+    for run in 0..2 {
+        assert_eq!(
+            first(&fixed, run),
+            first(&adapted, run),
+            "run {run} starts from the checkpoint"
+        );
+    }
+    let later = |v: &[serde_json::Value]| -> Vec<f64> {
+        v.iter()
+            .filter(|s| s["action"] != 1)
+            .map(|s| s["q"].as_f64().unwrap())
+            .collect()
+    };
+    assert!(!later(&adapted).is_empty());
+    assert_ne!(
+        later(&fixed),
+        later(&adapted),
+        "the adapted network changed"
+    );
+
     // A corrupt checkpoint at start-up is refused with the file named.
     let ckpts = run.join("checkpoints");
     let latest = std::fs::read_to_string(ckpts.join("latest")).unwrap();
