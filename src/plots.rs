@@ -16,6 +16,39 @@ pub fn register_font() {
     });
 }
 
+/// Picture size of every chart, pixels.
+const SIZE: (u32, u32) = (900, 540);
+
+type Area<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
+
+fn plot_err(e: impl std::fmt::Display) -> anyhow::Error {
+    anyhow::anyhow!("{e}")
+}
+
+/// A white `SIZE` picture drawn by `draw` and saved as PNG at `path`.
+fn render(path: &Path, draw: impl FnOnce(&Area) -> anyhow::Result<()>) -> anyhow::Result<()> {
+    register_font();
+    let (w, h) = SIZE;
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_err)?;
+        draw(&root)?;
+        root.present().map_err(plot_err)?;
+    }
+    save(path, &buf, w, h)
+}
+
+/// The captioned frame every chart shares.
+fn frame<'a, 'b>(root: &'a Area<'b>, title: &str) -> ChartBuilder<'a, 'b, BitMapBackend<'b>> {
+    let mut b = ChartBuilder::on(root);
+    b.caption(title, ("sans-serif", 24))
+        .margin(16)
+        .x_label_area_size(44)
+        .y_label_area_size(56);
+    b
+}
+
 /// One named line.
 pub struct Series<'a> {
     pub name: &'a str,
@@ -32,30 +65,21 @@ pub fn line_chart(
     y_range: (f64, f64),
     series: &[Series],
 ) -> anyhow::Result<()> {
-    register_font();
-    let (w, h) = (900u32, 540u32);
-    let mut buf = vec![255u8; (w * h * 3) as usize];
-    {
-        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
+    render(path, |root| {
         let x_max = series
             .iter()
             .flat_map(|s| s.points.iter().map(|p| p.0))
             .fold(1.0f64, f64::max);
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 24))
-            .margin(16)
-            .x_label_area_size(44)
-            .y_label_area_size(56)
+        let mut chart = frame(root, title)
             .build_cartesian_2d(0.0..x_max, y_range.0..y_range.1)
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
+            .map_err(plot_err)?;
         chart
             .configure_mesh()
             .x_desc(x_label)
             .y_desc(y_label)
             .label_style(("sans-serif", 14))
             .draw()
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
+            .map_err(plot_err)?;
         for s in series {
             let colour = s.colour;
             chart
@@ -63,7 +87,7 @@ pub fn line_chart(
                     s.points.iter().copied(),
                     colour.stroke_width(2),
                 ))
-                .map_err(|e| anyhow::anyhow!("{e}"))?
+                .map_err(plot_err)?
                 .label(s.name)
                 .legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
@@ -76,10 +100,9 @@ pub fn line_chart(
             .label_font(("sans-serif", 14))
             .position(SeriesLabelPosition::LowerRight)
             .draw()
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
-        root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
-    }
-    save(path, &buf, w, h)
+            .map_err(plot_err)?;
+        Ok(())
+    })
 }
 
 fn save(path: &Path, buf: &[u8], w: u32, h: u32) -> anyhow::Result<()> {
@@ -101,28 +124,18 @@ pub fn point_chart(
     points: &[(f64, f64)],
     references: &[(&str, f64)],
 ) -> anyhow::Result<()> {
-    register_font();
-    let (w, h) = (900u32, 540u32);
-    let mut buf = vec![255u8; (w * h * 3) as usize];
-    let err = |e: &dyn std::fmt::Display| anyhow::anyhow!("{e}");
-    {
-        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| err(&e))?;
+    render(path, |root| {
         let x_max = points.iter().map(|p| p.0).fold(1.0f64, f64::max) + 1.0;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 24))
-            .margin(16)
-            .x_label_area_size(44)
-            .y_label_area_size(56)
+        let mut chart = frame(root, title)
             .build_cartesian_2d(0.0..x_max, y_range.0..y_range.1)
-            .map_err(|e| err(&e))?;
+            .map_err(plot_err)?;
         chart
             .configure_mesh()
             .x_desc(x_label)
             .y_desc(y_label)
             .label_style(("sans-serif", 14))
             .draw()
-            .map_err(|e| err(&e))?;
+            .map_err(plot_err)?;
         let blue = RGBColor(31, 119, 180);
         chart
             .draw_series(
@@ -130,12 +143,12 @@ pub fn point_chart(
                     .iter()
                     .map(|&(x, y)| Circle::new((x, y), 4, blue.filled())),
             )
-            .map_err(|e| err(&e))?;
+            .map_err(plot_err)?;
         let red = RGBColor(214, 39, 40);
         for &(label, y) in references {
             chart
                 .draw_series(LineSeries::new([(0.0, y), (x_max, y)], red.stroke_width(2)))
-                .map_err(|e| err(&e))?
+                .map_err(plot_err)?
                 .label(label)
                 .legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 20, y)], red.stroke_width(2))
@@ -149,11 +162,10 @@ pub fn point_chart(
                 .label_font(("sans-serif", 14))
                 .position(SeriesLabelPosition::UpperRight)
                 .draw()
-                .map_err(|e| err(&e))?;
+                .map_err(plot_err)?;
         }
-        root.present().map_err(|e| err(&e))?;
-    }
-    save(path, &buf, w, h)
+        Ok(())
+    })
 }
 
 /// A bar per category (`labels[i]`, `values[i]`).
@@ -165,22 +177,12 @@ pub fn bar_chart(
     labels: &[String],
     values: &[f64],
 ) -> anyhow::Result<()> {
-    register_font();
-    let (w, h) = (900u32, 540u32);
-    let mut buf = vec![255u8; (w * h * 3) as usize];
-    let err = |e: &dyn std::fmt::Display| anyhow::anyhow!("{e}");
-    {
-        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| err(&e))?;
+    render(path, |root| {
         let n = labels.len().max(1);
         let y_max = values.iter().copied().fold(1.0f64, f64::max) * 1.15;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 24))
-            .margin(16)
-            .x_label_area_size(44)
-            .y_label_area_size(56)
+        let mut chart = frame(root, title)
             .build_cartesian_2d(-0.5f64..(n as f64 - 0.5), 0.0..y_max)
-            .map_err(|e| err(&e))?;
+            .map_err(plot_err)?;
         let names = labels.to_vec();
         chart
             .configure_mesh()
@@ -198,14 +200,14 @@ pub fn bar_chart(
             })
             .label_style(("sans-serif", 14))
             .draw()
-            .map_err(|e| err(&e))?;
+            .map_err(plot_err)?;
         let blue = RGBColor(31, 119, 180);
         chart
             .draw_series(values.iter().enumerate().map(|(i, &v)| {
                 let x = i as f64;
                 Rectangle::new([(x - 0.35, 0.0), (x + 0.35, v)], blue.filled())
             }))
-            .map_err(|e| err(&e))?;
+            .map_err(plot_err)?;
         chart
             .draw_series(values.iter().enumerate().map(|(i, &v)| {
                 Text::new(
@@ -214,8 +216,7 @@ pub fn bar_chart(
                     ("sans-serif", 16),
                 )
             }))
-            .map_err(|e| err(&e))?;
-        root.present().map_err(|e| err(&e))?;
-    }
-    save(path, &buf, w, h)
+            .map_err(plot_err)?;
+        Ok(())
+    })
 }

@@ -1,21 +1,33 @@
-//! `armada eval --task push-grasp`: the reference protocol runs, writes its report, and
-//! the same seed and command give the same metrics; missing inputs are clear errors.
+//! `armada eval`: the push-grasp reference protocol and the pick-place episodes run,
+//! write their reports, and the same seed and command give the same metrics; missing
+//! inputs are clear errors.
 
 use std::process::Command;
 
 const BIN: &str = env!("CARGO_BIN_EXE_armada");
 
 fn eval(out: &std::path::Path, extra: &[&str]) -> (bool, String, String) {
+    eval_task("push-grasp", out, extra)
+}
+
+fn eval_pick_place(out: &std::path::Path, extra: &[&str]) -> (bool, String, String) {
+    eval_task("pick-place", out, extra)
+}
+
+/// `armada --task TASK --seed 4 eval --out OUT EXTRA…`: (success, stdout, stderr).
+fn eval_task(task: &str, out: &std::path::Path, extra: &[&str]) -> (bool, String, String) {
     let o = Command::new(BIN)
         .args([
             "--metrics-addr",
             "",
             "--seed",
             "4",
+            "--task",
+            task,
             "eval",
             "--out",
-            out.to_str().unwrap(),
         ])
+        .arg(out)
         .args(extra)
         .output()
         .expect("run armada eval");
@@ -67,29 +79,6 @@ fn learned_policy_without_a_checkpoint_is_a_clear_error() {
     );
     assert!(!ok);
     assert!(err.contains("/nonexistent/ckpt"), "{err}");
-}
-
-fn eval_pick_place(out: &std::path::Path, extra: &[&str]) -> (bool, String, String) {
-    let o = Command::new(BIN)
-        .args([
-            "--metrics-addr",
-            "",
-            "--seed",
-            "4",
-            "--task",
-            "pick-place",
-            "eval",
-            "--out",
-            out.to_str().unwrap(),
-        ])
-        .args(extra)
-        .output()
-        .expect("run armada eval");
-    (
-        o.status.success(),
-        String::from_utf8_lossy(&o.stdout).into_owned(),
-        String::from_utf8_lossy(&o.stderr).into_owned(),
-    )
 }
 
 #[test]
