@@ -193,7 +193,10 @@ impl Panda {
         let pinv = j.transpose() * inv;
         let mut dq = &pinv * e;
         if s.posture_gain > 0.0 {
-            // (I − J⁺J) k (q_rest − q): moves only what the hand pose does not depend on.
+            // (I − J⁺J) k (q_rest − q) with the damped J⁺: moves mostly what the hand
+            // pose does not depend on (the damping leaks a few millimetres, which the
+            // next control step corrects; a sharp projector measured worse in the
+            // five-object expert, 88 against 94 of 100).
             let rest = nalgebra::SVector::<f64, 7>::from_fn(|i, _| s.rest[i] - q[i]);
             let null = nalgebra::SMatrix::<f64, 7, 7>::identity() - &pinv * &j;
             dq += null * rest * s.posture_gain;
@@ -264,6 +267,45 @@ mod tests {
         let z = f.rotation * Vector3::z();
         assert!((z - Vector3::new(0.0, 0.0, -1.0)).norm() < 1e-6, "{z}");
         assert!(p.within_limits(&PANDA_READY));
+    }
+
+    #[test]
+    fn posture_term_moves_the_elbow_not_the_hand() {
+        // A folded arm (the configuration a long five-object episode drifted into) with
+        // the hand already at its target: the null-space pull alone brings the joints
+        // towards the ready pose while the hand stays where it is.
+        let p = Panda::default();
+        let tool = Isometry3::translation(0.0, 0.0, 0.1);
+        let folded = [2.34, -0.48, -2.47, -2.05, -0.43, 2.39, 0.58];
+        let target = p.fk(&folded) * tool;
+        let s = DlsSettings {
+            posture_gain: 0.1,
+            max_step: 0.05,
+            ..DlsSettings::default()
+        };
+        let dist = |q: &PandaJoints| {
+            q.iter()
+                .zip(&PANDA_READY)
+                .map(|(a, b)| (a - b).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        };
+        let mut q = folded;
+        for _ in 0..50 {
+            p.dls_step(&mut q, &target, &tool, &s);
+        }
+        let e = pose_error(&target, &(p.fk(&q) * tool));
+        assert!(e.fixed_rows::<3>(0).norm() < 5e-3, "hand moved {e}");
+        assert!(
+            dist(&q) < dist(&folded) - 0.05,
+            "{} -> {}",
+            dist(&folded),
+            dist(&q)
+        );
+        // Without the term nothing moves.
+        let mut q0 = folded;
+        p.dls_step(&mut q0, &target, &tool, &DlsSettings::default());
+        assert!(dist(&q0) > dist(&folded) - 1e-9);
     }
 
     #[test]

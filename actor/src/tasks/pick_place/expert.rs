@@ -305,3 +305,47 @@ impl ScriptedController {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::PI;
+
+    fn view(wrist: f64) -> ExpertView {
+        ExpertView {
+            hand: Isometry3::identity(),
+            target: ObjectEstimate {
+                centre: Vector3::zeros(),
+                half_height: 0.02,
+                jaw_yaw: 0.0,
+                colour: [0, 0, 0],
+            },
+            pinched: false,
+            opening: 0.08,
+            place_at: None,
+            floor: 0.0,
+            position_scale: 0.03,
+            rotation_scale: 0.2,
+            wrist,
+            wrist_range: [-2.8973, 2.8973],
+        }
+    }
+
+    #[test]
+    fn jaw_turns_keep_the_wrist_in_range() {
+        // Mid-range: the short turn.
+        assert_eq!(wrist_safe_turn(&view(0.0), 0.5), 0.5);
+        // A turn of +0.5 rad about z moves joint 7 by −0.5: from −2.6 that passes the
+        // −2.897 limit, so the same jaw line is reached the other way round (−π).
+        let t = wrist_safe_turn(&view(-2.6), 0.5);
+        assert!((t - (0.5 - PI)).abs() < 1e-12, "{t}");
+        let q = -2.6 - t;
+        assert!(
+            q < 2.8973 - WRIST_MARGIN && q > -2.8973 + WRIST_MARGIN,
+            "{q}"
+        );
+        // Near the upper limit a negative turn flips the other way.
+        let t = wrist_safe_turn(&view(2.7), -0.4);
+        assert!((t - (-0.4 + PI)).abs() < 1e-12, "{t}");
+    }
+}
