@@ -231,13 +231,15 @@ pub struct EvalArgs {
     /// (REFERENCE §10: 10 when testing).
     #[arg(long, default_value_t = 10)]
     pub clear_cells: usize,
-    /// Report folder: report.md, metrics.json, steps.jsonl.
+    /// Report folder: report.md, metrics.json, steps.jsonl (pick-place: episodes.jsonl
+    /// and seed 001's Fig. 10 panels).
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
     /// Print the metrics as one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
-    /// Skip the per-step Q-map pictures (learned policies draw one PNG per action).
+    /// Skip the pictures (push-grasp: a Q-map PNG per action of a learned policy;
+    /// pick-place: the Fig. 10 panels).
     #[arg(long)]
     pub no_pictures: bool,
     /// Push-grasp: the reference's test-time training: one learner update on each
