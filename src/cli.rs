@@ -207,9 +207,10 @@ pub struct EvalArgs {
     /// Random clutter of N novel blocks (never trained on).
     #[arg(long, value_name = "N")]
     pub novel: Option<usize>,
-    /// A test arrangement: a reference preset `.txt` or an Armada `.toml`.
-    #[arg(long, value_name = "FILE")]
-    pub scenario: Option<PathBuf>,
+    /// Test arrangements: reference preset `.txt` or Armada `.toml` files; with several,
+    /// each is evaluated into its own subfolder and a table compares them.
+    #[arg(long, value_name = "FILE", num_args = 1..)]
+    pub scenario: Vec<PathBuf>,
     /// Test runs (REFERENCE §11: 30).
     #[arg(long, default_value_t = 30)]
     pub runs: usize,

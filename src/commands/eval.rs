@@ -11,6 +11,7 @@ use anyhow::{Context, bail};
 use armada_actor::policy::{Choice, Heuristic, QGreedy};
 use armada_actor::tasks::push_grasp::{PushGraspEnv, Scenario};
 use armada_common::Task;
+use armada_common::config::Config;
 use armada_common::nets::{Checkpoint, PushGraspNet, checkpoint, default_device};
 use armada_common::wire::{
     Action, HeightmapObs, Observation, Primitive, SampledItem, StoredTransition,
@@ -32,16 +33,108 @@ const PUBLISHED: &[(&str, &str)] = &[
 ];
 
 pub fn run(common: &CommonArgs, args: &EvalArgs) -> anyhow::Result<()> {
-    let mut cfg = common.load_config()?;
+    let cfg = common.load_config()?;
     if common.task.unwrap_or(Task::PushGrasp) == Task::PickPlace {
         return super::eval_pick_place::run(cfg, common, args);
     }
+    if args.scenario.len() > 1 {
+        return run_scenarios(cfg, common, args);
+    }
+    push_grasp(
+        cfg,
+        common,
+        args,
+        args.scenario.first().map(|p| p.as_path()),
+        &args.out,
+        args.json,
+    )
+    .map(|_| ())
+}
+
+/// Several `--scenario` files: each into `<out>/<file stem>/`, then one table (a row per
+/// arrangement and their mean, as seed 000's hard-case table) in `<out>/report.md` and
+/// `<out>/metrics.json`; `--json` prints `{"scenarios": {name: metrics}, "mean": …}`.
+fn run_scenarios(cfg: Config, common: &CommonArgs, args: &EvalArgs) -> anyhow::Result<()> {
+    let mut rows = vec![];
+    for path in &args.scenario {
+        let name = path
+            .file_stem()
+            .and_then(|n| n.to_str())
+            .with_context(|| format!("{}: not a file name", path.display()))?
+            .to_string();
+        let out = args.out.join(&name);
+        let json = push_grasp(cfg.clone(), common, args, Some(path), &out, false)?;
+        rows.push((name, json["metrics"].clone()));
+    }
+    let keys = [
+        "completion",
+        "grasp_success",
+        "action_efficiency",
+        "grasp_to_push_ratio",
+    ];
+    let mean: serde_json::Map<String, serde_json::Value> = keys
+        .iter()
+        .map(|k| {
+            let v: Vec<f64> = rows.iter().filter_map(|(_, m)| m[*k].as_f64()).collect();
+            let m = (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
+            (k.to_string(), serde_json::json!(m))
+        })
+        .collect();
+    let f = |v: &serde_json::Value| v.as_f64().map_or("–".into(), |x| format!("{x:.1}"));
+    let mut md = format!(
+        "# Push-grasp evaluation: {} arrangements\n\nPolicy: {}{}; {} runs each. Metrics as REFERENCE §12 (percent; means over completed runs). Each arrangement's report, metrics and steps are in its folder.\n\n| arrangement | completion | grasp success | action efficiency | grasp-to-push |\n|---|---|---|---|---|\n",
+        rows.len(),
+        format!("{:?}", args.policy).to_lowercase(),
+        if args.adapt { " with --adapt" } else { "" },
+        args.runs
+    );
+    for (name, m) in &rows {
+        md += &format!(
+            "| [{name}]({name}/report.md) | {} | {} | {} | {} |\n",
+            f(&m["completion"]),
+            f(&m["grasp_success"]),
+            f(&m["action_efficiency"]),
+            f(&m["grasp_to_push_ratio"])
+        );
+    }
+    let mean = serde_json::Value::Object(mean);
+    md += &format!(
+        "| **mean** | {} | {} | {} | {} |\n",
+        f(&mean["completion"]),
+        f(&mean["grasp_success"]),
+        f(&mean["action_efficiency"]),
+        f(&mean["grasp_to_push_ratio"])
+    );
+    let scenarios: serde_json::Map<String, serde_json::Value> = rows.into_iter().collect();
+    let json = serde_json::json!({ "scenarios": scenarios, "mean": mean });
+    std::fs::write(
+        args.out.join("metrics.json"),
+        serde_json::to_string_pretty(&json)?,
+    )?;
+    std::fs::write(args.out.join("report.md"), md)?;
+    if args.json {
+        println!("{}", serde_json::to_string(&json)?);
+    } else {
+        eprintln!("{}", args.out.join("report.md").display());
+    }
+    Ok(())
+}
+
+/// One push-grasp evaluation into `out`; returns what `metrics.json` holds.
+fn push_grasp(
+    mut cfg: Config,
+    common: &CommonArgs,
+    args: &EvalArgs,
+    scenario_file: Option<&std::path::Path>,
+    out: &std::path::Path,
+    print_json: bool,
+) -> anyhow::Result<serde_json::Value> {
     // REFERENCE §10: the empty-workspace test uses 10 cells when testing.
     cfg.sim.push_grasp.reset_min_cells = args.clear_cells;
     let sim = cfg.sim.push_grasp.clone();
     let (rows, cols) = sim.heightmap_shape();
     let rotations = sim.num_rotations as usize;
-    let scenario = match (&args.scenario, args.random, args.novel) {
+    let scenario = match (scenario_file, args.random, args.novel) {
         (Some(path), None, None) => Scenario::load(path, &sim)?,
         (None, Some(n), None) => Scenario::Random {
             count: n,
@@ -91,14 +184,13 @@ pub fn run(common: &CommonArgs, args: &EvalArgs) -> anyhow::Result<()> {
         }
         _ => None,
     };
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let seed = common.seed.unwrap_or(cfg.run.seed);
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xe7a1);
     let heuristic = Heuristic::default();
     let mut runs = vec![];
-    let mut steps = std::fs::File::create(args.out.join("steps.jsonl"))?;
-    let pictures = args.out.join("steps");
+    let mut steps = std::fs::File::create(out.join("steps.jsonl"))?;
+    let pictures = out.join("steps");
     if net.is_some() && !args.no_pictures {
         std::fs::create_dir_all(&pictures)?;
     }
@@ -274,7 +366,7 @@ pub fn run(common: &CommonArgs, args: &EvalArgs) -> anyhow::Result<()> {
         "runs": runs,
     });
     std::fs::write(
-        args.out.join("metrics.json"),
+        out.join("metrics.json"),
         serde_json::to_string_pretty(&json)?,
     )?;
     let f = |v: Option<f64>| v.map_or("–".into(), |x| format!("{x:.1}"));
@@ -301,8 +393,8 @@ pub fn run(common: &CommonArgs, args: &EvalArgs) -> anyhow::Result<()> {
     for (name, row) in PUBLISHED {
         md += &format!("| {name} | {row} |\n");
     }
-    std::fs::write(args.out.join("report.md"), md)?;
-    if args.json {
+    std::fs::write(out.join("report.md"), md)?;
+    if print_json {
         println!("{}", serde_json::to_string(&json["metrics"])?);
     } else {
         eprintln!(
@@ -311,8 +403,8 @@ pub fn run(common: &CommonArgs, args: &EvalArgs) -> anyhow::Result<()> {
             f(m.grasp_success),
             f(m.action_efficiency),
             f(m.grasp_to_push_ratio),
-            args.out.join("report.md").display()
+            out.join("report.md").display()
         );
     }
-    Ok(())
+    Ok(json)
 }

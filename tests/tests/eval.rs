@@ -145,3 +145,42 @@ fn pick_place_eval_refuses_a_push_grasp_checkpoint() {
     let (ok, _, err) = eval_pick_place(&dir.path().join("y"), &["--policy", "grasp-only"]);
     assert!(!ok && err.contains("push-grasp"), "{err}");
 }
+
+#[test]
+fn several_scenarios_get_a_table_and_a_folder_each() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/push-grasp");
+    let (a, b) = (
+        root.join("grid-2x2-cubes.toml"),
+        root.join("flat-tiles-2x2.toml"),
+    );
+    let out = dir.path().join("multi");
+    let (ok, json, err) = eval(
+        &out,
+        &[
+            "--policy",
+            "heuristic",
+            "--runs",
+            "1",
+            "--max-actions",
+            "3",
+            "--json",
+            "--scenario",
+            a.to_str().unwrap(),
+            b.to_str().unwrap(),
+        ],
+    );
+    assert!(ok, "{err}");
+    let m: serde_json::Value = serde_json::from_str(json.trim()).unwrap();
+    for name in ["grid-2x2-cubes", "flat-tiles-2x2"] {
+        assert_eq!(m["scenarios"][name]["runs"], 1, "{m}");
+        assert!(out.join(name).join("report.md").is_file());
+        assert!(out.join(name).join("steps.jsonl").is_file());
+    }
+    assert!(m["mean"]["completion"].as_f64().is_some(), "{m}");
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(
+        md.contains("grid-2x2-cubes") && md.contains("flat-tiles-2x2") && md.contains("mean"),
+        "{md}"
+    );
+}
