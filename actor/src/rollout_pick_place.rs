@@ -146,12 +146,17 @@ pub fn run_pick_place(
     let random_steps = cfg.learner.pick_place.learning_starts as u64;
     let sac = &cfg.learner.pick_place;
     let actors = cfg.train.actors.max(1) as f64;
+    // The learner's update count when this actor started: a resumed run (or an actor
+    // joining late) keeps the ratio from here on instead of running free until its own
+    // step count catches up with every update the learner has ever made.
+    let updates_at_start = rx.newer_than(0).map_or(0, |w| w.updates) as f64;
     while !opts.stop.load(Ordering::Relaxed) {
         // Keep near `updates_per_step` gradient steps per environment step: wait while
         // this actor's share of the steps runs ahead of the learner's updates.
         if sac.max_steps_ahead > 0 && sac.updates_per_step > 0.0 {
             loop {
-                let updates = rx.newer_than(0).map_or(0, |w| w.updates) as f64;
+                let updates =
+                    (rx.newer_than(0).map_or(0, |w| w.updates) as f64 - updates_at_start).max(0.0);
                 let allowed = sac.learning_starts as f64
                     + updates / sac.updates_per_step
                     + sac.max_steps_ahead as f64;

@@ -113,6 +113,9 @@ pub fn run(common: &CommonArgs, args: &TrainArgs) -> anyhow::Result<()> {
         Curves::default()
     };
     let steps_before = curves.steps();
+    // The learner's count when this session's first episode ended (a resumed learner
+    // starts from its checkpoint's), for this session's update rate.
+    let mut updates_before = None;
     loop {
         match rx.recv_timeout(Duration::from_millis(500)) {
             Ok(r) => {
@@ -121,6 +124,7 @@ pub fn run(common: &CommonArgs, args: &TrainArgs) -> anyhow::Result<()> {
                 curves.add(&serde_json::from_str(&line)?);
                 let (steps, episodes, rate) =
                     (curves.steps(), curves.episodes, curves.success_rate());
+                let updates_before = *updates_before.get_or_insert(lm.updates.get());
                 if episodes.is_multiple_of(cfg.train.progress_every) {
                     let secs = started.elapsed().as_secs_f64();
                     eprintln!(
@@ -128,7 +132,7 @@ pub fn run(common: &CommonArgs, args: &TrainArgs) -> anyhow::Result<()> {
                         100.0 * rate,
                         curves.window_len(),
                         lm.updates.get(),
-                        lm.updates.get() as f64 / secs,
+                        lm.updates.get().saturating_sub(updates_before) as f64 / secs,
                         lm.loss.get(),
                         (steps - steps_before) as f64 / secs
                     );
