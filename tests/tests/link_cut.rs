@@ -164,7 +164,14 @@ fn a_cut_link_is_restored_without_restarting_anything() {
     assert!(ok, "weights never reached the actor:\n{}", actor.log_text());
 
     proxy.cut();
-    std::thread::sleep(Duration::from_millis(1500));
+    // Weights received just before the cut may still be swapped in by the next action:
+    // take the reference version once two actions have finished after the cut (an
+    // action takes a second or more on a busy machine).
+    let n_at_cut = records(&actions).len();
+    wait_for(Duration::from_secs(30), || {
+        records(&actions).len() >= n_at_cut + 2
+    });
+    std::thread::sleep(Duration::from_millis(500));
     let v_start = version();
     std::thread::sleep(Duration::from_secs(4));
     let (v_cut, n_cut) = (version(), records(&actions).len());
