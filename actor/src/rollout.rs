@@ -9,7 +9,7 @@ use armada_common::nets::checkpoint;
 use armada_common::nets::push_grasp::PreparedInput;
 use armada_common::nets::{PushGraspNet, QMaps};
 use armada_common::weights::WeightsReceiver;
-use armada_common::wire::{Action, HeightmapObs, Observation, Primitive};
+use armada_common::wire::{HeightmapObs, Observation, Primitive};
 use armada_common::{Bus, BusError, Config, Task};
 use prometheus::{IntCounter, IntGauge};
 use rand::{Rng, SeedableRng};
@@ -311,12 +311,7 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
         };
         let priority = (out.reward + future - c.q).abs().max(1e-3);
         adder.add(Step {
-            action: Action::PushGrasp {
-                primitive: c.primitive,
-                rotation: c.rotation as u8,
-                row: c.row as u16,
-                col: c.col as u16,
-            },
+            action: c.wire_action(),
             reward: out.reward,
             next_obs: next.clone(),
             done: out.needs_reset && cleared,

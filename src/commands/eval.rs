@@ -13,9 +13,7 @@ use armada_actor::tasks::push_grasp::{PushGraspEnv, Scenario};
 use armada_common::Task;
 use armada_common::config::Config;
 use armada_common::nets::{Checkpoint, PushGraspNet, checkpoint, default_device};
-use armada_common::wire::{
-    Action, HeightmapObs, Observation, Primitive, SampledItem, StoredTransition,
-};
+use armada_common::wire::{HeightmapObs, Observation, Primitive, SampledItem, StoredTransition};
 use armada_learner::dqn::Dqn;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -308,12 +306,7 @@ fn push_grasp(
                     behaviour_version: 0,
                     transition: StoredTransition {
                         obs: Arc::new(Observation::PushGrasp(o.clone())),
-                        action: Action::PushGrasp {
-                            primitive: choice.primitive,
-                            rotation: choice.rotation as u8,
-                            row: choice.row as u16,
-                            col: choice.col as u16,
-                        },
+                        action: choice.wire_action(),
                         reward: out.reward,
                         next_obs: Arc::new(Observation::PushGrasp(next)),
                         done: out.needs_reset && cleared,

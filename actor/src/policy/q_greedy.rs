@@ -29,6 +29,16 @@ impl Choice {
             col: self.col,
         }
     }
+
+    /// This decision as the wire action stored with its transition.
+    pub fn wire_action(&self) -> armada_common::wire::Action {
+        armada_common::wire::Action::PushGrasp {
+            primitive: self.primitive,
+            rotation: self.rotation as u8,
+            row: self.row as u16,
+            col: self.col as u16,
+        }
+    }
 }
 
 /// The decision rule; ε is the caller's (it follows the action count).
