@@ -94,6 +94,11 @@ impl Scene {
             .integration_parameters
             .contact_softness
             .natural_frequency = cfg.contact_stiffness_hz as f32;
+        // Contact recycling (rapier 0.36, on by default) keeps a pair's contact points
+        // until the pair's relative pose drifts by 5 cm (0.05 × length_unit): far too
+        // coarse for 5-cm blocks. Its stale speculative contacts stopped closing fingers
+        // a centimetre short of a block and left grasps "closing on nothing".
+        world.integration_parameters.contact_recycling = false;
         // z is up in the robot frame (rapier's default gravity points along −y).
         world.gravity = Vector::new(0.0, 0.0, -9.81);
         // The table, top face at z = 0.

@@ -52,6 +52,8 @@ pub struct Outcome {
     pub restarted: bool,
     /// REFERENCE §10: the workspace is (nearly) empty or too many actions changed nothing.
     pub needs_reset: bool,
+    /// How the primitive went, for logs ("grasped", "closed on nothing", "pushed", …).
+    pub note: &'static str,
 }
 
 /// The environment.
@@ -200,6 +202,7 @@ impl PushGraspEnv {
             left_workspace,
             restarted,
             needs_reset,
+            note: result.note,
         })
     }
 }

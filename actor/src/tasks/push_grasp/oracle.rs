@@ -3,6 +3,7 @@
 
 use super::env::{PgAction, PushGraspEnv};
 use crate::sim::Scene;
+use crate::sim::gripper::FINGER;
 use crate::sim::shapes::BlockShape;
 use armada_common::wire::Primitive;
 use rapier3d::prelude::*;
@@ -48,65 +49,221 @@ pub fn grasp_angle(scene: &Scene, id: u32) -> f64 {
         .unwrap_or(0.0)
 }
 
-/// The oracle's clutter policy: grasp the highest block, at its centre, across its flat
-/// faces; a block whose grasp failed `push_after` times is pushed away from the nearest
-/// other block first. `failures` counts failed grasps per block id.
+/// Margin kept between a finger and any other block on the way down, metres.
+const FINGER_MARGIN: f32 = 0.003;
+/// Widest block the open jaw takes, as a share of the stroke (room for the fingers'
+/// approach error).
+const MAX_WIDTH_SHARE: f32 = 0.88;
+/// Half size of the closed fingers' footprint that must be clear where a push starts
+/// (fingers 2 × 1 cm thick, 2 cm wide, plus margin), metres.
+const PUSH_FOOTPRINT: f32 = 0.013;
+/// Gap between the block and the fingers where a push starts, metres (the push height is
+/// the maximum over ±1 cm around the start: this keeps the block out of that window).
+const PUSH_GAP: f32 = 0.016;
+/// How far a push moves the block it meets, roughly (push length minus the gap), metres.
+const PUSH_TRAVEL: f32 = 0.07;
+/// Margin a pushed block keeps from the workspace edge, metres.
+const EDGE_MARGIN: f32 = 0.03;
+
+/// The corners of a block's bounding box in the world.
+fn corners(scene: &Scene, id: u32) -> Vec<Vector> {
+    let (Some(o), Some(pose)) = (scene.object(id), scene.pose(id)) else {
+        return vec![];
+    };
+    let aabb = o.shape.shape().compute_local_aabb();
+    (0..8)
+        .map(|i| {
+            pose.transform_point(Vector::new(
+                if i & 1 == 0 { aabb.mins.x } else { aabb.maxs.x },
+                if i & 2 == 0 { aabb.mins.y } else { aabb.maxs.y },
+                if i & 4 == 0 { aabb.mins.z } else { aabb.maxs.z },
+            ))
+        })
+        .collect()
+}
+
+/// Extent of a block from its centre along the horizontal direction `d`: (behind, ahead).
+fn extent(corners: &[Vector], centre: Vector, d: Vector) -> (f32, f32) {
+    corners.iter().fold((0f32, 0f32), |(lo, hi), c| {
+        let p = (*c - centre).dot(d);
+        (lo.max(-p), hi.max(p))
+    })
+}
+
+/// Whether a vertical box (half sizes `hx` along `x_dir`, `hy` across, from `z0` up to
+/// `z1`) centred at (x, y) is free of every block but `except`.
+fn column_clear(
+    scene: &Scene,
+    at: Vector,
+    x_dir: Vector,
+    half: [f32; 2],
+    z: [f32; 2],
+    except: Option<u32>,
+) -> bool {
+    let theta = x_dir.y.atan2(x_dir.x);
+    let centre = Vector::new(at.x, at.y, (z[0] + z[1]) / 2.0);
+    let pose = Pose::from_parts(centre, Rotation::from_rotation_z(theta));
+    let cuboid = Cuboid::new(Vector::new(half[0], half[1], (z[1] - z[0]) / 2.0));
+    let q = scene.query_pipeline();
+    q.intersect_shape(pose, &cuboid)
+        .filter_map(|(h, _)| scene.object_of(h))
+        .all(|other| Some(other) == except)
+}
+
+/// A grasp of block `id` the oracle expects to work: jaw rotation index and cell, with
+/// the block narrower than the stroke across the jaw and both open fingers' paths down
+/// clear of every other block. Jaw angles are tried from the block's best one outwards.
+fn clear_grasp(env: &PushGraspEnv, id: u32) -> Option<(u32, Vector)> {
+    let scene = env.scene();
+    let cfg = &env.cfg;
+    let p = scene.pose(id)?.translation;
+    let cs = corners(scene, id);
+    let top = cs.iter().map(|c| c.z).fold(0f32, f32::max);
+    let tip =
+        (top - cfg.grasp_depth as f32).max((cfg.workspace_z[0] + cfg.grasp_min_height) as f32);
+    let n = cfg.num_rotations;
+    let step = std::f64::consts::TAU / n as f64;
+    let best = (grasp_angle(scene, id).rem_euclid(std::f64::consts::PI) / step).round() as u32;
+    let open = cfg.gripper_max_opening as f32;
+    let finger_offset = open / 2.0 + FINGER[0] / 2.0;
+    // The jaw is symmetric: rotations k and k + n/2 are the same grasp.
+    let half_turn = (n / 2).max(1);
+    (0..half_turn)
+        .flat_map(|i| {
+            let off = i.div_ceil(2);
+            let k = if i % 2 == 1 {
+                best + off
+            } else {
+                best + half_turn - off
+            };
+            std::iter::once(k % half_turn)
+        })
+        .find_map(|k| {
+            let theta = k as f64 * step;
+            let d = Vector::new(theta.cos() as f32, theta.sin() as f32, 0.0);
+            let (lo, hi) = extent(&cs, p, d);
+            if lo + hi > MAX_WIDTH_SHARE * open {
+                return None;
+            }
+            let clear = [1.0f32, -1.0].iter().all(|side| {
+                column_clear(
+                    scene,
+                    p + d * (side * finger_offset),
+                    d,
+                    [
+                        FINGER[0] / 2.0 + FINGER_MARGIN,
+                        FINGER[1] / 2.0 + FINGER_MARGIN,
+                    ],
+                    [tip, tip + 0.3],
+                    Some(id),
+                )
+            });
+            clear.then_some((k, p))
+        })
+}
+
+/// A push that moves block `id` into free space: direction index, the start point and a
+/// score (the distance from the block's expected new position to the nearest other block).
+fn separating_push(env: &PushGraspEnv, id: u32) -> Option<(u32, Vector, f32)> {
+    let scene = env.scene();
+    let cfg = &env.cfg;
+    let p = scene.pose(id)?.translation;
+    let cs = corners(scene, id);
+    let others: Vec<Vector> = scene
+        .objects
+        .iter()
+        .filter(|o| o.id != id)
+        .filter_map(|o| scene.pose(o.id).map(|q| q.translation))
+        .collect();
+    let n = cfg.num_rotations;
+    let step = std::f64::consts::TAU / n as f64;
+    (0..n)
+        .filter_map(|k| {
+            let theta = k as f64 * step;
+            let d = Vector::new(theta.cos() as f32, theta.sin() as f32, 0.0);
+            let (behind, ahead) = extent(&cs, p, d);
+            let start = p - d * (behind + PUSH_GAP + PUSH_FOOTPRINT);
+            let moved = p + d * PUSH_TRAVEL;
+            let inside = |v: f32, r: [f64; 2], m: f32| v > r[0] as f32 + m && v < r[1] as f32 - m;
+            let edge = EDGE_MARGIN + ahead.max(behind);
+            if !(inside(moved.x, cfg.workspace_x, edge)
+                && inside(moved.y, cfg.workspace_y, edge)
+                && inside(start.x, cfg.workspace_x, PUSH_FOOTPRINT)
+                && inside(start.y, cfg.workspace_y, PUSH_FOOTPRINT))
+            {
+                return None;
+            }
+            if !column_clear(
+                scene,
+                start,
+                d,
+                [PUSH_FOOTPRINT + 0.01, PUSH_FOOTPRINT + 0.01],
+                [0.002, 0.4],
+                None,
+            ) {
+                return None;
+            }
+            let room = others
+                .iter()
+                .map(|o| (o.with_z(0.0) - moved.with_z(0.0)).length())
+                .fold(f32::MAX, f32::min);
+            Some((k, start, room))
+        })
+        .max_by(|a, b| a.2.total_cmp(&b.2))
+}
+
+/// The oracle's clutter policy, from ground-truth poses: grasp the highest block whose
+/// grasp is clear (narrow enough across the jaw, both fingers' paths down free of other
+/// blocks) and that has not failed `push_after` times; when none is, push the block that
+/// the best push moves into the most free space. `failures` counts failed grasps per
+/// block id. Returns the action and the block it is aimed at.
 pub fn action(
     env: &PushGraspEnv,
     failures: &HashMap<u32, u32>,
     push_after: u32,
-) -> Option<PgAction> {
+) -> Option<(PgAction, u32)> {
     let scene = env.scene();
     let cfg = &env.cfg;
-    let centre = |id: u32| scene.pose(id).map(|p| p.translation);
-    let target = scene
+    let res = cfg.heightmap_resolution;
+    let to_cell = |p: Vector| {
+        let col =
+            ((p.x as f64 - cfg.workspace_x[0]) / res).clamp(0.0, env.observe().cols as f64 - 1.0);
+        let row =
+            ((p.y as f64 - cfg.workspace_y[0]) / res).clamp(0.0, env.observe().rows as f64 - 1.0);
+        (row.round() as usize, col.round() as usize)
+    };
+    let mut by_height: Vec<(u32, f32)> = scene
         .objects
         .iter()
-        .filter_map(|o| centre(o.id).map(|p| (o.id, p)))
-        .max_by(|a, b| a.1.z.total_cmp(&b.1.z))?;
-    let (id, p) = target;
-    let res = cfg.heightmap_resolution;
-    let to_cell = |x: f32, y: f32| {
-        let col =
-            ((x as f64 - cfg.workspace_x[0]) / res).clamp(0.0, env.observe().cols as f64 - 1.0);
-        let row =
-            ((y as f64 - cfg.workspace_y[0]) / res).clamp(0.0, env.observe().rows as f64 - 1.0);
-        (row as usize, col as usize)
-    };
-    let step = std::f64::consts::TAU / cfg.num_rotations as f64;
-    if failures.get(&id).copied().unwrap_or(0) >= push_after {
-        // Push from the far side of the nearest neighbour through the block, away from it.
-        let neighbour = scene
-            .objects
-            .iter()
-            .filter(|o| o.id != id)
-            .filter_map(|o| centre(o.id))
-            .min_by(|a, b| (*a - p).length().total_cmp(&(*b - p).length()));
-        let dir = match neighbour {
-            Some(n) => (p - n).with_z(0.0).normalize_or_zero(),
-            None => Vector::X,
-        };
-        let theta = (dir.y as f64).atan2(dir.x as f64);
-        let start = p - dir * 0.06;
-        let (row, col) = to_cell(start.x, start.y);
-        let k =
-            ((theta.rem_euclid(std::f64::consts::TAU)) / step).round() as u32 % cfg.num_rotations;
-        return Some(PgAction {
-            primitive: Primitive::Push,
+        .filter_map(|o| scene.pose(o.id).map(|p| (o.id, p.translation.z)))
+        .collect();
+    by_height.sort_by(|a, b| b.1.total_cmp(&a.1));
+    let grasp = by_height
+        .iter()
+        .filter(|(id, _)| failures.get(id).copied().unwrap_or(0) < push_after)
+        .find_map(|(id, _)| clear_grasp(env, *id).map(|g| (*id, g)));
+    if let Some((id, (k, p))) = grasp {
+        let (row, col) = to_cell(p);
+        let a = PgAction {
+            primitive: Primitive::Grasp,
             rotation: k,
             row,
             col,
-        });
+        };
+        return Some((a, id));
     }
-    let theta = grasp_angle(scene, id).rem_euclid(std::f64::consts::TAU);
-    let k = (theta / step).round() as u32 % cfg.num_rotations;
-    let (row, col) = to_cell(p.x, p.y);
-    Some(PgAction {
-        primitive: Primitive::Grasp,
+    let (id, (k, start, _)) = by_height
+        .iter()
+        .filter_map(|(id, _)| separating_push(env, *id).map(|s| (*id, s)))
+        .max_by(|a, b| a.1.2.total_cmp(&b.1.2))?;
+    let (row, col) = to_cell(start);
+    let a = PgAction {
+        primitive: Primitive::Push,
         rotation: k,
         row,
         col,
-    })
+    };
+    Some((a, id))
 }
 
 #[cfg(test)]
@@ -132,22 +289,25 @@ mod tests {
         let mut failures: HashMap<u32, u32> = HashMap::new();
         let (mut grasps, mut ok, mut no_change) = (0, 0, 0);
         for _ in 0..60 {
-            let Some(a) = action(&env, &failures, 2) else {
+            let Some((a, target)) = action(&env, &failures, 2) else {
                 break;
             };
-            let target = env
-                .scene()
-                .objects
-                .iter()
-                .map(|o| {
-                    (
-                        o.id,
-                        env.scene().pose(o.id).map_or(0.0, |p| p.translation.z),
-                    )
-                })
-                .max_by(|a, b| a.1.total_cmp(&b.1))
-                .map(|(id, _)| id);
+            let target = Some(target);
             let out = env.step(&a).expect("valid action");
+            if std::env::var("ORACLE_TRACE").is_ok() {
+                eprintln!(
+                    "  {:?} k{} ({}, {}) target {target:?} {:?}: {} left {} out {:?} change {}",
+                    a.primitive,
+                    a.rotation,
+                    a.row,
+                    a.col,
+                    target.and_then(|t| env.scene().object(t)).map(|o| o.shape),
+                    out.note,
+                    out.objects_left,
+                    out.left_workspace,
+                    out.change
+                );
+            }
             if a.primitive == Primitive::Grasp {
                 grasps += 1;
                 if out.grasp_success {
@@ -167,7 +327,8 @@ mod tests {
     }
 
     /// The figure for the notes: `cargo test -p armada-actor --release
-    /// oracle_clears_clutter_30 -- --ignored --nocapture`.
+    /// oracle_clears_clutter_30 -- --ignored --nocapture` (`ORACLE_TRACE=1` prints every
+    /// action).
     #[test]
     #[ignore]
     fn oracle_clears_clutter_30() {
@@ -183,9 +344,12 @@ mod tests {
         eprintln!("oracle clutter: {cleared}/30 runs cleared; grasp success {s}/{g}");
     }
 
+    /// Regression guard: the oracle clears two 10-object scenes (28 of seeds 0–29 clear).
     #[test]
-    fn oracle_makes_progress_on_clutter() {
-        let (_, grasps, ok) = run(1);
-        assert!(grasps > 0 && ok > 0, "{ok}/{grasps}");
+    fn oracle_clears_clutter() {
+        for seed in [0, 4] {
+            let (cleared, grasps, ok) = run(seed);
+            assert!(cleared, "seed {seed}: {ok}/{grasps} grasps");
+        }
     }
 }
