@@ -5,6 +5,7 @@
 //! `((u − cx)/fx, (v − cy)/fy, 1)`, exactly the back-projection of REFERENCE §2, so the
 //! heightmap built from the point cloud inverts the render.
 
+use super::ray_scene::RayScene;
 use super::scene::{Scene, TABLE_COLOUR};
 use armada_common::config::PushGraspSimConfig;
 use armada_common::sampling::standard_normal as gaussian;
@@ -65,28 +66,27 @@ impl Camera {
         Ray::new(self.pose.translation, self.pose.rotation * d)
     }
 
-    /// Renders the scene. The scene's query structures must be current
-    /// ([`Scene::update_queries`] after teleporting bodies; stepping does it).
+    /// Renders the scene at the bodies' current poses.
     pub fn render(&self, scene: &Scene, depth_noise_std: f32, rng: &mut impl Rng) -> RgbdFrame {
         let (w, h) = (self.width as usize, self.height as usize);
+        let rays = RayScene::new(scene);
         let rows: Vec<(Vec<u8>, Vec<f32>, Vec<u32>)> = (0..h)
             .into_par_iter()
             .map(|v| {
-                let q = scene.query_pipeline();
                 let mut colour = vec![0u8; w * 3];
                 let mut depth = vec![0f32; w];
                 let mut ids = vec![0u32; w];
                 for u in 0..w {
                     let ray = self.ray(u as f32, v as f32);
                     // With camera-z of the direction equal to 1, time of impact is z-depth.
-                    if let Some((handle, hit)) = q.cast_ray_and_get_normal(&ray, MAX_RANGE, true) {
-                        depth[u] = hit.time_of_impact;
+                    if let Some((handle, toi, normal)) = rays.cast(&ray, MAX_RANGE) {
+                        depth[u] = toi;
                         let id = scene.object_of(handle);
                         ids[u] = id.unwrap_or(0);
                         let base = id
                             .and_then(|i| scene.object(i))
                             .map_or(TABLE_COLOUR, |o| o.colour);
-                        let c = shade(base, hit.normal);
+                        let c = shade(base, normal);
                         colour[u * 3..u * 3 + 3].copy_from_slice(&c);
                     }
                 }

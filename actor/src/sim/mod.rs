@@ -6,6 +6,7 @@ pub mod camera;
 pub mod gripper;
 pub mod heightmap;
 pub mod panda_arm;
+pub mod ray_scene;
 pub mod scene;
 pub mod shapes;
 
