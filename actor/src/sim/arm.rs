@@ -20,6 +20,8 @@ const WRIST_RADIUS: f32 = 0.035;
 const MIN_FINGER_STEPS: usize = 30;
 /// Opening change per step below which the fingers count as stalled, metres.
 const STALL: f32 = 2e-5;
+/// Opening within this of the stroke counts as fully open, metres.
+const OPEN_TOLERANCE: f32 = 5e-4;
 /// Contact distance below which a finger counts as touching, metres.
 const TOUCH: f32 = 1.5e-3;
 /// Fastest hand rotation, rad/s.
@@ -52,6 +54,7 @@ pub struct ArmRig {
     pub q: Joints,
     tcp_offset: f64,
     arm_step: f64,
+    transit_step: f64,
     physics_dt: f64,
     /// (link body, DH frame index 0..6).
     links: Vec<(RigidBodyHandle, usize)>,
@@ -114,6 +117,7 @@ impl ArmRig {
             q,
             tcp_offset: cfg.tcp_offset,
             arm_step: cfg.arm_speed * dt,
+            transit_step: cfg.transit_speed * dt,
             physics_dt: dt,
             links,
             gripper,
@@ -158,13 +162,28 @@ impl ArmRig {
     }
 
     /// Moves the fingertip in a straight line (and the hand rotation by slerp) to
-    /// `target`; with `guarded`, stops as soon as the hand touches a block.
+    /// `target` at `arm_speed`; with `guarded`, stops as soon as the hand touches a block.
     pub fn move_to(&mut self, scene: &mut Scene, target: &Isometry3<f64>, guarded: bool) -> Stop {
+        self.move_at(scene, target, guarded, self.arm_step)
+    }
+
+    /// A free-space move to `target` at `transit_speed` (unguarded).
+    pub fn transit_to(&mut self, scene: &mut Scene, target: &Isometry3<f64>) -> Stop {
+        self.move_at(scene, target, false, self.transit_step)
+    }
+
+    fn move_at(
+        &mut self,
+        scene: &mut Scene,
+        target: &Isometry3<f64>,
+        guarded: bool,
+        step: f64,
+    ) -> Stop {
         let start = self.tcp();
         let dist = (target.translation.vector - start.translation.vector).norm();
         let angle = start.rotation.angle_to(&target.rotation);
-        // Fingertip at `arm_speed`; the hand turns at most MAX_TURN rad/s.
-        let steps = (dist / self.arm_step)
+        // Fingertip at `step` per physics step; the hand turns at most MAX_TURN rad/s.
+        let steps = (dist / step)
             .max(angle / (MAX_TURN * self.physics_dt))
             .ceil()
             .max(1.0) as usize;
@@ -220,9 +239,12 @@ impl ArmRig {
         (3.0 * p.max_opening as f64 / (p.speed as f64 * self.physics_dt)) as usize + 20
     }
 
-    /// Opens the gripper fully.
+    /// Opens the gripper fully (at once when it already is).
     pub fn open(&mut self, scene: &mut Scene) {
         self.gripper.drive(scene, false);
+        if self.opening(scene) >= self.gripper.params.max_opening - OPEN_TOLERANCE {
+            return;
+        }
         let n = self.finger_steps();
         self.run_fingers(scene, n);
     }
@@ -239,9 +261,12 @@ impl ArmRig {
         }
     }
 
-    /// Closes the gripper (pushes use closed fingers).
+    /// Closes the gripper (pushes use closed fingers); at once when it already is.
     pub fn close_fully_now(&mut self, scene: &mut Scene) {
-        self.close(scene);
+        self.gripper.drive(scene, true);
+        if !self.fully_closed(scene) {
+            self.close(scene);
+        }
     }
 
     /// The block held between the fingers: touched by both and clear of the table.

@@ -60,6 +60,12 @@ impl Camera {
         }
     }
 
+    /// The pixel (u, v) a world point projects to; `None` at or behind the camera plane.
+    pub fn project(&self, p: Vector) -> Option<(f32, f32)> {
+        let c = self.pose.inverse_transform_point(p);
+        (c.z > 1e-6).then(|| (self.fx * c.x / c.z + self.cx, self.fy * c.y / c.z + self.cy))
+    }
+
     /// The world ray of pixel (u, v) (direction not normalised: its camera z is 1).
     pub fn ray(&self, u: f32, v: f32) -> Ray {
         let d = Vector::new((u - self.cx) / self.fx, (v - self.cy) / self.fy, 1.0);
@@ -70,16 +76,32 @@ impl Camera {
     pub fn render(&self, scene: &Scene, depth_noise_std: f32, rng: &mut impl Rng) -> RgbdFrame {
         let (w, h) = (self.width as usize, self.height as usize);
         let rays = RayScene::new(scene);
+        // Each piece is tested only on the pixels its bounding box can cover (one pixel
+        // of margin for rounding).
+        let rects = rays.screen_rects(|p| self.project(p));
         let rows: Vec<(Vec<u8>, Vec<f32>, Vec<u32>)> = (0..h)
             .into_par_iter()
             .map(|v| {
                 let mut colour = vec![0u8; w * 3];
                 let mut depth = vec![0f32; w];
                 let mut ids = vec![0u32; w];
+                let vf = v as f32;
+                let in_row: Vec<usize> = (0..rects.len())
+                    .filter(|&i| rects[i][2] - 1.0 <= vf && vf <= rects[i][3] + 1.0)
+                    .collect();
+                let mut here = Vec::with_capacity(in_row.len());
                 for u in 0..w {
-                    let ray = self.ray(u as f32, v as f32);
+                    let uf = u as f32;
+                    here.clear();
+                    here.extend(
+                        in_row
+                            .iter()
+                            .copied()
+                            .filter(|&i| rects[i][0] - 1.0 <= uf && uf <= rects[i][1] + 1.0),
+                    );
+                    let ray = self.ray(uf, vf);
                     // With camera-z of the direction equal to 1, time of impact is z-depth.
-                    if let Some((handle, toi, normal)) = rays.cast(&ray, MAX_RANGE) {
+                    if let Some((handle, toi, normal)) = rays.cast_subset(&ray, MAX_RANGE, &here) {
                         depth[u] = toi;
                         let id = scene.object_of(handle);
                         ids[u] = id.unwrap_or(0);
@@ -136,4 +158,58 @@ pub fn look_at(eye: Vector, target: Vector) -> Pose {
     let y = z.cross(x);
     let m = glamx::Mat3::from_cols(x, y, z);
     Pose::from_parts(eye, Rotation::from_mat3(&m))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tasks::push_grasp::Scenario;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    /// The render tests each piece only where its box projects: every pixel equals a
+    /// cast against all pieces.
+    #[test]
+    fn culled_render_equals_full_ray_casts() {
+        let cfg = PushGraspSimConfig::default();
+        let scene = Scenario::Random {
+            count: 10,
+            novel: false,
+        }
+        .build(&cfg, 5);
+        let cam = Camera::from_config(&cfg);
+        let frame = cam.render(&scene, 0.0, &mut ChaCha8Rng::seed_from_u64(0));
+        let rays = RayScene::new(&scene);
+        let mut hits = 0;
+        for v in 0..cam.height {
+            for u in 0..cam.width {
+                let i = (v * cam.width + u) as usize;
+                let full = rays.cast(&cam.ray(u as f32, v as f32), MAX_RANGE);
+                let (depth, id) =
+                    full.map_or((0.0, 0), |(h, t, _)| (t, scene.object_of(h).unwrap_or(0)));
+                assert_eq!(
+                    (frame.depth[i], frame.ids[i]),
+                    (depth, id),
+                    "pixel ({u}, {v})"
+                );
+                hits += (id != 0) as usize;
+            }
+        }
+        assert!(hits > 1000, "{hits} block pixels");
+    }
+
+    #[test]
+    fn projection_inverts_the_pixel_ray() {
+        let cam = Camera::from_config(&PushGraspSimConfig::default());
+        let p = cam.ray(100.5, 300.25).point_at(0.7);
+        let (u, v) = cam.project(p).expect("in front");
+        assert!(
+            (u - 100.5).abs() < 1e-3 && (v - 300.25).abs() < 1e-3,
+            "{u} {v}"
+        );
+        assert!(
+            cam.project(cam.pose.translation - cam.pose.rotation * Vector::Z)
+                .is_none()
+        );
+    }
 }

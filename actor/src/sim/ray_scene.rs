@@ -47,10 +47,53 @@ impl RayScene {
     /// The nearest hit along `ray` within `max_toi` (in units of the ray's direction):
     /// the collider, the time of impact and the outward surface normal.
     pub fn cast(&self, ray: &Ray, max_toi: f32) -> Option<(ColliderHandle, f32, Vector)> {
+        self.cast_among(ray, max_toi, self.pieces.iter())
+    }
+
+    /// Each piece's bounding box, by its 8 corners, through `project` (a world point to
+    /// its pixel, `None` behind the camera): the pixel rectangle [u0, u1] × [v0, v1] it
+    /// can cover (everything when a corner is behind the camera).
+    pub fn screen_rects(&self, project: impl Fn(Vector) -> Option<(f32, f32)>) -> Vec<[f32; 4]> {
+        self.pieces
+            .iter()
+            .map(|p| {
+                let mut r = [f32::MAX, f32::MIN, f32::MAX, f32::MIN];
+                for i in 0..8 {
+                    let c = Vector::new(
+                        if i & 1 == 0 { p.mins.x } else { p.maxs.x },
+                        if i & 2 == 0 { p.mins.y } else { p.maxs.y },
+                        if i & 4 == 0 { p.mins.z } else { p.maxs.z },
+                    );
+                    let Some((u, v)) = project(c) else {
+                        return [f32::MIN, f32::MAX, f32::MIN, f32::MAX];
+                    };
+                    r = [r[0].min(u), r[1].max(u), r[2].min(v), r[3].max(v)];
+                }
+                r
+            })
+            .collect()
+    }
+
+    /// As [`Self::cast`], over the pieces whose index is in `among`.
+    pub fn cast_subset(
+        &self,
+        ray: &Ray,
+        max_toi: f32,
+        among: &[usize],
+    ) -> Option<(ColliderHandle, f32, Vector)> {
+        self.cast_among(ray, max_toi, among.iter().map(|&i| &self.pieces[i]))
+    }
+
+    fn cast_among<'a>(
+        &'a self,
+        ray: &Ray,
+        max_toi: f32,
+        pieces: impl Iterator<Item = &'a Piece>,
+    ) -> Option<(ColliderHandle, f32, Vector)> {
         let inv = Vector::ONE / ray.dir;
         let mut best: Option<(ColliderHandle, f32, Vector)> = None;
         let mut limit = max_toi;
-        for p in &self.pieces {
+        for p in pieces {
             if !slab_hit(ray.origin, inv, p.mins, p.maxs, limit) {
                 continue;
             }

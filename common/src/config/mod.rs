@@ -117,8 +117,11 @@ pub struct PushGraspSimConfig {
     pub gripper_force: f64,
     /// Finger closing speed (both fingers together), m/s.
     pub gripper_speed: f64,
-    /// Fingertip speed of arm motions, m/s.
+    /// Fingertip speed of arm motions near the blocks (descents, pushes, lifts), m/s.
     pub arm_speed: f64,
+    /// Fingertip speed of free-space moves (to above a target, and back home), m/s
+    /// (UR5: 1 m/s tool speed is within its limits).
+    pub transit_speed: f64,
     /// Push length and approach height, metres (REFERENCE §4: 0.10, 0.1).
     pub push_length: f64,
     pub push_approach_height: f64,
@@ -184,6 +187,7 @@ impl Default for PushGraspSimConfig {
             gripper_force: 40.0,
             gripper_speed: 0.1,
             arm_speed: 0.5,
+            transit_speed: 1.0,
             push_length: 0.10,
             push_approach_height: 0.10,
             push_window_half_cells: 5,
@@ -261,6 +265,12 @@ impl PushGraspSimConfig {
         }
         if !(self.friction >= 0.0 && self.object_density > 0.0) {
             return Err(bad("friction", "friction ≥ 0 and density > 0"));
+        }
+        if !(self.arm_speed > 0.0 && self.transit_speed > 0.0 && self.gripper_speed > 0.0) {
+            return Err(bad(
+                "arm_speed",
+                "arm, transit and gripper speeds must be > 0",
+            ));
         }
         Ok(())
     }

@@ -42,13 +42,16 @@ fn pose(p: Vector3<f64>, theta: f64) -> Isometry3<f64> {
     Isometry3::from_parts(Translation3::from(p), hand_rotation(theta))
 }
 
+/// Back home, opening the fingers on the way (the next primitive starts open or closes
+/// them on its way).
 fn go_home(rig: &mut ArmRig, scene: &mut Scene) -> bool {
     let home = pose(Vector3::from(HOME), 0.0);
+    rig.gripper.drive(scene, false);
     // Rise first so the hand never sweeps low across the table.
     let mut up = rig.tcp();
     up.translation.vector.z = up.translation.vector.z.max(HOME[2]);
-    rig.move_to(scene, &up, false) != Stop::Unreachable
-        && rig.move_to(scene, &home, false) != Stop::Unreachable
+    rig.transit_to(scene, &up) != Stop::Unreachable
+        && rig.transit_to(scene, &home) != Stop::Unreachable
 }
 
 /// REFERENCE §4 push: closed fingers, fingertip at the maximum height of the window around
@@ -79,9 +82,10 @@ pub fn push(
     end.x = end.x.clamp(cfg.workspace_x[0], cfg.workspace_x[1]);
     end.y = end.y.clamp(cfg.workspace_y[0], cfg.workspace_y[1]);
     let above = |p: Vector3<f64>| p + Vector3::new(0.0, 0.0, cfg.push_approach_height);
+    // The fingers close on the way; the push waits until they are closed.
+    rig.gripper.drive(scene, true);
+    let mut unreachable = rig.transit_to(scene, &pose(above(start), theta)) == Stop::Unreachable;
     rig.close_fully_now(scene);
-    let mut unreachable =
-        rig.move_to(scene, &pose(above(start), theta), false) == Stop::Unreachable;
     if !unreachable {
         // Descend with a guard: a finger landing on a block stops there, as a compliant
         // arm would, instead of driving it through the table.
@@ -100,7 +104,6 @@ pub fn push(
         }
     }
     unreachable |= !go_home(rig, scene);
-    rig.open(scene);
     PrimitiveResult {
         success: false,
         removed: None,
@@ -129,8 +132,9 @@ pub fn grasp(
     let mut target = surface;
     target.z = (surface.z - cfg.grasp_depth).max(cfg.workspace_z[0] + cfg.grasp_min_height);
     let above = target + Vector3::new(0.0, 0.0, cfg.grasp_approach_height);
+    rig.gripper.drive(scene, false);
+    let mut unreachable = rig.transit_to(scene, &pose(above, theta)) == Stop::Unreachable;
     rig.open(scene);
-    let mut unreachable = rig.move_to(scene, &pose(above, theta), false) == Stop::Unreachable;
     let mut removed = None;
     let mut note = "out of reach";
     if !unreachable {
@@ -168,7 +172,6 @@ pub fn grasp(
         scene.remove(id);
     }
     unreachable |= !go_home(rig, scene);
-    rig.open(scene);
     PrimitiveResult {
         success: removed.is_some(),
         removed,
