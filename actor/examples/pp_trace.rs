@@ -42,18 +42,38 @@ fn main() {
         let hand = env.rig.tcp().translation.vector;
         let i = env.info();
         println!(
-            "{k}: {:?} target {id} stage {} delivered {} lost {} contacts {:?} opening {:.3} hand {:.3?} truth {:.3?} est {:.3?} q {:.2?}",
+            "{k}: {:?} target {id} stage {} delivered {} lost {} contacts {:?} openings {:.3?} hand {:.3?} truth {:.3?} est {:.3?} q {:.2?}",
             env.expert_phase(),
             i.stage,
             i.delivered,
             i.lost,
             env.rig.gripper.finger_contacts(&env.scene),
-            env.rig.gripper.opening(&env.scene),
+            env.rig.gripper.finger_openings(&env.scene),
             hand.as_slice(),
             t.centre.as_slice(),
             e.map(|e| [e.x, e.y, e.z]),
             env.rig.q,
         );
+        if std::env::var("PAIRS_AT").ok().and_then(|s| s.parse::<usize>().ok()) == Some(k) {
+            for (fi, f) in env.rig.gripper.finger_handles().iter().enumerate() {
+                let ch = env.scene.world.bodies[*f].colliders()[0];
+                for p in env.scene.world.contact_pairs_with(ch) {
+                    let other = if p.collider1 == ch { p.collider2 } else { p.collider1 };
+                    let d: Vec<f32> = p
+                        .manifolds()
+                        .iter()
+                        .flat_map(|m| m.data.solver_contacts.iter().map(|c| c.dist))
+                        .collect();
+                    if !d.is_empty() {
+                        println!(
+                            "  finger {fi} pair with {other:?} object {:?} user {} dists {d:.4?}",
+                            env.scene.object_of(other),
+                            env.scene.world.colliders[other].user_data
+                        );
+                    }
+                }
+            }
+        }
         if env.step(&a).done {
             break;
         }

@@ -8,13 +8,13 @@
 //! the destination tray). Height gained without two-finger contact earns nothing, so
 //! the seed's push-off-the-edge exploit scores neither grasp nor success.
 
-use super::expert::{ExpertView, Phase, ScriptedController};
+use super::expert::{ExpertView, Phase, ScriptedController, wall_safe_yaw};
 use super::layout::{Tray, build_scene, trays};
 use super::perception::{ObjectEstimate, StereoRig};
 use super::state::{ACTION_DIM, STATE_DIM, StateParts, pack};
 use crate::robot::panda::DlsSettings;
 use crate::sim::camera::{Camera, look_at};
-use crate::sim::gripper::GripperParams;
+use crate::sim::gripper::{FINGER, GripperParams};
 use crate::sim::panda_arm::{PandaRig, PandaRigParams};
 use crate::sim::scene::Scene;
 use armada_common::config::{ObjectSource, PickPlaceMode, PickPlaceSimConfig};
@@ -550,7 +550,9 @@ impl PickPlaceEnv {
     }
 
     fn expert_view(&self) -> Option<ExpertView> {
-        let target = self.estimate?;
+        let mut target = self.estimate?;
+        let reach = self.cfg.gripper_max_opening / 2.0 + FINGER[0] as f64;
+        target.jaw_yaw = wall_safe_yaw(&target, &self.trays[0], reach);
         let d = self.trays[1];
         // Delivery slots spread over the destination tray, one per object.
         let (sx, sy) = (d.half[0] * 0.55, d.half[1] * 0.55);

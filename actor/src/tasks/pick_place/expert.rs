@@ -3,6 +3,7 @@
 //! logic), the physics check (an expert that succeeds shows the task can be done by
 //! friction grasps), and the source of demonstrations.
 
+use super::layout::Tray;
 use super::perception::ObjectEstimate;
 use nalgebra::{Isometry3, Vector3};
 
@@ -73,6 +74,10 @@ const CARRY_BRAKE: f32 = 0.25;
 const CARRY_MIN_ACTION: f32 = 0.05;
 /// Control steps spent closing / opening.
 const GRIP_STEPS: u32 = 8;
+/// The quarter-turned jaw is taken only when it gains this much wall clearance, metres.
+const WALL_PREFERENCE: f64 = 0.005;
+/// Control steps the hand holds still, open, at the grasp height before closing.
+const SETTLE_STEPS: u32 = 2;
 
 /// The scripted controller's state.
 #[derive(Debug, Clone)]
@@ -93,6 +98,34 @@ impl Default for ScriptedController {
 }
 
 /// The yaw of a hand frame's jaw axis.
+/// The jaw angle for an object in `tray`: its estimated one, or the one a quarter turn
+/// away (every pick-place object fits the open jaw both ways) when that keeps the open
+/// fingers (reaching `reach` from the centre) farther from the tray's walls. A finger
+/// lowered against a wall is wedged there by the wall's friction and stays open while
+/// the other one shoves the object off-centre.
+pub fn wall_safe_yaw(t: &ObjectEstimate, tray: &Tray, reach: f64) -> f64 {
+    if !tray.contains_xy(t.centre.x, t.centre.y) {
+        return t.jaw_yaw;
+    }
+    let clearance = |yaw: f64| {
+        let (c, s) = (yaw.cos(), yaw.sin());
+        [1.0, -1.0]
+            .iter()
+            .map(|side| {
+                let x = t.centre.x + side * reach * c - tray.centre[0];
+                let y = t.centre.y + side * reach * s - tray.centre[1];
+                (tray.half[0] - x.abs()).min(tray.half[1] - y.abs())
+            })
+            .fold(f64::MAX, f64::min)
+    };
+    let turned = t.jaw_yaw + std::f64::consts::FRAC_PI_2;
+    if clearance(turned) > clearance(t.jaw_yaw) + WALL_PREFERENCE {
+        turned
+    } else {
+        t.jaw_yaw
+    }
+}
+
 fn hand_yaw(hand: &Isometry3<f64>) -> f64 {
     let x = hand.rotation * Vector3::x();
     x.y.atan2(x.x)
@@ -212,11 +245,18 @@ impl ScriptedController {
             }
             Phase::Close => {
                 self.timer += 1;
-                if self.timer >= GRIP_STEPS {
+                if self.timer >= SETTLE_STEPS + GRIP_STEPS {
                     self.phase = Phase::Lift;
                 }
-                let mut a = Self::towards(v, v.hand.translation.vector, Some(t.jaw_yaw), CLOSE);
-                a[..3].fill(0.0);
+                // Hold still with the fingers open first: a hand still moving when the
+                // fingers close drags one finger and shoves the object off-centre.
+                // The hand holds the grip height (a zero command drifts upwards while
+                // the arm settles) and does not move sideways.
+                let grip = if self.timer <= SETTLE_STEPS { OPEN } else { CLOSE };
+                let hand = v.hand.translation.vector;
+                let hold = Vector3::new(hand.x, hand.y, grip_z);
+                let mut a = Self::towards(v, hold, Some(t.jaw_yaw), grip);
+                a[..2].fill(0.0);
                 a
             }
             Phase::Lift | Phase::Carry | Phase::Lower if !v.pinched => {
