@@ -54,11 +54,19 @@ fn main() {
             e.map(|e| [e.x, e.y, e.z]),
             env.rig.q,
         );
-        if std::env::var("PAIRS_AT").ok().and_then(|s| s.parse::<usize>().ok()) == Some(k) {
+        if std::env::var("PAIRS_AT")
+            .ok()
+            .and_then(|s| s.parse::<usize>().ok())
+            == Some(k)
+        {
             for (fi, f) in env.rig.gripper.finger_handles().iter().enumerate() {
                 let ch = env.scene.world.bodies[*f].colliders()[0];
                 for p in env.scene.world.contact_pairs_with(ch) {
-                    let other = if p.collider1 == ch { p.collider2 } else { p.collider1 };
+                    let other = if p.collider1 == ch {
+                        p.collider2
+                    } else {
+                        p.collider1
+                    };
                     let d: Vec<f32> = p
                         .manifolds()
                         .iter()

@@ -74,7 +74,44 @@ impl Camera {
 
     /// Renders the scene at the bodies' current poses.
     pub fn render(&self, scene: &Scene, depth_noise_std: f32, rng: &mut impl Rng) -> RgbdFrame {
+        self.render_region(scene, depth_noise_std, rng, [0, self.width, 0, self.height])
+    }
+
+    /// The pixel rectangle [u0, u1) × [v0, v1) that can see the box `mins`–`maxs`
+    /// (clamped to the image; the whole image when a corner is behind the camera).
+    pub fn region_of(&self, mins: Vector, maxs: Vector) -> [u32; 4] {
+        let mut r = [f32::MAX, f32::MIN, f32::MAX, f32::MIN];
+        for i in 0..8 {
+            let c = Vector::new(
+                if i & 1 == 0 { mins.x } else { maxs.x },
+                if i & 2 == 0 { mins.y } else { maxs.y },
+                if i & 4 == 0 { mins.z } else { maxs.z },
+            );
+            let Some((u, v)) = self.project(c) else {
+                return [0, self.width, 0, self.height];
+            };
+            r = [r[0].min(u), r[1].max(u), r[2].min(v), r[3].max(v)];
+        }
+        let clamp = |x: f32, n: u32| (x.max(0.0) as u32).min(n);
+        [
+            clamp(r[0].floor() - 1.0, self.width),
+            clamp(r[1].ceil() + 2.0, self.width),
+            clamp(r[2].floor() - 1.0, self.height),
+            clamp(r[3].ceil() + 2.0, self.height),
+        ]
+    }
+
+    /// Renders only the pixels of `region` ([u0, u1, v0, v1], as [`Self::region_of`]);
+    /// the others stay empty (depth 0, black, id 0), as pixels that see nothing.
+    pub fn render_region(
+        &self,
+        scene: &Scene,
+        depth_noise_std: f32,
+        rng: &mut impl Rng,
+        region: [u32; 4],
+    ) -> RgbdFrame {
         let (w, h) = (self.width as usize, self.height as usize);
+        let [u0, u1, v0, v1] = region.map(|x| x as usize);
         let rays = RayScene::new(scene);
         // Each piece is tested only on the pixels its bounding box can cover (one pixel
         // of margin for rounding).
@@ -85,12 +122,15 @@ impl Camera {
                 let mut colour = vec![0u8; w * 3];
                 let mut depth = vec![0f32; w];
                 let mut ids = vec![0u32; w];
+                if v < v0 || v >= v1 {
+                    return (colour, depth, ids);
+                }
                 let vf = v as f32;
                 let in_row: Vec<usize> = (0..rects.len())
                     .filter(|&i| rects[i][2] - 1.0 <= vf && vf <= rects[i][3] + 1.0)
                     .collect();
                 let mut here = Vec::with_capacity(in_row.len());
-                for u in 0..w {
+                for u in u0.min(w)..u1.min(w) {
                     let uf = u as f32;
                     here.clear();
                     here.extend(

@@ -217,6 +217,17 @@ impl Scene {
         self.world.step();
     }
 
+    /// The highest point of any block, metres (0 with no blocks).
+    pub fn top_height(&self) -> f64 {
+        self.objects
+            .iter()
+            .filter_map(|o| {
+                let pose = self.pose(o.id)?;
+                Some(o.shape.shape().compute_aabb(&pose).maxs.z as f64)
+            })
+            .fold(0.0, f64::max)
+    }
+
     /// Wakes every block.
     pub fn wake_objects(&mut self) {
         for o in &self.objects {

@@ -252,7 +252,11 @@ impl ScriptedController {
                 // fingers close drags one finger and shoves the object off-centre.
                 // The hand holds the grip height (a zero command drifts upwards while
                 // the arm settles) and does not move sideways.
-                let grip = if self.timer <= SETTLE_STEPS { OPEN } else { CLOSE };
+                let grip = if self.timer <= SETTLE_STEPS {
+                    OPEN
+                } else {
+                    CLOSE
+                };
                 let hand = v.hand.translation.vector;
                 let hold = Vector3::new(hand.x, hand.y, grip_z);
                 let mut a = Self::towards(v, hold, Some(t.jaw_yaw), grip);

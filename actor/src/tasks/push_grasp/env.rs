@@ -56,6 +56,9 @@ pub struct Outcome {
     pub note: &'static str,
 }
 
+/// Height above the highest block top that the rendered region still covers, metres.
+const REGION_MARGIN_M: f64 = 0.01;
+
 /// The environment.
 pub struct PushGraspEnv {
     pub cfg: PushGraspSimConfig,
@@ -105,9 +108,23 @@ impl PushGraspEnv {
     }
 
     fn capture(&mut self) {
-        let frame = self
-            .camera
-            .render(&self.scene, self.cfg.depth_noise_std as f32, &mut self.rng);
+        // Only pixels that see the workspace up to the highest block top reach the
+        // heightmap (the arm is home, outside it): render just those.
+        let c = &self.cfg;
+        let top = self.scene.top_height().max(0.0) + REGION_MARGIN_M;
+        let v =
+            |x: f64, y: f64, z: f64| rapier3d::prelude::Vector::new(x as f32, y as f32, z as f32);
+        let region = self.camera.region_of(
+            v(c.workspace_x[0], c.workspace_y[0], c.workspace_z[0]),
+            v(
+                c.workspace_x[1],
+                c.workspace_y[1],
+                top.min(c.workspace_z[1]),
+            ),
+        );
+        let frame =
+            self.camera
+                .render_region(&self.scene, c.depth_noise_std as f32, &mut self.rng, region);
         self.heightmap = Heightmap::from_camera(&frame, &self.camera, &self.cfg);
     }
 
@@ -210,6 +227,26 @@ impl PushGraspEnv {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The environment renders only the pixels that can see the workspace up to the
+    /// highest block: its heightmap equals the one from a full frame.
+    #[test]
+    fn region_render_gives_the_full_frame_heightmap() {
+        let cfg = PushGraspSimConfig::default();
+        let scenario = Scenario::Random {
+            count: 10,
+            novel: false,
+        };
+        let env = PushGraspEnv::new(&cfg, scenario, 2).expect("env");
+        let full = env
+            .camera
+            .render(&env.scene, 0.0, &mut ChaCha8Rng::seed_from_u64(0));
+        let hm = Heightmap::from_camera(&full, &env.camera, &cfg);
+        // Bit patterns: empty cells are NaN.
+        let bits = |h: &Heightmap| h.height.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert!(bits(&hm) == bits(env.observe()), "heights differ");
+        assert!(hm.colour == env.observe().colour, "colours differ");
+    }
 
     fn run(seed: u64) -> (Vec<Outcome>, Heightmap) {
         let cfg = PushGraspSimConfig::default();
