@@ -38,8 +38,9 @@ pub struct RgbdFrame {
     pub ids: Vec<u32>,
 }
 
-/// Light direction (towards the light) for Lambert shading.
-const LIGHT: Vector = Vector::new(0.3, 0.2, 1.0);
+/// Light direction (towards the light) for Lambert shading, unit length:
+/// (0.3, 0.2, 1.0) normalised.
+const LIGHT_UNIT: Vector = Vector::new(0.282_216_3, 0.188_144_2, 0.940_720_9);
 /// Ambient share of the shading.
 const AMBIENT: f32 = 0.35;
 /// Farthest distance a ray travels, metres.
@@ -129,19 +130,15 @@ impl Camera {
                 let in_row: Vec<usize> = (0..rects.len())
                     .filter(|&i| rects[i][2] - 1.0 <= vf && vf <= rects[i][3] + 1.0)
                     .collect();
-                let mut here = Vec::with_capacity(in_row.len());
                 for u in u0.min(w)..u1.min(w) {
                     let uf = u as f32;
-                    here.clear();
-                    here.extend(
-                        in_row
-                            .iter()
-                            .copied()
-                            .filter(|&i| rects[i][0] - 1.0 <= uf && uf <= rects[i][1] + 1.0),
-                    );
+                    let here = in_row
+                        .iter()
+                        .copied()
+                        .filter(|&i| rects[i][0] - 1.0 <= uf && uf <= rects[i][1] + 1.0);
                     let ray = self.ray(uf, vf);
                     // With camera-z of the direction equal to 1, time of impact is z-depth.
-                    if let Some((handle, toi, normal)) = rays.cast_subset(&ray, MAX_RANGE, &here) {
+                    if let Some((handle, toi, normal)) = rays.cast_subset(&ray, MAX_RANGE, here) {
                         depth[u] = toi;
                         let id = scene.object_of(handle);
                         ids[u] = id.unwrap_or(0);
@@ -179,8 +176,9 @@ impl Camera {
 /// Lambert shading of a base colour by a surface normal.
 pub fn shade(base: [u8; 3], normal: Vector) -> [u8; 3] {
     let n = normal.normalize_or_zero();
-    let k = AMBIENT + (1.0 - AMBIENT) * n.dot(LIGHT.normalize()).max(0.0);
-    base.map(|c| (c as f32 * k).round().clamp(0.0, 255.0) as u8)
+    let k = AMBIENT + (1.0 - AMBIENT) * n.dot(LIGHT_UNIT).max(0.0);
+    // k ≤ 1, so c·k + 0.5 stays in [0, 255.5]: truncation rounds it.
+    base.map(|c| (c as f32 * k + 0.5) as u8)
 }
 
 /// A camera pose at `eye` looking at `target` (OpenCV axes; world z is up).
@@ -236,6 +234,15 @@ mod tests {
             }
         }
         assert!(hits > 1000, "{hits} block pixels");
+    }
+
+    #[test]
+    fn light_is_the_unit_vector_of_its_direction() {
+        let d = Vector::new(0.3, 0.2, 1.0).normalize();
+        assert!((LIGHT_UNIT - d).length() < 1e-6, "{LIGHT_UNIT:?} vs {d:?}");
+        // A face turned to the light keeps its colour; one turned away keeps the ambient share.
+        assert_eq!(shade([200, 100, 0], LIGHT_UNIT), [200, 100, 0]);
+        assert_eq!(shade([200, 100, 0], -LIGHT_UNIT), [70, 35, 0]);
     }
 
     #[test]

@@ -79,9 +79,9 @@ impl RayScene {
         &self,
         ray: &Ray,
         max_toi: f32,
-        among: &[usize],
+        among: impl Iterator<Item = usize>,
     ) -> Option<(ColliderHandle, f32, Vector)> {
-        self.cast_among(ray, max_toi, among.iter().map(|&i| &self.pieces[i]))
+        self.cast_among(ray, max_toi, among.map(|i| &self.pieces[i]))
     }
 
     fn cast_among<'a>(
