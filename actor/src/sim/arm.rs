@@ -149,11 +149,10 @@ impl ArmRig {
         }
 
         self.gripper.place(scene, &tcp, now);
-        // Contacts of a sleeping block are not updated: keep blocks awake while the arm
-        // moves (they fall asleep again once at rest).
-        if !now {
-            scene.wake_objects();
-        }
+        // Blocks are left asleep: rapier wakes a sleeping block when a moving kinematic
+        // link or a finger reaches it (the push tests and the oracle show it), and
+        // waking all ten every step cost a tenth of the action time. (With contact
+        // recycling on, a sleeping block's stale contacts had made this necessary.)
     }
 
     /// The block both fingers touch, if any.

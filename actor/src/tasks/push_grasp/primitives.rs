@@ -256,7 +256,7 @@ mod tests {
         eprintln!("oracle grasps: {ok}/200 succeeded; failures {by_shape:?}");
     }
 
-    /// A push moves the block it meets along (cos θ, sin θ).
+    /// A push moves the block it meets along (cos θ, sin θ), waking it from sleep.
     #[test]
     fn push_moves_a_block_along_the_push_direction() {
         let cfg = PushGraspSimConfig::default();
@@ -267,6 +267,18 @@ mod tests {
             Pose::from_parts(Vector::new(-0.5, 0.0, 0.03), Rotation::IDENTITY),
         );
         scene.settle();
+        // Let the cube fall asleep: the arm must wake it by touching it.
+        let body = scene.object(id).unwrap().body;
+        for _ in 0..2000 {
+            if scene.world.bodies[body].is_sleeping() {
+                break;
+            }
+            scene.world.step();
+        }
+        assert!(
+            scene.world.bodies[body].is_sleeping(),
+            "the cube never slept"
+        );
         let mut rig = ArmRig::new(&mut scene, &cfg, nalgebra::Vector3::from(HOME)).unwrap();
         scene.update_queries();
         let mut rng = ChaCha8Rng::seed_from_u64(0);
