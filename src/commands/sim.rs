@@ -5,6 +5,7 @@ use anyhow::{Context, bail};
 use armada_actor::sim::{Camera, Heightmap};
 use armada_actor::tasks::push_grasp::{PgAction, PushGraspEnv, Scenario};
 use armada_common::Task;
+use armada_common::config::PushGraspSimConfig;
 use armada_common::wire::Primitive;
 use image::{ImageBuffer, Luma, Rgb};
 use rand::SeedableRng;
@@ -174,14 +175,35 @@ pub fn bench(
     );
 
     // Whole actions (motion, settling, render, heightmap, change detection) on a
-    // 10-block scene, aimed at the highest cells; the renderer uses rayon on all cores.
+    // 10-block scene, aimed at the highest cells, on one core: the renderer's rayon
+    // work runs on a one-thread pool (the figure is per core).
+    let one_core = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .map_err(|e| anyhow::anyhow!("one-thread pool: {e}"))?;
+    let (push_s, grasp_s, pushes, grasps, total, actions) =
+        one_core.install(|| whole_actions(sim, cfg.run.seed, scale))?;
+    emit("pg_push_ms", push_s * 1e3 / pushes.max(1) as f64, "ms");
+    emit("pg_grasp_ms", grasp_s * 1e3 / grasps.max(1) as f64, "ms");
+    emit("pg_actions_per_s", actions as f64 / total, "actions/s");
+    Ok(())
+}
+
+/// `20 × scale` alternating pushes and grasps at the highest cell of a 10-block scene
+/// (reset when the scene asks): (push seconds, grasp seconds, pushes, grasps, total
+/// seconds, actions).
+fn whole_actions(
+    sim: &PushGraspSimConfig,
+    seed: u64,
+    scale: f64,
+) -> anyhow::Result<(f64, f64, u32, u32, f64, usize)> {
     let mut env = PushGraspEnv::new(
         sim,
         Scenario::Random {
             count: sim.num_objects,
             novel: false,
         },
-        cfg.run.seed,
+        seed,
     )?;
     let actions = ((20.0 * scale).round() as usize).max(2);
     let (mut push_s, mut grasp_s, mut pushes, mut grasps) = (0.0, 0.0, 0, 0);
@@ -213,12 +235,15 @@ pub fn bench(
             }
         }
         if out.needs_reset {
-            env.reset(cfg.run.seed + i as u64 + 1)?;
+            env.reset(seed + i as u64 + 1)?;
         }
     }
-    let total = t_all.elapsed().as_secs_f64();
-    emit("pg_push_ms", push_s * 1e3 / pushes.max(1) as f64, "ms");
-    emit("pg_grasp_ms", grasp_s * 1e3 / grasps.max(1) as f64, "ms");
-    emit("pg_actions_per_s", actions as f64 / total, "actions/s");
-    Ok(())
+    Ok((
+        push_s,
+        grasp_s,
+        pushes,
+        grasps,
+        t_all.elapsed().as_secs_f64(),
+        actions,
+    ))
 }
