@@ -25,23 +25,14 @@ pub fn grasp_angle(scene: &Scene, id: u32) -> f64 {
     if a.z.abs() < 0.7 {
         return (a.y as f64).atan2(a.x as f64);
     }
-    let aabb = o.shape.shape().compute_local_aabb();
-    let corners: Vec<Vector> = (0..8)
-        .map(|i| {
-            pose.transform_point(Vector::new(
-                if i & 1 == 0 { aabb.mins.x } else { aabb.maxs.x },
-                if i & 2 == 0 { aabb.mins.y } else { aabb.maxs.y },
-                if i & 4 == 0 { aabb.mins.z } else { aabb.maxs.z },
-            ))
-        })
-        .collect();
+    let cs = corners(scene, id);
     let width = |t: f64| {
-        let d = Vector::new(t.cos() as f32, t.sin() as f32, 0.0);
-        let (lo, hi) = corners.iter().fold((f32::MAX, f32::MIN), |(lo, hi), c| {
-            let p = c.dot(d);
-            (lo.min(p), hi.max(p))
-        });
-        hi - lo
+        let (behind, ahead) = extent(
+            &cs,
+            pose.translation,
+            Vector::new(t.cos() as f32, t.sin() as f32, 0.0),
+        );
+        behind + ahead
     };
     (0..64)
         .map(|k| k as f64 * std::f64::consts::PI / 64.0)
@@ -129,14 +120,15 @@ fn clear_grasp(env: &PushGraspEnv, id: u32) -> Option<(u32, Vector)> {
     // The jaw is symmetric: rotations k and k + n/2 are the same grasp.
     let half_turn = (n / 2).max(1);
     (0..half_turn)
-        .flat_map(|i| {
+        .map(|i| {
+            // best, best + 1, best − 1, best + 2, … (mod n/2)
             let off = i.div_ceil(2);
             let k = if i % 2 == 1 {
                 best + off
             } else {
                 best + half_turn - off
             };
-            std::iter::once(k % half_turn)
+            k % half_turn
         })
         .find_map(|k| {
             let theta = k as f64 * step;
