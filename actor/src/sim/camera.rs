@@ -78,9 +78,9 @@ impl Camera {
         self.render_region(scene, depth_noise_std, rng, [0, self.width, 0, self.height])
     }
 
-    /// The pixel rectangle [u0, u1) × [v0, v1) that can see the box `mins`–`maxs`
-    /// (clamped to the image; the whole image when a corner is behind the camera).
-    pub fn region_of(&self, mins: Vector, maxs: Vector) -> [u32; 4] {
+    /// The pixel rectangle [u_min, u_max, v_min, v_max] the box `mins`–`maxs` projects
+    /// into (its 8 corners), unclamped; `None` when a corner is behind the camera.
+    pub fn box_rect(&self, mins: Vector, maxs: Vector) -> Option<[f32; 4]> {
         let mut r = [f32::MAX, f32::MIN, f32::MAX, f32::MIN];
         for i in 0..8 {
             let c = Vector::new(
@@ -88,11 +88,18 @@ impl Camera {
                 if i & 2 == 0 { mins.y } else { maxs.y },
                 if i & 4 == 0 { mins.z } else { maxs.z },
             );
-            let Some((u, v)) = self.project(c) else {
-                return [0, self.width, 0, self.height];
-            };
+            let (u, v) = self.project(c)?;
             r = [r[0].min(u), r[1].max(u), r[2].min(v), r[3].max(v)];
         }
+        Some(r)
+    }
+
+    /// The pixel rectangle [u0, u1) × [v0, v1) that can see the box `mins`–`maxs`
+    /// (clamped to the image; the whole image when a corner is behind the camera).
+    pub fn region_of(&self, mins: Vector, maxs: Vector) -> [u32; 4] {
+        let Some(r) = self.box_rect(mins, maxs) else {
+            return [0, self.width, 0, self.height];
+        };
         let clamp = |x: f32, n: u32| (x.max(0.0) as u32).min(n);
         [
             clamp(r[0].floor() - 1.0, self.width),
@@ -116,7 +123,11 @@ impl Camera {
         let rays = RayScene::new(scene);
         // Each piece is tested only on the pixels its bounding box can cover (one pixel
         // of margin for rounding).
-        let rects = rays.screen_rects(|p| self.project(p));
+        let everywhere = [f32::MIN, f32::MAX, f32::MIN, f32::MAX];
+        let rects: Vec<[f32; 4]> = rays
+            .boxes()
+            .map(|(lo, hi)| self.box_rect(lo, hi).unwrap_or(everywhere))
+            .collect();
         let rows: Vec<(Vec<u8>, Vec<f32>, Vec<u32>)> = (0..h)
             .into_par_iter()
             .map(|v| {

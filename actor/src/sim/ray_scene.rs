@@ -50,28 +50,9 @@ impl RayScene {
         self.cast_among(ray, max_toi, self.pieces.iter())
     }
 
-    /// Each piece's bounding box, by its 8 corners, through `project` (a world point to
-    /// its pixel, `None` behind the camera): the pixel rectangle [u0, u1] × [v0, v1] it
-    /// can cover (everything when a corner is behind the camera).
-    pub fn screen_rects(&self, project: impl Fn(Vector) -> Option<(f32, f32)>) -> Vec<[f32; 4]> {
-        self.pieces
-            .iter()
-            .map(|p| {
-                let mut r = [f32::MAX, f32::MIN, f32::MAX, f32::MIN];
-                for i in 0..8 {
-                    let c = Vector::new(
-                        if i & 1 == 0 { p.mins.x } else { p.maxs.x },
-                        if i & 2 == 0 { p.mins.y } else { p.maxs.y },
-                        if i & 4 == 0 { p.mins.z } else { p.maxs.z },
-                    );
-                    let Some((u, v)) = project(c) else {
-                        return [f32::MIN, f32::MAX, f32::MIN, f32::MAX];
-                    };
-                    r = [r[0].min(u), r[1].max(u), r[2].min(v), r[3].max(v)];
-                }
-                r
-            })
-            .collect()
+    /// Each piece's world bounding box (mins, maxs), in piece order.
+    pub fn boxes(&self) -> impl Iterator<Item = (Vector, Vector)> + '_ {
+        self.pieces.iter().map(|p| (p.mins, p.maxs))
     }
 
     /// As [`Self::cast`], over the pieces whose index is in `among`.
