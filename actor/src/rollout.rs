@@ -6,8 +6,7 @@ use crate::adder::{Adder, Step};
 use crate::policy::{Heuristic, QGreedy};
 use crate::tasks::push_grasp::{EnvError, PushGraspEnv, Scenario};
 use armada_common::nets::checkpoint;
-use armada_common::nets::push_grasp::PreparedInput;
-use armada_common::nets::{PushGraspNet, QMaps};
+use armada_common::nets::{ActionMask, ActionMaskParams, PushGraspNet, QMaps};
 use armada_common::weights::WeightsReceiver;
 use armada_common::wire::{HeightmapObs, Observation, Primitive};
 use armada_common::{Bus, BusError, Config, Task};
@@ -174,14 +173,28 @@ fn to_obs(env: &PushGraspEnv) -> Observation {
     ))
 }
 
-/// The network sees exactly what the learner will see: the packed (quantised) maps.
-fn prepare(net: &PushGraspNet, o: &Observation) -> Result<PreparedInput, RolloutError> {
+/// The Q maps of an observation and the action mask they are chosen under.
+struct Scored {
+    maps: QMaps,
+    mask: Option<ActionMask>,
+}
+
+/// The network and the mask see exactly what the learner will see: the packed
+/// (quantised) maps.
+fn score(
+    net: &PushGraspNet,
+    o: &Observation,
+    mask: Option<ActionMaskParams>,
+) -> Result<Scored, RolloutError> {
     let Observation::PushGrasp(h) = o else {
         return Err(RolloutError::Observation("not a heightmap".into()));
     };
     let c = h.colour().map_err(RolloutError::Observation)?;
     let d = h.depth_m().map_err(RolloutError::Observation)?;
-    Ok(net.prepare(&c, &d))
+    Ok(Scored {
+        maps: net.q_maps(&net.prepare(&c, &d))?,
+        mask: mask.map(|p| ActionMask::new(&d, h.height as usize, h.width as usize, &p)),
+    })
 }
 
 /// Swaps in newer weights if the learner published some; bad weights are refused and
@@ -256,7 +269,8 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
     let mut obs = to_obs(&env);
     adder.begin_episode(obs.clone());
     let mut episode = 1;
-    let mut maps: QMaps = net.q_maps(&prepare(&net, &obs)?)?;
+    let mask = sim.action_mask_params();
+    let mut scored = score(&net, &obs, mask)?;
     let mut t: u64 = opts.start_action;
     let heuristic = Heuristic::default();
     // Consecutive no-change outcomes per primitive [push, grasp] (REFERENCE §8: the
@@ -265,7 +279,8 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
     while !opts.stop.load(Ordering::Relaxed) {
         let started = Instant::now();
         let epsilon = acfg.epsilon(t);
-        let mut c = QGreedy::choose(&maps, epsilon, &mut rng);
+        let maps = &scored.maps;
+        let mut c = QGreedy::choose(maps, scored.mask.as_ref(), epsilon, &mut rng);
         let slot = |p: Primitive| if p == Primitive::Push { 0 } else { 1 };
         let mut used_heuristic = false;
         if acfg.heuristic_bootstrap && no_change[slot(c.primitive)] >= acfg.bootstrap_after {
@@ -298,14 +313,14 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
         let cleared = out.objects_left == 0;
         // Ape-X: the actor's own |TD| estimate as the initial priority; the next state's
         // maps are needed for the next action anyway.
-        let next_maps = if out.needs_reset {
+        let next_scored = if out.needs_reset {
             None
         } else {
-            Some(net.q_maps(&prepare(&net, &next)?)?)
+            Some(score(&net, &next, mask)?)
         };
-        let future = match &next_maps {
-            Some(m) if out.change || out.grasp_success => {
-                discount * m.max_push().max(m.max_grasp())
+        let future = match &next_scored {
+            Some(n) if out.change || out.grasp_success => {
+                discount * n.maps.best_value(n.mask.as_ref())
             }
             _ => 0.0,
         };
@@ -381,13 +396,13 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
             obs = to_obs(&env);
             adder.begin_episode(obs.clone());
             episode += 1;
-            maps = net.q_maps(&prepare(&net, &obs)?)?;
+            scored = score(&net, &obs, mask)?;
         } else {
             obs = next;
             // Recompute when the weights changed since the maps were made.
-            maps = match next_maps {
-                Some(m) if version == before => m,
-                _ => net.q_maps(&prepare(&net, &obs)?)?,
+            scored = match next_scored {
+                Some(n) if version == before => n,
+                _ => score(&net, &obs, mask)?,
             };
         }
     }

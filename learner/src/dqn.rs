@@ -2,22 +2,27 @@
 //! top to bottom in [`Dqn::update`]:
 //!
 //! 1. expand each sampled transition's heightmaps;
-//! 2. target y = r + γ · max(max Q_push(s′), max Q_grasp(s′)), recomputed now with the
-//!    current (or target) weights — the reference stored stale labels; the future term
+//! 2. target y = r + γ · max(max Q_push(s′), max Q_grasp(s′)) over the pixels the action
+//!    mask allows in s′, recomputed now with the current (or target) weights — the reference stored stale labels; the future term
 //!    is dropped for terminal steps and, as the reference, for steps that neither
 //!    changed the scene nor grasped;
 //! 3. Q(s, a) at the executed pixel and rotation, with gradients; grasps also at the
 //!    symmetric rotation k + n/2 (REFERENCE §7);
+//!    optionally also at augmented copies of s (mirrored and shifted, [`Augment`]) with
+//!    the same label y;
 //! 4. loss = Σ IS-weight · Huber(Q − y); backward; SGD with momentum and weight decay;
 //! 5. new priorities |Q(s, a) − y| for the replay.
 
 use armada_common::config::{DqnConfig, PushGraspNetConfig};
-use armada_common::nets::PushGraspNet;
+use armada_common::nets::augment::Augment;
 use armada_common::nets::checkpoint::{self, CheckpointError};
 use armada_common::nets::push_grasp::{PixelQuery, PreparedInput};
 use armada_common::nets::sgd::{Sgd, SgdParams};
+use armada_common::nets::{ActionMask, ActionMaskParams, PushGraspNet};
 use armada_common::wire::{Action, Observation, Primitive, SampledItem};
 use candle_core::{Device, Tensor};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use std::collections::BTreeMap;
 use thiserror::Error;
 
@@ -28,6 +33,9 @@ pub enum DqnError {
     #[error(transparent)]
     Checkpoint(#[from] CheckpointError),
 }
+
+/// Seed of the augmentation draws, mixed with the update count (deterministic).
+const AUGMENT_SEED: u64 = 0xa11c_e5ed;
 
 /// Named tensors (weights or optimizer state).
 pub type Tensors = BTreeMap<String, Tensor>;
@@ -49,6 +57,7 @@ pub struct Dqn {
     target: Option<PushGraspNet>,
     opt: Sgd,
     cfg: DqnConfig,
+    mask: Option<ActionMaskParams>,
     pub updates: u64,
 }
 
@@ -56,6 +65,7 @@ pub struct Dqn {
 struct Expanded {
     obs: PreparedInput,
     next: PreparedInput,
+    next_mask: Option<ActionMask>,
     grasp: bool,
     rotation: usize,
     row: usize,
@@ -80,9 +90,11 @@ fn heightmaps(o: &Observation) -> Result<(Vec<u8>, Vec<f32>, usize, usize), Stri
 }
 
 impl Dqn {
+    /// `mask`: the action mask of the acting policy (`sim.push-grasp.action_mask`).
     pub fn new(
         net_cfg: &PushGraspNetConfig,
         cfg: &DqnConfig,
+        mask: Option<ActionMaskParams>,
         rows: usize,
         cols: usize,
         rotations: usize,
@@ -110,6 +122,7 @@ impl Dqn {
             target,
             opt,
             cfg: cfg.clone(),
+            mask,
             updates: 0,
         })
     }
@@ -143,6 +156,7 @@ impl Dqn {
         Ok(Expanded {
             obs: self.net.prepare(&c, &d),
             next: self.net.prepare(&nc, &nd),
+            next_mask: self.mask.map(|p| ActionMask::new(&nd, rows, cols, &p)),
             grasp: primitive == Primitive::Grasp,
             rotation,
             row,
@@ -168,7 +182,7 @@ impl Dqn {
         }
         let net = self.target.as_ref().unwrap_or(&self.net);
         let maps = net.q_maps(&e.next)?;
-        let future = maps.max_push().max(maps.max_grasp());
+        let future = maps.best_value(e.next_mask.as_ref());
         Ok(reward + (self.cfg.discount as f32) * future)
     }
 
@@ -200,26 +214,53 @@ impl Dqn {
             .iter()
             .map(|e| self.target(e))
             .collect::<Result<Vec<_>, _>>()?;
-        // 3. Q at the executed pixels (and the symmetric grasp rotation).
-        let half = self.net.tables().rotations / 2;
+        // 3. Q at the executed pixels (and the symmetric grasp rotation), and at the
+        //    mapped pixels of the augmented copies, all with the transition's label.
+        let tables = self.net.tables();
+        let (n_rot, rows, cols) = (tables.rotations, tables.rows, tables.cols);
+        let mut rng = ChaCha8Rng::seed_from_u64(AUGMENT_SEED ^ self.updates);
+        let copies: Vec<Vec<(PreparedInput, (usize, usize, usize))>> = batch
+            .iter()
+            .map(|e| {
+                (0..self.cfg.augment_copies)
+                    .filter_map(|_| {
+                        let m = self.cfg.augment_max_shift as i64;
+                        let a = Augment {
+                            mirror: self.cfg.augment_mirror && rng.random::<bool>(),
+                            dr: rng.random_range(-m..=m),
+                            dc: rng.random_range(-m..=m),
+                        };
+                        let act = a.action(n_rot, rows, cols, (e.rotation, e.row, e.col))?;
+                        Some((self.net.augmented(&e.obs, &a), act))
+                    })
+                    .collect()
+            })
+            .collect();
         let mut queries = vec![];
         let mut labels = vec![];
         let mut weights = vec![];
-        for (e, &y) in batch.iter().zip(&targets) {
-            let mut rots = vec![e.rotation];
-            if e.grasp && self.cfg.grasp_symmetry {
-                rots.push((e.rotation + half) % self.net.tables().rotations);
-            }
-            for k in rots {
-                queries.push(PixelQuery {
-                    input: &e.obs,
-                    grasp: e.grasp,
-                    rotation: k,
-                    row: e.row,
-                    col: e.col,
-                });
-                labels.push(y);
-                weights.push(e.weight);
+        // Index of each transition's first query: Q(s, a) itself.
+        let mut first = vec![];
+        for ((e, &y), extra) in batch.iter().zip(&targets).zip(&copies) {
+            first.push(queries.len());
+            let views = std::iter::once((&e.obs, (e.rotation, e.row, e.col)))
+                .chain(extra.iter().map(|(input, act)| (input, *act)));
+            for (input, (k, row, col)) in views {
+                let mut rots = vec![k];
+                if e.grasp && self.cfg.grasp_symmetry {
+                    rots.push((k + n_rot / 2) % n_rot);
+                }
+                for k in rots {
+                    queries.push(PixelQuery {
+                        input,
+                        grasp: e.grasp,
+                        rotation: k,
+                        row,
+                        col,
+                    });
+                    labels.push(y);
+                    weights.push(e.weight);
+                }
             }
         }
         let q = self.net.q_at(&queries)?;
@@ -241,14 +282,8 @@ impl Dqn {
         }
         // 5. Priorities: |Q(s, a) − y| at the executed rotation.
         let qv = q.to_vec1::<f32>()?;
-        let mut j = 0;
-        for (b, e) in batch.iter().enumerate() {
+        for (b, &j) in first.iter().enumerate() {
             td_errors[used[b]] = Some((qv[j] - targets[b]).abs());
-            j += if e.grasp && self.cfg.grasp_symmetry {
-                2
-            } else {
-                1
-            };
         }
         Ok(UpdateReport {
             loss: loss.to_scalar::<f32>()? / batch.len() as f32,
@@ -373,7 +408,11 @@ mod tests {
             learning_rate: 0.01,
             ..Default::default()
         };
-        Dqn::new(&net, &cfg, 32, 32, 8, &Device::Cpu).unwrap()
+        let mask = ActionMaskParams {
+            grasp_min_height_m: 0.01,
+            push_radius_cells: 3,
+        };
+        Dqn::new(&net, &cfg, Some(mask), 32, 32, 8, &Device::Cpu).unwrap()
     }
 
     #[test]
@@ -411,8 +450,36 @@ mod tests {
         assert_eq!(dqn.target(&e).unwrap(), 1.0);
         let e = dqn.expand(&item(2, false, 0.5, false)).unwrap();
         let maps = dqn.net.q_maps(&e.next).unwrap();
-        let want = 0.5 + 0.5 * maps.max_push().max(maps.max_grasp());
+        let want = 0.5 + 0.5 * maps.best_value(e.next_mask.as_ref());
         assert!((dqn.target(&e).unwrap() - want).abs() < 1e-5);
+    }
+
+    /// With augmented copies an update still lowers the loss on a fixed batch, and the
+    /// priorities are those of the executed actions: the same as without copies on the
+    /// first update (same weights, same targets).
+    #[test]
+    fn augmented_copies_train_and_keep_the_priorities_of_the_executed_action() {
+        let batch = vec![item(1, true, 1.0, true), item(2, false, 0.0, true)];
+        let mut reference = tiny();
+        let mut dqn = tiny();
+        let same = reference.net.snapshot().unwrap();
+        checkpoint::assign(&dqn.net.variables(), &same, "copy").unwrap();
+        let plain = reference.update(&batch).unwrap();
+        dqn.cfg.augment_copies = 3;
+        let first = dqn.update(&batch).unwrap();
+        for (a, b) in plain.td_errors.iter().zip(&first.td_errors) {
+            assert!((a.unwrap() - b.unwrap()).abs() < 1e-5, "{a:?} vs {b:?}");
+        }
+        let mut last = first.clone();
+        for _ in 0..30 {
+            last = dqn.update(&batch).unwrap();
+        }
+        assert!(
+            last.loss < first.loss * 0.5,
+            "{} → {}",
+            first.loss,
+            last.loss
+        );
     }
 
     #[test]

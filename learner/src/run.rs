@@ -102,6 +102,7 @@ impl PushGraspLearner {
         let mut dqn = Dqn::new(
             &cfg.net.push_grasp,
             &cfg.learner.push_grasp,
+            sim.action_mask_params(),
             rows,
             cols,
             sim.num_rotations as usize,

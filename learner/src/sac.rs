@@ -152,6 +152,43 @@ impl Sac {
         self.log_alpha.set(&v).map_err(|e| e.to_string())
     }
 
+    /// The three optimizers' moments as named tensors (`actor/…`, `critic/…`,
+    /// `alpha/…`), for checkpoints.
+    pub fn optimizer_state(&self) -> Result<std::collections::BTreeMap<String, Tensor>> {
+        let mut out = std::collections::BTreeMap::new();
+        for (prefix, opt) in [
+            ("actor/", &self.actor_opt),
+            ("critic/", &self.critic_opt),
+            ("alpha/", &self.alpha_opt),
+        ] {
+            for (k, v) in opt.state()? {
+                out.insert(format!("{prefix}{k}"), v);
+            }
+        }
+        Ok(out)
+    }
+
+    /// Restores [`Sac::optimizer_state`]; on error the optimizers it did not reach are
+    /// unchanged and the message names the tensor.
+    pub fn restore_optimizers(
+        &mut self,
+        state: &std::collections::BTreeMap<String, Tensor>,
+    ) -> std::result::Result<(), String> {
+        for (prefix, opt) in [
+            ("actor/", &mut self.actor_opt),
+            ("critic/", &mut self.critic_opt),
+            ("alpha/", &mut self.alpha_opt),
+        ] {
+            let part = state
+                .iter()
+                .filter_map(|(k, v)| k.strip_prefix(prefix).map(|k| (k.to_string(), v.clone())))
+                .collect();
+            opt.load_state(&part)
+                .map_err(|e| format!("{prefix}: {e}"))?;
+        }
+        Ok(())
+    }
+
     /// Critic loss on a batch with the current networks (no update).
     pub fn critic_loss(&mut self, b: &SacBatch) -> Result<f64> {
         let y = self.target(b)?;

@@ -142,6 +142,13 @@ impl PickPlaceLearner {
             )?;
             sac.restore_temperature(&pick("temperature/"))
                 .map_err(|e| LearnerError::Io(format!("{origin}: {e}")))?;
+            if c.optimizer.is_empty() {
+                // Checkpoints written before Adam's moments were stored hold none.
+                tracing::warn!("{origin} holds no optimizer state; Adam's moments restart");
+            } else {
+                sac.restore_optimizers(&c.optimizer)
+                    .map_err(|e| LearnerError::Io(format!("{origin}: optimizer {e}")))?;
+            }
             sac.updates = c.meta.updates;
             version = c.meta.version;
             resumed_from = Some(c.meta.updates);
@@ -207,8 +214,7 @@ impl PickPlaceLearner {
                 counters: BTreeMap::new(),
             },
             model,
-            // Adam's moments restart on resume (not stored).
-            optimizer: BTreeMap::new(),
+            optimizer: self.sac.optimizer_state().map_err(net_err)?,
         };
         let dir = c.save(
             &self.cfg.checkpoint_dir(),

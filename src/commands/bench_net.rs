@@ -91,7 +91,15 @@ pub fn bench(
         })?;
         emit(&format!("{}_decision_ms", spec.name), ms, "ms");
         if *preset == NetPreset::Compact {
-            let mut dqn = Dqn::new(&ncfg, &cfg.learner.push_grasp, rows, cols, rotations, &dev)?;
+            let mut dqn = Dqn::new(
+                &ncfg,
+                &cfg.learner.push_grasp,
+                cfg.sim.push_grasp.action_mask_params(),
+                rows,
+                cols,
+                rotations,
+                &dev,
+            )?;
             let obs = Arc::new(Observation::PushGrasp(HeightmapObs::pack(
                 rows as u16,
                 cols as u16,

@@ -12,7 +12,7 @@ use armada_actor::policy::{Choice, Heuristic, QGreedy};
 use armada_actor::tasks::push_grasp::{PushGraspEnv, Scenario};
 use armada_common::Task;
 use armada_common::config::Config;
-use armada_common::nets::{Checkpoint, PushGraspNet, checkpoint, default_device};
+use armada_common::nets::{ActionMask, Checkpoint, PushGraspNet, checkpoint, default_device};
 use armada_common::wire::{HeightmapObs, Observation, Primitive, SampledItem, StoredTransition};
 use armada_learner::dqn::Dqn;
 use rand::{Rng, SeedableRng};
@@ -202,6 +202,7 @@ fn push_grasp(
                 let d = Dqn::new(
                     ncfg,
                     &cfg.learner.push_grasp,
+                    sim.action_mask_params(),
                     rows,
                     cols,
                     rotations,
@@ -224,15 +225,16 @@ fn push_grasp(
             let acting = dqn.as_ref().map(|d| &d.net).or(net.as_ref());
             let choice: Choice = match (&args.policy, acting) {
                 (EvalPolicy::Learned, Some(net)) | (EvalPolicy::GraspOnly, Some(net)) => {
-                    let input = net.prepare(
-                        &o.colour().map_err(anyhow::Error::msg)?,
-                        &o.depth_m().map_err(anyhow::Error::msg)?,
-                    );
+                    let depth = o.depth_m().map_err(anyhow::Error::msg)?;
+                    let input = net.prepare(&o.colour().map_err(anyhow::Error::msg)?, &depth);
                     let mut maps = net.q_maps(&input)?;
                     if args.policy == EvalPolicy::GraspOnly {
                         maps.push.iter_mut().for_each(|v| *v = f32::NEG_INFINITY);
                     }
-                    let c = QGreedy::choose(&maps, 0.0, &mut rng);
+                    let mask = sim
+                        .action_mask_params()
+                        .map(|p| ActionMask::new(&depth, h.rows, h.cols, &p));
+                    let c = QGreedy::choose(&maps, mask.as_ref(), 0.0, &mut rng);
                     if !args.no_pictures {
                         let png =
                             pictures.join(format!("run{run:03}_step{:03}.png", counts.actions + 1));

@@ -10,6 +10,7 @@
 //! The mask is blurred with a `blur × blur` box and the best (rotation, pixel) taken.
 
 use super::q_greedy::Choice;
+use armada_common::nets::action_mask::box_sum;
 use armada_common::wire::Primitive;
 
 /// REFERENCE §8: 25 px (5 cm at 2 mm), 2 cm, a 25 × 25 box.
@@ -27,30 +28,6 @@ impl Default for Heuristic {
             blur: 25,
         }
     }
-}
-
-/// Box sum of `mask` over a `k × k` window centred on each cell (integral image).
-fn box_sum(mask: &[f32], rows: usize, cols: usize, k: usize) -> Vec<f32> {
-    let mut ii = vec![0f64; (rows + 1) * (cols + 1)];
-    for r in 0..rows {
-        let mut acc = 0f64;
-        for c in 0..cols {
-            acc += mask[r * cols + c] as f64;
-            ii[(r + 1) * (cols + 1) + c + 1] = ii[r * (cols + 1) + c + 1] + acc;
-        }
-    }
-    let h = k / 2;
-    let mut out = vec![0f32; rows * cols];
-    for r in 0..rows {
-        let (r0, r1) = (r.saturating_sub(h), (r + h + 1).min(rows));
-        for c in 0..cols {
-            let (c0, c1) = (c.saturating_sub(h), (c + h + 1).min(cols));
-            let s = ii[r1 * (cols + 1) + c1] - ii[r0 * (cols + 1) + c1] - ii[r1 * (cols + 1) + c0]
-                + ii[r0 * (cols + 1) + c0];
-            out[r * cols + c] = s as f32;
-        }
-    }
-    out
 }
 
 impl Heuristic {

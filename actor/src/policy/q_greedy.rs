@@ -1,8 +1,9 @@
 //! ε-greedy over pixel-wise Q maps (REFERENCE §8): the primitive is chosen at random
 //! with probability ε, otherwise push if max Q_push > max Q_grasp, else grasp; the pixel
-//! and rotation are always the argmax of the chosen primitive's map.
+//! and rotation are always the argmax of the chosen primitive's map — among the pixels
+//! the action mask allows, when there is one (`sim.push-grasp.action_mask`).
 
-use armada_common::nets::QMaps;
+use armada_common::nets::{ActionMask, QMaps};
 use armada_common::wire::Primitive;
 use rand::Rng;
 
@@ -45,7 +46,12 @@ impl Choice {
 pub struct QGreedy;
 
 impl QGreedy {
-    pub fn choose(maps: &QMaps, epsilon: f64, rng: &mut impl Rng) -> Choice {
+    pub fn choose(
+        maps: &QMaps,
+        mask: Option<&ActionMask>,
+        epsilon: f64,
+        rng: &mut impl Rng,
+    ) -> Choice {
         let explored = rng.random::<f64>() < epsilon;
         let primitive = if explored {
             if rng.random::<bool>() {
@@ -53,16 +59,12 @@ impl QGreedy {
             } else {
                 Primitive::Grasp
             }
-        } else if maps.max_push() > maps.max_grasp() {
+        } else if maps.best(false, mask).0 > maps.best(true, mask).0 {
             Primitive::Push
         } else {
             Primitive::Grasp
         };
-        let map = match primitive {
-            Primitive::Push => &maps.push,
-            Primitive::Grasp => &maps.grasp,
-        };
-        let (q, rotation, row, col) = QMaps::argmax(map, maps.rows, maps.cols);
+        let (q, rotation, row, col) = maps.best(primitive == Primitive::Grasp, mask);
         Choice {
             primitive,
             rotation,
@@ -97,7 +99,7 @@ mod tests {
     #[test]
     fn greedy_takes_the_better_primitive_at_its_argmax() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-        let c = QGreedy::choose(&maps(), 0.0, &mut rng);
+        let c = QGreedy::choose(&maps(), None, 0.0, &mut rng);
         assert_eq!(
             (c.primitive, c.rotation, c.row, c.col),
             (Primitive::Push, 2, 1, 3)
@@ -112,7 +114,7 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
         let mut grasps = 0;
         for _ in 0..200 {
-            let c = QGreedy::choose(&maps(), 1.0, &mut rng);
+            let c = QGreedy::choose(&maps(), None, 1.0, &mut rng);
             assert!(c.explored);
             if c.primitive == Primitive::Grasp {
                 grasps += 1;

@@ -147,6 +147,13 @@ pub struct DqnConfig {
     /// updates instead of the current weights (REFERENCE: no target network).
     pub target_network: bool,
     pub target_update_every: u64,
+    /// Augmented copies of each sampled transition trained beside it, each mirrored
+    /// (if `augment_mirror`, with probability ½) and shifted by up to
+    /// `augment_max_shift` heightmap cells each way, with the same label (not in
+    /// REFERENCE; [`crate::nets::augment`]). 0: off.
+    pub augment_copies: u32,
+    pub augment_mirror: bool,
+    pub augment_max_shift: u32,
 }
 
 impl Default for DqnConfig {
@@ -163,6 +170,9 @@ impl Default for DqnConfig {
             future_only_on_change: true,
             target_network: false,
             target_update_every: 100,
+            augment_copies: 2,
+            augment_mirror: true,
+            augment_max_shift: 8,
         }
     }
 }
@@ -205,6 +215,12 @@ impl LearnerConfig {
         }
         if d.huber_delta <= 0.0 {
             return Err(bad("push-grasp.huber_delta", "must be > 0"));
+        }
+        if d.augment_copies > 16 || d.augment_max_shift > 64 {
+            return Err(bad(
+                "push-grasp.augment_copies",
+                "at most 16 copies, shifts of at most 64 cells",
+            ));
         }
         if self.broadcast_every == 0 {
             return Err(bad("broadcast_every", "must be ≥ 1"));

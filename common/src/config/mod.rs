@@ -153,6 +153,13 @@ pub struct PushGraspSimConfig {
     pub reset_height_m: f64,
     pub reset_min_cells: usize,
     pub reset_no_change: u32,
+    /// Restrict actions to plausible pixels (not in REFERENCE, whose argmax is over every
+    /// pixel): grasps on cells higher than `mask_grasp_min_height`, pushes within
+    /// `mask_push_radius` of such a cell. Used by the actor's argmax and the learner's
+    /// max Q(s′) alike ([`crate::nets::action_mask`]).
+    pub action_mask: bool,
+    pub mask_grasp_min_height: f64,
+    pub mask_push_radius: f64,
 }
 
 impl Default for PushGraspSimConfig {
@@ -204,6 +211,9 @@ impl Default for PushGraspSimConfig {
             reset_height_m: 0.02,
             reset_min_cells: 300,
             reset_no_change: 10,
+            action_mask: true,
+            mask_grasp_min_height: 0.01,
+            mask_push_radius: 0.05,
         }
     }
 }
@@ -216,6 +226,14 @@ impl PushGraspSimConfig {
             ((self.workspace_y[1] - self.workspace_y[0]) / res).round() as usize,
             ((self.workspace_x[1] - self.workspace_x[0]) / res).round() as usize,
         )
+    }
+
+    /// The action mask in heightmap units, None when `action_mask` is off.
+    pub fn action_mask_params(&self) -> Option<crate::nets::ActionMaskParams> {
+        self.action_mask.then(|| crate::nets::ActionMaskParams {
+            grasp_min_height_m: self.mask_grasp_min_height as f32,
+            push_radius_cells: (self.mask_push_radius / self.heightmap_resolution).round() as usize,
+        })
     }
 
     fn validate(&self) -> Result<(), ConfigError> {
@@ -250,6 +268,12 @@ impl PushGraspSimConfig {
         }
         if !(self.depth_noise_std >= 0.0 && self.depth_noise_std < 0.1) {
             return Err(bad("depth_noise_std", "must be in [0, 0.1) m"));
+        }
+        if !(self.mask_grasp_min_height >= 0.0 && self.mask_grasp_min_height < 0.3) {
+            return Err(bad("mask_grasp_min_height", "must be in [0, 0.3) m"));
+        }
+        if !(self.mask_push_radius >= 0.0 && self.mask_push_radius <= 0.5) {
+            return Err(bad("mask_push_radius", "must be in [0, 0.5] m"));
         }
         if self.num_rotations == 0
             || self.num_rotations > 64

@@ -71,6 +71,80 @@ impl Adam {
         }
         Ok(())
     }
+
+    /// The moments and the step count as named CPU tensors for a checkpoint:
+    /// `m/<param>`, `v/<param>` and `steps` (one f64).
+    pub fn state(&self) -> Result<BTreeMap<String, Tensor>> {
+        let mut out = BTreeMap::new();
+        for (prefix, moments) in [("m/", &self.m), ("v/", &self.v)] {
+            for (k, t) in moments {
+                out.insert(
+                    format!("{prefix}{k}"),
+                    t.to_device(&candle_core::Device::Cpu)?,
+                );
+            }
+        }
+        out.insert(
+            "steps".into(),
+            Tensor::new(&[self.steps as f64], &candle_core::Device::Cpu)?,
+        );
+        Ok(out)
+    }
+
+    /// Restores [`Adam::state`]: every moment must name a parameter of this optimizer
+    /// with its shape, and `steps` must be present; on error nothing is changed.
+    pub fn load_state(
+        &mut self,
+        state: &BTreeMap<String, Tensor>,
+    ) -> std::result::Result<(), String> {
+        let steps = state
+            .get("steps")
+            .ok_or("optimizer state lacks `steps`")?
+            .to_dtype(candle_core::DType::F64)
+            .and_then(|t| t.flatten_all()?.to_vec1::<f64>())
+            .map_err(|e| format!("optimizer state `steps`: {e}"))?;
+        let [steps] = steps[..] else {
+            return Err("optimizer state `steps` must hold one value".into());
+        };
+        if !(steps >= 0.0 && steps.fract() == 0.0) {
+            return Err(format!("optimizer state `steps` is {steps}"));
+        }
+        let (mut m, mut v) = (BTreeMap::new(), BTreeMap::new());
+        for (key, t) in state {
+            if key == "steps" {
+                continue;
+            }
+            let (store, name) = if let Some(n) = key.strip_prefix("m/") {
+                (&mut m, n)
+            } else if let Some(n) = key.strip_prefix("v/") {
+                (&mut v, n)
+            } else {
+                return Err(format!("unexpected optimizer state `{key}`"));
+            };
+            let Some((_, var)) = self.params.iter().find(|(n, _)| n == name) else {
+                return Err(format!("optimizer state `{key}` for an unknown parameter"));
+            };
+            if var.dims() != t.dims() {
+                return Err(format!(
+                    "optimizer state `{key}` has shape {:?}, the parameter {:?}",
+                    t.dims(),
+                    var.dims()
+                ));
+            }
+            let t = t
+                .to_device(var.device())
+                .and_then(|t| t.to_dtype(var.dtype()))
+                .map_err(|e| format!("optimizer state `{key}`: {e}"))?;
+            store.insert(name.to_string(), t);
+        }
+        if m.len() != v.len() || m.keys().ne(v.keys()) {
+            return Err(
+                "optimizer state: first and second moments name different parameters".into(),
+            );
+        }
+        (self.m, self.v, self.steps) = (m, v, steps as u64);
+        Ok(())
+    }
 }
 
 #[cfg(test)]
@@ -89,6 +163,51 @@ mod tests {
             opt.step(&loss.backward().unwrap()).unwrap();
         }
         assert!(opt.m.values().chain(opt.v.values()).all(|t| !t.track_op()));
+    }
+
+    /// Saved and restored moments continue exactly where the first optimizer was.
+    #[test]
+    fn state_round_trips_and_bad_state_is_refused() {
+        let step = |p: &Var, opt: &mut Adam| {
+            let loss = p.as_tensor().sqr().unwrap().sum_all().unwrap();
+            opt.step(&loss.backward().unwrap()).unwrap();
+        };
+        let p = Var::new(&[1.0f32, -2.0], &Device::Cpu).unwrap();
+        let mut a = Adam::new(vec![("p".into(), p.clone())], AdamParams::with_lr(0.1));
+        for _ in 0..3 {
+            step(&p, &mut a);
+        }
+        let saved = a.state().unwrap();
+        let q = Var::new(
+            p.as_tensor().to_vec1::<f32>().unwrap().as_slice(),
+            &Device::Cpu,
+        )
+        .unwrap();
+        let mut b = Adam::new(vec![("p".into(), q.clone())], AdamParams::with_lr(0.1));
+        b.load_state(&saved).unwrap();
+        assert_eq!(b.steps, 3);
+        step(&p, &mut a);
+        step(&q, &mut b);
+        assert_eq!(
+            p.as_tensor().to_vec1::<f32>().unwrap(),
+            q.as_tensor().to_vec1::<f32>().unwrap()
+        );
+        let mut bad = saved.clone();
+        bad.insert(
+            "m/p".into(),
+            Tensor::zeros(3, candle_core::DType::F32, &Device::Cpu).unwrap(),
+        );
+        assert!(b.load_state(&bad).unwrap_err().contains("shape"));
+        let mut bad = saved.clone();
+        bad.remove("steps");
+        assert!(b.load_state(&bad).is_err());
+        let mut bad = saved;
+        bad.insert(
+            "m/other".into(),
+            Tensor::zeros(2, candle_core::DType::F32, &Device::Cpu).unwrap(),
+        );
+        assert!(b.load_state(&bad).unwrap_err().contains("unknown"));
+        assert_eq!(b.steps, 4, "a refused state changes nothing");
     }
 
     #[test]

@@ -2,6 +2,8 @@
 //!
 //! - [`densenet`]: DenseNet feature trunks (`reference` = DenseNet-121, `compact`).
 //! - [`push_grasp`]: the two fully convolutional Q-networks of REFERENCE §6.
+//! - [`action_mask`]: the valid pixels of each primitive (acting and targets).
+//! - [`augment`]: label-preserving mirror and shift of a transition (learner).
 //! - [`rotation`]: input/output rotation by precomputed gather indices (no grid_sample).
 //! - [`layers`]: convolution (1×1 as matmul, 3×3 through im2col), normalisation, pooling
 //!   with the backward passes candle 0.11 lacks.
@@ -10,7 +12,9 @@
 //! - [`sgd`]: SGD with momentum and weight decay (PyTorch semantics).
 //! - [`checkpoint`]: safetensors weights + optimizer state, atomic writes, validation.
 
+pub mod action_mask;
 pub mod adam;
+pub mod augment;
 pub mod checkpoint;
 pub mod densenet;
 pub mod layers;
@@ -19,6 +23,7 @@ pub mod rotation;
 pub mod sac;
 pub mod sgd;
 
+pub use action_mask::{ActionMask, ActionMaskParams};
 pub use adam::Adam;
 pub use checkpoint::{Checkpoint, CheckpointError};
 pub use densenet::{DenseNet, DenseNetSpec};

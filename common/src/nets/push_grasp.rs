@@ -153,13 +153,6 @@ impl QMaps {
             });
         (v, i / (rows * cols), (i / cols) % rows, i % cols)
     }
-
-    pub fn max_push(&self) -> f32 {
-        self.push.iter().copied().fold(f32::NEG_INFINITY, f32::max)
-    }
-    pub fn max_grasp(&self) -> f32 {
-        self.grasp.iter().copied().fold(f32::NEG_INFINITY, f32::max)
-    }
 }
 
 /// One pixel to evaluate with gradients: the executed action of a transition.
@@ -281,6 +274,15 @@ impl PushGraspNet {
         PreparedInput {
             colour: c,
             depth: d,
+        }
+    }
+
+    /// The input of the transformed scene (augmentation, [`super::augment`]).
+    pub fn augmented(&self, input: &PreparedInput, a: &super::augment::Augment) -> PreparedInput {
+        let (rows, cols) = (self.tables.rows, self.tables.cols);
+        PreparedInput {
+            colour: a.map(&input.colour, 3, rows, cols, &Self::colour_pad()),
+            depth: a.map(&input.depth, 1, rows, cols, &[-DEPTH_MEAN / DEPTH_STD]),
         }
     }
 
