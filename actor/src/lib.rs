@@ -3,10 +3,12 @@
 //! - [`adder`]: sequence numbers, shared observations, bounded outbox, resend;
 //! - [`sim`], [`robot`], [`tasks`]: the physics scenes and environments;
 //! - [`policy`]: ε-greedy over Q maps;
+//! - [`pacing`]: holds an actor to the learner's updates per environment step;
 //! - [`rollout`], [`rollout_pick_place`]: the actor loops (observe → act → send → swap
 //!   weights) of the two tasks.
 
 pub mod adder;
+pub mod pacing;
 pub mod policy;
 pub mod robot;
 pub mod rollout;

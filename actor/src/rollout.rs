@@ -3,6 +3,7 @@
 //! thread of `armada train` and as the process `armada actor`.
 
 use crate::adder::{Adder, Step};
+use crate::pacing::Pacer;
 use crate::policy::{Heuristic, QGreedy};
 use crate::tasks::push_grasp::{EnvError, PushGraspEnv, Scenario};
 use armada_common::nets::checkpoint;
@@ -276,7 +277,23 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
     // Consecutive no-change outcomes per primitive [push, grasp] (REFERENCE §8: the
     // training counters start at the threshold, so the first of each is heuristic).
     let mut no_change = [acfg.bootstrap_after; 2];
+    let table = &cfg.replay.push_grasp;
+    let pacer = (acfg.max_actions_ahead > 0)
+        .then(|| {
+            Pacer::new(
+                &rx,
+                cfg.learner.push_grasp.batch_size as f64 / table.samples_per_insert,
+                table.min_size_to_sample as f64 + acfg.max_actions_ahead as f64,
+                cfg.train.actors,
+            )
+        })
+        .flatten();
+    let mut session_actions = 0u64;
     while !opts.stop.load(Ordering::Relaxed) {
+        if let Some(p) = &pacer {
+            p.wait(&rx, session_actions, &opts.stop);
+        }
+        session_actions += 1;
         let started = Instant::now();
         let epsilon = acfg.epsilon(t);
         let maps = &scored.maps;

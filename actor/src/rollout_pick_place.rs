@@ -6,6 +6,7 @@
 //! `armada train --task pick-place` and as `armada actor --task pick-place`.
 
 use crate::adder::{Adder, Step};
+use crate::pacing::Pacer;
 use crate::rollout::RolloutError;
 use crate::tasks::pick_place::{PickPlaceEnv, PpObservation};
 use armada_common::nets::checkpoint;
@@ -145,26 +146,20 @@ pub fn run_pick_place(
     // Random actions until the learner has made updates (SB3's learning_starts).
     let random_steps = cfg.learner.pick_place.learning_starts as u64;
     let sac = &cfg.learner.pick_place;
-    let actors = cfg.train.actors.max(1) as f64;
-    // The learner's update count when this actor started: a resumed run (or an actor
-    // joining late) keeps the ratio from here on instead of running free until its own
-    // step count catches up with every update the learner has ever made.
-    let updates_at_start = rx.newer_than(0).map_or(0, |w| w.updates) as f64;
+    // Keep near `updates_per_step` gradient steps per environment step.
+    let pacer = (sac.max_steps_ahead > 0 && sac.updates_per_step > 0.0)
+        .then(|| {
+            Pacer::new(
+                &rx,
+                1.0 / sac.updates_per_step,
+                sac.learning_starts as f64 + sac.max_steps_ahead as f64,
+                cfg.train.actors,
+            )
+        })
+        .flatten();
     while !opts.stop.load(Ordering::Relaxed) {
-        // Keep near `updates_per_step` gradient steps per environment step: wait while
-        // this actor's share of the steps runs ahead of the learner's updates.
-        if sac.max_steps_ahead > 0 && sac.updates_per_step > 0.0 {
-            loop {
-                let updates =
-                    (rx.newer_than(0).map_or(0, |w| w.updates) as f64 - updates_at_start).max(0.0);
-                let allowed = sac.learning_starts as f64
-                    + updates / sac.updates_per_step
-                    + sac.max_steps_ahead as f64;
-                if (env_steps as f64) * actors <= allowed || opts.stop.load(Ordering::Relaxed) {
-                    break;
-                }
-                std::thread::sleep(Duration::from_millis(2));
-            }
+        if let Some(p) = &pacer {
+            p.wait(&rx, env_steps, &opts.stop);
         }
         let demo = episode <= opts.demos;
         let action: [f32; 7] = if demo {

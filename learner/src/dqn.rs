@@ -61,6 +61,9 @@ pub struct Dqn {
     pub updates: u64,
 }
 
+/// An augmented copy of a transition's scene and its executed (rotation, row, col).
+type AugmentedView = (PreparedInput, (usize, usize, usize));
+
 /// A sampled transition expanded for the network.
 struct Expanded {
     obs: PreparedInput,
@@ -219,7 +222,7 @@ impl Dqn {
         let tables = self.net.tables();
         let (n_rot, rows, cols) = (tables.rotations, tables.rows, tables.cols);
         let mut rng = ChaCha8Rng::seed_from_u64(AUGMENT_SEED ^ self.updates);
-        let copies: Vec<Vec<(PreparedInput, (usize, usize, usize))>> = batch
+        let copies: Vec<Vec<AugmentedView>> = batch
             .iter()
             .map(|e| {
                 (0..self.cfg.augment_copies)

@@ -259,6 +259,11 @@ pub struct PushGraspActorConfig {
     /// rather than from ImageNet features.
     pub heuristic_bootstrap: bool,
     pub bootstrap_after: u32,
+    /// The actor waits while it runs more than this many actions ahead of the
+    /// learner's updates (one update per `batch_size / samples_per_insert` actions of
+    /// the replay table), so the update-to-data ratio holds on a busy machine
+    /// (REFERENCE §7: one update per action). 0: never wait (Ape-X).
+    pub max_actions_ahead: u32,
 }
 
 impl Default for PushGraspActorConfig {
@@ -270,6 +275,7 @@ impl Default for PushGraspActorConfig {
             initial_weights_wait_s: 10.0,
             heuristic_bootstrap: true,
             bootstrap_after: 2,
+            max_actions_ahead: 10,
         }
     }
 }
