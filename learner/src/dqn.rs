@@ -425,15 +425,11 @@ mod tests {
         assert_eq!(h, vec![2.5, 0.125, 0.0, 0.03125, 1.5]);
     }
 
-    /// Repeated updates on one fixed batch lower its loss.
-    #[test]
-    fn updates_lower_the_loss_on_a_fixed_batch() {
-        let mut dqn = tiny();
-        let batch = vec![item(1, true, 1.0, true), item(2, false, 0.0, true)];
-        let first = dqn.update(&batch).unwrap();
+    /// 30 more updates on `batch` after `first` at least halve its loss; the last report.
+    fn halves_the_loss(dqn: &mut Dqn, batch: &[SampledItem], first: &UpdateReport) -> UpdateReport {
         let mut last = first.clone();
         for _ in 0..30 {
-            last = dqn.update(&batch).unwrap();
+            last = dqn.update(batch).unwrap();
         }
         assert!(
             last.loss < first.loss * 0.5,
@@ -441,6 +437,17 @@ mod tests {
             first.loss,
             last.loss
         );
+        last
+    }
+
+    /// Repeated updates on one fixed batch lower its loss.
+    #[test]
+    fn updates_lower_the_loss_on_a_fixed_batch() {
+        let mut dqn = tiny();
+        dqn.cfg.augment_copies = 0;
+        let batch = vec![item(1, true, 1.0, true), item(2, false, 0.0, true)];
+        let first = dqn.update(&batch).unwrap();
+        let last = halves_the_loss(&mut dqn, &batch, &first);
         assert!(last.td_errors.iter().all(|t| t.is_some()));
         assert_eq!(dqn.updates, 31);
     }
@@ -467,22 +474,14 @@ mod tests {
         let mut dqn = tiny();
         let same = reference.net.snapshot().unwrap();
         checkpoint::assign(&dqn.net.variables(), &same, "copy").unwrap();
+        reference.cfg.augment_copies = 0;
         let plain = reference.update(&batch).unwrap();
         dqn.cfg.augment_copies = 3;
         let first = dqn.update(&batch).unwrap();
         for (a, b) in plain.td_errors.iter().zip(&first.td_errors) {
             assert!((a.unwrap() - b.unwrap()).abs() < 1e-5, "{a:?} vs {b:?}");
         }
-        let mut last = first.clone();
-        for _ in 0..30 {
-            last = dqn.update(&batch).unwrap();
-        }
-        assert!(
-            last.loss < first.loss * 0.5,
-            "{} → {}",
-            first.loss,
-            last.loss
-        );
+        halves_the_loss(&mut dqn, &batch, &first);
     }
 
     #[test]
