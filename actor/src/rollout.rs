@@ -52,6 +52,10 @@ pub struct ActionRecord {
     pub grasp_success: bool,
     pub change: bool,
     pub objects_left: usize,
+    /// How the primitive went ("grasped", "closed on nothing", "pushed", …).
+    pub outcome: &'static str,
+    /// Height of the heightmap at the chosen pixel, metres (0: the table).
+    pub height: f32,
     /// The scene was reset after this action (cleared, or too long without change).
     pub reset: bool,
     /// The workspace was cleared.
@@ -319,6 +323,11 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
                 used_heuristic = true;
             }
         }
+        let height = {
+            let h = env.observe();
+            let v = h.height[c.row * h.cols + c.col];
+            if v.is_finite() { v } else { 0.0 }
+        };
         let out = env.step(&c.action())?;
         t += 1;
         no_change[slot(c.primitive)] = if out.change {
@@ -388,6 +397,8 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
             grasp_success: out.grasp_success,
             change: out.change,
             objects_left: out.objects_left,
+            outcome: out.note,
+            height,
             reset: out.needs_reset,
             cleared,
             policy_version: version,
