@@ -194,6 +194,9 @@ pub enum EvalPolicy {
     GraspOnly,
     /// A random primitive at a random pixel and rotation (pick-place: uniform actions).
     Random,
+    /// A random grasp among those `sim.push-grasp.action_mask` allows: what the mask
+    /// alone is worth, without a network.
+    MaskedGrasp,
 }
 
 #[derive(Args, Debug)]

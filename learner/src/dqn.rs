@@ -413,7 +413,10 @@ mod tests {
         };
         let mask = ActionMaskParams {
             grasp_min_height_m: 0.01,
+            grasp_inset_cells: 0,
             push_radius_cells: 3,
+            rotations: 8,
+            fingers: None,
         };
         Dqn::new(&net, &cfg, Some(mask), 32, 32, 8, &Device::Cpu).unwrap()
     }

@@ -12,7 +12,9 @@ use armada_actor::policy::{Choice, Heuristic, QGreedy};
 use armada_actor::tasks::push_grasp::{PushGraspEnv, Scenario};
 use armada_common::Task;
 use armada_common::config::Config;
-use armada_common::nets::{ActionMask, Checkpoint, PushGraspNet, checkpoint, default_device};
+use armada_common::nets::{
+    ActionMask, ActionMaskParams, Checkpoint, PushGraspNet, checkpoint, default_device,
+};
 use armada_common::wire::{HeightmapObs, Observation, Primitive, SampledItem, StoredTransition};
 use armada_learner::dqn::Dqn;
 use rand::{Rng, SeedableRng};
@@ -292,6 +294,29 @@ fn push_grasp(
                     q: 0.0,
                     explored: true,
                 },
+                (EvalPolicy::MaskedGrasp, _) => {
+                    let p = sim.action_mask_params().unwrap_or(ActionMaskParams {
+                        grasp_min_height_m: sim.mask_grasp_min_height as f32,
+                        grasp_inset_cells: 0,
+                        push_radius_cells: 0,
+                        rotations,
+                        fingers: None,
+                    });
+                    let mask = ActionMask::new(&h.height, h.rows, h.cols, &p);
+                    let allowed: Vec<(usize, usize, usize)> = (0..rotations)
+                        .flat_map(|k| (0..h.rows).flat_map(move |r| (0..h.cols).map(move |c| (k, r, c))))
+                        .filter(|&(k, r, c)| mask.allows(true, k, r, c))
+                        .collect();
+                    let (rotation, row, col) = allowed[rng.random_range(0..allowed.len())];
+                    Choice {
+                        primitive: Primitive::Grasp,
+                        rotation,
+                        row,
+                        col,
+                        q: 0.0,
+                        explored: true,
+                    }
+                }
                 _ => unreachable!("learned policies have a network"),
             };
             let out = env.step(&choice.action())?;

@@ -98,6 +98,7 @@ pub fn run(mut cfg: Config, common: &CommonArgs, args: &EvalArgs) -> anyhow::Res
             Policy::Random(Box::new(ChaCha8Rng::seed_from_u64(seed ^ 0x5eed))),
         ),
         EvalPolicy::GraspOnly => bail!("--policy grasp-only is a push-grasp baseline"),
+        EvalPolicy::MaskedGrasp => bail!("--policy masked-grasp is a push-grasp baseline"),
     };
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;

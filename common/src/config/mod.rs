@@ -159,7 +159,16 @@ pub struct PushGraspSimConfig {
     /// max Q(s′) alike ([`crate::nets::action_mask`]).
     pub action_mask: bool,
     pub mask_grasp_min_height: f64,
+    /// Grasp pixels lie at least this far inside an object (m; 0: on it anywhere).
+    pub mask_grasp_inset: f64,
     pub mask_push_radius: f64,
+    /// Grasps also need room for both open fingers: no cell under a finger's footprint
+    /// (`mask_finger_size` = thickness along the jaw axis, width across it: the
+    /// actor's gripper fingers) higher than `mask_finger_clearance` above the
+    /// fingertip's target. Not in REFERENCE; its heuristic uses a similar test.
+    pub mask_finger_check: bool,
+    pub mask_finger_size: [f64; 2],
+    pub mask_finger_clearance: f64,
 }
 
 impl Default for PushGraspSimConfig {
@@ -213,7 +222,11 @@ impl Default for PushGraspSimConfig {
             reset_no_change: 10,
             action_mask: true,
             mask_grasp_min_height: 0.01,
+            mask_grasp_inset: 0.008,
             mask_push_radius: 0.05,
+            mask_finger_check: true,
+            mask_finger_size: [0.01, 0.02],
+            mask_finger_clearance: 0.01,
         }
     }
 }
@@ -232,7 +245,23 @@ impl PushGraspSimConfig {
     pub fn action_mask_params(&self) -> Option<crate::nets::ActionMaskParams> {
         self.action_mask.then(|| crate::nets::ActionMaskParams {
             grasp_min_height_m: self.mask_grasp_min_height as f32,
+            grasp_inset_cells: (self.mask_grasp_inset / self.heightmap_resolution).round() as usize,
             push_radius_cells: (self.mask_push_radius / self.heightmap_resolution).round() as usize,
+            rotations: self.num_rotations as usize,
+            fingers: self.mask_finger_check.then(|| {
+                let res = self.heightmap_resolution;
+                let inner = self.gripper_max_opening / 2.0;
+                crate::nets::FingerCheck {
+                    along_cells: [
+                        (inner / res) as f32,
+                        ((inner + self.mask_finger_size[0]) / res) as f32,
+                    ],
+                    half_width_cells: (self.mask_finger_size[1] / 2.0 / res) as f32,
+                    depth_m: self.grasp_depth as f32,
+                    min_tip_m: self.grasp_min_height as f32,
+                    clearance_m: self.mask_finger_clearance as f32,
+                }
+            }),
         })
     }
 
@@ -274,6 +303,15 @@ impl PushGraspSimConfig {
         }
         if !(self.mask_push_radius >= 0.0 && self.mask_push_radius <= 0.5) {
             return Err(bad("mask_push_radius", "must be in [0, 0.5] m"));
+        }
+        if !(self.mask_grasp_inset >= 0.0 && self.mask_grasp_inset <= 0.05) {
+            return Err(bad("mask_grasp_inset", "must be in [0, 0.05] m"));
+        }
+        if !self.mask_finger_size.iter().all(|&v| v >= 0.0 && v <= 0.1) {
+            return Err(bad("mask_finger_size", "must be in [0, 0.1] m each"));
+        }
+        if !(self.mask_finger_clearance >= 0.0 && self.mask_finger_clearance <= 0.3) {
+            return Err(bad("mask_finger_clearance", "must be in [0, 0.3] m"));
         }
         if self.num_rotations == 0
             || self.num_rotations > 64

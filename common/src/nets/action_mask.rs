@@ -1,36 +1,84 @@
 //! Which heightmap pixels a push-grasp action may target: a prior on the action space
 //! that the reference does not use (REFERENCE §8 takes the argmax over every pixel).
 //!
-//! - a **grasp** pixel lies on an object: its height is above `grasp_min_height_m`;
-//! - a **push** pixel lies within `push_radius_cells` (Chebyshev distance) of such a
-//!   pixel, so a 10 cm push from it can reach an object.
+//! - a **grasp** at rotation k and pixel p lies on an object (its height is above
+//!   `grasp_min_height_m`) and, when `fingers` is set, leaves room for both fingers:
+//!   the open fingers' footprints at ±(opening/2 … opening/2 + thickness) along the jaw
+//!   axis d = (cos θ, sin θ), ± width/2 across it, are nowhere higher than
+//!   `clearance_m` above the fingertip's target (surface − grasp depth, at least the
+//!   minimum fingertip height; REFERENCE §4). A finger that would land on a block is
+//!   the most common failed grasp without this check;
+//! - a **push** pixel lies within `push_radius_cells` (Chebyshev distance) of a cell
+//!   on an object, so a 10 cm push from it can reach one (the same for every rotation).
 //!
 //! Without the mask a network trained from scratch spends most of its early grasps on
 //! the empty table, where the label is always 0 and nothing is learned about objects.
 //! The same mask is used for acting (the actor's argmax) and for the target's
 //! max Q(s′) (the learner), so the bootstrap never reads Q values of pixels the policy
-//! cannot choose. A primitive with no valid pixel falls back to the whole map.
+//! cannot choose. When no grasp leaves room for the fingers the mask falls back to
+//! every cell on an object; a primitive with no valid pixel at all falls back to the
+//! whole map.
 
 use super::QMaps;
+
+/// Where the open fingers land, in heightmap units (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FingerCheck {
+    /// Inner and outer edge of a finger's footprint from the grasp point along the
+    /// jaw axis (cells): opening/2 and opening/2 + finger thickness.
+    pub along_cells: [f32; 2],
+    /// Half the finger's width across the jaw axis (cells).
+    pub half_width_cells: f32,
+    /// The fingertip's target: surface − `depth_m`, at least `min_tip_m` (metres).
+    pub depth_m: f32,
+    pub min_tip_m: f32,
+    /// A footprint cell may be this much higher than the target (metres).
+    pub clearance_m: f32,
+}
 
 /// Mask parameters in heightmap units.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ActionMaskParams {
     /// A grasp pixel is higher than this above the table (metres).
     pub grasp_min_height_m: f32,
-    /// A push pixel is at most this many cells from a grasp pixel.
+    /// A grasp pixel has only object cells within this many cells (Chebyshev): it lies
+    /// inside an object, not on its edge (0: any object cell).
+    pub grasp_inset_cells: usize,
+    /// A push pixel is at most this many cells from a cell on an object.
     pub push_radius_cells: usize,
+    /// Rotations of the action space (θ_k = k·360°/n).
+    pub rotations: usize,
+    /// Room for the fingers (None: every cell on an object, at every rotation).
+    pub fingers: Option<FingerCheck>,
 }
 
-/// Valid pixels of each primitive, `rows × cols`, the same for every rotation.
+/// Valid pixels of each primitive: grasps per rotation (`rotations × rows × cols`),
+/// pushes the same for every rotation (`rows × cols`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ActionMask {
+    rotations: usize,
     rows: usize,
     cols: usize,
     grasp: Vec<bool>,
     push: Vec<bool>,
     any_grasp: bool,
     any_push: bool,
+}
+
+/// Sample offsets (along, across) of one finger's footprint, at most 2 cells apart.
+fn footprint(f: &FingerCheck) -> Vec<(f32, f32)> {
+    let steps = |lo: f32, hi: f32| -> Vec<f32> {
+        let n = ((hi - lo) / 2.0).ceil().max(1.0) as usize;
+        (0..=n).map(|i| lo + (hi - lo) * i as f32 / n as f32).collect()
+    };
+    let w = f.half_width_cells;
+    let mut out = Vec::new();
+    for a in steps(f.along_cells[0], f.along_cells[1]) {
+        for c in steps(-w, w) {
+            out.push((a, c));
+        }
+    }
+    out
 }
 
 /// Sum of `values` over the `k × k` window centred on each cell (an integral image; the
@@ -62,14 +110,67 @@ impl ActionMask {
     /// The mask of a depth heightmap (metres, `rows × cols`; non-finite = empty).
     pub fn new(depth: &[f32], rows: usize, cols: usize, p: &ActionMaskParams) -> Self {
         assert_eq!(depth.len(), rows * cols, "depth heightmap size");
-        let grasp: Vec<bool> = depth
+        let n = rows * cols;
+        let rotations = p.rotations.max(1);
+        let height = |r: i64, c: i64| -> f32 {
+            if r < 0 || c < 0 || r >= rows as i64 || c >= cols as i64 {
+                return 0.0;
+            }
+            let v = depth[r as usize * cols + c as usize];
+            if v.is_finite() { v } else { 0.0 }
+        };
+        let on_object: Vec<bool> = depth
             .iter()
             .map(|&v| v.is_finite() && v > p.grasp_min_height_m)
             .collect();
-        let occupied: Vec<f32> = grasp.iter().map(|&g| g as u8 as f32).collect();
+        let occupied: Vec<f32> = on_object.iter().map(|&g| g as u8 as f32).collect();
+        let inside: Vec<bool> = if p.grasp_inset_cells == 0 {
+            on_object.clone()
+        } else {
+            let k = 2 * p.grasp_inset_cells + 1;
+            let full = (k * k) as f32 - 0.5;
+            let counts = box_sum(&occupied, rows, cols, k);
+            (0..n).map(|i| on_object[i] && counts[i] > full).collect()
+        };
+        let mut grasp = Vec::with_capacity(rotations * n);
+        match &p.fingers {
+            None => (0..rotations).for_each(|_| grasp.extend_from_slice(&inside)),
+            Some(f) => {
+                let points = footprint(f);
+                grasp.resize(rotations * n, false);
+                for k in 0..rotations {
+                    let th = k as f32 * std::f32::consts::TAU / rotations as f32;
+                    let (s, c) = th.sin_cos();
+                    // Both fingers: ±along, in (row, col) = (y, x) cell offsets.
+                    let offsets: Vec<(i64, i64)> = points
+                        .iter()
+                        .flat_map(|&(a, w)| {
+                            [1.0f32, -1.0].map(|side| {
+                                let a = side * a;
+                                ((a * s + w * c).round() as i64, (a * c - w * s).round() as i64)
+                            })
+                        })
+                        .collect();
+                    for (i, _) in inside.iter().enumerate().filter(|(_, o)| **o) {
+                        let (r, col) = ((i / cols) as i64, (i % cols) as i64);
+                        let tip = (depth[i] - f.depth_m).max(f.min_tip_m);
+                        let limit = tip + f.clearance_m;
+                        grasp[k * n + i] = offsets
+                            .iter()
+                            .all(|&(dr, dc)| height(r + dr, col + dc) <= limit);
+                    }
+                }
+                if !grasp.iter().any(|&g| g) {
+                    // Tight clutter: no grasp leaves room, fall back to the objects.
+                    grasp.clear();
+                    (0..rotations).for_each(|_| grasp.extend_from_slice(&on_object));
+                }
+            }
+        }
         let near = box_sum(&occupied, rows, cols, 2 * p.push_radius_cells + 1);
         let push: Vec<bool> = near.iter().map(|&n| n > 0.5).collect();
         Self {
+            rotations,
             rows,
             cols,
             any_grasp: grasp.iter().any(|&g| g),
@@ -79,11 +180,16 @@ impl ActionMask {
         }
     }
 
-    /// Is (row, col) a valid pixel for the primitive (true = grasp)? Always true for a
-    /// primitive without any valid pixel.
-    pub fn allows(&self, grasp: bool, row: usize, col: usize) -> bool {
+    /// Is (rotation, row, col) a valid pixel for the primitive (true = grasp)? Always
+    /// true for a primitive without any valid pixel.
+    pub fn allows(&self, grasp: bool, rotation: usize, row: usize, col: usize) -> bool {
         let (valid, any) = self.of(grasp);
-        !any || valid[row * self.cols + col]
+        let cell = row * self.cols + col;
+        !any || if grasp {
+            valid[(rotation % self.rotations) * self.rows * self.cols + cell]
+        } else {
+            valid[cell]
+        }
     }
 
     fn of(&self, grasp: bool) -> (&[bool], bool) {
@@ -94,7 +200,7 @@ impl ActionMask {
         }
     }
 
-    /// Valid grasp pixels (for pictures and tests).
+    /// Valid grasp actions, summed over rotations (for pictures and tests).
     pub fn grasp_cells(&self) -> usize {
         self.grasp.iter().filter(|&&g| g).count()
     }
@@ -111,16 +217,18 @@ impl QMaps {
     pub fn best(&self, grasp: bool, mask: Option<&ActionMask>) -> (f32, usize, usize, usize) {
         let map = if grasp { &self.grasp } else { &self.push };
         let n = self.rows * self.cols;
+        // Grasp masks are per rotation, push masks the same for every rotation.
         let valid = match mask.map(|m| m.of(grasp)) {
-            Some((v, true)) if v.len() == n => Some(v),
+            Some((v, true)) if v.len() == map.len() || v.len() == n => Some(v),
             _ => None,
         };
         let Some(valid) = valid else {
             return Self::argmax(map, self.rows, self.cols);
         };
+        let stride = if valid.len() == n { n } else { map.len() };
         let (mut bi, mut bv) = (0, f32::NEG_INFINITY);
         for (i, &v) in map.iter().enumerate() {
-            if valid[i % n] && v > bv {
+            if valid[i % stride] && v > bv {
                 (bi, bv) = (i, v);
             }
         }
@@ -139,7 +247,19 @@ mod tests {
 
     const P: ActionMaskParams = ActionMaskParams {
         grasp_min_height_m: 0.01,
+        grasp_inset_cells: 0,
         push_radius_cells: 2,
+        rotations: 2,
+        fingers: None,
+    };
+
+    /// Fingers 2 cells thick, 3 cells wide, landing 4–6 cells from the grasp point.
+    const F: FingerCheck = FingerCheck {
+        along_cells: [4.0, 6.0],
+        half_width_cells: 1.5,
+        depth_m: 0.04,
+        min_tip_m: 0.005,
+        clearance_m: 0.01,
     };
 
     /// A 2 × 2 block at rows 4–5, cols 6–7 of a 10 × 12 map.
@@ -157,18 +277,78 @@ mod tests {
     #[test]
     fn grasps_on_objects_pushes_near_them() {
         let m = ActionMask::new(&block(), 10, 12, &P);
-        assert_eq!(m.grasp_cells(), 4);
         // The block dilated by 2 cells each way: 6 × 6.
         assert_eq!(m.push_cells(), 36);
-        assert!(m.allows(true, 4, 6) && !m.allows(true, 3, 6));
-        assert!(m.allows(false, 2, 4) && m.allows(false, 7, 9));
-        assert!(!m.allows(false, 1, 6) && !m.allows(false, 4, 10));
+        assert_eq!(m.grasp_cells(), 2 * 4);
+        assert!(m.allows(true, 0, 4, 6) && m.allows(true, 1, 4, 6) && !m.allows(true, 0, 3, 6));
+        assert!(m.allows(false, 0, 2, 4) && m.allows(false, 1, 7, 9));
+        assert!(!m.allows(false, 0, 1, 6) && !m.allows(false, 1, 4, 10));
     }
 
     #[test]
     fn an_empty_map_allows_everything() {
         let m = ActionMask::new(&vec![0.0; 10 * 12], 10, 12, &P);
-        assert!(m.allows(true, 0, 0) && m.allows(false, 9, 11));
+        assert!(m.allows(true, 1, 0, 0) && m.allows(false, 0, 9, 11));
+    }
+
+    /// A 4 cm tall bar 2 cells wide (cols 14–15) and 12 long (rows 6–17), and a 3 cm
+    /// block 5 cells to its right at rows 6–8: with 4 rotations the jaws close across
+    /// the bar at k = 0 and 2 (along the columns), along it at k = 1 and 3.
+    #[test]
+    fn grasps_need_room_for_both_fingers() {
+        let (rows, cols) = (24, 30);
+        let mut d = vec![0f32; rows * cols];
+        for r in 6..18 {
+            for c in 14..16 {
+                d[r * cols + c] = 0.04;
+            }
+        }
+        for r in 6..9 {
+            for c in 20..23 {
+                d[r * cols + c] = 0.03;
+            }
+        }
+        let p = ActionMaskParams {
+            rotations: 4,
+            fingers: Some(F),
+            ..P
+        };
+        let m = ActionMask::new(&d, rows, cols, &p);
+        // Across the bar, away from the block: both fingers land on the table.
+        assert!(m.allows(true, 0, 14, 14) && m.allows(true, 2, 14, 15));
+        // Across the bar next to the block: the right finger lands on it.
+        assert!(!m.allows(true, 0, 7, 14) && !m.allows(true, 2, 7, 15));
+        // Along the bar's middle: both fingers land on the bar itself.
+        assert!(!m.allows(true, 1, 12, 14) && !m.allows(true, 3, 12, 14));
+        // The block, across the columns: the left finger lands on the bar.
+        assert!(!m.allows(true, 0, 7, 21));
+        // ... along the rows: room above and below it.
+        assert!(m.allows(true, 1, 7, 21));
+        // Off the objects nothing is allowed; pushes ignore the fingers.
+        assert!(!m.allows(true, 0, 14, 5) && m.allows(false, 0, 14, 12));
+        // A block whose top is 5 cm above a 4 cm neighbour's: the fingertip goes to
+        // 9 − 4 = 5 cm, so the neighbour is 1 cm below it and leaves room.
+        let mut tall = d.clone();
+        for r in 6..9 {
+            for c in 20..23 {
+                tall[r * cols + c] = 0.09;
+            }
+        }
+        assert!(ActionMask::new(&tall, rows, cols, &p).allows(true, 2, 7, 21));
+    }
+
+    /// No grasp with room for the fingers: the mask falls back to the object cells.
+    #[test]
+    fn tight_clutter_falls_back_to_the_objects() {
+        let (rows, cols) = (12, 12);
+        let d = vec![0.03f32; rows * cols];
+        let p = ActionMaskParams {
+            rotations: 4,
+            fingers: Some(F),
+            ..P
+        };
+        let m = ActionMask::new(&d, rows, cols, &p);
+        assert_eq!(m.grasp_cells(), 4 * rows * cols);
     }
 
     #[test]
@@ -196,5 +376,34 @@ mod tests {
         assert_eq!(maps.best(true, Some(&m)), (1.0, 1, 5, 7));
         assert_eq!(maps.best_value(Some(&m)), 1.0);
         assert_eq!(maps.best_value(None), 5.0);
+    }
+
+    /// A per-rotation grasp mask: the larger Q at rotation 0 is not allowed there.
+    #[test]
+    fn best_honours_a_per_rotation_mask() {
+        let (h, w) = (24, 30);
+        let mut d = vec![0f32; h * w];
+        for r in 6..18 {
+            for c in 14..16 {
+                d[r * w + c] = 0.04;
+            }
+        }
+        let p = ActionMaskParams {
+            rotations: 4,
+            fingers: Some(F),
+            ..P
+        };
+        let m = ActionMask::new(&d, h, w, &p);
+        let mut grasp = vec![0.0; 4 * h * w];
+        grasp[(12 * w + 14) + h * w] = 3.0; // rotation 1: along the bar
+        grasp[12 * w + 14] = 1.0; // rotation 0: across it
+        let maps = QMaps {
+            rotations: 4,
+            rows: h,
+            cols: w,
+            push: vec![0.0; 4 * h * w],
+            grasp,
+        };
+        assert_eq!(maps.best(true, Some(&m)), (1.0, 0, 12, 14));
     }
 }

@@ -23,7 +23,7 @@ pub mod rotation;
 pub mod sac;
 pub mod sgd;
 
-pub use action_mask::{ActionMask, ActionMaskParams};
+pub use action_mask::{ActionMask, ActionMaskParams, FingerCheck};
 pub use adam::Adam;
 pub use checkpoint::{Checkpoint, CheckpointError};
 pub use densenet::{DenseNet, DenseNetSpec};
