@@ -353,6 +353,7 @@ fn push_grasp(
                 "primitive": if choice.primitive == Primitive::Grasp { "grasp" } else { "push" },
                 "rotation": choice.rotation, "row": choice.row, "col": choice.col, "q": choice.q,
                 "grasp_success": out.grasp_success, "change": out.change, "objects_left": out.objects_left,
+                "outcome": out.note,
             });
             writeln!(steps, "{line}")?;
             if out.needs_reset || counts.actions >= args.max_actions {

@@ -168,6 +168,8 @@ pub struct PushGraspSimConfig {
     /// fingertip's target. Not in REFERENCE; its heuristic uses a similar test.
     pub mask_finger_check: bool,
     pub mask_finger_size: [f64; 2],
+    /// The footprint grows by this on every side (m).
+    pub mask_finger_margin: f64,
     pub mask_finger_clearance: f64,
 }
 
@@ -226,6 +228,7 @@ impl Default for PushGraspSimConfig {
             mask_push_radius: 0.05,
             mask_finger_check: true,
             mask_finger_size: [0.01, 0.02],
+            mask_finger_margin: 0.008,
             mask_finger_clearance: 0.01,
         }
     }
@@ -250,13 +253,13 @@ impl PushGraspSimConfig {
             rotations: self.num_rotations as usize,
             fingers: self.mask_finger_check.then(|| {
                 let res = self.heightmap_resolution;
-                let inner = self.gripper_max_opening / 2.0;
+                let (inner, m) = (self.gripper_max_opening / 2.0, self.mask_finger_margin);
                 crate::nets::FingerCheck {
                     along_cells: [
-                        (inner / res) as f32,
-                        ((inner + self.mask_finger_size[0]) / res) as f32,
+                        ((inner - m).max(0.0) / res) as f32,
+                        ((inner + self.mask_finger_size[0] + m) / res) as f32,
                     ],
-                    half_width_cells: (self.mask_finger_size[1] / 2.0 / res) as f32,
+                    half_width_cells: ((self.mask_finger_size[1] / 2.0 + m) / res) as f32,
                     depth_m: self.grasp_depth as f32,
                     min_tip_m: self.grasp_min_height as f32,
                     clearance_m: self.mask_finger_clearance as f32,
@@ -309,6 +312,9 @@ impl PushGraspSimConfig {
         }
         if !self.mask_finger_size.iter().all(|&v| v >= 0.0 && v <= 0.1) {
             return Err(bad("mask_finger_size", "must be in [0, 0.1] m each"));
+        }
+        if !(self.mask_finger_margin >= 0.0 && self.mask_finger_margin <= 0.05) {
+            return Err(bad("mask_finger_margin", "must be in [0, 0.05] m"));
         }
         if !(self.mask_finger_clearance >= 0.0 && self.mask_finger_clearance <= 0.3) {
             return Err(bad("mask_finger_clearance", "must be in [0, 0.3] m"));

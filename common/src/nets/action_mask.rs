@@ -4,7 +4,8 @@
 //! - a **grasp** at rotation k and pixel p lies on an object (its height is above
 //!   `grasp_min_height_m`) and, when `fingers` is set, leaves room for both fingers:
 //!   the open fingers' footprints at ±(opening/2 … opening/2 + thickness) along the jaw
-//!   axis d = (cos θ, sin θ), ± width/2 across it, are nowhere higher than
+//!   axis d = (cos θ, sin θ), ± width/2 across it, each grown by a margin (the guarded
+//!   descent stops a few millimetres before a contact), are nowhere higher than
 //!   `clearance_m` above the fingertip's target (surface − grasp depth, at least the
 //!   minimum fingertip height; REFERENCE §4). A finger that would land on a block is
 //!   the most common failed grasp without this check;
@@ -25,9 +26,10 @@ use super::QMaps;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FingerCheck {
     /// Inner and outer edge of a finger's footprint from the grasp point along the
-    /// jaw axis (cells): opening/2 and opening/2 + finger thickness.
+    /// jaw axis (cells): opening/2 and opening/2 + finger thickness, widened by the
+    /// margin on each side.
     pub along_cells: [f32; 2],
-    /// Half the finger's width across the jaw axis (cells).
+    /// Half the finger's width across the jaw axis, plus the margin (cells).
     pub half_width_cells: f32,
     /// The fingertip's target: surface − `depth_m`, at least `min_tip_m` (metres).
     pub depth_m: f32,

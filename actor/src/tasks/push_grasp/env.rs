@@ -227,6 +227,51 @@ impl PushGraspEnv {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::sim::shapes::{BlockShape, PALETTE};
+    use crate::tasks::push_grasp::scenario::PlacedObject;
+    use armada_common::nets::ActionMask;
+
+    /// The action mask's finger check and the simulated gripper agree on the jaw axis:
+    /// on a 10 × 5 cm slab lying along x, jaws closing along x (rotation 0) would land
+    /// on the slab itself and are masked out; jaws closing along y (rotation 4 of 16)
+    /// land on the table, are allowed, and the grasp succeeds.
+    #[test]
+    fn the_finger_check_matches_the_gripper() {
+        let cfg = PushGraspSimConfig::default();
+        let finger = crate::sim::gripper::FINGER;
+        assert_eq!(
+            cfg.mask_finger_size.map(|v| v as f32),
+            [finger[0], finger[1]],
+            "the mask's footprint is the simulated finger"
+        );
+        let scenario = Scenario::Fixed {
+            name: "slab".into(),
+            objects: vec![PlacedObject {
+                shape: BlockShape::Slab,
+                colour: PALETTE[0],
+                position: [-0.5, 0.0, 0.0],
+                euler: [0.0; 3],
+                lower_to_table: true,
+            }],
+        };
+        let mut env = PushGraspEnv::new(&cfg, scenario, 1).unwrap();
+        let h = env.observe();
+        let (rows, cols) = (h.rows, h.cols);
+        let mask = ActionMask::new(&h.height, rows, cols, &cfg.action_mask_params().unwrap());
+        let (row, col) = (rows / 2, cols / 2);
+        assert!(h.height[row * cols + col] > 0.02, "the slab is at the centre");
+        assert!(!mask.allows(true, 0, row, col) && !mask.allows(true, 8, row, col));
+        assert!(mask.allows(true, 4, row, col) && mask.allows(true, 12, row, col));
+        let out = env
+            .step(&PgAction {
+                primitive: Primitive::Grasp,
+                rotation: 4,
+                row,
+                col,
+            })
+            .unwrap();
+        assert!(out.grasp_success, "{}", out.note);
+    }
 
     /// The environment renders only the pixels that can see the workspace up to the
     /// highest block: its heightmap equals the one from a full frame.
