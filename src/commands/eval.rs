@@ -304,7 +304,9 @@ fn push_grasp(
                     });
                     let mask = ActionMask::new(&h.height, h.rows, h.cols, &p);
                     let allowed: Vec<(usize, usize, usize)> = (0..rotations)
-                        .flat_map(|k| (0..h.rows).flat_map(move |r| (0..h.cols).map(move |c| (k, r, c))))
+                        .flat_map(|k| {
+                            (0..h.rows).flat_map(move |r| (0..h.cols).map(move |c| (k, r, c)))
+                        })
                         .filter(|&(k, r, c)| mask.allows(true, k, r, c))
                         .collect();
                     let (rotation, row, col) = allowed[rng.random_range(0..allowed.len())];

@@ -71,7 +71,9 @@ pub struct ActionMask {
 fn footprint(f: &FingerCheck) -> Vec<(f32, f32)> {
     let steps = |lo: f32, hi: f32| -> Vec<f32> {
         let n = ((hi - lo) / 2.0).ceil().max(1.0) as usize;
-        (0..=n).map(|i| lo + (hi - lo) * i as f32 / n as f32).collect()
+        (0..=n)
+            .map(|i| lo + (hi - lo) * i as f32 / n as f32)
+            .collect()
     };
     let w = f.half_width_cells;
     let mut out = Vec::new();
@@ -149,7 +151,10 @@ impl ActionMask {
                         .flat_map(|&(a, w)| {
                             [1.0f32, -1.0].map(|side| {
                                 let a = side * a;
-                                ((a * s + w * c).round() as i64, (a * c - w * s).round() as i64)
+                                (
+                                    (a * s + w * c).round() as i64,
+                                    (a * c - w * s).round() as i64,
+                                )
                             })
                         })
                         .collect();

@@ -22,6 +22,7 @@ pub mod push_grasp;
 pub mod rotation;
 pub mod sac;
 pub mod sgd;
+pub mod strided_conv;
 
 pub use action_mask::{ActionMask, ActionMaskParams, FingerCheck};
 pub use adam::Adam;

@@ -3,8 +3,9 @@
 //! tanh-squashed Gaussian actor, and twin Q critics. The actor and the critics own
 //! separate extractors (stable-baselines3's SAC default).
 
+use super::strided_conv::StridedConv;
 use candle_core::{D, DType, Device, Result, Tensor};
-use candle_nn::{Conv2d, Conv2dConfig, Linear, Module, VarBuilder, VarMap};
+use candle_nn::{Conv2dConfig, Linear, Module, VarBuilder, VarMap};
 use serde::{Deserialize, Serialize};
 
 /// Which image CNN the extractor uses.
@@ -113,7 +114,7 @@ impl PatchConv {
 pub struct Extractor {
     pool: bool,
     patches: Vec<PatchConv>,
-    convs: Vec<Conv2d>,
+    convs: Vec<StridedConv>,
     image: Linear,
     state: Linear,
     pub out_dim: usize,
@@ -146,13 +147,8 @@ impl Extractor {
                     .into_iter()
                     .enumerate()
                 {
-                    convs.push(candle_nn::conv2d(
-                        cin,
-                        cout,
-                        k,
-                        cfg(s),
-                        vb.pp(format!("cnn.{i}")),
-                    )?);
+                    let conv = candle_nn::conv2d(cin, cout, k, cfg(s), vb.pp(format!("cnn.{i}")))?;
+                    convs.push(StridedConv::new(&conv, s)?);
                     side = conv_out(side, k, s);
                     channels = cout;
                 }
@@ -188,11 +184,13 @@ impl Extractor {
             }
             x
         } else {
+            // Channels last through the convolutions; flattened in (C, H, W) order as
+            // a candle/PyTorch NatureCNN would.
             let mut x = images.clone();
             for c in &self.convs {
                 x = c.forward(&x)?.relu()?;
             }
-            x
+            x.permute((0, 3, 1, 2))?
         };
         let x = x.flatten_from(1)?;
         let img = self.image.forward(&x)?.relu()?;
@@ -231,7 +229,8 @@ impl Mlp {
 /// Turns RGB bytes (B, H, W, 3) into the first layer's input, in one pass over the
 /// bytes (candle's dtype conversion and strided reductions cost more than the whole
 /// compact network): for `Compact`, 0–1 values 2×2-average-pooled and cut into 4×4
-/// patches, (B, H/8, W/8, 48) in (ky, kx, c) order; for `NatureCnn`, (B, 3, H, W).
+/// patches, (B, H/8, W/8, 48) in (ky, kx, c) order; for `NatureCnn`, 0–1 values
+/// (B, H, W, 3), channels last ([`StridedConv`]).
 pub fn prepare_images(spec: &SacSpec, bytes: &[u8], n: usize, device: &Device) -> Result<Tensor> {
     let s = spec.image_size;
     if bytes.len() != n * s * s * 3 {
@@ -266,16 +265,8 @@ pub fn prepare_images(spec: &SacSpec, bytes: &[u8], n: usize, device: &Device) -
             Tensor::from_vec(out, (n, g, g, k * k * 3), device)
         }
         ExtractorKind::NatureCnn => {
-            let mut out = vec![0f32; n * 3 * s * s];
-            for b in 0..n {
-                for i in 0..s * s {
-                    for c in 0..3 {
-                        out[(b * 3 + c) * s * s + i] =
-                            bytes[(b * s * s + i) * 3 + c] as f32 / 255.0;
-                    }
-                }
-            }
-            Tensor::from_vec(out, (n, 3, s, s), device)
+            let out = bytes.iter().map(|&v| v as f32 / 255.0).collect::<Vec<_>>();
+            Tensor::from_vec(out, (n, s, s, 3), device)
         }
     }
 }

@@ -259,7 +259,10 @@ mod tests {
         let (rows, cols) = (h.rows, h.cols);
         let mask = ActionMask::new(&h.height, rows, cols, &cfg.action_mask_params().unwrap());
         let (row, col) = (rows / 2, cols / 2);
-        assert!(h.height[row * cols + col] > 0.02, "the slab is at the centre");
+        assert!(
+            h.height[row * cols + col] > 0.02,
+            "the slab is at the centre"
+        );
         assert!(!mask.allows(true, 0, row, col) && !mask.allows(true, 8, row, col));
         assert!(mask.allows(true, 4, row, col) && mask.allows(true, 12, row, col));
         let out = env
