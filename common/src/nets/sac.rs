@@ -3,7 +3,7 @@
 //! tanh-squashed Gaussian actor, and twin Q critics. The actor and the critics own
 //! separate extractors (stable-baselines3's SAC default).
 
-use super::strided_conv::StridedConv;
+use super::strided_conv::{StridedConv, im2col_nhwc};
 use candle_core::{D, DType, Device, Result, Tensor};
 use candle_nn::{Conv2dConfig, Linear, Module, VarBuilder, VarMap};
 use serde::{Deserialize, Serialize};
@@ -97,14 +97,19 @@ impl PatchConv {
 
     /// (B, H, W, C) → (B, H/k, W/k, C_out), channels last.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let (n, h, w, c) = x.dims4()?;
+        let (n, h, w, _) = x.dims4()?;
         let (k, ho, wo) = (self.k, h / self.k, w / self.k);
-        let x = x.narrow(1, 0, ho * k)?.narrow(2, 0, wo * k)?;
-        let p = x
-            .reshape((n, ho, k, wo, k, c))?
-            .permute((0, 1, 3, 2, 4, 5))?
-            .contiguous()?
-            .reshape((n * ho * wo, k * k * c))?;
+        let p = if x.device().is_cpu() {
+            im2col_nhwc(x, k, k)?
+        } else {
+            let c = x.dim(3)?;
+            x.narrow(1, 0, ho * k)?
+                .narrow(2, 0, wo * k)?
+                .reshape((n, ho, k, wo, k, c))?
+                .permute((0, 1, 3, 2, 4, 5))?
+                .contiguous()?
+                .reshape((n * ho * wo, k * k * c))?
+        };
         let y = p.matmul(&self.w)?.broadcast_add(&self.b)?;
         y.reshape((n, ho, wo, self.w.dim(1)?))
     }
@@ -518,6 +523,52 @@ mod tests {
             .to_vec1::<f32>()
             .unwrap()[0];
         assert!((got as f64 - want).abs() < 1e-5, "{got} vs {want}");
+    }
+
+    /// The im2col patches equal the reshape/permute form of non-overlapping k×k blocks
+    /// (the layer's weight row order), forward and backward.
+    #[test]
+    fn patch_conv_patches_are_the_blocks() {
+        let dev = Device::Cpu;
+        let vm = VarMap::new();
+        let p = PatchConv::new(5, 3, 2, VarBuilder::from_varmap(&vm, DType::F32, &dev)).unwrap();
+        let x =
+            candle_core::Var::from_tensor(&Tensor::randn(0f32, 1.0, (2, 6, 7, 5), &dev).unwrap())
+                .unwrap();
+        let blocks = x
+            .as_tensor()
+            .narrow(2, 0, 6)
+            .unwrap()
+            .reshape((2, 3, 2, 3, 2, 5))
+            .unwrap()
+            .permute((0, 1, 3, 2, 4, 5))
+            .unwrap()
+            .reshape((18, 20))
+            .unwrap();
+        let want = blocks
+            .matmul(&p.w)
+            .unwrap()
+            .broadcast_add(&p.b)
+            .unwrap()
+            .reshape((2, 3, 3, 3))
+            .unwrap();
+        let got = p.forward(x.as_tensor()).unwrap();
+        let diff = |a: &Tensor, b: &Tensor| -> f32 {
+            (a - b)
+                .unwrap()
+                .abs()
+                .unwrap()
+                .max_all()
+                .unwrap()
+                .to_scalar()
+                .unwrap()
+        };
+        assert!(diff(&want, &got) < 1e-5);
+        let gw = want.sqr().unwrap().sum_all().unwrap().backward().unwrap();
+        let gg = got.sqr().unwrap().sum_all().unwrap().backward().unwrap();
+        for t in [x.as_tensor(), &p.w] {
+            assert!(diff(gw.get(t).unwrap(), gg.get(t).unwrap()) < 1e-4);
+        }
     }
 
     #[test]

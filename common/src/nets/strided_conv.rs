@@ -69,12 +69,7 @@ impl StridedConv {
             };
             return y.permute((0, 2, 3, 1));
         }
-        let op = Im2Col {
-            kernel: k,
-            stride: self.stride,
-            input: (n, h, w, c),
-        };
-        let cols = x.contiguous()?.apply_op1(op)?;
+        let cols = im2col_nhwc(x, k, self.stride)?;
         // Weight rows in the patch order (ky, kx, c).
         let wm = self
             .weight
@@ -87,6 +82,23 @@ impl StridedConv {
         }
         y.reshape((n, ho, wo, out_c))
     }
+}
+
+/// The patch matrix of a k×k, stride-s "valid" convolution of a channels-last tensor
+/// (B, H, W, C) → (B·H_out·W_out, k·k·C), rows in (b, oy, ox) order, columns in
+/// (ky, kx, c) order; differentiable (CPU only).
+pub fn im2col_nhwc(x: &Tensor, kernel: usize, stride: usize) -> Result<Tensor> {
+    let (n, h, w, c) = x.dims4()?;
+    if h < kernel || w < kernel || stride == 0 {
+        return Err(candle_core::Error::Msg(format!(
+            "im2col of a {h}×{w} input with a {kernel}×{kernel} kernel, stride {stride}"
+        )));
+    }
+    x.contiguous()?.apply_op1(Im2Col {
+        kernel,
+        stride,
+        input: (n, h, w, c),
+    })
 }
 
 /// (B, H, W, C) → (B·H_out·W_out, k·k·C), rows in (b, oy, ox), columns in (ky, kx, c).
