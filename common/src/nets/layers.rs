@@ -1,11 +1,13 @@
 //! Layers with the behaviour the push-grasp networks need and candle 0.11 lacks:
-//! a convolution whose 3×3 path is im2col + one matmul (both directions, through
-//! differentiable candle ops), a normalisation that can use per-image statistics (what
+//! a convolution that is im2col + one matmul (both directions; on the CPU through the
+//! patch op of [`super::im2col`]), a normalisation that can use per-image statistics (what
 //! the reference's batch-of-1 train-mode BatchNorm computes, but batchable), and a
 //! 3×3/2 max pool with a backward pass.
 
 use candle_core::{D, Device, Result, Tensor, Var};
 use candle_nn::{Init, VarBuilder};
+
+use super::im2col::im2col_nchw;
 
 /// How BatchNorm layers compute their statistics.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -152,6 +154,14 @@ impl Conv {
             let y = wm.broadcast_matmul(&x.reshape((n, c, h * w))?)?;
             return y.reshape((n, out_c, h, w));
         }
+        if x.device().is_cpu() {
+            // Any kernel, stride and padding: the patch matrix op and one matmul.
+            let (k, s, p) = (self.kernel, self.stride, self.padding);
+            let (ho, wo) = ((h + 2 * p - k) / s + 1, (w + 2 * p - k) / s + 1);
+            let cols = im2col_nchw(x, k, s, p)?;
+            let wm = weight.reshape((out_c, c * k * k))?;
+            return wm.broadcast_matmul(&cols)?.reshape((n, out_c, ho, wo));
+        }
         if self.stride == 1 && 2 * self.padding + 1 == self.kernel {
             return im2col_conv(x, weight, self.kernel, self.padding);
         }
@@ -161,7 +171,9 @@ impl Conv {
 
 /// A "same" stride-1 convolution as one matmul over a patch matrix. candle 0.11 runs its
 /// generic 3×3 kernel at ≈ 7 GFLOP/s on this machine against 50–90 for a matmul
-/// (`../shared/STACK.md`); the backward pass follows from narrow/stack/matmul.
+/// (`../shared/STACK.md`); the backward pass follows from narrow/stack/matmul. On the
+/// CPU [`Conv`] uses the faster patch op of [`super::im2col`]; this form serves other
+/// devices.
 pub fn im2col_conv(x: &Tensor, weight: &Tensor, kernel: usize, padding: usize) -> Result<Tensor> {
     let (n, c, h, w) = x.dims4()?;
     let out_c = weight.dim(0)?;

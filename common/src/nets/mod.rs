@@ -17,6 +17,7 @@ pub mod adam;
 pub mod augment;
 pub mod checkpoint;
 pub mod densenet;
+pub mod im2col;
 pub mod layers;
 pub mod push_grasp;
 pub mod rotation;

@@ -3,7 +3,8 @@
 //! tanh-squashed Gaussian actor, and twin Q critics. The actor and the critics own
 //! separate extractors (stable-baselines3's SAC default).
 
-use super::strided_conv::{StridedConv, im2col_nhwc};
+use super::im2col::im2col_nhwc;
+use super::strided_conv::StridedConv;
 use candle_core::{D, DType, Device, Result, Tensor};
 use candle_nn::{Conv2dConfig, Linear, Module, VarBuilder, VarMap};
 use serde::{Deserialize, Serialize};

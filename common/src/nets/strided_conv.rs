@@ -5,16 +5,15 @@
 //! CPU for strides above 1 (`armada bench sac`: NatureCNN updates were 13× slower than
 //! PyTorch), and building the patch matrix from candle's `narrow`/`permute`/`cat` costs
 //! more than the convolution (many small strided copies). Here the patch matrix comes
-//! from a custom op: on channels-last input every (sample, output row, output column,
-//! kernel row) is one contiguous run of k·C floats, so im2col is a loop of slice
-//! copies, and its backward (col2im) the matching loop of slice additions. The
-//! convolution itself is one matmul, whose backward candle already does well.
+//! from [`im2col_nhwc`], a custom op of slice copies (its backward the matching slice
+//! additions), and the convolution is one matmul.
 //!
 //! The weights keep candle's `(C_out, C_in, k, k)` layout (and `candle_nn::conv2d`'s
 //! names and initialisation), so the layer is a drop-in for a `Conv2d`. Off the CPU
 //! (the `cuda` feature) it falls back to candle's `conv2d`.
 
-use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor};
+use super::im2col::im2col_nhwc;
+use candle_core::{Result, Tensor};
 use candle_nn::Conv2d;
 
 /// A k×k convolution with stride s, no padding, bias.
@@ -81,115 +80,6 @@ impl StridedConv {
             y = y.broadcast_add(b)?;
         }
         y.reshape((n, ho, wo, out_c))
-    }
-}
-
-/// The patch matrix of a k×k, stride-s "valid" convolution of a channels-last tensor
-/// (B, H, W, C) → (B·H_out·W_out, k·k·C), rows in (b, oy, ox) order, columns in
-/// (ky, kx, c) order; differentiable (CPU only).
-pub fn im2col_nhwc(x: &Tensor, kernel: usize, stride: usize) -> Result<Tensor> {
-    let (n, h, w, c) = x.dims4()?;
-    if h < kernel || w < kernel || stride == 0 {
-        return Err(candle_core::Error::Msg(format!(
-            "im2col of a {h}×{w} input with a {kernel}×{kernel} kernel, stride {stride}"
-        )));
-    }
-    x.contiguous()?.apply_op1(Im2Col {
-        kernel,
-        stride,
-        input: (n, h, w, c),
-    })
-}
-
-/// (B, H, W, C) → (B·H_out·W_out, k·k·C), rows in (b, oy, ox), columns in (ky, kx, c).
-#[derive(Clone, Copy)]
-struct Im2Col {
-    kernel: usize,
-    stride: usize,
-    input: (usize, usize, usize, usize),
-}
-
-impl Im2Col {
-    fn out(&self) -> (usize, usize) {
-        let (_, h, w, _) = self.input;
-        (
-            (h - self.kernel) / self.stride + 1,
-            (w - self.kernel) / self.stride + 1,
-        )
-    }
-
-    /// Calls `f(patch_offset, input_offset, len)` for every contiguous run.
-    fn runs(&self, mut f: impl FnMut(usize, usize, usize)) {
-        let (n, h, w, c) = self.input;
-        let (k, s) = (self.kernel, self.stride);
-        let (ho, wo) = self.out();
-        let run = k * c;
-        let mut p = 0;
-        for b in 0..n {
-            for oy in 0..ho {
-                for ox in 0..wo {
-                    for ky in 0..k {
-                        let i = ((b * h + oy * s + ky) * w + ox * s) * c;
-                        f(p, i, run);
-                        p += run;
-                    }
-                }
-            }
-        }
-    }
-}
-
-fn f32_slice<'a>(storage: &'a CpuStorage, layout: &Layout) -> Result<&'a [f32]> {
-    let CpuStorage::F32(v) = storage else {
-        return Err(candle_core::Error::Msg("im2col expects f32".into()));
-    };
-    let Some((a, b)) = layout.contiguous_offsets() else {
-        return Err(candle_core::Error::Msg(
-            "im2col expects a contiguous tensor".into(),
-        ));
-    };
-    Ok(&v[a..b])
-}
-
-impl CustomOp1 for Im2Col {
-    fn name(&self) -> &'static str {
-        "im2col-nhwc"
-    }
-
-    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
-        let x = f32_slice(storage, layout)?;
-        let (n, _, _, c) = self.input;
-        let (ho, wo) = self.out();
-        let cols = self.kernel * self.kernel * c;
-        let mut out = vec![0f32; n * ho * wo * cols];
-        self.runs(|p, i, len| out[p..p + len].copy_from_slice(&x[i..i + len]));
-        Ok((CpuStorage::F32(out), Shape::from((n * ho * wo, cols))))
-    }
-
-    fn bwd(&self, _arg: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
-        let g = grad.contiguous()?.apply_op1_no_bwd(&Col2Im(*self))?;
-        Ok(Some(g))
-    }
-}
-
-/// The adjoint of [`Im2Col`]: patch gradients summed back onto the input.
-struct Col2Im(Im2Col);
-
-impl CustomOp1 for Col2Im {
-    fn name(&self) -> &'static str {
-        "col2im-nhwc"
-    }
-
-    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
-        let g = f32_slice(storage, layout)?;
-        let (n, h, w, c) = self.0.input;
-        let mut out = vec![0f32; n * h * w * c];
-        self.0.runs(|p, i, len| {
-            for (o, v) in out[i..i + len].iter_mut().zip(&g[p..p + len]) {
-                *o += v;
-            }
-        });
-        Ok((CpuStorage::F32(out), Shape::from((n, h, w, c))))
     }
 }
 
