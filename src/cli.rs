@@ -292,7 +292,8 @@ pub struct BenchArgs {
     /// Scale the number of operations (1.0 = the documented sizes).
     #[arg(long, default_value_t = 1.0)]
     pub scale: f64,
-    /// `bench net`: which push-grasp network, compact or reference (default: both).
+    /// `bench net`: which push-grasp network, compact or reference (default: both), or
+    /// densenet121 for only the DenseNet-121 units of `../shared/peers/bench_vpg.py`.
     #[arg(long, value_name = "NAME")]
     pub net: Option<String>,
 }

@@ -69,7 +69,12 @@ pub fn bench(
         None => vec![NetPreset::Compact, NetPreset::Reference],
         Some("compact") => vec![NetPreset::Compact],
         Some("reference") => vec![NetPreset::Reference],
-        Some(other) => anyhow::bail!("--net {other}: expected compact or reference"),
+        // Only the DenseNet-121 units of `../shared/peers/bench_vpg.py` (the reference
+        // decision alone takes minutes on 2 cores).
+        Some("densenet121") => vec![],
+        Some(other) => {
+            anyhow::bail!("--net {other}: expected compact, reference or densenet121")
+        }
     };
     for preset in &presets {
         let ncfg = PushGraspNetConfig {
@@ -135,7 +140,7 @@ pub fn bench(
             emit("compact_train_step_ms", ms, "ms");
         }
     }
-    if presets.contains(&NetPreset::Reference) {
+    if presets.contains(&NetPreset::Reference) || args.net.as_deref() == Some("densenet121") {
         let vm = VarMap::new();
         let vb = VarBuilder::from_varmap(&vm, DType::F32, &dev);
         let spec = DenseNetSpec::densenet121();
