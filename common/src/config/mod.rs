@@ -310,7 +310,11 @@ impl PushGraspSimConfig {
         if !(self.mask_grasp_inset >= 0.0 && self.mask_grasp_inset <= 0.05) {
             return Err(bad("mask_grasp_inset", "must be in [0, 0.05] m"));
         }
-        if !self.mask_finger_size.iter().all(|&v| v >= 0.0 && v <= 0.1) {
+        if !self
+            .mask_finger_size
+            .iter()
+            .all(|v| (0.0..=0.1).contains(v))
+        {
             return Err(bad("mask_finger_size", "must be in [0, 0.1] m each"));
         }
         if !(self.mask_finger_margin >= 0.0 && self.mask_finger_margin <= 0.05) {
