@@ -250,21 +250,20 @@ impl CustomOp1 for Col2ImNhwc {
     }
 }
 
+/// The largest absolute difference of two tensors (tests of the network code).
+#[cfg(test)]
+pub(crate) fn max_abs_diff(a: &Tensor, b: &Tensor) -> f32 {
+    (a - b)
+        .and_then(|d| d.abs()?.max_all()?.to_scalar())
+        .expect("tensors of the same shape")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use candle_core::{Device, Var};
 
-    fn diff(a: &Tensor, b: &Tensor) -> f32 {
-        (a - b)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar()
-            .unwrap()
-    }
+    use crate::nets::im2col::max_abs_diff as diff;
 
     /// The NCHW patch matrix times the weight is candle's conv2d, forward and both
     /// gradients: DenseNet's 7×7/2 stem with padding 3, a 3×3 "same" convolution, and a

@@ -554,16 +554,7 @@ mod tests {
             .reshape((2, 3, 3, 3))
             .unwrap();
         let got = p.forward(x.as_tensor()).unwrap();
-        let diff = |a: &Tensor, b: &Tensor| -> f32 {
-            (a - b)
-                .unwrap()
-                .abs()
-                .unwrap()
-                .max_all()
-                .unwrap()
-                .to_scalar()
-                .unwrap()
-        };
+        let diff = crate::nets::im2col::max_abs_diff;
         assert!(diff(&want, &got) < 1e-5);
         let gw = want.sqr().unwrap().sum_all().unwrap().backward().unwrap();
         let gg = got.sqr().unwrap().sum_all().unwrap().backward().unwrap();
