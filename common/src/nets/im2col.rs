@@ -64,9 +64,10 @@ struct Nchw {
 }
 
 impl Nchw {
-    /// Calls `f(patch_index, input_index)` for every patch entry inside the input (the
-    /// others are padding zeros), one output row segment at a time:
-    /// `f(patch_start, input_start, len, input_step)`.
+    /// Visits the patch entries that lie inside the input (the others are padding
+    /// zeros) one output-row segment at a time: `f(patch_start, input_start, len,
+    /// input_step)` covers patch entries `patch_start..patch_start + len`, read from
+    /// the input every `input_step` elements.
     fn segments(&self, mut f: impl FnMut(usize, usize, usize, usize)) {
         let (n, c, h, w) = self.input;
         let (k, s, p) = (self.kernel, self.stride, self.padding as isize);
