@@ -16,6 +16,7 @@ use cli::{Cli, Command};
 
 fn main() {
     let cli = Cli::parse();
+    process::configure_compute(&cli.common);
     process::init_logging();
     let result = match &cli.command {
         Command::Train(a) => commands::train::run(&cli.common, a),

@@ -18,6 +18,54 @@ pub fn init_logging() {
         .try_init();
 }
 
+/// Applies `run.flush_denormals` and `run.compute_threads` to the process; threads
+/// spawned later inherit both.
+///
+/// Candle reads `RAYON_NUM_THREADS` and `CANDLE_NUM_THREADS` from the environment, so
+/// this sets them; it must run before any other thread starts and before the first
+/// tensor operation. A `RAYON_NUM_THREADS` already in the environment wins. A config
+/// that does not load is left to the command, which reports it.
+pub fn configure_compute(common: &crate::cli::CommonArgs) {
+    let Ok(cfg) = common.load_config() else {
+        return;
+    };
+    if cfg.run.flush_denormals {
+        armada_common::denormals::flush_to_zero();
+    }
+    if cfg.run.keep_freed_memory {
+        keep_freed_memory();
+    }
+    let n = cfg.run.compute_threads;
+    if n == 0 || std::env::var_os("RAYON_NUM_THREADS").is_some() {
+        return;
+    }
+    // SAFETY: called from `main` before any thread is spawned, so nothing reads or
+    // writes the environment concurrently.
+    unsafe {
+        std::env::set_var("RAYON_NUM_THREADS", n.to_string());
+        std::env::set_var("CANDLE_NUM_THREADS", n.to_string());
+    }
+}
+
+/// Lets glibc's allocator keep freed memory instead of returning it to the system
+/// after every large free: candle allocates and frees each tensor's buffer, and with
+/// glibc's defaults the learner's pick-place update spent a fifth of its time
+/// faulting fresh zeroed pages in (20 → 16.5 ms per update in a hybrid run). Costs
+/// up to a few hundred MiB of retained memory per thread arena.
+fn keep_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only changes allocator parameters; called before other threads
+    // exist.
+    unsafe {
+        // Buffers up to 32 MiB come from the heap, not a fresh mmap each time.
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+        // Return memory to the system only when 256 MiB sit free at the top.
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 256 << 20);
+        // Grow the heap 64 MiB at a time.
+        libc::mallopt(libc::M_TOP_PAD, 64 << 20);
+    }
+}
+
 /// Creates the run folder and writes the effective configuration of `role` into it.
 pub fn prepare_run_dir(cfg: &Config, role: &str) -> anyhow::Result<()> {
     let dir = cfg.run_path();

@@ -3,6 +3,7 @@
 
 pub mod bus;
 pub mod config;
+pub mod denormals;
 pub mod keys;
 pub mod metrics;
 pub mod nets;

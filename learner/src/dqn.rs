@@ -302,7 +302,7 @@ impl Dqn {
             .opt
             .state()
             .iter()
-            .map(|(k, v)| Ok((k.clone(), v.to_device(&Device::Cpu)?)))
+            .map(|(k, v)| Ok((k.clone(), v.to_device(&Device::Cpu)?.copy()?)))
             .collect::<Result<_, candle_core::Error>>()?;
         Ok((self.net.snapshot()?, opt))
     }

@@ -76,9 +76,15 @@ pub fn spawn_push_grasp(cfg: &Config, bus: &Bus) -> Result<LearnerHandle, Learne
     let (cfg, bus, s) = (cfg.clone(), bus.clone(), stop.clone());
     // Build (and resume) before returning, so errors reach the caller.
     let mut state = PushGraspLearner::new(&cfg, &bus)?;
+    let flush = cfg.run.flush_denormals;
     let thread = std::thread::Builder::new()
         .name("learner-push-grasp".into())
-        .spawn(move || state.run(&s))
+        .spawn(move || {
+            if flush {
+                armada_common::denormals::flush_to_zero();
+            }
+            state.run(&s)
+        })
         .map_err(|e| LearnerError::Io(format!("cannot start the learner thread: {e}")))?;
     Ok(LearnerHandle { stop, thread })
 }

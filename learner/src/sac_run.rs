@@ -85,9 +85,15 @@ pub fn spawn_pick_place(cfg: &Config, bus: &Bus) -> Result<LearnerHandle, Learne
     let stop = Arc::new(AtomicBool::new(false));
     let (cfg, bus, s) = (cfg.clone(), bus.clone(), stop.clone());
     let mut state = PickPlaceLearner::new(&cfg, &bus)?;
+    let flush = cfg.run.flush_denormals;
     let thread = std::thread::Builder::new()
         .name("learner-pick-place".into())
-        .spawn(move || state.run(&s))
+        .spawn(move || {
+            if flush {
+                armada_common::denormals::flush_to_zero();
+            }
+            state.run(&s)
+        })
         .map_err(|e| LearnerError::Io(format!("cannot start the learner thread: {e}")))?;
     Ok(LearnerHandle::new(stop, thread))
 }
@@ -252,6 +258,7 @@ impl PickPlaceLearner {
                     continue;
                 }
             };
+            let batch_seconds = t0.elapsed().as_secs_f64();
             let st = self.sac.update(&b).map_err(net_err)?;
             self.metrics
                 .update_seconds
@@ -274,6 +281,7 @@ impl PickPlaceLearner {
                     "entropy": st.entropy,
                     "mean_q": st.q_mean,
                     "seconds": t0.elapsed().as_secs_f64(),
+                    "batch_seconds": batch_seconds,
                 });
                 let _ = writeln!(f, "{line}");
             }

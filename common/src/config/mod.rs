@@ -358,6 +358,18 @@ pub struct RunConfig {
     pub dir: PathBuf,
     /// Master seed; each actor derives its own from it.
     pub seed: u64,
+    /// Threads each candle operation may use, set once at process start (the
+    /// environment variable `RAYON_NUM_THREADS`, when set, wins). 1 by default: on
+    /// this project's 2-core machine every network unit measured faster on one thread
+    /// than on two (README, "Threads"), and in `train` the actor and the learner
+    /// each run on their own core. 0: one per core (candle's default).
+    pub compute_threads: usize,
+    /// Flush subnormal floats to zero in every thread (`denormals`): in long SAC runs
+    /// they made the learner's update 1.7× slower.
+    pub flush_denormals: bool,
+    /// Let the allocator keep freed memory for reuse instead of returning it to the
+    /// system at once (glibc only; `armada`'s `process::keep_freed_memory`).
+    pub keep_freed_memory: bool,
 }
 
 impl Default for RunConfig {
@@ -366,6 +378,9 @@ impl Default for RunConfig {
             id: "default".into(),
             dir: PathBuf::from("runs"),
             seed: 1,
+            compute_threads: 1,
+            flush_denormals: true,
+            keep_freed_memory: true,
         }
     }
 }

@@ -2,6 +2,7 @@
 //! estimates saved in checkpoints: m ← β₁m + (1−β₁)g; v ← β₂v + (1−β₂)g²;
 //! p ← p − lr·m̂/(√v̂ + ε) with m̂ = m/(1−β₁ᵗ), v̂ = v/(1−β₂ᵗ).
 
+use super::inplace;
 use candle_core::backprop::GradStore;
 use candle_core::{Result, Tensor, Var};
 use std::collections::BTreeMap;
@@ -34,6 +35,16 @@ pub struct Adam {
     pub steps: u64,
 }
 
+/// The moment buffer of `name`, zeros on the first step.
+fn moment(store: &mut BTreeMap<String, Tensor>, name: &str, var: &Var) -> Result<Tensor> {
+    if let Some(m) = store.get(name) {
+        return Ok(m.clone());
+    }
+    let m = var.zeros_like()?;
+    store.insert(name.to_string(), m.clone());
+    Ok(m)
+}
+
 impl Adam {
     pub fn new(params: Vec<(String, Var)>, hp: AdamParams) -> Self {
         Self {
@@ -54,6 +65,15 @@ impl Adam {
         let c2 = 1.0 - b2.powi(t);
         for (name, var) in &self.params {
             let Some(g) = grads.get(var) else { continue };
+            if inplace::supported(var) {
+                // One pass per buffer, in place (see `inplace`); the moments start at 0.
+                let m = moment(&mut self.m, name, var)?;
+                let v = moment(&mut self.v, name, var)?;
+                inplace::scale_add(&m, g, b1, 1.0 - b1)?;
+                inplace::scale_add_square(&v, g, b2, 1.0 - b2)?;
+                inplace::adam_apply(var, &m, &v, self.hp.lr, c1, c2, self.hp.eps)?;
+                continue;
+            }
             // Detached, so the moments do not keep each step's backprop graph alive.
             let g = &g.detach();
             let m = match self.m.get(name) {
@@ -78,9 +98,10 @@ impl Adam {
         let mut out = BTreeMap::new();
         for (prefix, moments) in [("m/", &self.m), ("v/", &self.v)] {
             for (k, t) in moments {
+                // A copy: the CPU moments are updated in place by later steps.
                 out.insert(
                     format!("{prefix}{k}"),
-                    t.to_device(&candle_core::Device::Cpu)?,
+                    t.to_device(&candle_core::Device::Cpu)?.copy()?,
                 );
             }
         }
@@ -134,6 +155,11 @@ impl Adam {
             let t = t
                 .to_device(var.device())
                 .and_then(|t| t.to_dtype(var.dtype()))
+                .map_err(|e| format!("optimizer state `{key}`: {e}"))?;
+            // Own storage: the CPU moments are updated in place.
+            let t = t
+                .contiguous()
+                .and_then(|t| t.copy())
                 .map_err(|e| format!("optimizer state `{key}`: {e}"))?;
             store.insert(name.to_string(), t);
         }

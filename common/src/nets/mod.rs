@@ -9,6 +9,7 @@
 //!   with the backward passes candle 0.11 lacks.
 //! - [`sac`]: the pick-place SAC actor and twin critics over a CNN + MLP extractor.
 //! - [`adam`]: Adam with checkpointable moments.
+//! - [`inplace`]: fused in-place CPU kernels for the optimizers and target updates.
 //! - [`sgd`]: SGD with momentum and weight decay (PyTorch semantics).
 //! - [`checkpoint`]: safetensors weights + optimizer state, atomic writes, validation.
 
@@ -18,6 +19,7 @@ pub mod augment;
 pub mod checkpoint;
 pub mod densenet;
 pub mod im2col;
+pub mod inplace;
 pub mod layers;
 pub mod push_grasp;
 pub mod rotation;

@@ -482,6 +482,10 @@ impl SacNets {
             let s = src
                 .get(name)
                 .ok_or_else(|| candle_core::Error::Msg(format!("target has {name}, critic not")))?;
+            if super::inplace::supported(t) {
+                super::inplace::scale_add(t, s, 1.0 - tau, tau)?;
+                continue;
+            }
             let v = ((s.as_tensor() * tau)? + (t.as_tensor() * (1.0 - tau))?)?;
             t.set(&v.detach())?;
         }

@@ -1,6 +1,7 @@
 //! SGD with momentum and weight decay, PyTorch's semantics (candle's `SGD` has
 //! neither): g ← ∇ + λ·p; b ← μ·b + g (b = g on the first step); p ← p − lr·b.
 
+use super::inplace;
 use candle_core::backprop::GradStore;
 use candle_core::{Result, Tensor, Var};
 use std::collections::BTreeMap;
@@ -33,6 +34,21 @@ impl Sgd {
     pub fn step(&mut self, grads: &GradStore) -> Result<()> {
         for (name, var) in &self.params {
             let Some(g) = grads.get(var) else { continue };
+            if inplace::supported(var) && self.hp.momentum != 0.0 {
+                // In place (see `inplace`). A buffer starting at 0 gives b = g + λ·p on
+                // the first step, as PyTorch.
+                let b = match self.buffers.get(name) {
+                    Some(b) => b.clone(),
+                    None => {
+                        let b = var.zeros_like()?;
+                        self.buffers.insert(name.clone(), b.clone());
+                        b
+                    }
+                };
+                inplace::momentum(&b, g, var, self.hp.momentum, self.hp.weight_decay)?;
+                inplace::scale_add(var, &b, 1.0, -self.hp.lr)?;
+                continue;
+            }
             // Detached: a gradient (and anything computed from a variable) carries its
             // backprop graph, and a momentum buffer built from it would keep every
             // earlier step's graph alive — memory that grows with each update.
@@ -63,8 +79,9 @@ impl Sgd {
         &mut self,
         state: BTreeMap<String, Tensor>,
     ) -> std::result::Result<(), String> {
-        for (name, t) in &state {
-            let Some((_, v)) = self.params.iter().find(|(n, _)| n == name) else {
+        let mut buffers = BTreeMap::new();
+        for (name, t) in state {
+            let Some((_, v)) = self.params.iter().find(|(n, _)| *n == name) else {
                 return Err(format!("optimizer state for unknown parameter `{name}`"));
             };
             if v.dims() != t.dims() {
@@ -74,8 +91,17 @@ impl Sgd {
                     v.dims()
                 ));
             }
+            // Own contiguous storage on the parameter's device: CPU buffers are
+            // updated in place.
+            let t = t
+                .to_device(v.device())
+                .and_then(|t| t.to_dtype(v.dtype()))
+                .and_then(|t| t.contiguous())
+                .and_then(|t| t.copy())
+                .map_err(|e| format!("optimizer state `{name}`: {e}"))?;
+            buffers.insert(name, t);
         }
-        self.buffers = state;
+        self.buffers = buffers;
         Ok(())
     }
 }
