@@ -51,6 +51,16 @@ pub struct PickPlaceRolloutOptions {
     pub records: Option<std::sync::mpsc::Sender<EpisodeRecord>>,
     /// Expert demonstration episodes before the policy takes over.
     pub demos: u64,
+    /// Then one demonstration after every this many policy episodes (0: none).
+    pub demo_every: u64,
+}
+
+impl PickPlaceRolloutOptions {
+    /// Whether episode `episode` (from 1) is a demonstration.
+    pub fn is_demo(&self, episode: u64) -> bool {
+        episode <= self.demos
+            || (self.demo_every > 0 && (episode - self.demos).is_multiple_of(self.demo_every + 1))
+    }
 }
 
 struct Metrics {
@@ -161,7 +171,7 @@ pub fn run_pick_place(
         if let Some(p) = &pacer {
             p.wait(&rx, env_steps, &opts.stop);
         }
-        let demo = episode <= opts.demos;
+        let demo = opts.is_demo(episode);
         let action: [f32; 7] = if demo {
             env.expert_action()
         } else if !trained || env_steps < random_steps {
@@ -182,7 +192,9 @@ pub fn run_pick_place(
             next_obs: to_obs(&out.observation, sim.image_size),
             done: out.done && !truncated,
             truncated,
-            change: false,
+            // Pick-place uses `change` to mark demonstration steps (the wire format's
+            // field doc).
+            change: demo,
             success: out.info.success,
             priority: 1.0,
             policy_version: version,
@@ -230,4 +242,25 @@ pub fn run_pick_place(
         );
     }
     Ok(env_steps)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn demonstrations_come_first_then_every_few_policy_episodes() {
+        let opts = |demos, demo_every| PickPlaceRolloutOptions {
+            index: 0,
+            stop: Arc::new(AtomicBool::new(false)),
+            records: None,
+            demos,
+            demo_every,
+        };
+        let pattern = |o: &PickPlaceRolloutOptions| (1..=10).map(|e| o.is_demo(e)).collect::<Vec<_>>();
+        let (t, f) = (true, false);
+        assert_eq!(pattern(&opts(2, 0)), [t, t, f, f, f, f, f, f, f, f]);
+        assert_eq!(pattern(&opts(2, 3)), [t, t, f, f, f, t, f, f, f, t]);
+        assert_eq!(pattern(&opts(0, 1)), [f, t, f, t, f, t, f, t, f, t]);
+    }
 }

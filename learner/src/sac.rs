@@ -12,7 +12,7 @@
 use armada_common::config::SacConfig;
 use armada_common::nets::adam::{Adam, AdamParams};
 use armada_common::nets::sac::{SacNets, SacSpec, prepare_images};
-use candle_core::{DType, Device, Result, Tensor, Var};
+use candle_core::{D, DType, Device, Result, Tensor, Var};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -30,6 +30,8 @@ pub struct SacBatch {
     pub next_states: Tensor,
     /// (B,) f32: 1 where the episode ended by reaching a terminal state.
     pub dones: Tensor,
+    /// (B,) f32: 1 for a scripted-expert demonstration's step.
+    pub demos: Tensor,
 }
 
 /// What one update measured.
@@ -57,6 +59,24 @@ pub fn critic_target(
     let soft = (target_q1.minimum(target_q2)? - (next_log_prob * alpha)?)?;
     let not_done = dones.affine(-1.0, 1.0)?;
     rewards + ((not_done * soft)? * discount)?
+}
+
+/// The Q-filtered behaviour-cloning loss (Nair et al. 2018) over a batch's
+/// demonstration steps: the mean over the demonstration steps whose action the
+/// critic values above the policy's (`q_demo > q_pi`, both (B,)) of
+/// ‖mean_action − action‖² (rows (B, A)); 0 when there are none.
+pub fn bc_loss(
+    mean_action: &Tensor,
+    actions: &Tensor,
+    demos: &Tensor,
+    q_demo: &Tensor,
+    q_pi: &Tensor,
+) -> Result<Tensor> {
+    let better = q_demo.gt(q_pi)?.to_dtype(demos.dtype())?;
+    let mask = (demos * better)?;
+    let err = (mean_action - actions)?.sqr()?.sum(D::Minus1)?;
+    let count = scalar(&demos.sum_all()?)?.max(1.0);
+    (err * mask)?.sum_all()? / count
 }
 
 /// The learner's SAC state: networks, optimisers, temperature.
@@ -228,7 +248,10 @@ impl Sac {
         let a_dim = b.actions.dim(1)?;
         // 1. Policy sample and temperature loss.
         let eps = normal_noise(&mut self.rng, n, a_dim, &self.device)?;
-        let (a_pi, logp) = self.nets.actor.sample(&b.images, &b.states, &eps)?;
+        let (a_pi, logp, mean_pi) = self
+            .nets
+            .actor
+            .sample_and_mean(&b.images, &b.states, &eps)?;
         let alpha_loss = (self
             .log_alpha
             .as_tensor()
@@ -246,7 +269,13 @@ impl Sac {
         self.critic_opt.step(&g)?;
         // 3. Actor, through the updated critics (their gradients are not applied).
         let (p1, p2) = self.nets.critic.q(&b.images, &b.states, &a_pi)?;
-        let actor_loss = ((&logp * alpha)? - p1.minimum(&p2)?)?.mean_all()?;
+        let q_pi = p1.minimum(&p2)?;
+        let mut actor_loss = ((&logp * alpha)? - &q_pi)?.mean_all()?;
+        if self.cfg.bc_weight > 0.0 {
+            let q_demo = q1.minimum(&q2)?.detach();
+            let bc = bc_loss(&mean_pi, &b.actions, &b.demos, &q_demo, &q_pi.detach())?;
+            actor_loss = (actor_loss + (bc * self.cfg.bc_weight)?)?;
+        }
         let g = actor_loss.backward()?;
         self.actor_opt.step(&g)?;
         let g = alpha_loss.backward()?;
@@ -304,6 +333,12 @@ mod tests {
                 d,
             )
             .unwrap(),
+            demos: Tensor::from_vec(
+                (0..n).map(|i| (i % 3 == 0) as u8 as f32).collect::<Vec<_>>(),
+                n,
+                d,
+            )
+            .unwrap(),
         }
     }
 
@@ -326,6 +361,46 @@ mod tests {
         // y₀ = 1 + 0.99·(min(2, 1.5) − 0.2·(−0.3)) = 1 + 0.99·1.56; y₁ = −0.5 (done).
         assert!((y[0] - (1.0 + 0.99 * 1.56)).abs() < 1e-5, "{y:?}");
         assert!((y[1] + 0.5).abs() < 1e-6, "{y:?}");
+    }
+
+    #[test]
+    fn bc_loss_counts_the_filtered_demonstration_steps() {
+        let d = Device::Cpu;
+        let t = |v: &[f32]| Tensor::new(v, &d).unwrap();
+        let m = |v: &[[f32; 2]; 3]| Tensor::new(v, &d).unwrap();
+        let loss = bc_loss(
+            &m(&[[0.0, 0.0], [0.5, 0.5], [1.0, -1.0]]),
+            &m(&[[1.0, 0.0], [0.5, 0.0], [0.0, 0.0]]),
+            // Steps 0 and 1 are demonstrations, step 2 is not.
+            &t(&[1.0, 1.0, 0.0]),
+            // The critic prefers the demonstration at step 0 only.
+            &t(&[3.0, 1.0, 9.0]),
+            &t(&[2.0, 2.0, 0.0]),
+        )
+        .unwrap();
+        // Step 0's squared error 1, divided by the 2 demonstration steps.
+        assert!((scalar(&loss).unwrap() - 0.5).abs() < 1e-6);
+    }
+
+    #[test]
+    fn behaviour_cloning_pulls_the_mean_action_to_the_demonstrations() {
+        let d = Device::Cpu;
+        let cfg = SacConfig {
+            bc_weight: 10.0,
+            ..SacConfig::default()
+        };
+        let mut sac = Sac::new(&SacSpec::compact(), &cfg, 5, &d).unwrap();
+        let b = batch(32, &d, 2);
+        let gap = |sac: &Sac| {
+            let mean = sac.nets.actor.mean_action(&b.images, &b.states).unwrap();
+            let err = (mean - &b.actions).unwrap().sqr().unwrap().sum(D::Minus1).unwrap();
+            scalar(&(err * &b.demos).unwrap().sum_all().unwrap()).unwrap()
+        };
+        let before = gap(&sac);
+        for _ in 0..60 {
+            sac.update(&b).unwrap();
+        }
+        assert!(gap(&sac) < 0.5 * before, "{before} → {}", gap(&sac));
     }
 
     #[test]

@@ -43,7 +43,7 @@ pub fn to_batch(
         Vec::with_capacity(n * side * side * 3),
     );
     let (mut st, mut next_st, mut act) = (vec![], vec![], vec![]);
-    let (mut rew, mut done) = (vec![], vec![]);
+    let (mut rew, mut done, mut demo) = (vec![], vec![], vec![]);
     for it in items {
         let t = &it.transition;
         let (Observation::PickPlace(o), Observation::PickPlace(no)) =
@@ -67,6 +67,8 @@ pub fn to_batch(
         act.extend_from_slice(&action);
         rew.push(t.reward * reward_scale);
         done.push(if t.done && !t.truncated { 1.0f32 } else { 0.0 });
+        // Pick-place marks demonstration steps with `change` (its field doc).
+        demo.push(if t.change { 1.0f32 } else { 0.0 });
     }
     let e = |e: candle_core::Error| e.to_string();
     Ok(SacBatch {
@@ -77,6 +79,7 @@ pub fn to_batch(
         actions: Tensor::from_vec(act, (n, spec.action_dim), device).map_err(e)?,
         rewards: Tensor::from_vec(rew, n, device).map_err(e)?,
         dones: Tensor::from_vec(done, n, device).map_err(e)?,
+        demos: Tensor::from_vec(demo, n, device).map_err(e)?,
     })
 }
 

@@ -93,6 +93,7 @@ fn run_pick_place_actor(cfg: &armada_common::Config, args: &ActorArgs) -> anyhow
         stop: stop.clone(),
         records: Some(tx),
         demos: cfg.train.demos,
+        demo_every: cfg.train.demo_every,
     };
     let c = cfg.clone();
     let worker = std::thread::Builder::new()

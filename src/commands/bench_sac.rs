@@ -23,6 +23,7 @@ fn batch(spec: &SacSpec, n: usize, d: &Device, rng: &mut ChaCha8Rng) -> anyhow::
         next_images: prepare_images(spec, &img, n, d)?,
         next_states: Tensor::from_vec(f(n * 26), (n, 26), d)?,
         dones: Tensor::zeros(n, candle_core::DType::F32, d)?,
+        demos: Tensor::zeros(n, candle_core::DType::F32, d)?,
     })
 }
 

@@ -314,6 +314,10 @@ pub struct TrainConfig {
     /// Ctrl-C), and scripted-expert demonstration episodes per actor first.
     pub max_env_steps: u64,
     pub demos: u64,
+    /// Pick-place: after the first `demos`, one more demonstration after every this
+    /// many policy episodes, so demonstrations stay in the replay as it grows (0:
+    /// none).
+    pub demo_every: u64,
 }
 
 impl Default for TrainConfig {
@@ -325,6 +329,7 @@ impl Default for TrainConfig {
             success_window: 200,
             max_env_steps: 20_000,
             demos: 0,
+            demo_every: 0,
         }
     }
 }

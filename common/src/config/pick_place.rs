@@ -303,6 +303,11 @@ pub struct SacConfig {
     /// the seed's +500 success bonus makes Q values of hundreds; 0.1 brings them to
     /// tens).
     pub reward_scale: f64,
+    /// Weight λ of behaviour cloning on demonstration samples in the actor loss, with
+    /// Nair et al.'s Q-filter (2018, "Overcoming exploration in RL with
+    /// demonstrations"): λ · mean over the batch's demonstration samples where
+    /// Q(s, a_demo) > Q(s, a_π) of ‖tanh μ(s) − a_demo‖². 0: off (SB3).
+    pub bc_weight: f64,
 }
 
 impl Default for SacConfig {
@@ -318,6 +323,7 @@ impl Default for SacConfig {
             updates_per_step: 1.0,
             max_steps_ahead: 50,
             reward_scale: 0.1,
+            bc_weight: 0.0,
         }
     }
 }

@@ -327,10 +327,21 @@ impl Actor {
         states: &Tensor,
         eps: &Tensor,
     ) -> Result<(Tensor, Tensor)> {
+        let (a, logp, _) = self.sample_and_mean(images, states, eps)?;
+        Ok((a, logp))
+    }
+
+    /// [`Actor::sample`] and the deterministic action tanh(μ) of the same forward pass.
+    pub fn sample_and_mean(
+        &self,
+        images: &Tensor,
+        states: &Tensor,
+        eps: &Tensor,
+    ) -> Result<(Tensor, Tensor, Tensor)> {
         let (mu, log_std) = self.gaussian(images, states)?;
-        let u = (mu + (log_std.exp()? * eps)?)?;
+        let u = (&mu + (log_std.exp()? * eps)?)?;
         let logp = squashed_log_prob(&log_std, eps, &u)?;
-        Ok((u.tanh()?, logp))
+        Ok((u.tanh()?, logp, mu.tanh()?))
     }
 
     /// The deterministic action tanh(μ) (evaluation).

@@ -75,7 +75,8 @@ pub struct Transition {
     pub done: bool,
     /// The episode was cut at s_{t+1} by a limit (bootstrapping still applies).
     pub truncated: bool,
-    /// Push-grasp: the scene changed (REFERENCE §5); pick-place: unused.
+    /// Push-grasp: the scene changed (REFERENCE §5); pick-place: the step is a
+    /// scripted-expert demonstration's.
     pub change: bool,
     /// Push-grasp: grasp success; pick-place: the task succeeded at this step.
     pub success: bool,
