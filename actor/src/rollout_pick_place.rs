@@ -257,7 +257,8 @@ mod tests {
             demos,
             demo_every,
         };
-        let pattern = |o: &PickPlaceRolloutOptions| (1..=10).map(|e| o.is_demo(e)).collect::<Vec<_>>();
+        let pattern =
+            |o: &PickPlaceRolloutOptions| (1..=10).map(|e| o.is_demo(e)).collect::<Vec<_>>();
         let (t, f) = (true, false);
         assert_eq!(pattern(&opts(2, 0)), [t, t, f, f, f, f, f, f, f, f]);
         assert_eq!(pattern(&opts(2, 3)), [t, t, f, f, f, t, f, f, f, t]);

@@ -6,7 +6,8 @@
 //! 2. critic target `y = r + γ (1 − done) (min(Q'₁, Q'₂)(s′, a′) − α log π(a′|s′))`
 //!    with a′ ~ π(·|s′) and the Polyak-averaged target critics; critic loss
 //!    `½ (MSE(Q₁, y) + MSE(Q₂, y))`;
-//! 3. actor loss `α log π(a|s) − min(Q₁, Q₂)(s, a)` through the updated critics;
+//! 3. actor loss `α log π(a|s) − min(Q₁, Q₂)(s, a)` through the updated critics, held
+//!    constant (only the actor's parameters get gradients);
 //! 4. target ← τ·critic + (1 − τ)·target.
 
 use armada_common::config::SacConfig;
@@ -228,7 +229,7 @@ impl Sac {
         let (t1, t2) = self
             .nets
             .target
-            .q(&b.next_images, &b.next_states, &next_a)?;
+            .q_frozen(&b.next_images, &b.next_states, &next_a)?;
         let alpha = self.alpha()?;
         Ok(critic_target(
             &b.rewards,
@@ -267,8 +268,8 @@ impl Sac {
             (((&q1 - &y)?.sqr()?.mean_all()? + (&q2 - &y)?.sqr()?.mean_all()?)? * 0.5)?;
         let g = critic_loss.backward()?;
         self.critic_opt.step(&g)?;
-        // 3. Actor, through the updated critics (their gradients are not applied).
-        let (p1, p2) = self.nets.critic.q(&b.images, &b.states, &a_pi)?;
+        // 3. Actor, through the updated critics as constants.
+        let (p1, p2) = self.nets.critic.q_frozen(&b.images, &b.states, &a_pi)?;
         let q_pi = p1.minimum(&p2)?;
         let mut actor_loss = ((&logp * alpha)? - &q_pi)?.mean_all()?;
         if self.cfg.bc_weight > 0.0 {
@@ -334,7 +335,9 @@ mod tests {
             )
             .unwrap(),
             demos: Tensor::from_vec(
-                (0..n).map(|i| (i % 3 == 0) as u8 as f32).collect::<Vec<_>>(),
+                (0..n)
+                    .map(|i| (i % 3 == 0) as u8 as f32)
+                    .collect::<Vec<_>>(),
                 n,
                 d,
             )
@@ -393,7 +396,12 @@ mod tests {
         let b = batch(32, &d, 2);
         let gap = |sac: &Sac| {
             let mean = sac.nets.actor.mean_action(&b.images, &b.states).unwrap();
-            let err = (mean - &b.actions).unwrap().sqr().unwrap().sum(D::Minus1).unwrap();
+            let err = (mean - &b.actions)
+                .unwrap()
+                .sqr()
+                .unwrap()
+                .sum(D::Minus1)
+                .unwrap();
             scalar(&(err * &b.demos).unwrap().sum_all().unwrap()).unwrap()
         };
         let before = gap(&sac);

@@ -71,7 +71,7 @@ pub fn run(common: &CommonArgs, args: &TrainArgs) -> anyhow::Result<()> {
             stop: stop.clone(),
             records: Some(tx.clone()),
             demos: cfg.train.demos,
-        demo_every: cfg.train.demo_every,
+            demo_every: cfg.train.demo_every,
         };
         let c = cfg.clone();
         actors.push(

@@ -7,6 +7,7 @@
 //! - [`rotation`]: input/output rotation by precomputed gather indices (no grid_sample).
 //! - [`layers`]: convolution (1×1 as matmul, 3×3 through im2col), normalisation, pooling
 //!   with the backward passes candle 0.11 lacks.
+//! - [`relu`]: ReLU as one CPU op with a one-op backward.
 //! - [`sac`]: the pick-place SAC actor and twin critics over a CNN + MLP extractor.
 //! - [`adam`]: Adam with checkpointable moments.
 //! - [`inplace`]: fused in-place CPU kernels for the optimizers and target updates.
@@ -22,6 +23,7 @@ pub mod im2col;
 pub mod inplace;
 pub mod layers;
 pub mod push_grasp;
+pub mod relu;
 pub mod rotation;
 pub mod sac;
 pub mod sgd;

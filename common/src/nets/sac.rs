@@ -4,6 +4,7 @@
 //! separate extractors (stable-baselines3's SAC default).
 
 use super::im2col::im2col_nhwc;
+use super::relu::relu;
 use super::strided_conv::StridedConv;
 use candle_core::{D, DType, Device, Result, Tensor};
 use candle_nn::{Conv2dConfig, Linear, Module, VarBuilder, VarMap};
@@ -183,10 +184,10 @@ impl Extractor {
                 .reshape((n * h * w, kk))?
                 .matmul(&first.w)?
                 .broadcast_add(&first.b)?
-                .relu()?
+                .apply(&relu)?
                 .reshape((n, h, w, first.w.dim(1)?))?;
             for p in &self.patches[1..] {
-                x = p.forward(&x)?.relu()?;
+                x = relu(&p.forward(&x)?)?;
             }
             x
         } else {
@@ -194,13 +195,13 @@ impl Extractor {
             // a candle/PyTorch NatureCNN would.
             let mut x = images.clone();
             for c in &self.convs {
-                x = c.forward(&x)?.relu()?;
+                x = relu(&c.forward(&x)?)?;
             }
             x.permute((0, 3, 1, 2))?
         };
         let x = x.flatten_from(1)?;
-        let img = self.image.forward(&x)?.relu()?;
-        let st = self.state.forward(states)?.relu()?;
+        let img = relu(&self.image.forward(&x)?)?;
+        let st = relu(&self.state.forward(states)?)?;
         Tensor::cat(&[img, st], 1)
     }
 }
@@ -221,11 +222,25 @@ impl Mlp {
     }
 
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        self.forward_with(x, false)
+    }
+
+    /// `frozen`: the weights enter as constants, so a backward pass through this MLP
+    /// computes the input's gradient only (no weight gradients to compute and drop).
+    pub fn forward_with(&self, x: &Tensor, frozen: bool) -> Result<Tensor> {
         let mut x = x.clone();
         for (i, l) in self.layers.iter().enumerate() {
-            x = l.forward(&x)?;
+            x = if frozen {
+                let y = x.matmul(&l.weight().detach().t()?)?;
+                match l.bias() {
+                    Some(b) => y.broadcast_add(&b.detach())?,
+                    None => y,
+                }
+            } else {
+                l.forward(&x)?
+            };
             if i + 1 < self.layers.len() {
-                x = x.relu()?;
+                x = relu(&x)?;
             }
         }
         Ok(x)
@@ -313,7 +328,7 @@ impl Actor {
     /// Mean and clamped log standard deviation of the pre-squash Gaussian.
     pub fn gaussian(&self, images: &Tensor, states: &Tensor) -> Result<(Tensor, Tensor)> {
         let f = self.extractor.forward(images, states)?;
-        let h = self.body.forward(&f)?.relu()?;
+        let h = relu(&self.body.forward(&f)?)?;
         let mu = self.mu.forward(&h)?;
         let log_std = self.log_std.forward(&h)?.clamp(LOG_STD_MIN, LOG_STD_MAX)?;
         Ok((mu, log_std))
@@ -382,6 +397,22 @@ impl Critic {
         Ok((
             self.q1.forward(&x)?.squeeze(1)?,
             self.q2.forward(&x)?.squeeze(1)?,
+        ))
+    }
+
+    /// Q1 and Q2 with the critic's weights as constants: gradients reach `actions`
+    /// only (the actor's loss, the target critics).
+    pub fn q_frozen(
+        &self,
+        images: &Tensor,
+        states: &Tensor,
+        actions: &Tensor,
+    ) -> Result<(Tensor, Tensor)> {
+        let f = self.extractor.forward(images, states)?.detach();
+        let x = Tensor::cat(&[f, actions.clone()], 1)?;
+        Ok((
+            self.q1.forward_with(&x, true)?.squeeze(1)?,
+            self.q2.forward_with(&x, true)?.squeeze(1)?,
         ))
     }
 }
