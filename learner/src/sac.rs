@@ -273,9 +273,16 @@ impl Sac {
         let q_pi = p1.minimum(&p2)?;
         let mut actor_loss = ((&logp * alpha)? - &q_pi)?.mean_all()?;
         if self.cfg.bc_weight > 0.0 {
-            let q_demo = q1.minimum(&q2)?.detach();
-            let bc = bc_loss(&mean_pi, &b.actions, &b.demos, &q_demo, &q_pi.detach())?;
-            actor_loss = (actor_loss + (bc * self.cfg.bc_weight)?)?;
+            let q_pi = q_pi.detach();
+            // Without the filter every demonstration step passes (Q(s, a_π) + 1 > Q(s, a_π)).
+            let q_demo = if self.cfg.bc_q_filter {
+                q1.minimum(&q2)?.detach()
+            } else {
+                q_pi.affine(1.0, 1.0)?
+            };
+            let bc = bc_loss(&mean_pi, &b.actions, &b.demos, &q_demo, &q_pi)?;
+            let q_scale = scalar(&q_pi.abs()?.mean_all()?)?.max(1e-3);
+            actor_loss = (actor_loss + (bc * (self.cfg.bc_weight * q_scale))?)?;
         }
         let g = actor_loss.backward()?;
         self.actor_opt.step(&g)?;

@@ -303,11 +303,15 @@ pub struct SacConfig {
     /// the seed's +500 success bonus makes Q values of hundreds; 0.1 brings them to
     /// tens).
     pub reward_scale: f64,
-    /// Weight λ of behaviour cloning on demonstration samples in the actor loss, with
-    /// Nair et al.'s Q-filter (2018, "Overcoming exploration in RL with
-    /// demonstrations"): λ · mean over the batch's demonstration samples where
-    /// Q(s, a_demo) > Q(s, a_π) of ‖tanh μ(s) − a_demo‖². 0: off (SB3).
+    /// Weight λ of behaviour cloning on demonstration samples in the actor loss:
+    /// λ · mean|Q(s, a_π)| · (mean over the batch's demonstration samples of
+    /// ‖tanh μ(s) − a_demo‖²). Scaling by mean|Q| (TD3+BC, Fujimoto & Gu 2021) keeps
+    /// λ free of the reward scale: λ = 0.4 weighs them as TD3+BC's α = 2.5.
+    /// 0: off (SB3).
     pub bc_weight: f64,
+    /// Clone only the demonstration samples whose action the critic values above the
+    /// policy's, Q(s, a_demo) > Q(s, a_π) (Nair et al. 2018's Q-filter).
+    pub bc_q_filter: bool,
 }
 
 impl Default for SacConfig {
@@ -324,6 +328,7 @@ impl Default for SacConfig {
             max_steps_ahead: 50,
             reward_scale: 0.1,
             bc_weight: 0.0,
+            bc_q_filter: true,
         }
     }
 }

@@ -5,6 +5,7 @@
 
 use super::densenet::{DenseNet, DenseNetSpec};
 use super::layers::{Conv, Norm, NormStats};
+use super::relu::relu;
 use super::rotation::RotationTables;
 use candle_core::{DType, Device, Result, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
@@ -118,9 +119,9 @@ impl Head {
     }
 
     pub fn forward(&self, x: &Tensor, s: NormStats, u: bool) -> Result<Tensor> {
-        let x = self.norm0.forward(x, s, u)?.relu()?;
+        let x = relu(&self.norm0.forward(x, s, u)?)?;
         let x = self.conv0.forward(&x)?;
-        let x = self.norm1.forward(&x, s, u)?.relu()?;
+        let x = relu(&self.norm1.forward(&x, s, u)?)?;
         self.conv1.forward(&x)
     }
 }
