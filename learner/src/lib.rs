@@ -11,6 +11,7 @@ pub mod metrics;
 pub mod replay_client;
 pub mod run;
 pub mod sac;
+pub mod sac_prefetch;
 pub mod sac_run;
 
 pub use replay_client::{ClientError, ReplayClient};

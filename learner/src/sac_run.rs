@@ -8,10 +8,11 @@ use crate::metrics::LearnerMetrics;
 use crate::replay_client::ReplayClient;
 use crate::run::{LearnerError, LearnerHandle, LearnerSummary};
 use crate::sac::{Sac, SacBatch};
+use crate::sac_prefetch::{Fetched, PrefetchOptions, Prefetcher};
 use armada_common::nets::checkpoint::{self, Checkpoint, CheckpointMeta};
 use armada_common::nets::sac::{named_vars, prepare_images, snapshot};
 use armada_common::weights::WeightsPublisher;
-use armada_common::wire::{Action, Observation, SampleStatus, SampledItem};
+use armada_common::wire::{Action, Observation, SampledItem};
 use armada_common::{Bus, Config, Task};
 use candle_core::{Device, Tensor};
 use std::collections::BTreeMap;
@@ -236,32 +237,36 @@ impl PickPlaceLearner {
 
     fn run(&mut self, stop: &AtomicBool) -> Result<LearnerSummary, LearnerError> {
         self.broadcast()?;
-        let batch = self.cfg.learner.pick_place.batch_size as u32;
-        let query_timeout = Duration::from_millis(self.cfg.replay.sample_timeout_ms + 3000);
+        let prefetch_stop = Arc::new(AtomicBool::new(false));
+        let prefetcher = Prefetcher::spawn(
+            self.client.clone(),
+            self.sac.nets.spec.clone(),
+            self.device.clone(),
+            PrefetchOptions {
+                batch_size: self.cfg.learner.pick_place.batch_size as u32,
+                query_timeout: Duration::from_millis(self.cfg.replay.sample_timeout_ms + 3000),
+                reward_scale: self.cfg.learner.pick_place.reward_scale as f32,
+                retry: Duration::from_millis(2),
+            },
+            prefetch_stop,
+        )
+        .map_err(|e| LearnerError::Io(format!("cannot start the prefetch thread: {e}")))?;
         let mut last_ckpt = Instant::now();
         while !stop.load(Ordering::Relaxed) {
-            let reply = match self.client.try_sample(batch, query_timeout) {
-                Ok(r) if r.status == SampleStatus::Ok => r,
-                _ => {
-                    std::thread::sleep(Duration::from_millis(5));
-                    continue;
-                }
-            };
-            let t0 = Instant::now();
-            let b = match to_batch(
-                &reply.items,
-                &self.sac.nets.spec,
-                self.cfg.learner.pick_place.reward_scale as f32,
-                &self.device,
-            ) {
-                Ok(b) => b,
-                Err(e) => {
+            let t_wait = Instant::now();
+            let (b, behaviour_versions) = match prefetcher.next(Duration::from_millis(100)) {
+                Some(Fetched::Batch(p)) => (p.batch, p.behaviour_versions),
+                Some(Fetched::Skipped(e)) => {
                     tracing::warn!("skipping a batch: {e}");
                     self.metrics.skipped.inc();
                     continue;
                 }
+                None => continue,
             };
-            let batch_seconds = t0.elapsed().as_secs_f64();
+            // Time the learner waited for a batch (the replay's rate limit, or sampling
+            // slower than updating).
+            let batch_seconds = t_wait.elapsed().as_secs_f64();
+            let t0 = Instant::now();
             let st = self.sac.update(&b).map_err(net_err)?;
             self.metrics
                 .update_seconds
@@ -269,10 +274,10 @@ impl PickPlaceLearner {
             self.metrics.updates.inc();
             self.metrics.loss.set(st.critic_loss);
             self.metrics.mean_q.set(st.q_mean);
-            for it in &reply.items {
+            for v in &behaviour_versions {
                 self.metrics
                     .policy_lag
-                    .observe(self.version.saturating_sub(it.behaviour_version) as f64);
+                    .observe(self.version.saturating_sub(*v) as f64);
             }
             if let Some(f) = &mut self.log {
                 let line = serde_json::json!({
@@ -284,7 +289,7 @@ impl PickPlaceLearner {
                     "entropy": st.entropy,
                     "mean_q": st.q_mean,
                     "seconds": t0.elapsed().as_secs_f64(),
-                    "batch_seconds": batch_seconds,
+                    "wait_seconds": batch_seconds,
                 });
                 let _ = writeln!(f, "{line}");
             }
