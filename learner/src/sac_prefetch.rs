@@ -11,7 +11,7 @@ use armada_common::wire::SampleStatus;
 use candle_core::Device;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, sync_channel};
+use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
 use std::time::Duration;
 
 /// A batch ready for an update, with what the learner's metrics need of its items.
@@ -68,10 +68,7 @@ impl Prefetcher {
     /// The next batch, or `None` when none arrived within `timeout` (the caller checks
     /// its stop flag and asks again) or the thread has ended.
     pub fn next(&self, timeout: Duration) -> Option<Fetched> {
-        match self.rx.as_ref()?.recv_timeout(timeout) {
-            Ok(f) => Some(f),
-            Err(RecvTimeoutError::Timeout | RecvTimeoutError::Disconnected) => None,
-        }
+        self.rx.as_ref()?.recv_timeout(timeout).ok()
     }
 }
 
