@@ -7,7 +7,8 @@
 //!    with a′ ~ π(·|s′) and the Polyak-averaged target critics; critic loss
 //!    `½ (MSE(Q₁, y) + MSE(Q₂, y))`;
 //! 3. actor loss `α log π(a|s) − min(Q₁, Q₂)(s, a)` through the updated critics, held
-//!    constant (only the actor's parameters get gradients);
+//!    constant (only the actor's parameters get gradients); with `parallel_update`,
+//!    through the critics before step 2, so that 2 and 3 run at once on two threads;
 //! 4. target ← τ·critic + (1 − τ)·target.
 
 use armada_common::config::SacConfig;
@@ -78,6 +79,22 @@ pub fn bc_loss(
     let err = (mean_action - actions)?.sqr()?.sum(D::Minus1)?;
     let count = scalar(&demos.sum_all()?)?.max(1.0);
     (err * mask)?.sum_all()? / count
+}
+
+/// What the critic's pass of an update computed.
+struct CriticPass {
+    grads: candle_core::backprop::GradStore,
+    loss: f64,
+    q_mean: f64,
+}
+
+/// What the actor's pass of an update computed.
+struct ActorPass {
+    grads: candle_core::backprop::GradStore,
+    alpha_grads: candle_core::backprop::GradStore,
+    actor_loss: f64,
+    alpha_loss: f64,
+    entropy: f64,
 }
 
 /// The learner's SAC state: networks, optimisers, temperature.
@@ -212,25 +229,30 @@ impl Sac {
 
     /// Critic loss on a batch with the current networks (no update).
     pub fn critic_loss(&mut self, b: &SacBatch) -> Result<f64> {
-        let y = self.target(b)?;
+        let eps_next = self.noise(b)?;
+        let alpha = self.alpha()?;
+        let y = self.target(b, &eps_next, alpha)?;
         let (q1, q2) = self.nets.critic.q(&b.images, &b.states, &b.actions)?;
         let loss = ((q1 - &y)?.sqr()?.mean_all()? + (q2 - &y)?.sqr()?.mean_all()?)? * 0.5;
         scalar(&loss?)
     }
 
-    fn target(&mut self, b: &SacBatch) -> Result<Tensor> {
-        let n = b.actions.dim(0)?;
-        let a_dim = b.actions.dim(1)?;
-        let eps = normal_noise(&mut self.rng, n, a_dim, &self.device)?;
-        let (next_a, next_logp) = self
-            .nets
-            .actor
-            .sample(&b.next_images, &b.next_states, &eps)?;
+    /// Standard normal noise shaped like the batch's actions.
+    fn noise(&mut self, b: &SacBatch) -> Result<Tensor> {
+        let (n, a_dim) = b.actions.dims2()?;
+        normal_noise(&mut self.rng, n, a_dim, &self.device)
+    }
+
+    /// Step 2's critic target, with a′ = π(s′) drawn with noise `eps_next`.
+    fn target(&self, b: &SacBatch, eps_next: &Tensor, alpha: f64) -> Result<Tensor> {
+        let (next_a, next_logp) =
+            self.nets
+                .actor
+                .sample(&b.next_images, &b.next_states, eps_next)?;
         let (t1, t2) = self
             .nets
             .target
             .q_frozen(&b.next_images, &b.next_states, &next_a)?;
-        let alpha = self.alpha()?;
         Ok(critic_target(
             &b.rewards,
             &b.dones,
@@ -243,61 +265,92 @@ impl Sac {
         .detach())
     }
 
-    /// One SAC update (steps 1–4 above).
-    pub fn update(&mut self, b: &SacBatch) -> Result<SacStats> {
-        let n = b.actions.dim(0)?;
-        let a_dim = b.actions.dim(1)?;
-        // 1. Policy sample and temperature loss.
-        let eps = normal_noise(&mut self.rng, n, a_dim, &self.device)?;
-        let (a_pi, logp, mean_pi) = self
-            .nets
-            .actor
-            .sample_and_mean(&b.images, &b.states, &eps)?;
+    /// Step 2: the critic loss and its gradients.
+    fn critic_pass(&self, b: &SacBatch, eps_next: &Tensor, alpha: f64) -> Result<CriticPass> {
+        let y = self.target(b, eps_next, alpha)?;
+        let (q1, q2) = self.nets.critic.q(&b.images, &b.states, &b.actions)?;
+        let loss = (((&q1 - &y)?.sqr()?.mean_all()? + (&q2 - &y)?.sqr()?.mean_all()?)? * 0.5)?;
+        Ok(CriticPass {
+            grads: loss.backward()?,
+            loss: scalar(&loss)?,
+            q_mean: scalar(&q1.mean_all()?)?,
+        })
+    }
+
+    /// Steps 1 and 3: a ~ π(·|s) with noise `eps`, the temperature loss and the actor
+    /// loss through the critic as it is now (held constant), and their gradients.
+    fn actor_pass(&self, b: &SacBatch, eps: &Tensor, alpha: f64) -> Result<ActorPass> {
+        let (a_pi, logp, mean_pi) = self.nets.actor.sample_and_mean(&b.images, &b.states, eps)?;
         let alpha_loss = (self
             .log_alpha
             .as_tensor()
             .broadcast_mul(&(logp.detach() + self.cfg.target_entropy)?)?
             .mean_all()?
             * -1.0)?;
-        let alpha = self.alpha()?;
-        // 2. Critics.
-        let y = self.target(b)?;
-        let (q1, q2) = self.nets.critic.q(&b.images, &b.states, &b.actions)?;
-        let q_mean = scalar(&q1.mean_all()?)?;
-        let critic_loss =
-            (((&q1 - &y)?.sqr()?.mean_all()? + (&q2 - &y)?.sqr()?.mean_all()?)? * 0.5)?;
-        let g = critic_loss.backward()?;
-        self.critic_opt.step(&g)?;
-        // 3. Actor, through the updated critics as constants.
-        let (p1, p2) = self.nets.critic.q_frozen(&b.images, &b.states, &a_pi)?;
+        let critic = &self.nets.critic;
+        let (p1, p2) = critic.q_frozen(&b.images, &b.states, &a_pi)?;
         let q_pi = p1.minimum(&p2)?;
         let mut actor_loss = ((&logp * alpha)? - &q_pi)?.mean_all()?;
         if self.cfg.bc_weight > 0.0 {
             let q_pi = q_pi.detach();
-            // Without the filter every demonstration step passes (Q(s, a_π) + 1 > Q(s, a_π)).
             let q_demo = if self.cfg.bc_q_filter {
-                q1.minimum(&q2)?.detach()
+                let (d1, d2) = critic.q_frozen(&b.images, &b.states, &b.actions)?;
+                d1.minimum(&d2)?
             } else {
+                // Every demonstration step passes (Q(s, a_π) + 1 > Q(s, a_π)).
                 q_pi.affine(1.0, 1.0)?
             };
             let bc = bc_loss(&mean_pi, &b.actions, &b.demos, &q_demo, &q_pi)?;
             let q_scale = scalar(&q_pi.abs()?.mean_all()?)?.max(1e-3);
             actor_loss = (actor_loss + (bc * (self.cfg.bc_weight * q_scale))?)?;
         }
-        let g = actor_loss.backward()?;
-        self.actor_opt.step(&g)?;
-        let g = alpha_loss.backward()?;
-        self.alpha_opt.step(&g)?;
+        Ok(ActorPass {
+            grads: actor_loss.backward()?,
+            alpha_grads: alpha_loss.backward()?,
+            actor_loss: scalar(&actor_loss)?,
+            alpha_loss: scalar(&alpha_loss)?,
+            entropy: -scalar(&logp.mean_all()?)?,
+        })
+    }
+
+    /// One SAC update (steps 1–4 above). With `parallel_update` the critic's and the
+    /// actor's passes run at once on two threads, the actor's through the critic as
+    /// it was before this update (softlearning's simultaneous updates); otherwise the
+    /// actor's pass follows the critic's step (stable-baselines3's order).
+    pub fn update(&mut self, b: &SacBatch) -> Result<SacStats> {
+        let eps = self.noise(b)?;
+        let eps_next = self.noise(b)?;
+        let alpha = self.alpha()?;
+        let (critic, actor) = if self.cfg.parallel_update {
+            let this = &*self;
+            let (critic, actor) = std::thread::scope(|s| {
+                let actor = s.spawn(|| this.actor_pass(b, &eps, alpha));
+                let critic = this.critic_pass(b, &eps_next, alpha);
+                let actor = actor.join().unwrap_or_else(|_| {
+                    Err(candle_core::Error::Msg("the actor pass panicked".into()))
+                });
+                (critic, actor)
+            });
+            let (critic, actor) = (critic?, actor?);
+            self.critic_opt.step(&critic.grads)?;
+            (critic, actor)
+        } else {
+            let critic = self.critic_pass(b, &eps_next, alpha)?;
+            self.critic_opt.step(&critic.grads)?;
+            (critic, self.actor_pass(b, &eps, alpha)?)
+        };
+        self.actor_opt.step(&actor.grads)?;
+        self.alpha_opt.step(&actor.alpha_grads)?;
         // 4. Targets.
         self.nets.polyak(self.cfg.tau)?;
         self.updates += 1;
         Ok(SacStats {
-            critic_loss: scalar(&critic_loss)?,
-            actor_loss: scalar(&actor_loss)?,
+            critic_loss: critic.loss,
+            actor_loss: actor.actor_loss,
             alpha,
-            alpha_loss: scalar(&alpha_loss)?,
-            entropy: -scalar(&logp.mean_all()?)?,
-            q_mean,
+            alpha_loss: actor.alpha_loss,
+            entropy: actor.entropy,
+            q_mean: critic.q_mean,
         })
     }
 
@@ -416,6 +469,60 @@ mod tests {
             sac.update(&b).unwrap();
         }
         assert!(gap(&sac) < 0.5 * before, "{before} → {}", gap(&sac));
+    }
+
+    #[test]
+    fn the_parallel_update_differs_only_in_the_critic_the_actor_sees() {
+        let d = Device::Cpu;
+        let b = batch(16, &d, 4);
+        // candle's CPU initialisation is not seeded: both start from these weights.
+        let start = Sac::new(&SacSpec::compact(), &SacConfig::default(), 9, &d).unwrap();
+        let run = |parallel_update| {
+            let cfg = SacConfig {
+                parallel_update,
+                ..SacConfig::default()
+            };
+            let mut sac = Sac::new(&SacSpec::compact(), &cfg, 9, &d).unwrap();
+            for (from, to) in [
+                (&start.nets.actor_vars, &sac.nets.actor_vars),
+                (&start.nets.critic_vars, &sac.nets.critic_vars),
+                (&start.nets.target_vars, &sac.nets.target_vars),
+            ] {
+                let from = armada_common::nets::sac::named_vars(from);
+                for ((n, v), (m, w)) in from.iter().zip(armada_common::nets::sac::named_vars(to)) {
+                    assert_eq!(*n, m);
+                    w.set(v.as_tensor()).unwrap();
+                }
+            }
+            let first = sac.update(&b).unwrap();
+            let second = sac.update(&b).unwrap();
+            (first, second)
+        };
+        let (seq1, seq2) = run(false);
+        let (par1, par2) = run(true);
+        // The critic's pass is the same computation in both orders.
+        assert_eq!(seq1.critic_loss, par1.critic_loss);
+        assert_eq!(seq1.q_mean, par1.q_mean);
+        // The actor's loss reads the stepped critic in one and the old one in the other.
+        assert_ne!(seq1.actor_loss, par1.actor_loss);
+        assert_ne!(seq2.critic_loss, par2.critic_loss);
+    }
+
+    #[test]
+    fn repeated_parallel_updates_lower_the_critic_loss() {
+        let d = Device::Cpu;
+        let cfg = SacConfig {
+            parallel_update: true,
+            ..SacConfig::default()
+        };
+        let mut sac = Sac::new(&SacSpec::compact(), &cfg, 3, &d).unwrap();
+        let b = batch(32, &d, 1);
+        let before = sac.critic_loss(&b).unwrap();
+        for _ in 0..60 {
+            sac.update(&b).unwrap();
+        }
+        let after = sac.critic_loss(&b).unwrap();
+        assert!(after < 0.5 * before, "critic loss {before} → {after}");
     }
 
     #[test]

@@ -312,6 +312,10 @@ pub struct SacConfig {
     /// Clone only the demonstration samples whose action the critic values above the
     /// policy's, Q(s, a_demo) > Q(s, a_π) (Nair et al. 2018's Q-filter).
     pub bc_q_filter: bool,
+    /// Run the critic's and the actor's gradient passes of an update at once on two
+    /// threads, the actor's through the critic before this update's step (the original
+    /// SAC implementation's simultaneous updates; SB3 steps the critic first).
+    pub parallel_update: bool,
 }
 
 impl Default for SacConfig {
@@ -329,6 +333,7 @@ impl Default for SacConfig {
             reward_scale: 0.1,
             bc_weight: 0.0,
             bc_q_filter: true,
+            parallel_update: false,
         }
     }
 }
