@@ -14,7 +14,8 @@ pub fn supported(t: &Tensor) -> bool {
     t.device().is_cpu() && t.dtype() == DType::F32
 }
 
-fn slice<'a>(s: &'a CpuStorage, l: &Layout, op: &str) -> Result<&'a [f32]> {
+/// The f32 elements of a contiguous CPU tensor (also the fused ReLU's input check).
+pub(crate) fn f32_contiguous<'a>(s: &'a CpuStorage, l: &Layout, op: &str) -> Result<&'a [f32]> {
     let CpuStorage::F32(v) = s else {
         bail!("{op}: expects f32 tensors")
     };
@@ -41,16 +42,15 @@ fn same_len(op: &str, a: usize, b: usize) -> Result<()> {
     Ok(())
 }
 
-/// dst ← a·dst + b·f(src), f = identity or square.
-struct ScaleAdd {
-    a: f32,
-    b: f32,
-    square: bool,
+/// `dst[i] = f(dst[i], src[i])` over two equal-sized buffers.
+struct Binary<F> {
+    name: &'static str,
+    f: F,
 }
 
-impl InplaceOp2 for ScaleAdd {
+impl<F: Fn(&mut f32, f32)> InplaceOp2 for Binary<F> {
     fn name(&self) -> &'static str {
-        "scale-add"
+        self.name
     }
 
     fn cpu_fwd(
@@ -60,58 +60,23 @@ impl InplaceOp2 for ScaleAdd {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> Result<()> {
-        let src = slice(s2, l2, self.name())?;
-        let dst = slice_mut(s1, l1, self.name())?;
-        same_len(self.name(), dst.len(), src.len())?;
-        let (a, b) = (self.a, self.b);
-        if self.square {
-            dst.iter_mut()
-                .zip(src)
-                .for_each(|(d, s)| *d = a * *d + b * s * s);
-        } else {
-            dst.iter_mut()
-                .zip(src)
-                .for_each(|(d, s)| *d = a * *d + b * s);
-        }
+        let src = f32_contiguous(s2, l2, self.name)?;
+        let dst = slice_mut(s1, l1, self.name)?;
+        same_len(self.name, dst.len(), src.len())?;
+        dst.iter_mut().zip(src).for_each(|(d, s)| (self.f)(d, *s));
         Ok(())
     }
 }
 
-/// dst ← a·dst + b·src.
-pub fn scale_add(dst: &Tensor, src: &Tensor, a: f64, b: f64) -> Result<()> {
-    dst.inplace_op2(
-        &src.contiguous()?,
-        &ScaleAdd {
-            a: a as f32,
-            b: b as f32,
-            square: false,
-        },
-    )
+/// `dst[i] = f(dst[i], a[i], b[i])` over three equal-sized buffers.
+struct Ternary<F> {
+    name: &'static str,
+    f: F,
 }
 
-/// dst ← a·dst + b·src².
-pub fn scale_add_square(dst: &Tensor, src: &Tensor, a: f64, b: f64) -> Result<()> {
-    dst.inplace_op2(
-        &src.contiguous()?,
-        &ScaleAdd {
-            a: a as f32,
-            b: b as f32,
-            square: true,
-        },
-    )
-}
-
-/// p ← p − lr · (m/c₁) / (√(v/c₂) + ε): Adam's parameter step from its moments.
-struct AdamApply {
-    lr: f32,
-    inv_c1: f32,
-    inv_c2: f32,
-    eps: f32,
-}
-
-impl InplaceOp3 for AdamApply {
+impl<F: Fn(&mut f32, f32, f32)> InplaceOp3 for Ternary<F> {
     fn name(&self) -> &'static str {
-        "adam-apply"
+        self.name
     }
 
     fn cpu_fwd(
@@ -123,19 +88,45 @@ impl InplaceOp3 for AdamApply {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> Result<()> {
-        let m = slice(s2, l2, self.name())?;
-        let v = slice(s3, l3, self.name())?;
-        let p = slice_mut(s1, l1, self.name())?;
-        same_len(self.name(), p.len(), m.len())?;
-        same_len(self.name(), p.len(), v.len())?;
-        for ((p, m), v) in p.iter_mut().zip(m).zip(v) {
-            *p -= self.lr * (m * self.inv_c1) / ((v * self.inv_c2).sqrt() + self.eps);
+        let a = f32_contiguous(s2, l2, self.name)?;
+        let b = f32_contiguous(s3, l3, self.name)?;
+        let dst = slice_mut(s1, l1, self.name)?;
+        same_len(self.name, dst.len(), a.len())?;
+        same_len(self.name, dst.len(), b.len())?;
+        for ((d, a), b) in dst.iter_mut().zip(a).zip(b) {
+            (self.f)(d, *a, *b);
         }
         Ok(())
     }
 }
 
-/// Adam's parameter step `p ← p − lr·(m/c₁)/(√(v/c₂) + ε)` in place.
+/// dst ← a·dst + b·src.
+pub fn scale_add(dst: &Tensor, src: &Tensor, a: f64, b: f64) -> Result<()> {
+    let (a, b) = (a as f32, b as f32);
+    let f = move |d: &mut f32, s: f32| *d = a * *d + b * s;
+    dst.inplace_op2(
+        &src.contiguous()?,
+        &Binary {
+            name: "scale-add",
+            f,
+        },
+    )
+}
+
+/// dst ← a·dst + b·src².
+pub fn scale_add_square(dst: &Tensor, src: &Tensor, a: f64, b: f64) -> Result<()> {
+    let (a, b) = (a as f32, b as f32);
+    let f = move |d: &mut f32, s: f32| *d = a * *d + b * s * s;
+    dst.inplace_op2(
+        &src.contiguous()?,
+        &Binary {
+            name: "scale-add-square",
+            f,
+        },
+    )
+}
+
+/// Adam's parameter step from its moments, `p ← p − lr·(m/c₁)/(√(v/c₂) + ε)`, in place.
 pub fn adam_apply(
     p: &Tensor,
     m: &Tensor,
@@ -145,58 +136,29 @@ pub fn adam_apply(
     c2: f64,
     eps: f64,
 ) -> Result<()> {
+    let (lr, inv_c1, inv_c2, eps) = (lr as f32, (1.0 / c1) as f32, (1.0 / c2) as f32, eps as f32);
+    let f =
+        move |p: &mut f32, m: f32, v: f32| *p -= lr * (m * inv_c1) / ((v * inv_c2).sqrt() + eps);
     p.inplace_op3(
         m,
         v,
-        &AdamApply {
-            lr: lr as f32,
-            inv_c1: (1.0 / c1) as f32,
-            inv_c2: (1.0 / c2) as f32,
-            eps: eps as f32,
+        &Ternary {
+            name: "adam-apply",
+            f,
         },
     )
 }
 
-/// b ← μ·b + g + λ·p: SGD's momentum buffer with weight decay folded in.
-struct Momentum {
-    mu: f32,
-    decay: f32,
-}
-
-impl InplaceOp3 for Momentum {
-    fn name(&self) -> &'static str {
-        "momentum"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &mut CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-        s3: &CpuStorage,
-        l3: &Layout,
-    ) -> Result<()> {
-        let g = slice(s2, l2, self.name())?;
-        let p = slice(s3, l3, self.name())?;
-        let b = slice_mut(s1, l1, self.name())?;
-        same_len(self.name(), b.len(), g.len())?;
-        same_len(self.name(), b.len(), p.len())?;
-        for ((b, g), p) in b.iter_mut().zip(g).zip(p) {
-            *b = self.mu * *b + g + self.decay * p;
-        }
-        Ok(())
-    }
-}
-
-/// b ← μ·b + g + λ·p in place.
+/// SGD's momentum buffer with weight decay folded in, `b ← μ·b + g + λ·p`, in place.
 pub fn momentum(b: &Tensor, g: &Tensor, p: &Tensor, mu: f64, decay: f64) -> Result<()> {
+    let (mu, decay) = (mu as f32, decay as f32);
+    let f = move |b: &mut f32, g: f32, p: f32| *b = mu * *b + g + decay * p;
     b.inplace_op3(
         &g.contiguous()?,
         p,
-        &Momentum {
-            mu: mu as f32,
-            decay: decay as f32,
+        &Ternary {
+            name: "momentum",
+            f,
         },
     )
 }

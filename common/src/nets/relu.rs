@@ -6,21 +6,12 @@
 //! activations themselves. Here the backward is `grad · [y > 0]` in one pass over
 //! the output `y`. Off the CPU it is candle's `relu`.
 
+use super::inplace::f32_contiguous;
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Result, Shape, Tensor, bail};
 
 struct Relu;
 
 struct ReluGrad;
-
-fn f32_contiguous<'a>(s: &'a CpuStorage, l: &Layout, op: &str) -> Result<&'a [f32]> {
-    let CpuStorage::F32(v) = s else {
-        bail!("{op}: expects f32")
-    };
-    let Some((a, b)) = l.contiguous_offsets() else {
-        bail!("{op}: expects a contiguous tensor")
-    };
-    Ok(&v[a..b])
-}
 
 impl CustomOp1 for Relu {
     fn name(&self) -> &'static str {
