@@ -361,7 +361,7 @@ pub struct RunConfig {
     /// Threads each candle operation may use, set once at process start (the
     /// environment variable `RAYON_NUM_THREADS`, when set, wins). 1 by default: on
     /// this project's 2-core machine every network unit measured faster on one thread
-    /// than on two (README, "Threads"), and in `train` the actor and the learner
+    /// than on two (README, "Compute settings"), and in `train` the actor and the learner
     /// each run on their own core. 0: one per core (candle's default).
     pub compute_threads: usize,
     /// Flush subnormal floats to zero in every thread (`denormals`): in long SAC runs
