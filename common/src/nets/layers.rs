@@ -8,6 +8,7 @@ use candle_core::{D, Device, Result, Tensor, Var};
 use candle_nn::{Init, VarBuilder};
 
 use super::im2col::im2col_nchw;
+use super::image_norm;
 
 /// How BatchNorm layers compute their statistics.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -51,49 +52,53 @@ impl Norm {
     /// towards the batch's (PyTorch momentum 0.1, unbiased variance).
     pub fn forward(&self, x: &Tensor, stats: NormStats, update_running: bool) -> Result<Tensor> {
         let (n, c, h, w) = x.dims4()?;
-        let (xn, mean, var) = match stats {
-            NormStats::PerImage => {
-                let flat = x.reshape((n, c, h * w))?;
-                let mean = flat.mean_keepdim(D::Minus1)?;
-                let centred = flat.broadcast_sub(&mean)?;
-                let var = centred.sqr()?.mean_keepdim(D::Minus1)?;
-                let xn = centred
-                    .broadcast_div(&(&var + self.eps)?.sqrt()?)?
-                    .reshape((n, c, h, w))?;
-                (xn, Some(mean), Some(var))
+        if stats == NormStats::PerImage && image_norm::supported(x) {
+            // One fused op each way on the CPU (see `image_norm`).
+            if update_running {
+                let (mean, var) = image_norm::image_stats(x)?;
+                self.update_running(&mean, &var, n * h * w)?;
             }
-            NormStats::Running => {
-                let m = self
-                    .running_mean
-                    .as_detached_tensor()
-                    .reshape((1, c, 1, 1))?;
-                let v = self
-                    .running_var
-                    .as_detached_tensor()
-                    .reshape((1, c, 1, 1))?;
-                let xn = x
-                    .broadcast_sub(&m)?
-                    .broadcast_div(&(v + self.eps)?.sqrt()?)?;
-                (xn, None, None)
-            }
-        };
-        if update_running && let (Some(mean), Some(var)) = (mean, var) {
-            let count = (n * h * w) as f64;
-            let batch_mean = mean.detach().mean(0)?.flatten_all()?;
-            // Variance over the whole batch: E[var_i] + Var[mean_i].
-            let m_i = mean.detach().flatten_from(1)?;
-            let within = var.detach().flatten_from(1)?.mean(0)?;
-            let between = m_i.broadcast_sub(&batch_mean)?.sqr()?.mean(0)?;
-            let unbiased = ((within + between)? * (count / (count - 1.0).max(1.0)))?;
-            let rm = ((self.running_mean.as_tensor() * (1.0 - self.momentum))?
-                + (batch_mean * self.momentum)?)?;
-            let rv = ((self.running_var.as_tensor() * (1.0 - self.momentum))?
-                + (unbiased * self.momentum)?)?;
-            self.running_mean.set(&rm)?;
-            self.running_var.set(&rv)?;
+            return image_norm::image_norm(x, &self.weight, &self.bias, self.eps);
+        }
+        if stats == NormStats::Running {
+            // Folded into one per-channel scale and shift: two passes over `x`.
+            let scale =
+                (&self.weight / (self.running_var.as_detached_tensor() + self.eps)?.sqrt()?)?;
+            let shift = (&self.bias - (self.running_mean.as_detached_tensor() * &scale)?)?;
+            return x
+                .broadcast_mul(&scale.reshape((1, c, 1, 1))?)?
+                .broadcast_add(&shift.reshape((1, c, 1, 1))?);
+        }
+        // Per-image statistics, op by op (off the CPU).
+        let flat = x.reshape((n, c, h * w))?;
+        let mean = flat.mean_keepdim(D::Minus1)?;
+        let centred = flat.broadcast_sub(&mean)?;
+        let var = centred.sqr()?.mean_keepdim(D::Minus1)?;
+        let xn = centred
+            .broadcast_div(&(&var + self.eps)?.sqrt()?)?
+            .reshape((n, c, h, w))?;
+        if update_running {
+            self.update_running(&mean.flatten_from(1)?, &var.flatten_from(1)?, n * h * w)?;
         }
         xn.broadcast_mul(&self.weight.reshape((1, c, 1, 1))?)?
             .broadcast_add(&self.bias.reshape((1, c, 1, 1))?)
+    }
+
+    /// Moves the running statistics towards a batch's, given each image's mean and
+    /// biased variance per channel ((N, C) each) over `count` values per channel.
+    fn update_running(&self, mean: &Tensor, var: &Tensor, count: usize) -> Result<()> {
+        let count = count as f64;
+        let batch_mean = mean.detach().mean(0)?;
+        // Variance over the whole batch: E[var_i] + Var[mean_i].
+        let within = var.detach().mean(0)?;
+        let between = mean.detach().broadcast_sub(&batch_mean)?.sqr()?.mean(0)?;
+        let unbiased = ((within + between)? * (count / (count - 1.0).max(1.0)))?;
+        let rm = ((self.running_mean.as_tensor() * (1.0 - self.momentum))?
+            + (batch_mean * self.momentum)?)?;
+        let rv = ((self.running_var.as_tensor() * (1.0 - self.momentum))?
+            + (unbiased * self.momentum)?)?;
+        self.running_mean.set(&rm)?;
+        self.running_var.set(&rv)
     }
 }
 
@@ -354,5 +359,28 @@ mod tests {
         // The running statistics moved off their initial values.
         let rm = norm.running_mean.as_tensor().to_vec1::<f32>().unwrap();
         assert!(rm.iter().any(|v| v.abs() > 1e-6));
+    }
+
+    #[test]
+    fn running_norm_equals_batchnorm_eval_mode() {
+        let vm = VarMap::new();
+        let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
+        let norm = Norm::new(3, vb.pp("n")).unwrap();
+        let x = rand(&[2, 3, 4, 5], 4);
+        norm.forward(&x, NormStats::PerImage, true).unwrap();
+        let (rm, rv) = (norm.running_mean.as_tensor(), norm.running_var.as_tensor());
+        let bn = candle_nn::BatchNorm::new(
+            3,
+            rm.clone(),
+            rv.clone(),
+            norm.weight.clone(),
+            norm.bias.clone(),
+            1e-5,
+        )
+        .unwrap();
+        let y = rand(&[2, 3, 4, 5], 5);
+        let ours = norm.forward(&y, NormStats::Running, false).unwrap();
+        let theirs = candle_nn::ModuleT::forward_t(&bn, &y, false).unwrap();
+        close(&ours, &theirs, 1e-5);
     }
 }

@@ -7,6 +7,7 @@
 //! - [`rotation`]: input/output rotation by precomputed gather indices (no grid_sample).
 //! - [`layers`]: convolution (1×1 as matmul, 3×3 through im2col), normalisation, pooling
 //!   with the backward passes candle 0.11 lacks.
+//! - [`image_norm`]: per-image BatchNorm as one CPU op with a one-op backward.
 //! - [`relu`]: ReLU as one CPU op with a one-op backward.
 //! - [`sac`]: the pick-place SAC actor and twin critics over a CNN + MLP extractor.
 //! - [`adam`]: Adam with checkpointable moments.
@@ -20,6 +21,7 @@ pub mod augment;
 pub mod checkpoint;
 pub mod densenet;
 pub mod im2col;
+pub mod image_norm;
 pub mod inplace;
 pub mod layers;
 pub mod push_grasp;

@@ -1,0 +1,231 @@
+//! Per-image BatchNorm (statistics of each image and channel over its pixels, then
+//! the per-channel scale and shift) as one CPU op with a one-op backward.
+//!
+//! Written with candle's ops, the forward is about eight passes over the activation
+//! and the backward some twenty, each allocating; in DenseNet-121 those elementwise
+//! passes took more time than the convolutions' matmuls. Here the forward is one op
+//! that reads `x` twice and writes `y` once, and the backward one op that returns the
+//! standard BatchNorm gradients per (image, channel) group:
+//! dβ = Σ dy, dγ = Σ dy·x̂, dx = γ/σ · (dy − mean(dy) − x̂·mean(dy·x̂)).
+
+use super::inplace::f32_contiguous;
+use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, bail};
+
+/// The fused op over (x (N, C, H, W), γ (C), β (C)).
+struct ImageNorm {
+    eps: f32,
+}
+
+/// Mean and 1/σ of each of the `groups` runs of `len` values.
+fn group_stats(x: &[f32], len: usize, eps: f32) -> Vec<(f32, f32)> {
+    x.chunks_exact(len)
+        .map(|g| {
+            let mean = g.iter().sum::<f32>() / len as f32;
+            let var = g.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / len as f32;
+            (mean, 1.0 / (var + eps).sqrt())
+        })
+        .collect()
+}
+
+fn dims(l: &Layout, op: &str) -> Result<(usize, usize, usize)> {
+    let &[n, c, h, w] = l.dims() else {
+        bail!("{op}: expects (N, C, H, W), got {:?}", l.dims())
+    };
+    Ok((n, c, h * w))
+}
+
+impl CustomOp3 for ImageNorm {
+    fn name(&self) -> &'static str {
+        "image-norm"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (n, c, hw) = dims(l1, self.name())?;
+        let x = f32_contiguous(s1, l1, self.name())?;
+        let gamma = f32_contiguous(s2, l2, self.name())?;
+        let beta = f32_contiguous(s3, l3, self.name())?;
+        if gamma.len() != c || beta.len() != c {
+            bail!(
+                "{}: {c} channels, {} scales, {} shifts",
+                self.name(),
+                gamma.len(),
+                beta.len()
+            )
+        }
+        let mut y = vec![0f32; n * c * hw];
+        for (i, ((xs, ys), (mean, inv))) in x
+            .chunks_exact(hw)
+            .zip(y.chunks_exact_mut(hw))
+            .zip(group_stats(x, hw, self.eps))
+            .enumerate()
+        {
+            let (g, b) = (gamma[i % c] * inv, beta[i % c]);
+            for (y, x) in ys.iter_mut().zip(xs) {
+                *y = (x - mean) * g + b;
+            }
+        }
+        Ok((CpuStorage::F32(y), l1.shape().clone()))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        gamma: &Tensor,
+        _beta: &Tensor,
+        _y: &Tensor,
+        dy: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let (n, c, h, w) = x.dims4()?;
+        let hw = h * w;
+        let xs = x.flatten_all()?.to_vec1::<f32>()?;
+        let dys = dy.flatten_all()?.to_vec1::<f32>()?;
+        let gs = gamma.to_vec1::<f32>()?;
+        let mut dx = vec![0f32; n * c * hw];
+        let (mut dgamma, mut dbeta) = (vec![0f32; c], vec![0f32; c]);
+        for (i, (((xs, dys), dxs), (mean, inv))) in xs
+            .chunks_exact(hw)
+            .zip(dys.chunks_exact(hw))
+            .zip(dx.chunks_exact_mut(hw))
+            .zip(group_stats(&xs, hw, self.eps))
+            .enumerate()
+        {
+            let (mut sum_dy, mut sum_dy_xhat) = (0f32, 0f32);
+            for (x, dy) in xs.iter().zip(dys) {
+                sum_dy += dy;
+                sum_dy_xhat += dy * (x - mean) * inv;
+            }
+            dbeta[i % c] += sum_dy;
+            dgamma[i % c] += sum_dy_xhat;
+            let (m_dy, m_dy_xhat) = (sum_dy / hw as f32, sum_dy_xhat / hw as f32);
+            let k = gs[i % c] * inv;
+            for ((dx, x), dy) in dxs.iter_mut().zip(xs).zip(dys) {
+                *dx = k * (dy - m_dy - (x - mean) * inv * m_dy_xhat);
+            }
+        }
+        let d = x.device();
+        Ok((
+            Some(Tensor::from_vec(dx, (n, c, h, w), d)?),
+            Some(Tensor::from_vec(dgamma, c, d)?),
+            Some(Tensor::from_vec(dbeta, c, d)?),
+        ))
+    }
+}
+
+/// Whether [`image_norm`] applies (f32 on the CPU).
+pub fn supported(x: &Tensor) -> bool {
+    x.device().is_cpu() && x.dtype() == candle_core::DType::F32
+}
+
+/// γ·(x − μ)/√(σ² + ε) + β with μ, σ² of each image and channel of `x` (N, C, H, W).
+pub fn image_norm(x: &Tensor, gamma: &Tensor, beta: &Tensor, eps: f64) -> Result<Tensor> {
+    x.contiguous()?.apply_op3(
+        &gamma.contiguous()?,
+        &beta.contiguous()?,
+        ImageNorm { eps: eps as f32 },
+    )
+}
+
+/// Each image and channel's mean and (biased) variance, (N, C) each, without a graph.
+pub fn image_stats(x: &Tensor) -> Result<(Tensor, Tensor)> {
+    let (n, c, h, w) = x.dims4()?;
+    let xs = x.detach().flatten_all()?.to_vec1::<f32>()?;
+    let hw = h * w;
+    let (mut mean, mut var) = (Vec::with_capacity(n * c), Vec::with_capacity(n * c));
+    for g in xs.chunks_exact(hw) {
+        let m = g.iter().sum::<f32>() / hw as f32;
+        mean.push(m);
+        var.push(g.iter().map(|v| (v - m) * (v - m)).sum::<f32>() / hw as f32);
+    }
+    let d = x.device();
+    Ok((
+        Tensor::from_vec(mean, (n, c), d)?,
+        Tensor::from_vec(var, (n, c), d)?,
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{D, Device, Var};
+
+    fn reference(x: &Tensor, g: &Tensor, b: &Tensor) -> Tensor {
+        let (n, c, h, w) = x.dims4().unwrap();
+        let flat = x.reshape((n, c, h * w)).unwrap();
+        let mean = flat.mean_keepdim(D::Minus1).unwrap();
+        let centred = flat.broadcast_sub(&mean).unwrap();
+        let var = centred.sqr().unwrap().mean_keepdim(D::Minus1).unwrap();
+        centred
+            .broadcast_div(&(var + 1e-5).unwrap().sqrt().unwrap())
+            .unwrap()
+            .reshape((n, c, h, w))
+            .unwrap()
+            .broadcast_mul(&g.reshape((1, c, 1, 1)).unwrap())
+            .unwrap()
+            .broadcast_add(&b.reshape((1, c, 1, 1)).unwrap())
+            .unwrap()
+    }
+
+    fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
+        (a - b)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .max(0)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap()
+    }
+
+    #[test]
+    fn forward_and_gradients_match_the_op_by_op_form() {
+        let d = Device::Cpu;
+        let x =
+            Var::from_tensor(&(Tensor::randn(0f32, 2.0, (2, 3, 4, 5), &d).unwrap() + 1.0).unwrap())
+                .unwrap();
+        let g = Var::new(&[0.5f32, 1.5, -1.0], &d).unwrap();
+        let b = Var::new(&[0.1f32, -0.2, 0.3], &d).unwrap();
+        // A weighting that makes every gradient term matter.
+        let wts = Tensor::randn(0f32, 1.0, (2, 3, 4, 5), &d).unwrap();
+        let ours = image_norm(&x, &g, &b, 1e-5).unwrap();
+        let theirs = reference(&x, &g, &b);
+        assert!(max_diff(&ours, &theirs) < 1e-5);
+        let go = (ours * &wts)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        let gt = (theirs * &wts)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        for v in [&x, &g, &b] {
+            let diff = max_diff(go.get(v).unwrap(), gt.get(v).unwrap());
+            assert!(diff < 1e-4, "gradient differs by {diff}");
+        }
+        let (mean, var) = image_stats(&x).unwrap();
+        let m = x.flatten_from(2).unwrap().mean(D::Minus1).unwrap();
+        assert!(max_diff(&mean, &m) < 1e-6);
+        assert_eq!(var.dims(), &[2, 3]);
+    }
+
+    #[test]
+    fn bad_shapes_are_refused() {
+        let d = Device::Cpu;
+        let x = Tensor::zeros((1, 2, 3, 3), candle_core::DType::F32, &d).unwrap();
+        let g = Tensor::ones(3, candle_core::DType::F32, &d).unwrap();
+        assert!(image_norm(&x, &g, &g, 1e-5).is_err());
+    }
+}
