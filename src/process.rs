@@ -18,8 +18,8 @@ pub fn init_logging() {
         .try_init();
 }
 
-/// Applies `run.flush_denormals` and `run.compute_threads` to the process; threads
-/// spawned later inherit both.
+/// Applies `run.flush_denormals`, `run.keep_freed_memory` and `run.compute_threads` to
+/// the process; threads spawned later inherit them.
 ///
 /// Candle reads `RAYON_NUM_THREADS` and `CANDLE_NUM_THREADS` from the environment, so
 /// this sets them; it must run before any other thread starts and before the first

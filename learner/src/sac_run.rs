@@ -265,7 +265,7 @@ impl PickPlaceLearner {
             };
             // Time the learner waited for a batch (the replay's rate limit, or sampling
             // slower than updating).
-            let batch_seconds = t_wait.elapsed().as_secs_f64();
+            let wait_seconds = t_wait.elapsed().as_secs_f64();
             let t0 = Instant::now();
             let st = self.sac.update(&b).map_err(net_err)?;
             self.metrics
@@ -289,7 +289,7 @@ impl PickPlaceLearner {
                     "entropy": st.entropy,
                     "mean_q": st.q_mean,
                     "seconds": t0.elapsed().as_secs_f64(),
-                    "wait_seconds": batch_seconds,
+                    "wait_seconds": wait_seconds,
                 });
                 let _ = writeln!(f, "{line}");
             }
