@@ -154,6 +154,7 @@ pub fn image_stats(x: &Tensor) -> Result<(Tensor, Tensor)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::nets::im2col::max_abs_diff;
     use candle_core::{D, Device, Var};
 
     fn reference(x: &Tensor, g: &Tensor, b: &Tensor) -> Tensor {
@@ -173,19 +174,6 @@ mod tests {
             .unwrap()
     }
 
-    fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
-        (a - b)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .max(0)
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap()
-    }
-
     #[test]
     fn forward_and_gradients_match_the_op_by_op_form() {
         let d = Device::Cpu;
@@ -198,7 +186,7 @@ mod tests {
         let wts = Tensor::randn(0f32, 1.0, (2, 3, 4, 5), &d).unwrap();
         let ours = image_norm(&x, &g, &b, 1e-5).unwrap();
         let theirs = reference(&x, &g, &b);
-        assert!(max_diff(&ours, &theirs) < 1e-5);
+        assert!(max_abs_diff(&ours, &theirs) < 1e-5);
         let go = (ours * &wts)
             .unwrap()
             .sum_all()
@@ -212,12 +200,12 @@ mod tests {
             .backward()
             .unwrap();
         for v in [&x, &g, &b] {
-            let diff = max_diff(go.get(v).unwrap(), gt.get(v).unwrap());
+            let diff = max_abs_diff(go.get(v).unwrap(), gt.get(v).unwrap());
             assert!(diff < 1e-4, "gradient differs by {diff}");
         }
         let (mean, var) = image_stats(&x).unwrap();
         let m = x.flatten_from(2).unwrap().mean(D::Minus1).unwrap();
-        assert!(max_diff(&mean, &m) < 1e-6);
+        assert!(max_abs_diff(&mean, &m) < 1e-6);
         assert_eq!(var.dims(), &[2, 3]);
     }
 
