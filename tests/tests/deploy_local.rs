@@ -89,6 +89,10 @@ fn settings() -> Vec<String> {
         "train.progress_every=1",
         "bus.max_message_bytes=1048576",
         "bus.chunk_bytes=65536",
+        // No pacing: with it an actor that is `max_actions_ahead` actions ahead of the
+        // learner waits for its updates, so whether actors go on after the learner's
+        // SIGKILL would depend on how far ahead they happened to be.
+        "actor.push-grasp.max_actions_ahead=0",
     ]
     .iter()
     .flat_map(|s| ["--set".to_string(), s.to_string()])
