@@ -16,14 +16,19 @@ struct ImageNorm {
     eps: f32,
 }
 
-/// Mean and 1/σ of each of the `groups` runs of `len` values.
+/// Mean and biased variance of each run of `len` values.
+fn group_mean_var(x: &[f32], len: usize) -> impl Iterator<Item = (f32, f32)> + '_ {
+    x.chunks_exact(len).map(move |g| {
+        let mean = g.iter().sum::<f32>() / len as f32;
+        let var = g.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / len as f32;
+        (mean, var)
+    })
+}
+
+/// Mean and 1/σ of each run of `len` values.
 fn group_stats(x: &[f32], len: usize, eps: f32) -> Vec<(f32, f32)> {
-    x.chunks_exact(len)
-        .map(|g| {
-            let mean = g.iter().sum::<f32>() / len as f32;
-            let var = g.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / len as f32;
-            (mean, 1.0 / (var + eps).sqrt())
-        })
+    group_mean_var(x, len)
+        .map(|(mean, var)| (mean, 1.0 / (var + eps).sqrt()))
         .collect()
 }
 
@@ -138,12 +143,7 @@ pub fn image_stats(x: &Tensor) -> Result<(Tensor, Tensor)> {
     let (n, c, h, w) = x.dims4()?;
     let xs = x.detach().flatten_all()?.to_vec1::<f32>()?;
     let hw = h * w;
-    let (mut mean, mut var) = (Vec::with_capacity(n * c), Vec::with_capacity(n * c));
-    for g in xs.chunks_exact(hw) {
-        let m = g.iter().sum::<f32>() / hw as f32;
-        mean.push(m);
-        var.push(g.iter().map(|v| (v - m) * (v - m)).sum::<f32>() / hw as f32);
-    }
+    let (mean, var): (Vec<f32>, Vec<f32>) = group_mean_var(&xs, hw).unzip();
     let d = x.device();
     Ok((
         Tensor::from_vec(mean, (n, c), d)?,
