@@ -234,7 +234,9 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
     let (rows, cols) = sim.heightmap_shape();
     let spec = cfg.net.push_grasp.spec(sim.num_rotations as usize);
     let device = armada_common::nets::default_device();
-    let net = PushGraspNet::new(&spec, rows, cols, &device)?;
+    // The run seed, as the learner: before the first broadcast the actor acts with
+    // the learner's initial weights.
+    let net = PushGraspNet::new(&spec, rows, cols, cfg.run.seed, &device)?;
     let metrics = ActorMetrics::new(bus);
     let seed = cfg
         .run

@@ -133,7 +133,13 @@ pub fn run_pick_place(
 ) -> Result<u64, RolloutError> {
     let sim = &cfg.sim.pick_place;
     let device = armada_common::nets::default_device();
-    let policy = SacPolicy::new(&cfg.net.pick_place.spec(sim.image_size), &device)?;
+    // The run seed, as the learner: before the first broadcast the actor acts with
+    // the learner's initial weights.
+    let policy = SacPolicy::new(
+        &cfg.net.pick_place.spec(sim.image_size),
+        cfg.run.seed,
+        &device,
+    )?;
     let metrics = Metrics::new(bus);
     let seed = cfg
         .run

@@ -93,20 +93,22 @@ fn heightmaps(o: &Observation) -> Result<(Vec<u8>, Vec<f32>, usize, usize), Stri
 }
 
 impl Dqn {
-    /// `mask`: the action mask of the acting policy (`sim.push-grasp.action_mask`).
+    /// `mask`: the action mask of the acting policy (`sim.push-grasp.action_mask`);
+    /// `heightmap`: its (rows, cols); `seed`: the initial weights' seed.
     pub fn new(
         net_cfg: &PushGraspNetConfig,
         cfg: &DqnConfig,
         mask: Option<ActionMaskParams>,
-        rows: usize,
-        cols: usize,
+        heightmap: (usize, usize),
         rotations: usize,
+        seed: u64,
         device: &Device,
     ) -> Result<Self, DqnError> {
         let spec = net_cfg.spec(rotations);
-        let net = PushGraspNet::new(&spec, rows, cols, device)?;
+        let (rows, cols) = heightmap;
+        let net = PushGraspNet::new(&spec, rows, cols, seed, device)?;
         let target = if cfg.target_network {
-            let t = PushGraspNet::new(&spec, rows, cols, device)?;
+            let t = PushGraspNet::new(&spec, rows, cols, seed, device)?;
             checkpoint::assign(&t.variables(), &net.snapshot()?, "initial weights")?;
             Some(t)
         } else {
@@ -418,7 +420,7 @@ mod tests {
             rotations: 8,
             fingers: None,
         };
-        Dqn::new(&net, &cfg, Some(mask), 32, 32, 8, &Device::Cpu).unwrap()
+        Dqn::new(&net, &cfg, Some(mask), (32, 32), 8, 0, &Device::Cpu).unwrap()
     }
 
     #[test]
@@ -453,6 +455,18 @@ mod tests {
         let last = halves_the_loss(&mut dqn, &batch, &first);
         assert!(last.td_errors.iter().all(|t| t.is_some()));
         assert_eq!(dqn.updates, 31);
+    }
+
+    /// Two learners built from the same seed make the same update.
+    #[test]
+    fn the_same_seed_gives_the_same_update() {
+        let batch = vec![item(1, true, 1.0, true), item(2, false, 0.0, true)];
+        let (a, b) = (
+            tiny().update(&batch).unwrap(),
+            tiny().update(&batch).unwrap(),
+        );
+        assert_eq!(a.loss, b.loss);
+        assert_eq!(a.td_errors, b.td_errors);
     }
 
     /// Terminal targets are the reward; bootstrapped ones add γ·max Q(s′).

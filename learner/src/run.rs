@@ -109,9 +109,9 @@ impl PushGraspLearner {
             &cfg.net.push_grasp,
             &cfg.learner.push_grasp,
             sim.action_mask_params(),
-            rows,
-            cols,
+            (rows, cols),
             sim.num_rotations as usize,
+            cfg.run.seed,
             &device,
         )?;
         let mut version = 0;

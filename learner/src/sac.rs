@@ -144,7 +144,7 @@ fn scalar(t: &Tensor) -> Result<f64> {
 
 impl Sac {
     pub fn new(spec: &SacSpec, cfg: &SacConfig, seed: u64, device: &Device) -> Result<Self> {
-        let nets = SacNets::new(spec, device)?;
+        let nets = SacNets::new(spec, seed, device)?;
         let adam = AdamParams::with_lr(cfg.learning_rate);
         let log_alpha = Var::new(&[cfg.initial_alpha.max(1e-8).ln() as f32], device)?;
         Ok(Self {
@@ -475,25 +475,13 @@ mod tests {
     fn the_parallel_update_differs_only_in_the_critic_the_actor_sees() {
         let d = Device::Cpu;
         let b = batch(16, &d, 4);
-        // candle's CPU initialisation is not seeded: both start from these weights.
-        let start = Sac::new(&SacSpec::compact(), &SacConfig::default(), 9, &d).unwrap();
+        // Both start from the same (seeded) weights.
         let run = |parallel_update| {
             let cfg = SacConfig {
                 parallel_update,
                 ..SacConfig::default()
             };
             let mut sac = Sac::new(&SacSpec::compact(), &cfg, 9, &d).unwrap();
-            for (from, to) in [
-                (&start.nets.actor_vars, &sac.nets.actor_vars),
-                (&start.nets.critic_vars, &sac.nets.critic_vars),
-                (&start.nets.target_vars, &sac.nets.target_vars),
-            ] {
-                let from = armada_common::nets::sac::named_vars(from);
-                for ((n, v), (m, w)) in from.iter().zip(armada_common::nets::sac::named_vars(to)) {
-                    assert_eq!(*n, m);
-                    w.set(v.as_tensor()).unwrap();
-                }
-            }
             let first = sac.update(&b).unwrap();
             let second = sac.update(&b).unwrap();
             (first, second)
@@ -506,6 +494,30 @@ mod tests {
         // The actor's loss reads the stepped critic in one and the old one in the other.
         assert_ne!(seq1.actor_loss, par1.actor_loss);
         assert_ne!(seq2.critic_loss, par2.critic_loss);
+    }
+
+    #[test]
+    fn the_same_seed_gives_the_same_updates() {
+        let d = Device::Cpu;
+        let b = batch(16, &d, 4);
+        let run = |seed| {
+            let mut sac = Sac::new(&SacSpec::compact(), &SacConfig::default(), seed, &d).unwrap();
+            let stats = [sac.update(&b).unwrap(), sac.update(&b).unwrap()];
+            let weights = armada_common::nets::sac::snapshot(&sac.nets.actor_vars).unwrap();
+            (
+                stats,
+                armada_common::nets::checkpoint::to_bytes(&weights).unwrap(),
+            )
+        };
+        let (a, wa) = run(11);
+        let (b2, wb) = run(11);
+        let (c, _) = run(12);
+        for (x, y) in a.iter().zip(&b2) {
+            assert_eq!(x.critic_loss, y.critic_loss);
+            assert_eq!(x.actor_loss, y.actor_loss);
+        }
+        assert_eq!(wa, wb, "same seed, same actor weights after two updates");
+        assert_ne!(a[0].critic_loss, c[0].critic_loss);
     }
 
     #[test]

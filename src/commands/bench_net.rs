@@ -82,7 +82,7 @@ pub fn bench(
             ..cfg.net.push_grasp.clone()
         };
         let spec = ncfg.spec(rotations);
-        let net = PushGraspNet::new(&spec, rows, cols, &dev)?;
+        let net = PushGraspNet::new(&spec, rows, cols, cfg.run.seed, &dev)?;
         let input = net.prepare(&colour, &depth);
         // The reference decision is 64 DenseNet-121 passes at 640 px: time it once.
         let r = if *preset == NetPreset::Reference {
@@ -100,9 +100,9 @@ pub fn bench(
                 &ncfg,
                 &cfg.learner.push_grasp,
                 cfg.sim.push_grasp.action_mask_params(),
-                rows,
-                cols,
+                (rows, cols),
                 rotations,
+                cfg.run.seed,
                 &dev,
             )?;
             let obs = Arc::new(Observation::PushGrasp(HeightmapObs::pack(

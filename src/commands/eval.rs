@@ -171,7 +171,13 @@ fn push_grasp(
                 "tiny" => armada_common::config::NetPreset::Tiny,
                 other => bail!("{}: unknown network `{other}`", found.display()),
             };
-            let net = PushGraspNet::new(&ncfg.spec(rotations), rows, cols, &default_device())?;
+            let net = PushGraspNet::new(
+                &ncfg.spec(rotations),
+                rows,
+                cols,
+                cfg.run.seed,
+                &default_device(),
+            )?;
             checkpoint::assign(&net.variables(), &c.model, &found.display().to_string())?;
             adapt_from = Some((ncfg.clone(), c.model.clone(), found.display().to_string()));
             eprintln!(
@@ -205,9 +211,9 @@ fn push_grasp(
                     ncfg,
                     &cfg.learner.push_grasp,
                     sim.action_mask_params(),
-                    rows,
-                    cols,
+                    (rows, cols),
                     rotations,
+                    cfg.run.seed,
                     &default_device(),
                 )?;
                 checkpoint::assign(&d.net.variables(), model, origin)?;

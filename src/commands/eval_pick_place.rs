@@ -48,7 +48,7 @@ fn load_policy(cfg: &mut Config, dir: &Path) -> anyhow::Result<SacPolicy> {
         other => bail!("{}: unknown network `{other}`", found.display()),
     };
     let spec = cfg.net.pick_place.spec(cfg.sim.pick_place.image_size);
-    let policy = SacPolicy::new(&spec, &default_device())?;
+    let policy = SacPolicy::new(&spec, cfg.run.seed, &default_device())?;
     let actor: BTreeMap<_, _> = c
         .model
         .into_iter()

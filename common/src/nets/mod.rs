@@ -28,6 +28,7 @@ pub mod push_grasp;
 pub mod relu;
 pub mod rotation;
 pub mod sac;
+pub mod seeded_init;
 pub mod sgd;
 pub mod strided_conv;
 

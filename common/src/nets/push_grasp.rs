@@ -7,6 +7,7 @@ use super::densenet::{DenseNet, DenseNetSpec};
 use super::layers::{Conv, Norm, NormStats};
 use super::relu::relu;
 use super::rotation::RotationTables;
+use super::seeded_init::seeded_builder;
 use candle_core::{DType, Device, Result, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
 use serde::{Deserialize, Serialize};
@@ -180,8 +181,15 @@ pub struct PushGraspNet {
 }
 
 impl PushGraspNet {
-    /// A freshly initialised network for `rows × cols` heightmaps.
-    pub fn new(spec: &PushGraspNetSpec, rows: usize, cols: usize, device: &Device) -> Result<Self> {
+    /// A freshly initialised network for `rows × cols` heightmaps; the same `seed`
+    /// gives the same initial weights.
+    pub fn new(
+        spec: &PushGraspNetSpec,
+        rows: usize,
+        cols: usize,
+        seed: u64,
+        device: &Device,
+    ) -> Result<Self> {
         spec.trunk.validate().map_err(candle_core::Error::Msg)?;
         if spec.rotations == 0
             || spec.input_scale.is_nan()
@@ -191,7 +199,7 @@ impl PushGraspNet {
             candle_core::bail!("rotations, input_scale and inference_batch must be > 0");
         }
         let varmap = VarMap::new();
-        let vb = VarBuilder::from_varmap(&varmap, DType::F32, device);
+        let vb = seeded_builder(&varmap, seed, DType::F32, device);
         let names: &[&str] = if spec.share_trunk {
             &["shared.colour", "shared.depth"]
         } else {
@@ -478,7 +486,8 @@ mod tests {
     #[test]
     fn pixel_values_agree_with_full_maps() {
         let (rows, cols) = (32, 40);
-        let net = PushGraspNet::new(&PushGraspNetSpec::tiny(8), rows, cols, &Device::Cpu).unwrap();
+        let net =
+            PushGraspNet::new(&PushGraspNetSpec::tiny(8), rows, cols, 0, &Device::Cpu).unwrap();
         let (c, d) = scene(rows, cols);
         let inp = net.prepare(&c, &d);
         let maps = net.q_maps(&inp).unwrap();
@@ -511,7 +520,7 @@ mod tests {
         let (rows, cols) = (32, 32);
         let mut spec = PushGraspNetSpec::tiny(4);
         spec.share_trunk = false;
-        let net = PushGraspNet::new(&spec, rows, cols, &Device::Cpu).unwrap();
+        let net = PushGraspNet::new(&spec, rows, cols, 0, &Device::Cpu).unwrap();
         let (c, d) = scene(rows, cols);
         let inp = net.prepare(&c, &d);
         let q = net

@@ -5,6 +5,7 @@
 
 use super::im2col::im2col_nhwc;
 use super::relu::relu;
+use super::seeded_init::seeded_builder;
 use super::strided_conv::StridedConv;
 use candle_core::{D, DType, Device, Result, Tensor};
 use candle_nn::{Conv2dConfig, Linear, Module, VarBuilder, VarMap};
@@ -442,11 +443,13 @@ pub struct SacPolicy {
 }
 
 impl SacPolicy {
-    pub fn new(spec: &SacSpec, device: &Device) -> Result<Self> {
+    /// A freshly initialised policy; the same `seed` gives the same weights as the
+    /// actor of [`SacNets::new`].
+    pub fn new(spec: &SacSpec, seed: u64, device: &Device) -> Result<Self> {
         let vars = VarMap::new();
         let actor = Actor::new(
             spec,
-            VarBuilder::from_varmap(&vars, DType::F32, device).pp("actor"),
+            seeded_builder(&vars, seed, DType::F32, device).pp("actor"),
         )?;
         Ok(Self {
             spec: spec.clone(),
@@ -485,13 +488,13 @@ pub struct SacNets {
 }
 
 impl SacNets {
-    /// Fresh networks (PyTorch-like default initialisation); the target starts as a
-    /// copy of the critic.
-    pub fn new(spec: &SacSpec, device: &Device) -> Result<Self> {
+    /// Fresh networks (PyTorch-like default initialisation, drawn from `seed`); the
+    /// target starts as a copy of the critic.
+    pub fn new(spec: &SacSpec, seed: u64, device: &Device) -> Result<Self> {
         let actor_vars = VarMap::new();
         let critic_vars = VarMap::new();
         let target_vars = VarMap::new();
-        let vb = |m: &VarMap| VarBuilder::from_varmap(m, DType::F32, device);
+        let vb = |m: &VarMap| seeded_builder(m, seed, DType::F32, device);
         let actor = Actor::new(spec, vb(&actor_vars).pp("actor"))?;
         let critic = Critic::new(spec, vb(&critic_vars).pp("critic"))?;
         let target = Critic::new(spec, vb(&target_vars).pp("critic"))?;
@@ -613,7 +616,7 @@ mod tests {
     fn shapes_and_target_copy() {
         let d = Device::Cpu;
         for spec in [SacSpec::compact(), SacSpec::nature_cnn()] {
-            let nets = SacNets::new(&spec, &d).unwrap();
+            let nets = SacNets::new(&spec, 0, &d).unwrap();
             let img = prepare_images(&spec, &[7u8; 3 * 64 * 64 * 3], 3, &d).unwrap();
             let st = Tensor::zeros((3, 26), DType::F32, &d).unwrap();
             let eps = Tensor::zeros((3, 7), DType::F32, &d).unwrap();
@@ -624,6 +627,22 @@ mod tests {
             let (t1, _) = nets.target.q(&img, &st, &a).unwrap();
             assert_eq!(q1.to_vec1::<f32>().unwrap(), t1.to_vec1::<f32>().unwrap());
         }
+    }
+
+    #[test]
+    fn an_actor_policy_starts_from_the_learners_actor_weights() {
+        let d = Device::Cpu;
+        let spec = SacSpec::compact();
+        let flat = |m: &VarMap| {
+            snapshot(m)
+                .unwrap()
+                .into_iter()
+                .map(|(k, t)| (k, t.flatten_all().unwrap().to_vec1::<f32>().unwrap()))
+                .collect::<Vec<_>>()
+        };
+        let learner = flat(&SacNets::new(&spec, 4, &d).unwrap().actor_vars);
+        assert_eq!(learner, flat(&SacPolicy::new(&spec, 4, &d).unwrap().vars));
+        assert_ne!(learner, flat(&SacPolicy::new(&spec, 5, &d).unwrap().vars));
     }
 }
 
