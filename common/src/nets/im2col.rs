@@ -162,36 +162,54 @@ impl CustomOp1 for Col2ImNchw {
 /// (B, H, W, C) → (B·H_out·W_out, k·k·C), rows in (b, oy, ox) order, columns in
 /// (ky, kx, c) order. Differentiable.
 pub fn im2col_nhwc(x: &Tensor, kernel: usize, stride: usize) -> Result<Tensor> {
-    let (n, h, w, c) = x.dims4()?;
-    let g = Nhwc {
-        kernel,
-        stride,
-        input: (n, h, w, c),
-        out: (
-            out_side(h, kernel, stride, 0)?,
-            out_side(w, kernel, stride, 0)?,
-        ),
-    };
+    let g = Nhwc::new(x.dims4()?, kernel, stride)?;
     x.contiguous()?.apply_op1(Im2ColNhwc(g))
 }
 
+/// The geometry of a channels-last "valid" convolution's patch matrix.
 #[derive(Clone, Copy)]
-struct Nhwc {
-    kernel: usize,
-    stride: usize,
-    input: (usize, usize, usize, usize),
-    out: (usize, usize),
+pub(crate) struct Nhwc {
+    pub kernel: usize,
+    pub stride: usize,
+    /// (B, H, W, C).
+    pub input: (usize, usize, usize, usize),
+    /// (H_out, W_out).
+    pub out: (usize, usize),
 }
 
 impl Nhwc {
+    pub fn new(input: (usize, usize, usize, usize), kernel: usize, stride: usize) -> Result<Self> {
+        let (_, h, w, _) = input;
+        Ok(Self {
+            kernel,
+            stride,
+            input,
+            out: (
+                out_side(h, kernel, stride, 0)?,
+                out_side(w, kernel, stride, 0)?,
+            ),
+        })
+    }
+
+    /// Patch-matrix columns: k·k·C.
+    pub fn patch_len(&self) -> usize {
+        self.kernel * self.kernel * self.input.3
+    }
+
     /// Calls `f(patch_offset, input_offset, len)` for every contiguous run.
-    fn runs(&self, mut f: impl FnMut(usize, usize, usize)) {
-        let (n, h, w, c) = self.input;
+    fn runs(&self, f: impl FnMut(usize, usize, usize)) {
+        self.runs_in(0..self.input.0, f)
+    }
+
+    /// As [`Nhwc::runs`] for the samples `samples` only; patch offsets start at 0 for
+    /// the first of them, input offsets index the whole input.
+    pub fn runs_in(&self, samples: std::ops::Range<usize>, mut f: impl FnMut(usize, usize, usize)) {
+        let (_, h, w, c) = self.input;
         let (k, s) = (self.kernel, self.stride);
         let (ho, wo) = self.out;
         let run = k * c;
         let mut p = 0;
-        for b in 0..n {
+        for b in samples {
             for oy in 0..ho {
                 for ox in 0..wo {
                     for ky in 0..k {

@@ -19,6 +19,8 @@ pub mod action_mask;
 pub mod adam;
 pub mod augment;
 pub mod checkpoint;
+pub mod conv_relu;
+pub mod dense;
 pub mod densenet;
 pub mod im2col;
 pub mod image_norm;
@@ -30,6 +32,7 @@ pub mod rotation;
 pub mod sac;
 pub mod seeded_init;
 pub mod sgd;
+pub mod sgemm;
 pub mod strided_conv;
 
 pub use action_mask::{ActionMask, ActionMaskParams, FingerCheck};

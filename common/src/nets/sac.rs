@@ -3,12 +3,13 @@
 //! tanh-squashed Gaussian actor, and twin Q critics. The actor and the critics own
 //! separate extractors (stable-baselines3's SAC default).
 
+use super::dense::{Dense, WeightLayout, dense, fused};
 use super::im2col::im2col_nhwc;
 use super::relu::relu;
 use super::seeded_init::seeded_builder;
 use super::strided_conv::StridedConv;
 use candle_core::{D, DType, Device, Result, Tensor};
-use candle_nn::{Conv2dConfig, Linear, Module, VarBuilder, VarMap};
+use candle_nn::{Conv2dConfig, VarBuilder, VarMap};
 use serde::{Deserialize, Serialize};
 
 /// Which image CNN the extractor uses.
@@ -69,6 +70,7 @@ const SQUASH_EPS: f64 = 1e-6;
 
 /// A convolution whose kernel equals its stride (non-overlapping patches), written as
 /// reshape + permute + one matmul: `w` is (k·k·C_in, C_out) in (ky, kx, c) order.
+#[derive(Clone)]
 pub struct PatchConv {
     k: usize,
     w: Tensor,
@@ -98,6 +100,23 @@ impl PatchConv {
         Ok(Self { k, w, b })
     }
 
+    /// relu(forward(x)), with the ReLU fused into the matmul on the CPU.
+    pub fn forward_relu(&self, x: &Tensor) -> Result<Tensor> {
+        let (n, h, w, c) = x.dims4()?;
+        let (k, ho, wo) = (self.k, h / self.k, w / self.k);
+        let p = if k == 1 {
+            x.reshape((n * h * w, c))?
+        } else if x.device().is_cpu() {
+            im2col_nhwc(x, k, k)?
+        } else {
+            return relu(&self.forward(x)?);
+        };
+        if !fused(&p) {
+            return relu(&self.forward(x)?);
+        }
+        dense(&p, &self.w, &self.b, WeightLayout::InOut, true)?.reshape((n, ho, wo, self.w.dim(1)?))
+    }
+
     /// (B, H, W, C) → (B, H/k, W/k, C_out), channels last.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let (n, h, w, _) = x.dims4()?;
@@ -123,8 +142,8 @@ pub struct Extractor {
     pool: bool,
     patches: Vec<PatchConv>,
     convs: Vec<StridedConv>,
-    image: Linear,
-    state: Linear,
+    image: Dense,
+    state: Dense,
     pub out_dim: usize,
 }
 
@@ -167,8 +186,8 @@ impl Extractor {
             pool,
             patches,
             convs,
-            image: candle_nn::linear(flat, spec.image_features, vb.pp("image"))?,
-            state: candle_nn::linear(spec.state_dim, spec.state_features, vb.pp("state"))?,
+            image: Dense::new(flat, spec.image_features, vb.pp("image"))?,
+            state: Dense::new(spec.state_dim, spec.state_features, vb.pp("state"))?,
             out_dim: spec.image_features + spec.state_features,
         })
     }
@@ -178,17 +197,14 @@ impl Extractor {
     pub fn forward(&self, images: &Tensor, states: &Tensor) -> Result<Tensor> {
         let x = if self.pool {
             // Images arrive pooled and cut into the first layer's patches:
-            // (B, H', W', k·k·3); the first layer is one matmul.
-            let (n, h, w, kk) = images.dims4()?;
-            let first = &self.patches[0];
-            let mut x = images
-                .reshape((n * h * w, kk))?
-                .matmul(&first.w)?
-                .broadcast_add(&first.b)?
-                .apply(&relu)?
-                .reshape((n, h, w, first.w.dim(1)?))?;
+            // (B, H', W', k·k·3); the first layer is one matmul (a 1×1 patch).
+            let mut x = PatchConv {
+                k: 1,
+                ..self.patches[0].clone()
+            }
+            .forward_relu(images)?;
             for p in &self.patches[1..] {
-                x = relu(&p.forward(&x)?)?;
+                x = p.forward_relu(&x)?;
             }
             x
         } else {
@@ -196,20 +212,20 @@ impl Extractor {
             // a candle/PyTorch NatureCNN would.
             let mut x = images.clone();
             for c in &self.convs {
-                x = relu(&c.forward(&x)?)?;
+                x = c.forward_relu(&x)?;
             }
             x.permute((0, 3, 1, 2))?
         };
         let x = x.flatten_from(1)?;
-        let img = relu(&self.image.forward(&x)?)?;
-        let st = relu(&self.state.forward(states)?)?;
+        let img = self.image.forward_relu(&x)?;
+        let st = self.state.forward_relu(states)?;
         Tensor::cat(&[img, st], 1)
     }
 }
 
 /// Linear layers with ReLU between (none after the last).
 pub struct Mlp {
-    layers: Vec<Linear>,
+    layers: Vec<Dense>,
 }
 
 impl Mlp {
@@ -217,7 +233,7 @@ impl Mlp {
         let layers = dims
             .windows(2)
             .enumerate()
-            .map(|(i, w)| candle_nn::linear(w[0], w[1], vb.pp(i.to_string())))
+            .map(|(i, w)| Dense::new(w[0], w[1], vb.pp(i.to_string())))
             .collect::<Result<Vec<_>>>()?;
         Ok(Self { layers })
     }
@@ -229,20 +245,19 @@ impl Mlp {
     /// `frozen`: the weights enter as constants, so a backward pass through this MLP
     /// computes the input's gradient only (no weight gradients to compute and drop).
     pub fn forward_with(&self, x: &Tensor, frozen: bool) -> Result<Tensor> {
+        self.run(x, frozen, false)
+    }
+
+    /// With a ReLU after the last layer too.
+    pub fn forward_relu(&self, x: &Tensor) -> Result<Tensor> {
+        self.run(x, false, true)
+    }
+
+    fn run(&self, x: &Tensor, frozen: bool, relu_last: bool) -> Result<Tensor> {
         let mut x = x.clone();
         for (i, l) in self.layers.iter().enumerate() {
-            x = if frozen {
-                let y = x.matmul(&l.weight().detach().t()?)?;
-                match l.bias() {
-                    Some(b) => y.broadcast_add(&b.detach())?,
-                    None => y,
-                }
-            } else {
-                l.forward(&x)?
-            };
-            if i + 1 < self.layers.len() {
-                x = relu(&x)?;
-            }
+            let relu = relu_last || i + 1 < self.layers.len();
+            x = l.forward_with(&x, relu, frozen)?;
         }
         Ok(x)
     }
@@ -297,8 +312,8 @@ pub fn prepare_images(spec: &SacSpec, bytes: &[u8], n: usize, device: &Device) -
 pub struct Actor {
     pub extractor: Extractor,
     body: Mlp,
-    mu: Linear,
-    log_std: Linear,
+    mu: Dense,
+    log_std: Dense,
 }
 
 /// `log π(a)` of `a = tanh(μ + σ·ε)`: the Gaussian log-density of `u = μ + σ·ε` minus
@@ -321,15 +336,15 @@ impl Actor {
         Ok(Self {
             extractor,
             body,
-            mu: candle_nn::linear(last, spec.action_dim, vb.pp("mu"))?,
-            log_std: candle_nn::linear(last, spec.action_dim, vb.pp("log_std"))?,
+            mu: Dense::new(last, spec.action_dim, vb.pp("mu"))?,
+            log_std: Dense::new(last, spec.action_dim, vb.pp("log_std"))?,
         })
     }
 
     /// Mean and clamped log standard deviation of the pre-squash Gaussian.
     pub fn gaussian(&self, images: &Tensor, states: &Tensor) -> Result<(Tensor, Tensor)> {
         let f = self.extractor.forward(images, states)?;
-        let h = relu(&self.body.forward(&f)?)?;
+        let h = self.body.forward_relu(&f)?;
         let mu = self.mu.forward(&h)?;
         let log_std = self.log_std.forward(&h)?.clamp(LOG_STD_MIN, LOG_STD_MAX)?;
         Ok((mu, log_std))

@@ -12,8 +12,9 @@
 //! names and initialisation), so the layer is a drop-in for a `Conv2d`. Off the CPU
 //! (the `cuda` feature) it falls back to candle's `conv2d`.
 
+use super::conv_relu::conv_relu_nhwc;
 use super::im2col::im2col_nhwc;
-use candle_core::{Result, Tensor};
+use candle_core::{DType, Result, Tensor};
 use candle_nn::Conv2d;
 
 /// A k×k convolution with stride s, no padding, bias.
@@ -49,7 +50,7 @@ impl StridedConv {
 
     /// (B, H, W, C_in) → (B, H_out, W_out, C_out), channels last.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let (n, h, w, c) = x.dims4()?;
+        let (n, h, w, _) = x.dims4()?;
         let k = self.kernel;
         if h < k || w < k {
             return Err(candle_core::Error::Msg(format!(
@@ -69,17 +70,31 @@ impl StridedConv {
             return y.permute((0, 2, 3, 1));
         }
         let cols = im2col_nhwc(x, k, self.stride)?;
-        // Weight rows in the patch order (ky, kx, c).
-        let wm = self
-            .weight
-            .permute((2, 3, 1, 0))?
-            .contiguous()?
-            .reshape((k * k * c, out_c))?;
-        let mut y = cols.matmul(&wm)?;
+        let mut y = cols.matmul(&self.patch_weight()?)?;
         if let Some(b) = &self.bias {
             y = y.broadcast_add(b)?;
         }
         y.reshape((n, ho, wo, out_c))
+    }
+
+    /// The weight with rows in the patch order (ky, kx, c): (k·k·C_in, C_out).
+    fn patch_weight(&self) -> Result<Tensor> {
+        let (out_c, c, k, _) = self.weight.dims4()?;
+        self.weight
+            .permute((2, 3, 1, 0))?
+            .contiguous()?
+            .reshape((k * k * c, out_c))
+    }
+
+    /// relu(forward(x)): on the CPU, with a bias and f32, one fused op
+    /// ([`conv_relu_nhwc`]) that never builds the whole patch matrix.
+    pub fn forward_relu(&self, x: &Tensor) -> Result<Tensor> {
+        match &self.bias {
+            Some(b) if x.device().is_cpu() && x.dtype() == DType::F32 => {
+                conv_relu_nhwc(x, &self.patch_weight()?, b, self.kernel, self.stride)
+            }
+            _ => super::relu::relu(&self.forward(x)?),
+        }
     }
 }
 
@@ -139,6 +154,30 @@ mod tests {
                 diff(gw.get(b).unwrap(), gg.get(b).unwrap()) < 1e-3,
                 "layer {i} bias gradient"
             );
+            // The fused ReLU form: forward and the weight gradient.
+            let xl = x.as_tensor().permute((0, 2, 3, 1)).unwrap();
+            let fused = ours.forward_relu(&xl).unwrap();
+            let plain = ours.forward(&xl).unwrap().relu().unwrap();
+            assert!(diff(&fused, &plain) < 1e-4, "layer {i} fused forward");
+            let r = Tensor::randn(0f32, 1.0, fused.dims(), &dev).unwrap();
+            let gf = (&fused * &r)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .backward()
+                .unwrap();
+            let gp = (&plain * &r)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .backward()
+                .unwrap();
+            for t in [x.as_tensor(), w, b] {
+                assert!(
+                    diff(gf.get(t).unwrap(), gp.get(t).unwrap()) < 1e-3,
+                    "layer {i} fused gradient"
+                );
+            }
         }
     }
 }
