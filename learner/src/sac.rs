@@ -88,6 +88,13 @@ struct CriticPass {
     q_mean: f64,
 }
 
+/// π's reparameterised sample on a batch's observations, with its graph.
+struct PolicySample {
+    a: Tensor,
+    logp: Tensor,
+    mean: Tensor,
+}
+
 /// What the actor's pass of an update computed.
 struct ActorPass {
     grads: candle_core::backprop::GradStore,
@@ -245,31 +252,47 @@ impl Sac {
 
     /// Step 2's critic target, with a′ = π(s′) drawn with noise `eps_next`.
     fn target(&self, b: &SacBatch, eps_next: &Tensor, alpha: f64) -> Result<Tensor> {
-        let (next_a, next_logp) =
-            self.nets
-                .actor
-                .sample(&b.next_images, &b.next_states, eps_next)?;
-        let (t1, t2) = self
-            .nets
-            .target
-            .q_frozen(&b.next_images, &b.next_states, &next_a)?;
+        let next = self.next_action(b, eps_next)?;
+        self.target_from(b, &next, &self.target_features(b)?, alpha)
+    }
+
+    /// a′ ~ π(·|s′) with noise `eps_next`, and log π(a′|s′).
+    fn next_action(&self, b: &SacBatch, eps_next: &Tensor) -> Result<(Tensor, Tensor)> {
+        self.nets
+            .actor
+            .sample(&b.next_images, &b.next_states, eps_next)
+    }
+
+    /// The target critic's features of s′.
+    fn target_features(&self, b: &SacBatch) -> Result<Tensor> {
+        self.nets.target.features(&b.next_images, &b.next_states)
+    }
+
+    /// The critic target from a′, log π(a′|s′) and the target's features of s′.
+    fn target_from(
+        &self,
+        b: &SacBatch,
+        (next_a, next_logp): &(Tensor, Tensor),
+        features: &Tensor,
+        alpha: f64,
+    ) -> Result<Tensor> {
+        let (t1, t2) = self.nets.target.heads_frozen(features, next_a)?;
         Ok(critic_target(
             &b.rewards,
             &b.dones,
             &t1,
             &t2,
-            &next_logp,
+            next_logp,
             alpha,
             self.cfg.discount,
         )?
         .detach())
     }
 
-    /// Step 2: the critic loss and its gradients.
-    fn critic_pass(&self, b: &SacBatch, eps_next: &Tensor, alpha: f64) -> Result<CriticPass> {
-        let y = self.target(b, eps_next, alpha)?;
+    /// Step 2: the critic loss against the target `y` and its gradients.
+    fn critic_pass(&self, b: &SacBatch, y: &Tensor) -> Result<CriticPass> {
         let (q1, q2) = self.nets.critic.q(&b.images, &b.states, &b.actions)?;
-        let loss = (((&q1 - &y)?.sqr()?.mean_all()? + (&q2 - &y)?.sqr()?.mean_all()?)? * 0.5)?;
+        let loss = (((&q1 - y)?.sqr()?.mean_all()? + (&q2 - y)?.sqr()?.mean_all()?)? * 0.5)?;
         Ok(CriticPass {
             grads: loss.backward()?,
             loss: scalar(&loss)?,
@@ -277,10 +300,20 @@ impl Sac {
         })
     }
 
-    /// Steps 1 and 3: a ~ π(·|s) with noise `eps`, the temperature loss and the actor
-    /// loss through the critic as it is now (held constant), and their gradients.
-    fn actor_pass(&self, b: &SacBatch, eps: &Tensor, alpha: f64) -> Result<ActorPass> {
-        let (a_pi, logp, mean_pi) = self.nets.actor.sample_and_mean(&b.images, &b.states, eps)?;
+    /// Step 1's forward pass: a ~ π(·|s) with noise `eps`, log π(a|s) and tanh μ(s).
+    fn policy_sample(&self, b: &SacBatch, eps: &Tensor) -> Result<PolicySample> {
+        let (a, logp, mean) = self.nets.actor.sample_and_mean(&b.images, &b.states, eps)?;
+        Ok(PolicySample { a, logp, mean })
+    }
+
+    /// Steps 1 and 3 from the policy's sample: the temperature loss and the actor loss
+    /// through the critic as it is now (held constant), and their gradients.
+    fn actor_pass(&self, b: &SacBatch, pi: PolicySample, alpha: f64) -> Result<ActorPass> {
+        let PolicySample {
+            a: a_pi,
+            logp,
+            mean: mean_pi,
+        } = pi;
         let alpha_loss = (self
             .log_alpha
             .as_tensor()
@@ -313,6 +346,22 @@ impl Sac {
         })
     }
 
+    /// Runs `side` on a second thread while `main` runs on this one; both results.
+    fn beside<A: Send, B>(
+        &self,
+        side: impl FnOnce() -> Result<A> + Send,
+        main: impl FnOnce() -> B,
+    ) -> Result<(A, B)> {
+        std::thread::scope(|s| {
+            let side = s.spawn(side);
+            let b = main();
+            let a = side.join().unwrap_or_else(|_| {
+                Err(candle_core::Error::Msg("an update thread panicked".into()))
+            });
+            Ok((a?, b))
+        })
+    }
+
     /// One SAC update (steps 1–4 above). With `parallel_update` the critic's and the
     /// actor's passes run at once on two threads, the actor's through the critic as
     /// it was before this update (softlearning's simultaneous updates); otherwise the
@@ -323,21 +372,24 @@ impl Sac {
         let alpha = self.alpha()?;
         let (critic, actor) = if self.cfg.parallel_update {
             let this = &*self;
-            let (critic, actor) = std::thread::scope(|s| {
-                let actor = s.spawn(|| this.actor_pass(b, &eps, alpha));
-                let critic = this.critic_pass(b, &eps_next, alpha);
-                let actor = actor.join().unwrap_or_else(|_| {
-                    Err(candle_core::Error::Msg("the actor pass panicked".into()))
-                });
-                (critic, actor)
-            });
-            let (critic, actor) = (critic?, actor?);
+            let (actor, critic) = self.beside(
+                || this.actor_pass(b, this.policy_sample(b, &eps)?, alpha),
+                || {
+                    this.target(b, &eps_next, alpha)
+                        .and_then(|y| this.critic_pass(b, &y))
+                },
+            )?;
+            let critic = critic?;
             self.critic_opt.step(&critic.grads)?;
             (critic, actor)
         } else {
-            let critic = self.critic_pass(b, &eps_next, alpha)?;
+            let y = self.target(b, &eps_next, alpha)?;
+            let critic = self.critic_pass(b, &y)?;
             self.critic_opt.step(&critic.grads)?;
-            (critic, self.actor_pass(b, &eps, alpha)?)
+            (
+                critic,
+                self.actor_pass(b, self.policy_sample(b, &eps)?, alpha)?,
+            )
         };
         self.actor_opt.step(&actor.grads)?;
         self.alpha_opt.step(&actor.alpha_grads)?;
