@@ -11,9 +11,9 @@
 //! gradient only when the input needs one ([`Tensor::track_op`] at the forward pass).
 
 use super::im2col::Nhwc;
-use super::inplace::f32_contiguous;
+use super::inplace::{f32_contiguous, with_f32};
 use super::sgemm::{MatRef, sgemm};
-use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Storage, Tensor, bail};
+use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, bail};
 
 /// Floats in one chunk of the patch matrix (2 MiB): a few samples at a time.
 const CHUNK_FLOATS: usize = 1 << 19;
@@ -51,16 +51,6 @@ impl ConvRelu {
             )
         }
         Ok(())
-    }
-}
-
-/// The f32 elements of a contiguous CPU tensor, handed to `f`.
-fn with_f32<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> Result<R>) -> Result<R> {
-    let t = t.contiguous()?;
-    let (s, l) = t.storage_and_layout();
-    match &*s {
-        Storage::Cpu(c) => f(f32_contiguous(c, l, "conv-relu")?),
-        _ => bail!("conv-relu: expects a CPU tensor"),
     }
 }
 

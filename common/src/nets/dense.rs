@@ -11,9 +11,9 @@
 //! checkpoints are unchanged. Off the CPU, or for other than 2-D f32 inputs, the layer
 //! is candle's `Linear`.
 
-use super::inplace::f32_contiguous;
+use super::inplace::{f32_contiguous, with_f32};
 use super::sgemm::{MatRef, sgemm};
-use candle_core::{CpuStorage, CustomOp3, DType, Layout, Result, Shape, Storage, Tensor, bail};
+use candle_core::{CpuStorage, CustomOp3, DType, Layout, Result, Shape, Tensor, bail};
 use candle_nn::{Linear, Module, VarBuilder};
 
 /// A linear layer with a fused CPU path.
@@ -95,16 +95,6 @@ struct DenseOp {
     layout: WeightLayout,
     input_grad: bool,
     weight_grad: bool,
-}
-
-/// The f32 elements of a contiguous CPU tensor, handed to `f`.
-fn with_f32<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> Result<R>) -> Result<R> {
-    let t = t.contiguous()?;
-    let (s, l) = t.storage_and_layout();
-    match &*s {
-        Storage::Cpu(c) => f(f32_contiguous(c, l, "dense")?),
-        _ => bail!("dense: expects a CPU tensor"),
-    }
 }
 
 impl DenseOp {

@@ -3,7 +3,6 @@
 //! DenseNet-121 of REFERENCE §6 and the `compact` network that trains on 2 CPU cores.
 
 use super::layers::{Conv, Norm, NormStats, avg_pool_2x2, max_pool_3x3_s2};
-use super::relu::relu;
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 use serde::{Deserialize, Serialize};
@@ -158,18 +157,18 @@ impl DenseNet {
         } else {
             self.conv0.forward(x)?
         };
-        let x = relu(&self.norm0.forward(&x, stats, update)?)?;
+        let x = self.norm0.forward_relu(&x, stats, update)?;
         let mut x = max_pool_3x3_s2(&x)?;
         for (b, layers) in self.blocks.iter().enumerate() {
             for l in layers {
-                let y = relu(&l.norm1.forward(&x, stats, update)?)?;
+                let y = l.norm1.forward_relu(&x, stats, update)?;
                 let y = l.conv1.forward(&y)?;
-                let y = relu(&l.norm2.forward(&y, stats, update)?)?;
+                let y = l.norm2.forward_relu(&y, stats, update)?;
                 let y = l.conv2.forward(&y)?;
                 x = Tensor::cat(&[&x, &y], 1)?;
             }
             if let Some(t) = self.transitions.get(b) {
-                let y = relu(&t.norm.forward(&x, stats, update)?)?;
+                let y = t.norm.forward_relu(&x, stats, update)?;
                 x = avg_pool_2x2(&t.conv.forward(&y)?)?;
             }
         }

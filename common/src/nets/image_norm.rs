@@ -7,13 +7,19 @@
 //! that reads `x` twice and writes `y` once, and the backward one op that returns the
 //! standard BatchNorm gradients per (image, channel) group:
 //! dβ = Σ dy, dγ = Σ dy·x̂, dx = γ/σ · (dy − mean(dy) − x̂·mean(dy·x̂)).
+//! Either op can apply the ReLU that follows every DenseNet BatchNorm but the last,
+//! its backward then masking dy by y > 0 first.
+//!
+//! [`channel_affine`] is the running-statistics (eval) form: x·s + t per channel, with
+//! the same optional ReLU, one pass each way.
 
-use super::inplace::f32_contiguous;
+use super::inplace::{f32_contiguous, with_f32};
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, bail};
 
 /// The fused op over (x (N, C, H, W), γ (C), β (C)).
 struct ImageNorm {
     eps: f32,
+    relu: bool,
 }
 
 /// Mean and biased variance of each run of `len` values.
@@ -76,6 +82,9 @@ impl CustomOp3 for ImageNorm {
             for (y, x) in ys.iter_mut().zip(xs) {
                 *y = (x - mean) * g + b;
             }
+            if self.relu {
+                ys.iter_mut().for_each(|y| *y = y.max(0.0));
+            }
         }
         Ok((CpuStorage::F32(y), l1.shape().clone()))
     }
@@ -85,36 +94,57 @@ impl CustomOp3 for ImageNorm {
         x: &Tensor,
         gamma: &Tensor,
         _beta: &Tensor,
-        _y: &Tensor,
+        y: &Tensor,
         dy: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let (n, c, h, w) = x.dims4()?;
         let hw = h * w;
-        let xs = x.flatten_all()?.to_vec1::<f32>()?;
-        let dys = dy.flatten_all()?.to_vec1::<f32>()?;
         let gs = gamma.to_vec1::<f32>()?;
         let mut dx = vec![0f32; n * c * hw];
         let (mut dgamma, mut dbeta) = (vec![0f32; c], vec![0f32; c]);
-        for (i, (((xs, dys), dxs), (mean, inv))) in xs
-            .chunks_exact(hw)
-            .zip(dys.chunks_exact(hw))
-            .zip(dx.chunks_exact_mut(hw))
-            .zip(group_stats(&xs, hw, self.eps))
-            .enumerate()
-        {
-            let (mut sum_dy, mut sum_dy_xhat) = (0f32, 0f32);
-            for (x, dy) in xs.iter().zip(dys) {
-                sum_dy += dy;
-                sum_dy_xhat += dy * (x - mean) * inv;
+        // dy, masked by the ReLU's y > 0 when there is one.
+        let masked = if self.relu {
+            Some(with_f32(y, |y| {
+                with_f32(dy, |dy| {
+                    Ok(y.iter()
+                        .zip(dy)
+                        .map(|(y, g)| if *y > 0.0 { *g } else { 0.0 })
+                        .collect::<Vec<f32>>())
+                })
+            })?)
+        } else {
+            None
+        };
+        let mut body = |xs: &[f32], dys: &[f32]| -> Result<()> {
+            if xs.len() != dys.len() || xs.len() != n * c * hw {
+                bail!("image-norm: {} inputs, {} gradients", xs.len(), dys.len())
             }
-            dbeta[i % c] += sum_dy;
-            dgamma[i % c] += sum_dy_xhat;
-            let (m_dy, m_dy_xhat) = (sum_dy / hw as f32, sum_dy_xhat / hw as f32);
-            let k = gs[i % c] * inv;
-            for ((dx, x), dy) in dxs.iter_mut().zip(xs).zip(dys) {
-                *dx = k * (dy - m_dy - (x - mean) * inv * m_dy_xhat);
+            for (i, (((xs, dys), dxs), (mean, inv))) in xs
+                .chunks_exact(hw)
+                .zip(dys.chunks_exact(hw))
+                .zip(dx.chunks_exact_mut(hw))
+                .zip(group_stats(xs, hw, self.eps))
+                .enumerate()
+            {
+                let (mut sum_dy, mut sum_dy_xhat) = (0f32, 0f32);
+                for (x, dy) in xs.iter().zip(dys) {
+                    sum_dy += dy;
+                    sum_dy_xhat += dy * (x - mean) * inv;
+                }
+                dbeta[i % c] += sum_dy;
+                dgamma[i % c] += sum_dy_xhat;
+                let (m_dy, m_dy_xhat) = (sum_dy / hw as f32, sum_dy_xhat / hw as f32);
+                let k = gs[i % c] * inv;
+                for ((dx, x), dy) in dxs.iter_mut().zip(xs).zip(dys) {
+                    *dx = k * (dy - m_dy - (x - mean) * inv * m_dy_xhat);
+                }
             }
-        }
+            Ok(())
+        };
+        with_f32(x, |xs| match &masked {
+            Some(m) => body(xs, m),
+            None => with_f32(dy, |dys| body(xs, dys)),
+        })?;
         let d = x.device();
         Ok((
             Some(Tensor::from_vec(dx, (n, c, h, w), d)?),
@@ -129,13 +159,128 @@ pub fn supported(x: &Tensor) -> bool {
     x.device().is_cpu() && x.dtype() == candle_core::DType::F32
 }
 
-/// γ·(x − μ)/√(σ² + ε) + β with μ, σ² of each image and channel of `x` (N, C, H, W).
-pub fn image_norm(x: &Tensor, gamma: &Tensor, beta: &Tensor, eps: f64) -> Result<Tensor> {
+/// γ·(x − μ)/√(σ² + ε) + β with μ, σ² of each image and channel of `x` (N, C, H, W),
+/// then max(·, 0) if `relu`.
+pub fn image_norm(
+    x: &Tensor,
+    gamma: &Tensor,
+    beta: &Tensor,
+    eps: f64,
+    relu: bool,
+) -> Result<Tensor> {
     x.contiguous()?.apply_op3(
         &gamma.contiguous()?,
         &beta.contiguous()?,
-        ImageNorm { eps: eps as f32 },
+        ImageNorm {
+            eps: eps as f32,
+            relu,
+        },
     )
+}
+
+/// x·s + t per channel of `x` (N, C, H, W), s and t (C); then max(·, 0) if `relu`.
+/// Differentiable in all three.
+pub fn channel_affine(x: &Tensor, scale: &Tensor, shift: &Tensor, relu: bool) -> Result<Tensor> {
+    x.contiguous()?.apply_op3(
+        &scale.contiguous()?,
+        &shift.contiguous()?,
+        ChannelAffine { relu },
+    )
+}
+
+struct ChannelAffine {
+    relu: bool,
+}
+
+impl CustomOp3 for ChannelAffine {
+    fn name(&self) -> &'static str {
+        "channel-affine"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (_, c, hw) = dims(l1, self.name())?;
+        let x = f32_contiguous(s1, l1, self.name())?;
+        let scale = f32_contiguous(s2, l2, self.name())?;
+        let shift = f32_contiguous(s3, l3, self.name())?;
+        if scale.len() != c || shift.len() != c {
+            bail!(
+                "{}: {c} channels, {} scales, {} shifts",
+                self.name(),
+                scale.len(),
+                shift.len()
+            )
+        }
+        let mut y = vec![0f32; x.len()];
+        for (i, (ys, xs)) in y.chunks_exact_mut(hw).zip(x.chunks_exact(hw)).enumerate() {
+            let (s, t) = (scale[i % c], shift[i % c]);
+            for (y, x) in ys.iter_mut().zip(xs) {
+                let v = x * s + t;
+                *y = if self.relu { v.max(0.0) } else { v };
+            }
+        }
+        Ok((CpuStorage::F32(y), l1.shape().clone()))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        scale: &Tensor,
+        _shift: &Tensor,
+        y: &Tensor,
+        dy: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let (n, c, h, w) = x.dims4()?;
+        let hw = h * w;
+        let s = scale.to_vec1::<f32>()?;
+        let mut dx = vec![0f32; n * c * hw];
+        let (mut ds, mut dt) = (vec![0f32; c], vec![0f32; c]);
+        with_f32(x, |xs| {
+            with_f32(y, |ys| {
+                with_f32(dy, |dys| {
+                    if xs.len() != dys.len() || ys.len() != dys.len() || xs.len() != dx.len() {
+                        bail!(
+                            "channel-affine: {} inputs, {} gradients",
+                            xs.len(),
+                            dys.len()
+                        )
+                    }
+                    for (i, (((dxs, xs), ys), dys)) in dx
+                        .chunks_exact_mut(hw)
+                        .zip(xs.chunks_exact(hw))
+                        .zip(ys.chunks_exact(hw))
+                        .zip(dys.chunks_exact(hw))
+                        .enumerate()
+                    {
+                        let (mut sum_g, mut sum_gx) = (0f32, 0f32);
+                        let k = s[i % c];
+                        for (((dx, x), y), g) in dxs.iter_mut().zip(xs).zip(ys).zip(dys) {
+                            let g = if !self.relu || *y > 0.0 { *g } else { 0.0 };
+                            sum_g += g;
+                            sum_gx += g * x;
+                            *dx = g * k;
+                        }
+                        dt[i % c] += sum_g;
+                        ds[i % c] += sum_gx;
+                    }
+                    Ok(())
+                })
+            })
+        })?;
+        let d = x.device();
+        Ok((
+            Some(Tensor::from_vec(dx, (n, c, h, w), d)?),
+            Some(Tensor::from_vec(ds, c, d)?),
+            Some(Tensor::from_vec(dt, c, d)?),
+        ))
+    }
 }
 
 /// Each image and channel's mean and (biased) variance, (N, C) each, without a graph.
@@ -174,6 +319,19 @@ mod tests {
             .unwrap()
     }
 
+    /// Forward values and the gradients of all three inputs of `ours` and `theirs`
+    /// under one random weighting of the output agree.
+    fn same_values_and_gradients(ours: &Tensor, theirs: &Tensor, vars: [&Var; 3]) {
+        assert!(max_abs_diff(ours, theirs) < 1e-5, "forward");
+        let wts = Tensor::randn(0f32, 1.0, ours.dims(), &Device::Cpu).unwrap();
+        let grads = |t: &Tensor| (t * &wts).unwrap().sum_all().unwrap().backward().unwrap();
+        let (go, gt) = (grads(ours), grads(theirs));
+        for v in vars {
+            let diff = max_abs_diff(go.get(v).unwrap(), gt.get(v).unwrap());
+            assert!(diff < 1e-4, "gradient differs by {diff}");
+        }
+    }
+
     #[test]
     fn forward_and_gradients_match_the_op_by_op_form() {
         let d = Device::Cpu;
@@ -182,26 +340,11 @@ mod tests {
                 .unwrap();
         let g = Var::new(&[0.5f32, 1.5, -1.0], &d).unwrap();
         let b = Var::new(&[0.1f32, -0.2, 0.3], &d).unwrap();
-        // A weighting that makes every gradient term matter.
-        let wts = Tensor::randn(0f32, 1.0, (2, 3, 4, 5), &d).unwrap();
-        let ours = image_norm(&x, &g, &b, 1e-5).unwrap();
-        let theirs = reference(&x, &g, &b);
-        assert!(max_abs_diff(&ours, &theirs) < 1e-5);
-        let go = (ours * &wts)
-            .unwrap()
-            .sum_all()
-            .unwrap()
-            .backward()
-            .unwrap();
-        let gt = (theirs * &wts)
-            .unwrap()
-            .sum_all()
-            .unwrap()
-            .backward()
-            .unwrap();
-        for v in [&x, &g, &b] {
-            let diff = max_abs_diff(go.get(v).unwrap(), gt.get(v).unwrap());
-            assert!(diff < 1e-4, "gradient differs by {diff}");
+        for relu in [false, true] {
+            let ours = image_norm(&x, &g, &b, 1e-5, relu).unwrap();
+            let theirs = reference(&x, &g, &b);
+            let theirs = if relu { theirs.relu().unwrap() } else { theirs };
+            same_values_and_gradients(&ours, &theirs, [&x, &g, &b]);
         }
         let (mean, var) = image_stats(&x).unwrap();
         let m = x.flatten_from(2).unwrap().mean(D::Minus1).unwrap();
@@ -210,10 +353,30 @@ mod tests {
     }
 
     #[test]
+    fn channel_affine_matches_broadcast_ops() {
+        let d = Device::Cpu;
+        let x = Var::from_tensor(&Tensor::randn(0f32, 1.0, (2, 3, 4, 5), &d).unwrap()).unwrap();
+        let s = Var::new(&[0.5f32, 1.5, -1.0], &d).unwrap();
+        let t = Var::new(&[0.1f32, -0.2, 0.3], &d).unwrap();
+        for relu in [false, true] {
+            let ours = channel_affine(&x, &s, &t, relu).unwrap();
+            let theirs = x
+                .broadcast_mul(&s.reshape((1, 3, 1, 1)).unwrap())
+                .unwrap()
+                .broadcast_add(&t.reshape((1, 3, 1, 1)).unwrap())
+                .unwrap();
+            let theirs = if relu { theirs.relu().unwrap() } else { theirs };
+            same_values_and_gradients(&ours, &theirs, [&x, &s, &t]);
+        }
+        let wrong = Tensor::ones(2, candle_core::DType::F32, &d).unwrap();
+        assert!(channel_affine(&x, &wrong, &t, false).is_err());
+    }
+
+    #[test]
     fn bad_shapes_are_refused() {
         let d = Device::Cpu;
         let x = Tensor::zeros((1, 2, 3, 3), candle_core::DType::F32, &d).unwrap();
         let g = Tensor::ones(3, candle_core::DType::F32, &d).unwrap();
-        assert!(image_norm(&x, &g, &g, 1e-5).is_err());
+        assert!(image_norm(&x, &g, &g, 1e-5, false).is_err());
     }
 }

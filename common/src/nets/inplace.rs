@@ -25,6 +25,17 @@ pub(crate) fn f32_contiguous<'a>(s: &'a CpuStorage, l: &Layout, op: &str) -> Res
     Ok(&v[a..b])
 }
 
+/// The f32 elements of a contiguous CPU tensor (copied to contiguous first if need
+/// be), handed to `f` (custom ops' backward passes read their inputs so).
+pub(crate) fn with_f32<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> Result<R>) -> Result<R> {
+    let t = t.contiguous()?;
+    let (s, l) = t.storage_and_layout();
+    match &*s {
+        candle_core::Storage::Cpu(c) => f(f32_contiguous(c, l, "with_f32")?),
+        _ => bail!("expects a CPU tensor"),
+    }
+}
+
 fn slice_mut<'a>(s: &'a mut CpuStorage, l: &Layout, op: &str) -> Result<&'a mut [f32]> {
     let CpuStorage::F32(v) = s else {
         bail!("{op}: expects f32 tensors")

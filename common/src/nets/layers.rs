@@ -51,37 +51,62 @@ impl Norm {
     /// Normalises `x` (N, C, H, W). With `update_running`, the running statistics move
     /// towards the batch's (PyTorch momentum 0.1, unbiased variance).
     pub fn forward(&self, x: &Tensor, stats: NormStats, update_running: bool) -> Result<Tensor> {
+        self.apply(x, stats, update_running, false)
+    }
+
+    /// relu(forward(x)), fused into the normalisation on the CPU.
+    pub fn forward_relu(
+        &self,
+        x: &Tensor,
+        stats: NormStats,
+        update_running: bool,
+    ) -> Result<Tensor> {
+        self.apply(x, stats, update_running, true)
+    }
+
+    fn apply(
+        &self,
+        x: &Tensor,
+        stats: NormStats,
+        update_running: bool,
+        relu: bool,
+    ) -> Result<Tensor> {
         let (n, c, h, w) = x.dims4()?;
-        if stats == NormStats::PerImage && image_norm::supported(x) {
+        let fused = image_norm::supported(x);
+        if stats == NormStats::PerImage && fused {
             // One fused op each way on the CPU (see `image_norm`).
             if update_running {
                 let (mean, var) = image_norm::image_stats(x)?;
                 self.update_running(&mean, &var, n * h * w)?;
             }
-            return image_norm::image_norm(x, &self.weight, &self.bias, self.eps);
+            return image_norm::image_norm(x, &self.weight, &self.bias, self.eps, relu);
         }
-        if stats == NormStats::Running {
-            // Folded into one per-channel scale and shift: two passes over `x`.
+        let y = if stats == NormStats::Running {
+            // Folded into one per-channel scale and shift.
             let scale =
                 (&self.weight / (self.running_var.as_detached_tensor() + self.eps)?.sqrt()?)?;
             let shift = (&self.bias - (self.running_mean.as_detached_tensor() * &scale)?)?;
-            return x
-                .broadcast_mul(&scale.reshape((1, c, 1, 1))?)?
-                .broadcast_add(&shift.reshape((1, c, 1, 1))?);
-        }
-        // Per-image statistics, op by op (off the CPU).
-        let flat = x.reshape((n, c, h * w))?;
-        let mean = flat.mean_keepdim(D::Minus1)?;
-        let centred = flat.broadcast_sub(&mean)?;
-        let var = centred.sqr()?.mean_keepdim(D::Minus1)?;
-        let xn = centred
-            .broadcast_div(&(&var + self.eps)?.sqrt()?)?
-            .reshape((n, c, h, w))?;
-        if update_running {
-            self.update_running(&mean.flatten_from(1)?, &var.flatten_from(1)?, n * h * w)?;
-        }
-        xn.broadcast_mul(&self.weight.reshape((1, c, 1, 1))?)?
-            .broadcast_add(&self.bias.reshape((1, c, 1, 1))?)
+            if fused {
+                return image_norm::channel_affine(x, &scale, &shift, relu);
+            }
+            x.broadcast_mul(&scale.reshape((1, c, 1, 1))?)?
+                .broadcast_add(&shift.reshape((1, c, 1, 1))?)?
+        } else {
+            // Per-image statistics, op by op (off the CPU).
+            let flat = x.reshape((n, c, h * w))?;
+            let mean = flat.mean_keepdim(D::Minus1)?;
+            let centred = flat.broadcast_sub(&mean)?;
+            let var = centred.sqr()?.mean_keepdim(D::Minus1)?;
+            let xn = centred
+                .broadcast_div(&(&var + self.eps)?.sqrt()?)?
+                .reshape((n, c, h, w))?;
+            if update_running {
+                self.update_running(&mean.flatten_from(1)?, &var.flatten_from(1)?, n * h * w)?;
+            }
+            xn.broadcast_mul(&self.weight.reshape((1, c, 1, 1))?)?
+                .broadcast_add(&self.bias.reshape((1, c, 1, 1))?)?
+        };
+        if relu { y.relu() } else { Ok(y) }
     }
 
     /// Moves the running statistics towards a batch's, given each image's mean and

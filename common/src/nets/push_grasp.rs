@@ -5,7 +5,6 @@
 
 use super::densenet::{DenseNet, DenseNetSpec};
 use super::layers::{Conv, Norm, NormStats};
-use super::relu::relu;
 use super::rotation::RotationTables;
 use super::seeded_init::seeded_builder;
 use candle_core::{DType, Device, Result, Tensor, Var};
@@ -120,9 +119,9 @@ impl Head {
     }
 
     pub fn forward(&self, x: &Tensor, s: NormStats, u: bool) -> Result<Tensor> {
-        let x = relu(&self.norm0.forward(x, s, u)?)?;
+        let x = self.norm0.forward_relu(x, s, u)?;
         let x = self.conv0.forward(&x)?;
-        let x = relu(&self.norm1.forward(&x, s, u)?)?;
+        let x = self.norm1.forward_relu(&x, s, u)?;
         self.conv1.forward(&x)
     }
 }
