@@ -40,63 +40,91 @@ fn f32_slice<'a>(storage: &'a CpuStorage, layout: &Layout) -> Result<&'a [f32]> 
 /// The patch matrix of a k×k convolution with stride s and zero padding p of an NCHW
 /// tensor: (N, C·k·k, H_out·W_out). Differentiable.
 pub fn im2col_nchw(x: &Tensor, kernel: usize, stride: usize, padding: usize) -> Result<Tensor> {
-    let (n, c, h, w) = x.dims4()?;
-    let g = Nchw {
-        input: (n, c, h, w),
-        kernel,
-        stride,
-        padding,
-        out: (
-            out_side(h, kernel, stride, padding)?,
-            out_side(w, kernel, stride, padding)?,
-        ),
-    };
+    let g = Nchw::new(x.dims4()?, kernel, stride, padding)?;
     x.contiguous()?.apply_op1(Im2ColNchw(g))
 }
 
+/// The geometry of an NCHW convolution's patch matrix.
 #[derive(Clone, Copy)]
-struct Nchw {
-    input: (usize, usize, usize, usize),
-    kernel: usize,
-    stride: usize,
-    padding: usize,
-    out: (usize, usize),
+pub(crate) struct Nchw {
+    /// (N, C, H, W).
+    pub input: (usize, usize, usize, usize),
+    pub kernel: usize,
+    pub stride: usize,
+    pub padding: usize,
+    /// (H_out, W_out).
+    pub out: (usize, usize),
 }
 
 impl Nchw {
+    pub fn new(
+        input: (usize, usize, usize, usize),
+        kernel: usize,
+        stride: usize,
+        padding: usize,
+    ) -> Result<Self> {
+        let (_, _, h, w) = input;
+        Ok(Self {
+            input,
+            kernel,
+            stride,
+            padding,
+            out: (
+                out_side(h, kernel, stride, padding)?,
+                out_side(w, kernel, stride, padding)?,
+            ),
+        })
+    }
+
     /// Visits the patch entries that lie inside the input (the others are padding
     /// zeros) one output-row segment at a time: `f(patch_start, input_start, len,
     /// input_step)` covers patch entries `patch_start..patch_start + len`, read from
     /// the input every `input_step` elements.
     fn segments(&self, mut f: impl FnMut(usize, usize, usize, usize)) {
-        let (n, c, h, w) = self.input;
+        let (n, c, _, _) = self.input;
+        let per_sample = c * self.kernel * self.kernel * self.out.0 * self.out.1;
+        for b in 0..n {
+            self.segments_in(b, 0..c, |p, i, len, step| {
+                f(b * per_sample + p, i, len, step)
+            });
+        }
+    }
+
+    /// As [`Nchw::segments`] for sample `b` and input channels `channels` only: patch
+    /// offsets count from the first of those channels' rows, input offsets index the
+    /// whole input.
+    pub fn segments_in(
+        &self,
+        b: usize,
+        channels: std::ops::Range<usize>,
+        mut f: impl FnMut(usize, usize, usize, usize),
+    ) {
+        let (_, c, h, w) = self.input;
         let (k, s, p) = (self.kernel, self.stride, self.padding as isize);
         let (ho, wo) = self.out;
-        let rows = c * k * k;
-        for b in 0..n {
-            for ci in 0..c {
-                for ky in 0..k {
-                    for kx in 0..k {
-                        let row = (ci * k + ky) * k + kx;
-                        let base = (b * rows + row) * ho * wo;
-                        // Output columns whose input column ox·s + kx − p is inside.
-                        let first = (p - kx as isize).max(0) as usize;
-                        let first = first.div_ceil(s);
-                        let last =
-                            ((w as isize - 1 + p - kx as isize) / s as isize).min(wo as isize - 1);
-                        if (w as isize - 1 + p - kx as isize) < 0 || last < first as isize {
+        let c0 = channels.start;
+        for ci in channels {
+            for ky in 0..k {
+                for kx in 0..k {
+                    let row = ((ci - c0) * k + ky) * k + kx;
+                    let base = row * ho * wo;
+                    // Output columns whose input column ox·s + kx − p is inside.
+                    let first = (p - kx as isize).max(0) as usize;
+                    let first = first.div_ceil(s);
+                    let last =
+                        ((w as isize - 1 + p - kx as isize) / s as isize).min(wo as isize - 1);
+                    if (w as isize - 1 + p - kx as isize) < 0 || last < first as isize {
+                        continue;
+                    }
+                    let len = last as usize + 1 - first;
+                    for oy in 0..ho {
+                        let iy = (oy * s + ky) as isize - p;
+                        if iy < 0 || iy >= h as isize {
                             continue;
                         }
-                        let len = last as usize + 1 - first;
-                        for oy in 0..ho {
-                            let iy = (oy * s + ky) as isize - p;
-                            if iy < 0 || iy >= h as isize {
-                                continue;
-                            }
-                            let ix = (first * s + kx) as isize - p;
-                            let input = ((b * c + ci) * h + iy as usize) * w + ix as usize;
-                            f(base + oy * wo + first, input, len, s);
-                        }
+                        let ix = (first * s + kx) as isize - p;
+                        let input = ((b * c + ci) * h + iy as usize) * w + ix as usize;
+                        f(base + oy * wo + first, input, len, s);
                     }
                 }
             }

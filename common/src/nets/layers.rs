@@ -7,6 +7,7 @@
 use candle_core::{D, Device, Result, Tensor, Var};
 use candle_nn::{Init, VarBuilder};
 
+use super::conv_nchw::conv_nchw;
 use super::im2col::im2col_nchw;
 use super::image_norm;
 
@@ -176,6 +177,10 @@ impl Conv {
     }
 
     fn forward_with(&self, x: &Tensor, weight: &Tensor) -> Result<Tensor> {
+        if image_norm::supported(x) {
+            // One fused op each way on the CPU (see `conv_nchw`).
+            return conv_nchw(x, weight, self.stride, self.padding);
+        }
         let (n, c, h, w) = x.dims4()?;
         let out_c = weight.dim(0)?;
         if self.kernel == 1 && self.stride == 1 && self.padding == 0 {

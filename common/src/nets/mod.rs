@@ -19,6 +19,7 @@ pub mod action_mask;
 pub mod adam;
 pub mod augment;
 pub mod checkpoint;
+pub mod conv_nchw;
 pub mod conv_relu;
 pub mod dense;
 pub mod densenet;

@@ -59,12 +59,27 @@ impl<'a> MatRef<'a> {
 /// `dst ← a·b` (or `dst ← dst + a·b` with `accumulate`), `dst` row-major
 /// `a.rows × b.cols`. Runs on candle's compute threads (`run.compute_threads`).
 pub fn sgemm(dst: &mut [f32], accumulate: bool, a: MatRef, b: MatRef) -> Result<()> {
+    sgemm_rows(dst, b.cols, accumulate, a, b)
+}
+
+/// [`sgemm`] into a destination whose rows lie `dst_row_stride` apart (a block of
+/// columns of a wider matrix).
+pub fn sgemm_rows(
+    dst: &mut [f32],
+    dst_row_stride: usize,
+    accumulate: bool,
+    a: MatRef,
+    b: MatRef,
+) -> Result<()> {
     let (m, k, n) = (a.rows, a.cols, b.cols);
     if b.rows != k {
         bail!("sgemm: {}×{} times {}×{}", a.rows, a.cols, b.rows, b.cols)
     }
-    if dst.len() < m * n {
-        bail!("sgemm: a {m}×{n} result in {} elements", dst.len())
+    if dst_row_stride < n || (m > 0 && dst.len() < (m - 1) * dst_row_stride + n) {
+        bail!(
+            "sgemm: a {m}×{n} result with row stride {dst_row_stride} in {} elements",
+            dst.len()
+        )
     }
     a.check("left operand")?;
     b.check("right operand")?;
@@ -73,7 +88,9 @@ pub fn sgemm(dst: &mut [f32], accumulate: bool, a: MatRef, b: MatRef) -> Result<
     }
     if k == 0 {
         if !accumulate {
-            dst[..m * n].fill(0.0);
+            for row in dst.chunks_mut(dst_row_stride).take(m) {
+                row[..n].fill(0.0);
+            }
         }
         return Ok(());
     }
@@ -84,7 +101,7 @@ pub fn sgemm(dst: &mut [f32], accumulate: bool, a: MatRef, b: MatRef) -> Result<
         gemm::Parallelism::None
     };
     // SAFETY: every index the kernel reads or writes was bounds-checked above
-    // (operands through `check`, the destination as m·n contiguous row-major).
+    // (operands through `check`, the destination's last row against its length).
     unsafe {
         gemm::gemm(
             m,
@@ -92,7 +109,7 @@ pub fn sgemm(dst: &mut [f32], accumulate: bool, a: MatRef, b: MatRef) -> Result<
             k,
             dst.as_mut_ptr(),
             1,
-            n as isize,
+            dst_row_stride as isize,
             accumulate,
             a.data.as_ptr(),
             a.col_stride as isize,
@@ -149,6 +166,24 @@ mod tests {
                 assert!((g - 2.0 * w).abs() < 1e-5, "accumulated {g} vs 2·{w}");
             }
         }
+    }
+
+    #[test]
+    fn a_column_block_of_a_wider_destination() {
+        let a: Vec<f32> = (0..6).map(|i| i as f32).collect();
+        let b: Vec<f32> = (0..6).map(|i| 1.0 - i as f32).collect();
+        let (x, y) = (MatRef::rows(&a, 2, 3), MatRef::rows(&b, 3, 2));
+        let want = naive(x, y);
+        // Columns 1..3 of a 2×4 matrix.
+        let mut wide = vec![7.0f32; 8];
+        sgemm_rows(&mut wide[1..], 4, false, x, y).unwrap();
+        assert_eq!(wide[0], 7.0);
+        assert_eq!(wide[3], 7.0);
+        assert_eq!(
+            [wide[1], wide[2], wide[5], wide[6]],
+            [want[0], want[1], want[2], want[3]]
+        );
+        assert!(sgemm_rows(&mut wide[3..], 4, false, x, y).is_err());
     }
 
     #[test]
