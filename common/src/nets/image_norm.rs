@@ -14,6 +14,7 @@
 //! the same optional ReLU, one pass each way.
 
 use super::inplace::{f32_contiguous, with_f32};
+use super::reduce;
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, bail};
 
 /// The fused op over (x (N, C, H, W), γ (C), β (C)).
@@ -25,9 +26,8 @@ struct ImageNorm {
 /// Mean and biased variance of each run of `len` values.
 fn group_mean_var(x: &[f32], len: usize) -> impl Iterator<Item = (f32, f32)> + '_ {
     x.chunks_exact(len).map(move |g| {
-        let mean = g.iter().sum::<f32>() / len as f32;
-        let var = g.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / len as f32;
-        (mean, var)
+        let mean = reduce::sum(g) / len as f32;
+        (mean, reduce::sum_sq_dev(g, mean) / len as f32)
     })
 }
 
@@ -126,11 +126,9 @@ impl CustomOp3 for ImageNorm {
                 .zip(group_stats(xs, hw, self.eps))
                 .enumerate()
             {
-                let (mut sum_dy, mut sum_dy_xhat) = (0f32, 0f32);
-                for (x, dy) in xs.iter().zip(dys) {
-                    sum_dy += dy;
-                    sum_dy_xhat += dy * (x - mean) * inv;
-                }
+                // Σ dy·x̂ = (Σ dy·x − μ·Σ dy)/σ
+                let sum_dy = reduce::sum(dys);
+                let sum_dy_xhat = (reduce::dot(dys, xs) - mean * sum_dy) * inv;
                 dbeta[i % c] += sum_dy;
                 dgamma[i % c] += sum_dy_xhat;
                 let (m_dy, m_dy_xhat) = (sum_dy / hw as f32, sum_dy_xhat / hw as f32);
@@ -259,14 +257,13 @@ impl CustomOp3 for ChannelAffine {
                         .zip(dys.chunks_exact(hw))
                         .enumerate()
                     {
-                        let (mut sum_g, mut sum_gx) = (0f32, 0f32);
-                        let k = s[i % c];
-                        for (((dx, x), y), g) in dxs.iter_mut().zip(xs).zip(ys).zip(dys) {
-                            let g = if !self.relu || *y > 0.0 { *g } else { 0.0 };
-                            sum_g += g;
-                            sum_gx += g * x;
-                            *dx = g * k;
+                        // The gradient after the ReLU's mask, its sums, then ·s.
+                        for ((dx, y), g) in dxs.iter_mut().zip(ys).zip(dys) {
+                            *dx = if !self.relu || *y > 0.0 { *g } else { 0.0 };
                         }
+                        let (sum_g, sum_gx) = (reduce::sum(dxs), reduce::dot(dxs, xs));
+                        let k = s[i % c];
+                        dxs.iter_mut().for_each(|d| *d *= k);
                         dt[i % c] += sum_g;
                         ds[i % c] += sum_gx;
                     }

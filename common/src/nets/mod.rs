@@ -28,6 +28,7 @@ pub mod image_norm;
 pub mod inplace;
 pub mod layers;
 pub mod push_grasp;
+pub mod reduce;
 pub mod relu;
 pub mod rotation;
 pub mod sac;

@@ -175,7 +175,7 @@ mod tests {
         let (x, y) = (MatRef::rows(&a, 2, 3), MatRef::rows(&b, 3, 2));
         let want = naive(x, y);
         // Columns 1..3 of a 2×4 matrix.
-        let mut wide = vec![7.0f32; 8];
+        let mut wide = [7.0f32; 8];
         sgemm_rows(&mut wide[1..], 4, false, x, y).unwrap();
         assert_eq!(wide[0], 7.0);
         assert_eq!(wide[3], 7.0);
