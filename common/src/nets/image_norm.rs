@@ -45,6 +45,26 @@ fn dims(l: &Layout, op: &str) -> Result<(usize, usize, usize)> {
     Ok((n, c, h * w))
 }
 
+type Input<'a> = (&'a CpuStorage, &'a Layout);
+
+/// The inputs of a per-channel op: (N, C, H·W) and the f32 elements of x (N, C, H, W)
+/// and of two per-channel vectors (C) each.
+fn per_channel_inputs<'a>(
+    op: &str,
+    (s1, l1): Input<'a>,
+    (s2, l2): Input<'a>,
+    (s3, l3): Input<'a>,
+) -> Result<((usize, usize, usize), &'a [f32], &'a [f32], &'a [f32])> {
+    let (n, c, hw) = dims(l1, op)?;
+    let x = f32_contiguous(s1, l1, op)?;
+    let a = f32_contiguous(s2, l2, op)?;
+    let b = f32_contiguous(s3, l3, op)?;
+    if a.len() != c || b.len() != c {
+        bail!("{op}: {c} channels, {} scales, {} shifts", a.len(), b.len())
+    }
+    Ok(((n, c, hw), x, a, b))
+}
+
 impl CustomOp3 for ImageNorm {
     fn name(&self) -> &'static str {
         "image-norm"
@@ -59,18 +79,8 @@ impl CustomOp3 for ImageNorm {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let (n, c, hw) = dims(l1, self.name())?;
-        let x = f32_contiguous(s1, l1, self.name())?;
-        let gamma = f32_contiguous(s2, l2, self.name())?;
-        let beta = f32_contiguous(s3, l3, self.name())?;
-        if gamma.len() != c || beta.len() != c {
-            bail!(
-                "{}: {c} channels, {} scales, {} shifts",
-                self.name(),
-                gamma.len(),
-                beta.len()
-            )
-        }
+        let ((n, c, hw), x, gamma, beta) =
+            per_channel_inputs(self.name(), (s1, l1), (s2, l2), (s3, l3))?;
         let mut y = vec![0f32; n * c * hw];
         for (i, ((xs, ys), (mean, inv))) in x
             .chunks_exact(hw)
@@ -204,18 +214,8 @@ impl CustomOp3 for ChannelAffine {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let (_, c, hw) = dims(l1, self.name())?;
-        let x = f32_contiguous(s1, l1, self.name())?;
-        let scale = f32_contiguous(s2, l2, self.name())?;
-        let shift = f32_contiguous(s3, l3, self.name())?;
-        if scale.len() != c || shift.len() != c {
-            bail!(
-                "{}: {c} channels, {} scales, {} shifts",
-                self.name(),
-                scale.len(),
-                shift.len()
-            )
-        }
+        let ((_, c, hw), x, scale, shift) =
+            per_channel_inputs(self.name(), (s1, l1), (s2, l2), (s3, l3))?;
         let mut y = vec![0f32; x.len()];
         for (i, (ys, xs)) in y.chunks_exact_mut(hw).zip(x.chunks_exact(hw)).enumerate() {
             let (s, t) = (scale[i % c], shift[i % c]);

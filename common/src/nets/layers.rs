@@ -1,6 +1,6 @@
 //! Layers with the behaviour the push-grasp networks need and candle 0.11 lacks:
-//! a convolution that is im2col + one matmul (both directions; on the CPU through the
-//! patch op of [`super::im2col`]), a normalisation that can use per-image statistics (what
+//! a convolution that is im2col + matmul (on the CPU one fused op,
+//! [`super::conv_nchw`]), a normalisation that can use per-image statistics (what
 //! the reference's batch-of-1 train-mode BatchNorm computes, but batchable), and a
 //! 3×3/2 max pool with a backward pass.
 
