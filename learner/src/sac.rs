@@ -252,37 +252,20 @@ impl Sac {
 
     /// Step 2's critic target, with a′ = π(s′) drawn with noise `eps_next`.
     fn target(&self, b: &SacBatch, eps_next: &Tensor, alpha: f64) -> Result<Tensor> {
-        let next = self.next_action(b, eps_next)?;
-        self.target_from(b, &next, &self.target_features(b)?, alpha)
-    }
-
-    /// a′ ~ π(·|s′) with noise `eps_next`, and log π(a′|s′).
-    fn next_action(&self, b: &SacBatch, eps_next: &Tensor) -> Result<(Tensor, Tensor)> {
-        self.nets
-            .actor
-            .sample(&b.next_images, &b.next_states, eps_next)
-    }
-
-    /// The target critic's features of s′.
-    fn target_features(&self, b: &SacBatch) -> Result<Tensor> {
-        self.nets.target.features(&b.next_images, &b.next_states)
-    }
-
-    /// The critic target from a′, log π(a′|s′) and the target's features of s′.
-    fn target_from(
-        &self,
-        b: &SacBatch,
-        (next_a, next_logp): &(Tensor, Tensor),
-        features: &Tensor,
-        alpha: f64,
-    ) -> Result<Tensor> {
-        let (t1, t2) = self.nets.target.heads_frozen(features, next_a)?;
+        let (next_a, next_logp) =
+            self.nets
+                .actor
+                .sample(&b.next_images, &b.next_states, eps_next)?;
+        let (t1, t2) = self
+            .nets
+            .target
+            .q_frozen(&b.next_images, &b.next_states, &next_a)?;
         Ok(critic_target(
             &b.rewards,
             &b.dones,
             &t1,
             &t2,
-            next_logp,
+            &next_logp,
             alpha,
             self.cfg.discount,
         )?

@@ -47,22 +47,34 @@ fn dims(l: &Layout, op: &str) -> Result<(usize, usize, usize)> {
 
 type Input<'a> = (&'a CpuStorage, &'a Layout);
 
-/// The inputs of a per-channel op: (N, C, H·W) and the f32 elements of x (N, C, H, W)
-/// and of two per-channel vectors (C) each.
+/// The inputs of a per-channel op: x (N, C, H, W) and two per-channel vectors (C).
+struct PerChannel<'a> {
+    /// (N, C, H·W).
+    dims: (usize, usize, usize),
+    x: &'a [f32],
+    a: &'a [f32],
+    b: &'a [f32],
+}
+
 fn per_channel_inputs<'a>(
     op: &str,
     (s1, l1): Input<'a>,
     (s2, l2): Input<'a>,
     (s3, l3): Input<'a>,
-) -> Result<((usize, usize, usize), &'a [f32], &'a [f32], &'a [f32])> {
-    let (n, c, hw) = dims(l1, op)?;
+) -> Result<PerChannel<'a>> {
+    let dims = dims(l1, op)?;
     let x = f32_contiguous(s1, l1, op)?;
     let a = f32_contiguous(s2, l2, op)?;
     let b = f32_contiguous(s3, l3, op)?;
-    if a.len() != c || b.len() != c {
-        bail!("{op}: {c} channels, {} scales, {} shifts", a.len(), b.len())
+    if a.len() != dims.1 || b.len() != dims.1 {
+        bail!(
+            "{op}: {} channels, {} scales, {} shifts",
+            dims.1,
+            a.len(),
+            b.len()
+        )
     }
-    Ok(((n, c, hw), x, a, b))
+    Ok(PerChannel { dims, x, a, b })
 }
 
 impl CustomOp3 for ImageNorm {
@@ -79,8 +91,12 @@ impl CustomOp3 for ImageNorm {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let ((n, c, hw), x, gamma, beta) =
-            per_channel_inputs(self.name(), (s1, l1), (s2, l2), (s3, l3))?;
+        let PerChannel {
+            dims: (n, c, hw),
+            x,
+            a: gamma,
+            b: beta,
+        } = per_channel_inputs(self.name(), (s1, l1), (s2, l2), (s3, l3))?;
         let mut y = vec![0f32; n * c * hw];
         for (i, ((xs, ys), (mean, inv))) in x
             .chunks_exact(hw)
@@ -214,8 +230,12 @@ impl CustomOp3 for ChannelAffine {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let ((_, c, hw), x, scale, shift) =
-            per_channel_inputs(self.name(), (s1, l1), (s2, l2), (s3, l3))?;
+        let PerChannel {
+            dims: (_, c, hw),
+            x,
+            a: scale,
+            b: shift,
+        } = per_channel_inputs(self.name(), (s1, l1), (s2, l2), (s3, l3))?;
         let mut y = vec![0f32; x.len()];
         for (i, (ys, xs)) in y.chunks_exact_mut(hw).zip(x.chunks_exact(hw)).enumerate() {
             let (s, t) = (scale[i % c], shift[i % c]);

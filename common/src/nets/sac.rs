@@ -424,17 +424,8 @@ impl Critic {
         states: &Tensor,
         actions: &Tensor,
     ) -> Result<(Tensor, Tensor)> {
-        self.heads_frozen(&self.features(images, states)?, actions)
-    }
-
-    /// The extractor's features, as constants (for [`Critic::heads_frozen`]).
-    pub fn features(&self, images: &Tensor, states: &Tensor) -> Result<Tensor> {
-        Ok(self.extractor.forward(images, states)?.detach())
-    }
-
-    /// [`Critic::q_frozen`] from features computed beforehand.
-    pub fn heads_frozen(&self, features: &Tensor, actions: &Tensor) -> Result<(Tensor, Tensor)> {
-        let x = Tensor::cat(&[features.clone(), actions.clone()], 1)?;
+        let f = self.extractor.forward(images, states)?.detach();
+        let x = Tensor::cat(&[f, actions.clone()], 1)?;
         Ok((
             self.q1.forward_with(&x, true)?.squeeze(1)?,
             self.q2.forward_with(&x, true)?.squeeze(1)?,
