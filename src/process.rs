@@ -18,8 +18,8 @@ pub fn init_logging() {
         .try_init();
 }
 
-/// Applies `run.flush_denormals`, `run.keep_freed_memory` and `run.compute_threads` to
-/// the process; threads spawned later inherit them.
+/// Applies `run.flush_denormals`, `run.keep_freed_memory`, `run.op_threads` and
+/// `run.compute_threads` to the process; threads spawned later inherit them.
 ///
 /// Candle reads `RAYON_NUM_THREADS` and `CANDLE_NUM_THREADS` from the environment, so
 /// this sets them; it must run before any other thread starts and before the first
@@ -35,6 +35,10 @@ pub fn configure_compute(common: &crate::cli::CommonArgs) {
     if cfg.run.keep_freed_memory {
         keep_freed_memory();
     }
+    armada_common::nets::op_threads::set_op_threads(match cfg.run.op_threads {
+        0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+        n => n,
+    });
     let n = cfg.run.compute_threads;
     if n == 0 || std::env::var_os("RAYON_NUM_THREADS").is_some() {
         return;

@@ -364,6 +364,11 @@ pub struct RunConfig {
     /// than on two (README, "Compute settings"), and in `train` the actor and the learner
     /// each run on their own core. 0: one per core (candle's default).
     pub compute_threads: usize,
+    /// Threads the fused network ops (NatureCNN's convolutions) split each batch over,
+    /// meeting once per op (`nets::op_threads`); 0: one per core. 1 by default, for the
+    /// same reason as `compute_threads`; 2 uses the second core in `bench` and in a
+    /// learner process of its own.
+    pub op_threads: usize,
     /// Flush subnormal floats to zero in every thread (`denormals`): in long SAC runs
     /// they made the learner's update 1.7× slower.
     pub flush_denormals: bool,
@@ -379,6 +384,7 @@ impl Default for RunConfig {
             dir: PathBuf::from("runs"),
             seed: 1,
             compute_threads: 1,
+            op_threads: 1,
             flush_denormals: true,
             keep_freed_memory: true,
         }

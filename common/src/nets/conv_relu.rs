@@ -12,8 +12,10 @@
 
 use super::im2col::Nhwc;
 use super::inplace::{f32_contiguous, with_f32};
+use super::op_threads::{for_each_part, op_threads};
 use super::sgemm::{MatRef, sgemm};
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, bail};
+use std::ops::Range;
 
 /// Floats in one chunk of the patch matrix (2 MiB): a few samples at a time.
 const CHUNK_FLOATS: usize = 1 << 19;
@@ -22,6 +24,14 @@ struct ConvRelu {
     g: Nhwc,
     out_channels: usize,
     input_grad: bool,
+    /// Threads the samples are split over ([`op_threads`]).
+    threads: usize,
+}
+
+fn add_into(dst: &mut [f32], src: &[f32]) {
+    for (d, s) in dst.iter_mut().zip(src) {
+        *d += s;
+    }
 }
 
 impl ConvRelu {
@@ -39,6 +49,62 @@ impl ConvRelu {
         self.g.runs_in(b0..b1, |p, i, len| {
             cols[p..p + len].copy_from_slice(&x[i..i + len])
         });
+    }
+
+    /// The backward pass of samples `part`: adds their input gradient into `dx` (the
+    /// rows of those samples only; empty without an input gradient) and returns their
+    /// (weight, bias) gradients. `xwyg`: input, weight, output and output gradient.
+    fn backward_part(
+        &self,
+        part: Range<usize>,
+        dx: &mut [f32],
+        (x, w, y, g): (&[f32], &[f32], &[f32], &[f32]),
+    ) -> Result<(Vec<f32>, Vec<f32>)> {
+        let (kc, oc) = (self.g.patch_len(), self.out_channels);
+        let rps = self.rows_per_sample();
+        let chunk = self.chunk();
+        let (_, h, wd, c) = self.g.input;
+        let dx_offset = part.start * h * wd * c;
+        let mut dw = vec![0f32; kc * oc];
+        let mut db = vec![0f32; oc];
+        let mut cols = vec![0f32; chunk.min(part.len()) * rps * kc];
+        let mut gz = vec![0f32; chunk.min(part.len()) * rps * oc];
+        for b0 in part.clone().step_by(chunk) {
+            let b1 = (b0 + chunk).min(part.end);
+            let rows = (b1 - b0) * rps;
+            let span = b0 * rps * oc..b1 * rps * oc;
+            // The gradient before the ReLU, and the bias gradient.
+            let gz = &mut gz[..rows * oc];
+            for ((z, y), g) in gz.iter_mut().zip(&y[span.clone()]).zip(&g[span]) {
+                *z = if *y > 0.0 { *g } else { 0.0 };
+            }
+            for row in gz.chunks_exact(oc) {
+                add_into(&mut db, row);
+            }
+            let cols = &mut cols[..rows * kc];
+            self.fill(x, b0, b1, cols);
+            // dW += colsᵀ · gz
+            sgemm(
+                &mut dw,
+                b0 > part.start,
+                MatRef::rows(cols, rows, kc).t(),
+                MatRef::rows(gz, rows, oc),
+            )?;
+            if self.input_grad {
+                // dcols = gz · Wᵀ, added back where each patch came from.
+                sgemm(
+                    cols,
+                    false,
+                    MatRef::rows(gz, rows, oc),
+                    MatRef::rows(w, kc, oc).t(),
+                )?;
+                self.g.runs_in(b0..b1, |p, i, len| {
+                    let i = i - dx_offset;
+                    add_into(&mut dx[i..i + len], &cols[p..p + len]);
+                });
+            }
+        }
+        Ok((dw, db))
     }
 
     fn check(&self, x: usize, w: usize, b: usize) -> Result<()> {
@@ -76,24 +142,27 @@ impl CustomOp3 for ConvRelu {
         let rps = self.rows_per_sample();
         let chunk = self.chunk();
         let mut y = vec![0f32; n * rps * oc];
-        let mut cols = vec![0f32; chunk.min(n) * rps * kc];
-        for b0 in (0..n).step_by(chunk) {
-            let b1 = (b0 + chunk).min(n);
-            let rows = (b1 - b0) * rps;
-            self.fill(x, b0, b1, &mut cols);
-            let out = &mut y[b0 * rps * oc..b1 * rps * oc];
-            sgemm(
-                out,
-                false,
-                MatRef::rows(&cols[..rows * kc], rows, kc),
-                MatRef::rows(w, kc, oc),
-            )?;
-            for row in out.chunks_exact_mut(oc) {
-                for (v, b) in row.iter_mut().zip(bias) {
-                    *v = (*v + b).max(0.0);
+        for_each_part(self.threads, n, &mut y, rps * oc, |part, y| {
+            let mut cols = vec![0f32; chunk.min(part.len()) * rps * kc];
+            for b0 in part.clone().step_by(chunk) {
+                let b1 = (b0 + chunk).min(part.end);
+                let rows = (b1 - b0) * rps;
+                self.fill(x, b0, b1, &mut cols);
+                let out = &mut y[(b0 - part.start) * rps * oc..(b1 - part.start) * rps * oc];
+                sgemm(
+                    out,
+                    false,
+                    MatRef::rows(&cols[..rows * kc], rows, kc),
+                    MatRef::rows(w, kc, oc),
+                )?;
+                for row in out.chunks_exact_mut(oc) {
+                    for (v, b) in row.iter_mut().zip(bias) {
+                        *v = (*v + b).max(0.0);
+                    }
                 }
             }
-        }
+            Ok(())
+        })?;
         let (ho, wo) = self.g.out;
         Ok((CpuStorage::F32(y), Shape::from((n, ho, wo, oc))))
     }
@@ -109,10 +178,10 @@ impl CustomOp3 for ConvRelu {
         let (n, h, wd, c) = self.g.input;
         let (kc, oc) = (self.g.patch_len(), self.out_channels);
         let rps = self.rows_per_sample();
-        let chunk = self.chunk();
+        let mut dx = vec![0f32; if self.input_grad { n * h * wd * c } else { 0 }];
+        let dx_unit = if self.input_grad { h * wd * c } else { 0 };
         let mut dw = vec![0f32; kc * oc];
         let mut db = vec![0f32; oc];
-        let mut dx = vec![0f32; if self.input_grad { n * h * wd * c } else { 0 }];
         with_f32(x, |x| {
             with_f32(w, |w| {
                 with_f32(res, |y| {
@@ -120,45 +189,12 @@ impl CustomOp3 for ConvRelu {
                         if y.len() != g.len() || y.len() != n * rps * oc {
                             bail!("conv-relu: {} outputs, {} gradients", y.len(), g.len())
                         }
-                        let mut cols = vec![0f32; chunk.min(n) * rps * kc];
-                        let mut gz = vec![0f32; chunk.min(n) * rps * oc];
-                        for b0 in (0..n).step_by(chunk) {
-                            let b1 = (b0 + chunk).min(n);
-                            let rows = (b1 - b0) * rps;
-                            let span = b0 * rps * oc..b1 * rps * oc;
-                            // The gradient before the ReLU, and the bias gradient.
-                            let gz = &mut gz[..rows * oc];
-                            for ((z, y), g) in gz.iter_mut().zip(&y[span.clone()]).zip(&g[span]) {
-                                *z = if *y > 0.0 { *g } else { 0.0 };
-                            }
-                            for row in gz.chunks_exact(oc) {
-                                for (d, v) in db.iter_mut().zip(row) {
-                                    *d += v;
-                                }
-                            }
-                            let cols = &mut cols[..rows * kc];
-                            self.fill(x, b0, b1, cols);
-                            // dW += colsᵀ · gz
-                            sgemm(
-                                &mut dw,
-                                b0 > 0,
-                                MatRef::rows(cols, rows, kc).t(),
-                                MatRef::rows(gz, rows, oc),
-                            )?;
-                            if self.input_grad {
-                                // dcols = gz · Wᵀ, added back where each patch came from.
-                                sgemm(
-                                    cols,
-                                    false,
-                                    MatRef::rows(gz, rows, oc),
-                                    MatRef::rows(w, kc, oc).t(),
-                                )?;
-                                self.g.runs_in(b0..b1, |p, i, len| {
-                                    for (o, v) in dx[i..i + len].iter_mut().zip(&cols[p..p + len]) {
-                                        *o += v;
-                                    }
-                                });
-                            }
+                        let parts = for_each_part(self.threads, n, &mut dx, dx_unit, |part, dx| {
+                            self.backward_part(part, dx, (x, w, y, g))
+                        })?;
+                        for (pw, pb) in parts {
+                            add_into(&mut dw, &pw);
+                            add_into(&mut db, &pb);
                         }
                         Ok(())
                     })
@@ -189,6 +225,18 @@ pub fn conv_relu_nhwc(
     kernel: usize,
     stride: usize,
 ) -> Result<Tensor> {
+    conv_relu_on(op_threads(), x, w, b, kernel, stride)
+}
+
+/// [`conv_relu_nhwc`] with its samples split over `threads` threads.
+fn conv_relu_on(
+    threads: usize,
+    x: &Tensor,
+    w: &Tensor,
+    b: &Tensor,
+    kernel: usize,
+    stride: usize,
+) -> Result<Tensor> {
     let g = Nhwc::new(x.dims4()?, kernel, stride)?;
     let (kc, oc) = w.dims2()?;
     if kc != g.patch_len() || b.dims1()? != oc {
@@ -204,6 +252,7 @@ pub fn conv_relu_nhwc(
         g,
         out_channels: oc,
         input_grad: x.track_op(),
+        threads,
     };
     x.contiguous()?
         .apply_op3(&w.contiguous()?, &b.contiguous()?, op)
@@ -255,6 +304,28 @@ mod tests {
             for (t, what) in [(&x, "input"), (&w, "weight"), (&b, "bias")] {
                 let e = max_abs_diff(gw.get(t).unwrap(), gg.get(t).unwrap());
                 assert!(e < 1e-3, "kernel {k}: {what} gradient off by {e}");
+            }
+        }
+    }
+
+    #[test]
+    fn split_over_threads_gives_the_same_result() {
+        let d = Device::Cpu;
+        let x = Var::from_tensor(&Tensor::randn(0f32, 1.0, (37, 20, 20, 3), &d).unwrap()).unwrap();
+        let w = Var::from_tensor(&Tensor::randn(0f32, 0.3, (192, 4), &d).unwrap()).unwrap();
+        let b = Var::from_tensor(&Tensor::randn(0f32, 0.3, 4, &d).unwrap()).unwrap();
+        let run = |threads| {
+            let y = conv_relu_on(threads, &x, &w, &b, 8, 4).unwrap();
+            let g = y.sqr().unwrap().sum_all().unwrap().backward().unwrap();
+            let grads = [&x, &w, &b].map(|t| g.get(t).unwrap().clone());
+            (y, grads)
+        };
+        let (y1, g1) = run(1);
+        for threads in [2, 3] {
+            let (y, g) = run(threads);
+            assert_eq!(max_abs_diff(&y1, &y), 0.0, "forward on {threads} threads");
+            for (a, b) in g1.iter().zip(&g) {
+                assert!(max_abs_diff(a, b) < 1e-3, "gradient on {threads} threads");
             }
         }
     }

@@ -27,6 +27,7 @@ pub mod im2col;
 pub mod image_norm;
 pub mod inplace;
 pub mod layers;
+pub mod op_threads;
 pub mod push_grasp;
 pub mod reduce;
 pub mod relu;
