@@ -12,8 +12,10 @@
 
 use super::im2col::Nchw;
 use super::inplace::{f32_contiguous, with_f32};
+use super::op_threads::{for_each_part, op_threads};
 use super::sgemm::{MatRef, sgemm, sgemm_rows};
 use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Tensor, bail};
+use std::ops::Range;
 
 /// Floats in one chunk of the patch matrix (2 MiB).
 const CHUNK_FLOATS: usize = 1 << 19;
@@ -22,6 +24,8 @@ struct ConvNchw {
     g: Nchw,
     out_channels: usize,
     input_grad: bool,
+    /// Threads the input channels are split over ([`op_threads`]).
+    threads: usize,
 }
 
 impl ConvNchw {
@@ -70,6 +74,111 @@ impl ConvNchw {
     }
 }
 
+impl ConvNchw {
+    /// The share of input channels `part` in every output: (N, O, H_out·W_out).
+    fn forward_part(&self, x: &[f32], w: &[f32], part: Range<usize>) -> Result<Vec<f32>> {
+        let (n, c, _, _) = self.g.input;
+        let (o, po, kk) = (self.out_channels, self.pixels_out(), self.kk());
+        let mut y = vec![0f32; n * o * po];
+        let chunk = self.chunk().min(part.len().max(1));
+        let mut cols = vec![0f32; if self.pointwise() { 0 } else { chunk * kk * po }];
+        for b in 0..n {
+            let yb = &mut y[b * o * po..(b + 1) * o * po];
+            if self.pointwise() {
+                let xb = &x[(b * c + part.start) * po..(b * c + part.end) * po];
+                let xb = MatRef::rows(xb, part.len(), po);
+                sgemm(yb, false, self.weight_block(w, part.start, part.end), xb)?;
+                continue;
+            }
+            for c0 in part.clone().step_by(chunk) {
+                let c1 = (c0 + chunk).min(part.end);
+                let rows = (c1 - c0) * kk;
+                self.fill(x, b, c0, c1, &mut cols);
+                sgemm(
+                    yb,
+                    c0 > part.start,
+                    self.weight_block(w, c0, c1),
+                    MatRef::rows(&cols[..rows * po], rows, po),
+                )?;
+            }
+        }
+        Ok(y)
+    }
+
+    /// The gradients of input channels `part`: the weight's columns of those channels
+    /// (O, |part|·k·k) and, when the input needs one, the input gradient of those
+    /// channels (N, |part|, H, W; empty otherwise).
+    fn backward_part(
+        &self,
+        x: &[f32],
+        w: &[f32],
+        g: &[f32],
+        part: Range<usize>,
+    ) -> Result<(Vec<f32>, Vec<f32>)> {
+        let (n, c, h, wd) = self.g.input;
+        let (o, po, kk) = (self.out_channels, self.pixels_out(), self.kk());
+        let pc = part.len();
+        let mut dw = vec![0f32; o * pc * kk];
+        let mut dx = vec![0f32; if self.input_grad { n * pc * h * wd } else { 0 }];
+        let chunk = if self.pointwise() {
+            pc.max(1)
+        } else {
+            self.chunk().min(pc.max(1))
+        };
+        let mut cols = vec![0f32; if self.pointwise() { 0 } else { chunk * kk * po }];
+        let mut dcols = vec![
+            0f32;
+            if self.input_grad && !self.pointwise() {
+                chunk * kk * po
+            } else {
+                0
+            }
+        ];
+        for b in 0..n {
+            let gb = MatRef::rows(&g[b * o * po..(b + 1) * o * po], o, po);
+            // Input index of (b, part.start, 0, 0) minus its index in `dx`.
+            let dx_offset = (b * (c - pc) + part.start) * h * wd;
+            for c0 in part.clone().step_by(chunk) {
+                let c1 = (c0 + chunk).min(part.end);
+                let rows = (c1 - c0) * kk;
+                let patches = if self.pointwise() {
+                    MatRef::rows(&x[(b * c + c0) * po..(b * c + c1) * po], c1 - c0, po)
+                } else {
+                    self.fill(x, b, c0, c1, &mut cols);
+                    MatRef::rows(&cols[..rows * po], rows, po)
+                };
+                // dW[:, chunk] += dY · patchesᵀ
+                sgemm_rows(
+                    &mut dw[(c0 - part.start) * kk..],
+                    pc * kk,
+                    true,
+                    gb,
+                    patches.t(),
+                )?;
+                if !self.input_grad {
+                    continue;
+                }
+                // dpatches = W[:, chunk]ᵀ · dY, scattered back.
+                let wb = self.weight_block(w, c0, c1).t();
+                if self.pointwise() {
+                    let at = (b * c + c0) * po - dx_offset;
+                    sgemm(&mut dx[at..at + (c1 - c0) * po], false, wb, gb)?;
+                } else {
+                    let d = &mut dcols[..rows * po];
+                    sgemm(d, false, wb, gb)?;
+                    self.g.segments_in(b, c0..c1, |p, i, len, step| {
+                        let i = i - dx_offset;
+                        for (j, v) in d[p..p + len].iter().enumerate() {
+                            dx[i + j * step] += v;
+                        }
+                    });
+                }
+            }
+        }
+        Ok((dw, dx))
+    }
+}
+
 impl CustomOp2 for ConvNchw {
     fn name(&self) -> &'static str {
         "conv-nchw"
@@ -85,7 +194,7 @@ impl CustomOp2 for ConvNchw {
         let x = f32_contiguous(s1, l1, self.name())?;
         let w = f32_contiguous(s2, l2, self.name())?;
         let (n, c, h, wd) = self.g.input;
-        let (o, po) = (self.out_channels, self.pixels_out());
+        let o = self.out_channels;
         if x.len() != n * c * h * wd || w.len() != o * c * self.kk() {
             bail!(
                 "conv-nchw: {} inputs and {} weights for {:?}",
@@ -94,33 +203,16 @@ impl CustomOp2 for ConvNchw {
                 self.g.input
             )
         }
-        let mut y = vec![0f32; n * o * po];
-        if self.pointwise() {
-            for b in 0..n {
-                let xb = MatRef::rows(&x[b * c * po..(b + 1) * c * po], c, po);
-                sgemm(
-                    &mut y[b * o * po..(b + 1) * o * po],
-                    false,
-                    MatRef::rows(w, o, c),
-                    xb,
-                )?;
-            }
-        } else {
-            let chunk = self.chunk().min(c);
-            let mut cols = vec![0f32; chunk * self.kk() * po];
-            for b in 0..n {
-                let yb = &mut y[b * o * po..(b + 1) * o * po];
-                for c0 in (0..c).step_by(chunk) {
-                    let c1 = (c0 + chunk).min(c);
-                    let rows = (c1 - c0) * self.kk();
-                    self.fill(x, b, c0, c1, &mut cols);
-                    sgemm(
-                        yb,
-                        c0 > 0,
-                        self.weight_block(w, c0, c1),
-                        MatRef::rows(&cols[..rows * po], rows, po),
-                    )?;
-                }
+        // Each thread takes a range of input channels and sums their share of every
+        // output; the shares are added at the end.
+        let mut shares = for_each_part(self.threads, c, &mut [], 0, |part, _| {
+            self.forward_part(x, w, part)
+        })?
+        .into_iter();
+        let mut y = shares.next().unwrap_or_default();
+        for share in shares {
+            for (v, s) in y.iter_mut().zip(&share) {
+                *v += s;
             }
         }
         let (ho, wo) = self.g.out;
@@ -136,9 +228,7 @@ impl CustomOp2 for ConvNchw {
     ) -> Result<(Option<Tensor>, Option<Tensor>)> {
         let (n, c, h, wd) = self.g.input;
         let (o, po, kk) = (self.out_channels, self.pixels_out(), self.kk());
-        let mut dw = vec![0f32; o * c * kk];
-        let mut dx = vec![0f32; if self.input_grad { n * c * h * wd } else { 0 }];
-        with_f32(x, |x| {
+        let (dw, dx) = with_f32(x, |x| {
             with_f32(w, |w| {
                 with_f32(grad, |g| {
                     if g.len() != n * o * po {
@@ -148,45 +238,27 @@ impl CustomOp2 for ConvNchw {
                             n * o * po
                         )
                     }
-                    let chunk = if self.pointwise() {
-                        c
-                    } else {
-                        self.chunk().min(c)
-                    };
-                    let mut cols = vec![0f32; if self.pointwise() { 0 } else { chunk * kk * po }];
-                    let mut dcols = vec![0f32; if self.input_grad { chunk * kk * po } else { 0 }];
-                    for b in 0..n {
-                        let gb = MatRef::rows(&g[b * o * po..(b + 1) * o * po], o, po);
-                        for c0 in (0..c).step_by(chunk) {
-                            let c1 = (c0 + chunk).min(c);
-                            let rows = (c1 - c0) * kk;
-                            let patches = if self.pointwise() {
-                                MatRef::rows(&x[b * c * po..(b + 1) * c * po], c, po)
-                            } else {
-                                self.fill(x, b, c0, c1, &mut cols);
-                                MatRef::rows(&cols[..rows * po], rows, po)
-                            };
-                            // dW[:, chunk] += dY · patchesᵀ
-                            sgemm_rows(&mut dw[c0 * kk..], c * kk, true, gb, patches.t())?;
-                            if self.input_grad {
-                                // dpatches = W[:, chunk]ᵀ · dY, scattered back.
-                                let wb = self.weight_block(w, c0, c1).t();
-                                if self.pointwise() {
-                                    let dxb = &mut dx[b * c * po..(b + 1) * c * po];
-                                    sgemm(dxb, false, wb, gb)?;
-                                } else {
-                                    let d = &mut dcols[..rows * po];
-                                    sgemm(d, false, wb, gb)?;
-                                    self.g.segments_in(b, c0..c1, |p, i, len, step| {
-                                        for (j, v) in d[p..p + len].iter().enumerate() {
-                                            dx[i + j * step] += v;
-                                        }
-                                    });
-                                }
-                            }
+                    let parts = for_each_part(self.threads, c, &mut [], 0, |part, _| {
+                        Ok((part.clone(), self.backward_part(x, w, g, part)?))
+                    })?;
+                    if parts.len() == 1 {
+                        return Ok(parts.into_iter().next().map(|(_, d)| d).unwrap_or_default());
+                    }
+                    // Each part's weight columns and input channels back in place.
+                    let mut dw = vec![0f32; o * c * kk];
+                    let mut dx = vec![0f32; if self.input_grad { n * c * h * wd } else { 0 }];
+                    for (part, (pw, px)) in parts {
+                        let width = part.len() * kk;
+                        for (row, src) in dw.chunks_exact_mut(c * kk).zip(pw.chunks_exact(width)) {
+                            row[part.start * kk..part.end * kk].copy_from_slice(src);
+                        }
+                        let plane = part.len() * h * wd;
+                        for (b, src) in px.chunks_exact(plane).enumerate() {
+                            let at = (b * c + part.start) * h * wd;
+                            dx[at..at + plane].copy_from_slice(src);
                         }
                     }
-                    Ok(())
+                    Ok((dw, dx))
                 })
             })
         })?;
@@ -203,6 +275,17 @@ impl CustomOp2 for ConvNchw {
 /// The convolution of `x` (N, C, H, W) with `w` (O, C, k, k), stride `stride`, zero
 /// padding `padding`: (N, O, H_out, W_out). f32 on the CPU; differentiable in both.
 pub fn conv_nchw(x: &Tensor, w: &Tensor, stride: usize, padding: usize) -> Result<Tensor> {
+    conv_nchw_on(op_threads(), x, w, stride, padding)
+}
+
+/// [`conv_nchw`] with its input channels split over `threads` threads.
+fn conv_nchw_on(
+    threads: usize,
+    x: &Tensor,
+    w: &Tensor,
+    stride: usize,
+    padding: usize,
+) -> Result<Tensor> {
     let (o, wc, k, k2) = w.dims4()?;
     let input = x.dims4()?;
     if k != k2 || wc != input.1 {
@@ -216,6 +299,7 @@ pub fn conv_nchw(x: &Tensor, w: &Tensor, stride: usize, padding: usize) -> Resul
         g: Nchw::new(input, k, stride, padding)?,
         out_channels: o,
         input_grad: x.track_op(),
+        threads,
     };
     x.contiguous()?.apply_op2(&w.contiguous()?, op)
 }
@@ -258,6 +342,43 @@ mod tests {
                     e < 2e-3,
                     "kernel {k}, {c} channels: {what} gradient off by {e}"
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn split_over_threads_gives_the_same_result() {
+        let d = Device::Cpu;
+        for (n, c, side, o, k, s, p) in [(2, 70, 40, 3, 3, 1, 1), (3, 9, 8, 4, 1, 1, 0)] {
+            let v = |shape: (usize, usize, usize, usize)| {
+                Var::from_tensor(&Tensor::randn(0f32, 1.0, shape, &d).unwrap()).unwrap()
+            };
+            let (x, w) = (v((n, c, side, side)), v((o, c, k, k)));
+            let run = |threads| {
+                let y = conv_nchw_on(threads, &x, &w, s, p).unwrap();
+                let g = y.sqr().unwrap().sum_all().unwrap().backward().unwrap();
+                (y, [&x, &w].map(|t| g.get(t).unwrap().clone()))
+            };
+            let (y1, g1) = run(1);
+            for threads in [2, 3] {
+                let (y, g) = run(threads);
+                assert!(
+                    max_abs_diff(&y1, &y) < 1e-3,
+                    "forward, kernel {k}, {threads} threads"
+                );
+                for (a, b) in g1.iter().zip(&g) {
+                    let e = max_abs_diff(a, b)
+                        / a.abs()
+                            .unwrap()
+                            .max_all()
+                            .unwrap()
+                            .to_scalar::<f32>()
+                            .unwrap();
+                    assert!(
+                        e < 1e-4,
+                        "kernel {k}, {threads} threads: gradient off by {e}"
+                    );
+                }
             }
         }
     }

@@ -189,9 +189,10 @@ impl CustomOp3 for ConvRelu {
                         if y.len() != g.len() || y.len() != n * rps * oc {
                             bail!("conv-relu: {} outputs, {} gradients", y.len(), g.len())
                         }
-                        let parts = for_each_part(self.threads, n, &mut dx, dx_unit, |part, dx| {
-                            self.backward_part(part, dx, (x, w, y, g))
-                        })?;
+                        let parts =
+                            for_each_part(self.threads, n, &mut dx, dx_unit, |part, dx| {
+                                self.backward_part(part, dx, (x, w, y, g))
+                            })?;
                         for (pw, pb) in parts {
                             add_into(&mut dw, &pw);
                             add_into(&mut db, &pb);
