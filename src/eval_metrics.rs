@@ -7,12 +7,15 @@
 use serde::Serialize;
 
 /// What one test run did.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct RunCounts {
     pub objects: usize,
     pub actions: usize,
     pub grasps: usize,
     pub successes: usize,
+    /// The simulator went unstable during the run's last action and was restarted
+    /// (REFERENCE §10); the run ended there and counts as it stood.
+    pub sim_restarted: bool,
 }
 
 impl RunCounts {
@@ -29,6 +32,8 @@ pub struct TestMetrics {
     pub grasp_success: Option<f64>,
     pub action_efficiency: Option<f64>,
     pub grasp_to_push_ratio: Option<f64>,
+    /// Runs that ended in a simulator restart (included in the figures above).
+    pub sim_restarts: usize,
 }
 
 pub fn metrics(runs: &[RunCounts]) -> TestMetrics {
@@ -47,6 +52,7 @@ pub fn metrics(runs: &[RunCounts]) -> TestMetrics {
         grasp_success: mean(&|r| r.successes as f64 / r.grasps.max(1) as f64),
         action_efficiency: mean(&|r| r.objects as f64 / r.actions.max(1) as f64),
         grasp_to_push_ratio: mean(&|r| r.grasps as f64 / r.actions.max(1) as f64),
+        sim_restarts: runs.iter().filter(|r| r.sim_restarted).count(),
     }
 }
 
@@ -63,18 +69,21 @@ mod tests {
                 actions: 5,
                 grasps: 5,
                 successes: 4,
+                ..Default::default()
             },
             RunCounts {
                 objects: 4,
                 actions: 8,
                 grasps: 6,
                 successes: 4,
+                ..Default::default()
             },
             RunCounts {
                 objects: 4,
                 actions: 11,
                 grasps: 11,
                 successes: 1,
+                ..Default::default()
             },
         ];
         let m = metrics(&runs);

@@ -223,9 +223,7 @@ fn push_grasp(
         };
         let mut counts = RunCounts {
             objects,
-            actions: 0,
-            grasps: 0,
-            successes: 0,
+            ..Default::default()
         };
         loop {
             let h = env.observe();
@@ -361,9 +359,14 @@ fn push_grasp(
                 "primitive": if choice.primitive == Primitive::Grasp { "grasp" } else { "push" },
                 "rotation": choice.rotation, "row": choice.row, "col": choice.col, "q": choice.q,
                 "grasp_success": out.grasp_success, "change": out.change, "objects_left": out.objects_left,
-                "outcome": out.note,
+                "outcome": out.note, "sim_restarted": out.restarted,
             });
             writeln!(steps, "{line}")?;
+            if out.restarted {
+                // The scene was rebuilt from scratch: what follows is not this run.
+                counts.sim_restarted = true;
+                break;
+            }
             if out.needs_reset || counts.actions >= args.max_actions {
                 break;
             }
@@ -378,6 +381,8 @@ fn push_grasp(
             counts.successes,
             if counts.completed() {
                 " — completed"
+            } else if counts.sim_restarted {
+                " — simulator unstable, restarted"
             } else {
                 ""
             }
@@ -421,6 +426,13 @@ fn push_grasp(
     );
     for (name, row) in PUBLISHED {
         md += &format!("| {name} | {row} |\n");
+    }
+    if m.sim_restarts > 0 {
+        md += &format!(
+            "\n{} of {} runs ended when the simulator went unstable (a block thrown by the \
+             solver; REFERENCE §10 restarts the simulation); they count as they stood.\n",
+            m.sim_restarts, m.runs
+        );
     }
     std::fs::write(out.join("report.md"), md)?;
     if print_json {

@@ -172,12 +172,16 @@ impl Scene {
         }
     }
 
-    /// Steps until every block is at rest (or asleep); false if `settle_max_steps` passed.
-    /// Blocks that leave the workspace meanwhile are removed (see [`Scene::left`]).
+    /// Steps until every block is at rest (or asleep); false if `settle_max_steps` passed
+    /// or the simulation went unstable ([`Scene::unstable`]). Blocks that leave the
+    /// workspace meanwhile are removed (see [`Scene::left`]).
     pub fn settle(&mut self) -> bool {
         for i in 0..self.cfg.settle_max_steps {
             self.world.step();
             if i % 30 == 29 {
+                if self.unstable() {
+                    return false;
+                }
                 let gone = self.remove_outside_workspace();
                 self.left.extend(gone);
             }
@@ -274,12 +278,25 @@ impl Scene {
             .objects
             .iter()
             .filter(|o| {
-                let p = self.world.bodies[o.body].translation();
-                !self.in_workspace(p) || p.z < -0.05
+                let b = &self.world.bodies[o.body];
+                let p = b.translation();
+                !exploded(b) && (!self.in_workspace(p) || p.z < -0.05)
             })
             .map(|o| o.id)
             .collect();
         for id in &out {
+            if let Some(o) = self.objects.iter().find(|o| o.id == *id) {
+                let b = &self.world.bodies[o.body];
+                let (p, v) = (b.translation(), b.linvel());
+                tracing::debug!(
+                    id,
+                    x = p.x,
+                    y = p.y,
+                    z = p.z,
+                    speed = v.length(),
+                    "block left the workspace"
+                );
+            }
             self.remove(*id);
         }
         out
@@ -290,8 +307,7 @@ impl Scene {
         self.objects.iter().any(|o| {
             let b = &self.world.bodies[o.body];
             let p = b.translation();
-            !b.position().is_finite()
-                || !p.is_finite()
+            exploded(b)
                 || b.linvel().length() > 5.0
                 || p.z < -1.0
                 || p.z > 2.0
@@ -299,6 +315,13 @@ impl Scene {
                 || p.y.abs() > 3.0
         })
     }
+}
+
+/// A block the solver threw: a non-finite pose or faster than 10 m/s (a block pushed off
+/// the table falls for a second before it is that fast). [`Scene::remove_outside_workspace`]
+/// leaves such blocks in place, so that [`Scene::unstable`] sees them.
+fn exploded(b: &RigidBody) -> bool {
+    !b.position().is_finite() || !b.translation().is_finite() || b.linvel().length() > 10.0
 }
 
 #[cfg(test)]
@@ -323,5 +346,30 @@ mod tests {
             assert!(p.z > 0.0 && p.z < 0.12, "{:?} at {p:?}", o.shape);
             assert!(s.in_workspace(p));
         }
+    }
+
+    /// A block the solver throws is an instability for the env to restart from, not a
+    /// block that quietly left the workspace (that hid 17–20% of greedy test runs'
+    /// failures as vanished blocks); a block pushed off the edge still just leaves.
+    #[test]
+    fn a_thrown_block_is_an_instability_and_a_pushed_one_leaves() {
+        let cfg = PushGraspSimConfig::default();
+        let mut s = Scene::new(&cfg);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        s.drop_objects(&BlockShape::TRAINING[..2], &mut rng);
+        let [a, b] = [s.objects[0].body, s.objects[1].body];
+        // One block slides off the workspace's edge, slowly.
+        let edge = Vector::new(s.cfg.bounds_x[0] as f32 - 0.05, 0.0, 0.03);
+        s.world.bodies[a].set_translation(edge, true);
+        s.world.bodies[a].set_linvel(Vector::new(-0.2, 0.0, 0.0), true);
+        assert!(!s.unstable());
+        assert_eq!(s.remove_outside_workspace().len(), 1);
+        // The other is thrown, as a crushed block is.
+        s.world.bodies[b].set_translation(edge, true);
+        s.world.bodies[b].set_linvel(Vector::new(-30.0, 0.0, -10.0), true);
+        assert!(s.remove_outside_workspace().is_empty());
+        assert!(s.unstable());
+        assert!(!s.settle(), "settling stops at the instability");
+        assert_eq!(s.objects.len(), 1);
     }
 }
