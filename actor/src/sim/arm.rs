@@ -29,6 +29,14 @@ const MAX_TURN: f64 = 3.0;
 /// A home configuration to start IK from: elbow up, wrist down.
 const HOME_SEED: Joints = [0.0, -1.9, 1.9, -1.57, -1.57, 0.0];
 
+/// The largest change of any joint between two configurations, radians.
+fn max_change(a: &Joints, b: &Joints) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
+}
+
 /// Why a motion stopped early.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Stop {
@@ -55,6 +63,8 @@ pub struct ArmRig {
     tcp_offset: f64,
     arm_step: f64,
     transit_step: f64,
+    /// `arm_max_joint_step`.
+    max_joint_step: f64,
     physics_dt: f64,
     /// (link body, DH frame index 0..6).
     links: Vec<(RigidBodyHandle, usize)>,
@@ -118,12 +128,22 @@ impl ArmRig {
             tcp_offset: cfg.tcp_offset,
             arm_step: cfg.arm_speed * dt,
             transit_step: cfg.transit_speed * dt,
+            max_joint_step: cfg.arm_max_joint_step,
             physics_dt: dt,
             links,
             gripper,
         };
         rig.place(scene, true);
         Some(rig)
+    }
+
+    /// Winds every joint back into [−π, π] (the same pose: whole turns only), so that
+    /// the next motions start far from the ±2π limits. Without it the wrist wound up over
+    /// a run's rotations until a motion's IK had to leave the configuration at a limit.
+    pub fn unwind(&mut self) {
+        for q in &mut self.q {
+            *q -= std::f64::consts::TAU * (*q / std::f64::consts::TAU).round();
+        }
     }
 
     /// The fingertip (hand) frame in the world.
@@ -193,8 +213,9 @@ impl ArmRig {
             let tcp = Isometry3::from_parts(Translation3::from(pos), rot);
             let flange = tcp * Isometry3::translation(0.0, 0.0, -self.tcp_offset);
             match self.ur5.ik(&flange, &self.q) {
-                Ok(q) => self.q = q,
-                Err(_) => return Stop::Unreachable,
+                Ok(q) if max_change(&q, &self.q) <= self.max_joint_step => self.q = q,
+                // Another arm configuration: the links would cross the scene in one step.
+                Ok(_) | Err(_) => return Stop::Unreachable,
             }
             self.place(scene, false);
             scene.world.step();
@@ -281,5 +302,46 @@ impl ArmRig {
     /// Whether the fingers are fully closed (nothing between them).
     pub fn fully_closed(&self, scene: &Scene) -> bool {
         self.gripper.fully_closed(scene)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tasks::push_grasp::primitives::HOME;
+
+    fn rig() -> (Scene, ArmRig) {
+        let cfg = PushGraspSimConfig::default();
+        let mut scene = Scene::new(&cfg);
+        let rig = ArmRig::new(&mut scene, &cfg, Vector3::from(HOME)).expect("home in reach");
+        (scene, rig)
+    }
+
+    #[test]
+    fn unwinding_keeps_the_pose_and_centres_the_joints() {
+        let (_scene, mut rig) = rig();
+        let before = rig.tcp();
+        rig.q[5] -= std::f64::consts::TAU;
+        rig.q[0] += std::f64::consts::TAU;
+        rig.unwind();
+        assert!(rig.q.iter().all(|q| q.abs() <= std::f64::consts::PI + 1e-9));
+        let after = rig.tcp();
+        assert!((after.translation.vector - before.translation.vector).norm() < 1e-9);
+        assert!(after.rotation.angle_to(&before.rotation) < 1e-9);
+    }
+
+    /// A motion whose IK would move a joint further than `arm_max_joint_step` in one
+    /// step stops as unreachable instead of moving the links across the scene.
+    #[test]
+    fn a_joint_jump_stops_the_motion() {
+        let (mut scene, mut rig) = rig();
+        let mut target = rig.tcp();
+        target.translation.vector.z -= 0.05;
+        let q0 = rig.q;
+        rig.max_joint_step = 1e-6;
+        assert_eq!(rig.move_to(&mut scene, &target, false), Stop::Unreachable);
+        assert_eq!(rig.q, q0, "the arm did not move");
+        rig.max_joint_step = PushGraspSimConfig::default().arm_max_joint_step;
+        assert_eq!(rig.move_to(&mut scene, &target, false), Stop::Reached);
     }
 }

@@ -122,6 +122,11 @@ pub struct PushGraspSimConfig {
     /// Fingertip speed of free-space moves (to above a target, and back home), m/s
     /// (UR5: 1 m/s tool speed is within its limits).
     pub transit_speed: f64,
+    /// Largest change of any joint in one physics step, radians (UR5: 3.14 rad/s is
+    /// 0.013 per 1/240-s step). A motion whose inverse kinematics would jump further
+    /// (to another arm configuration, at a joint limit) stops as unreachable: the
+    /// kinematic links would otherwise cross the table in one step and throw blocks.
+    pub arm_max_joint_step: f64,
     /// Push length and approach height, metres (REFERENCE §4: 0.10, 0.1).
     pub push_length: f64,
     pub push_approach_height: f64,
@@ -206,6 +211,7 @@ impl Default for PushGraspSimConfig {
             gripper_speed: 0.1,
             arm_speed: 0.5,
             transit_speed: 1.0,
+            arm_max_joint_step: 0.2,
             push_length: 0.10,
             push_approach_height: 0.10,
             push_window_half_cells: 5,

@@ -50,8 +50,10 @@ fn go_home(rig: &mut ArmRig, scene: &mut Scene) -> bool {
     // Rise first so the hand never sweeps low across the table.
     let mut up = rig.tcp();
     up.translation.vector.z = up.translation.vector.z.max(HOME[2]);
-    rig.transit_to(scene, &up) != Stop::Unreachable
-        && rig.transit_to(scene, &home) != Stop::Unreachable
+    let ok = rig.transit_to(scene, &up) != Stop::Unreachable
+        && rig.transit_to(scene, &home) != Stop::Unreachable;
+    rig.unwind();
+    ok
 }
 
 /// REFERENCE §4 push: closed fingers, fingertip at the maximum height of the window around
