@@ -72,9 +72,7 @@ impl ConvNchw {
             col_stride: 1,
         }
     }
-}
 
-impl ConvNchw {
     /// The share of input channels `part` in every output: (N, O, H_out·W_out).
     fn forward_part(&self, x: &[f32], w: &[f32], part: Range<usize>) -> Result<Vec<f32>> {
         let (n, c, _, _) = self.g.input;

@@ -28,6 +28,7 @@ struct ConvRelu {
     threads: usize,
 }
 
+/// `dst += src`, element by element.
 fn add_into(dst: &mut [f32], src: &[f32]) {
     for (d, s) in dst.iter_mut().zip(src) {
         *d += s;
@@ -53,7 +54,7 @@ impl ConvRelu {
 
     /// The backward pass of samples `part`: adds their input gradient into `dx` (the
     /// rows of those samples only; empty without an input gradient) and returns their
-    /// (weight, bias) gradients. `xwyg`: input, weight, output and output gradient.
+    /// (weight, bias) gradients, given the input, weight, output and output gradient.
     fn backward_part(
         &self,
         part: Range<usize>,
