@@ -250,6 +250,11 @@ pub struct EvalArgs {
     /// executed action, the checkpoint's weights restored at the start of every run.
     #[arg(long)]
     pub adapt: bool,
+    /// Push-grasp, learned policies: never repeat an action that changed nothing (nor one
+    /// within CELLS heightmap cells of it) until the scene changes — a departure from the
+    /// reference's test protocol (`actor::policy::FailedActions`).
+    #[arg(long, value_name = "CELLS")]
+    pub avoid_repeats: Option<usize>,
 }
 
 #[derive(Args, Debug)]

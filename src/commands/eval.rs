@@ -8,7 +8,7 @@
 use crate::cli::{CommonArgs, EvalArgs, EvalPolicy};
 use crate::eval_metrics::{RunCounts, metrics};
 use anyhow::{Context, bail};
-use armada_actor::policy::{Choice, Heuristic, QGreedy};
+use armada_actor::policy::{Choice, FailedActions, Heuristic, QGreedy};
 use armada_actor::tasks::push_grasp::{PushGraspEnv, Scenario};
 use armada_common::Task;
 use armada_common::config::Config;
@@ -225,6 +225,7 @@ fn push_grasp(
             objects,
             ..Default::default()
         };
+        let mut failed = args.avoid_repeats.map(FailedActions::new);
         loop {
             let h = env.observe();
             let o = HeightmapObs::pack(h.rows as u16, h.cols as u16, &h.colour, &h.height, false);
@@ -236,6 +237,9 @@ fn push_grasp(
                     let mut maps = net.q_maps(&input)?;
                     if args.policy == EvalPolicy::GraspOnly {
                         maps.push.iter_mut().for_each(|v| *v = f32::NEG_INFINITY);
+                    }
+                    if let Some(f) = &failed {
+                        f.suppress(&mut maps);
                     }
                     let mask = sim
                         .action_mask_params()
@@ -327,6 +331,9 @@ fn push_grasp(
             };
             let out = env.step(&choice.action())?;
             counts.actions += 1;
+            if let Some(f) = failed.as_mut() {
+                f.record(&choice, out.change);
+            }
             if let Some(d) = dqn.as_mut() {
                 let n = env.observe();
                 let next =
@@ -394,6 +401,7 @@ fn push_grasp(
         "task": "push-grasp",
         "policy": format!("{:?}", args.policy).to_lowercase(),
         "adapt": args.adapt,
+        "avoid_repeats": args.avoid_repeats,
         "scenario": match &scenario { Scenario::Random { count, novel } => format!("random {count}{}", if *novel { " novel" } else { "" }), Scenario::Fixed { name, .. } => name.clone() },
         "seed": seed,
         "metrics": m,
