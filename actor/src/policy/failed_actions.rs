@@ -3,7 +3,8 @@
 //!
 //! The simulation is deterministic: a greedy policy that sees the same heightmap after a
 //! failed action takes the same action again, and fails again, until REFERENCE §11's
-//! ten-failure limit ends the run. Those repeats were most of the failed test runs.
+//! ten-failure limit ends the run (most of one checkpoint's failed test runs; README,
+//! "Results so far").
 //! This memory takes every action that changed nothing, and its neighbours within a few
 //! cells (and, for a grasp, the same jaw line turned by half a turn), out of the Q maps
 //! until an action changes the scene. It departs from the reference's test protocol, so
@@ -37,11 +38,7 @@ impl FailedActions {
         }
     }
 
-    /// The number of actions remembered.
-    pub fn len(&self) -> usize {
-        self.failed.len()
-    }
-
+    /// No failed action since the last change.
     pub fn is_empty(&self) -> bool {
         self.failed.is_empty()
     }
