@@ -153,6 +153,10 @@ pub struct PushGraspSimConfig {
     /// Rewards (REFERENCE §5): grasp success, push that changed the scene.
     pub grasp_reward: f64,
     pub push_reward: f64,
+    /// Subtracted from an action's reward for each block it moved out of the workspace
+    /// (not in REFERENCE, whose push reward pays for any change, this one included; a
+    /// block pushed off can no longer be grasped, so the run cannot complete).
+    pub left_workspace_penalty: f64,
     /// Reset (REFERENCE §10): fewer than `reset_min_cells` cells above `reset_height_m`
     /// (training; 10 in testing), or more than `reset_no_change` actions without change.
     pub reset_height_m: f64,
@@ -225,6 +229,7 @@ impl Default for PushGraspSimConfig {
             change_min_cells: 300,
             grasp_reward: 1.0,
             push_reward: 0.5,
+            left_workspace_penalty: 0.5,
             reset_height_m: 0.02,
             reset_min_cells: 300,
             reset_no_change: 10,

@@ -202,11 +202,12 @@ impl PushGraspEnv {
         } else {
             self.no_change[k] += 1;
         }
-        let reward = match a.primitive {
+        let reward: f64 = match a.primitive {
             Primitive::Grasp if result.success => self.cfg.grasp_reward,
             Primitive::Push if change => self.cfg.push_reward,
             _ => 0.0,
-        } as f32;
+        } - self.cfg.left_workspace_penalty * left_workspace.len() as f64;
+        let reward = reward as f32;
         let needs_reset = self.heightmap.cells_above(self.cfg.reset_height_m as f32)
             < self.cfg.reset_min_cells
             || self.no_change[0] + self.no_change[1] > self.cfg.reset_no_change;
@@ -392,5 +393,45 @@ mod tests {
         assert_eq!(out.objects_left, 0);
         assert!(out.change);
         assert!(out.needs_reset, "an empty workspace asks for a reset");
+    }
+
+    /// A push that sends a block off the workspace's edge pays the push reward less the
+    /// per-block penalty; the block is gone from the scene and listed as having left.
+    #[test]
+    fn pushing_a_block_off_the_workspace_is_penalised() {
+        let cfg = PushGraspSimConfig::default();
+        let objects = vec![super::super::scenario::PlacedObject {
+            shape: crate::sim::BlockShape::Cube,
+            colour: [200, 50, 50],
+            position: [cfg.workspace_x[1] - 0.03, 0.0, 0.0],
+            euler: [0.0, 0.0, 0.0],
+            lower_to_table: true,
+        }];
+        let mut env = PushGraspEnv::new(
+            &cfg,
+            Scenario::Fixed {
+                name: "edge".into(),
+                objects,
+            },
+            3,
+        )
+        .unwrap();
+        // Start 7 cm behind the block and push 10 cm along +x (rotation 0).
+        let x = cfg.workspace_x[1] - 0.10;
+        let col = ((x - cfg.workspace_x[0]) / cfg.heightmap_resolution) as usize;
+        let row = ((0.0 - cfg.workspace_y[0]) / cfg.heightmap_resolution) as usize;
+        let out = env
+            .step(&PgAction {
+                primitive: Primitive::Push,
+                rotation: 0,
+                row,
+                col,
+            })
+            .unwrap();
+        assert_eq!(out.left_workspace.len(), 1, "{out:?}");
+        assert_eq!(out.objects_left, 0);
+        assert!(out.change);
+        let expected = cfg.push_reward - cfg.left_workspace_penalty;
+        assert!((out.reward as f64 - expected).abs() < 1e-6, "{out:?}");
     }
 }
