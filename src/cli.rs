@@ -301,6 +301,10 @@ pub struct BenchArgs {
     /// densenet121 for only the DenseNet-121 units of `../shared/peers/bench_vpg.py`.
     #[arg(long, value_name = "NAME")]
     pub net: Option<String>,
+    /// `bench net`: run DenseNet blocks layer by layer through candle's ops instead of
+    /// as one fused op each (same results, for comparing the two).
+    #[arg(long)]
+    pub unfused: bool,
 }
 
 #[derive(Args, Debug)]

@@ -275,7 +275,7 @@ impl Dqn {
         // 4. Weighted Huber loss (SmoothL1 with δ), summed, then one SGD step.
         let per = huber(&(&q - &y)?, self.cfg.huber_delta)?;
         let loss = (per * &w)?.sum_all()?;
-        let grads = loss.backward()?;
+        let grads = self.net.backward(&loss)?;
         self.opt.step(&grads)?;
         self.updates += 1;
         if let Some(t) = &self.target

@@ -144,7 +144,10 @@ pub fn bench(
         let vm = VarMap::new();
         let vb = VarBuilder::from_varmap(&vm, DType::F32, &dev);
         let spec = DenseNetSpec::densenet121();
-        let trunk = DenseNet::new(&spec, vb.pp("features"))?;
+        let mut trunk = DenseNet::new(&spec, vb.pp("features"))?;
+        if args.unfused {
+            trunk = trunk.unfused();
+        }
         let head = Head::new(spec.out_channels(), 64, vb.pp("head"))?;
         let x = Tensor::randn(0f32, 1.0, (1, 3, 224, 224), &dev)?;
         let ms = median_ms(reps, || {
@@ -177,7 +180,9 @@ pub fn bench(
             let out = head.forward(&f, NormStats::PerImage, true)?;
             let px = out.narrow(2, 3, 1)?.narrow(3, 3, 1)?.flatten_all()?;
             let loss = huber(&(px - 0.5)?, 1.0)?.sum_all()?;
-            opt.step(&loss.backward()?)?;
+            let mut grads = loss.backward()?;
+            trunk.collect_grads(&mut grads)?;
+            opt.step(&grads)?;
             Ok(())
         })?;
         emit("densenet121_train_step_224_b1_ms", ms, "ms");

@@ -20,7 +20,7 @@ use std::ops::Range;
 /// Floats in one chunk of the patch matrix (2 MiB).
 const CHUNK_FLOATS: usize = 1 << 19;
 
-struct ConvNchw {
+pub(crate) struct ConvNchw {
     g: Nchw,
     out_channels: usize,
     input_grad: bool,
@@ -29,6 +29,30 @@ struct ConvNchw {
 }
 
 impl ConvNchw {
+    /// The convolution of an (N, C, H, W) input with an (O, C, k, k) weight, run on
+    /// one thread when used through [`ConvNchw::forward_into`] and
+    /// [`ConvNchw::backward_into`] (other ops' tests compare against it).
+    #[cfg(test)]
+    pub(crate) fn new(
+        input: (usize, usize, usize, usize),
+        out_channels: usize,
+        kernel: usize,
+        stride: usize,
+        padding: usize,
+    ) -> Result<Self> {
+        Ok(Self {
+            g: Nchw::new(input, kernel, stride, padding)?,
+            out_channels,
+            input_grad: true,
+            threads: 1,
+        })
+    }
+
+    /// Output elements: N·O·H_out·W_out.
+    pub(crate) fn out_len(&self) -> usize {
+        self.g.input.0 * self.out_channels * self.pixels_out()
+    }
+
     /// A 1×1, stride-1, unpadded convolution: the input is its own patch matrix.
     fn pointwise(&self) -> bool {
         self.g.kernel == 1 && self.g.stride == 1 && self.g.padding == 0
@@ -75,9 +99,28 @@ impl ConvNchw {
 
     /// The share of input channels `part` in every output: (N, O, H_out·W_out).
     fn forward_part(&self, x: &[f32], w: &[f32], part: Range<usize>) -> Result<Vec<f32>> {
+        let mut y = vec![0f32; self.out_len()];
+        self.forward_into(x, w, part, &mut y)?;
+        Ok(y)
+    }
+
+    /// [`ConvNchw::forward_part`] written into `y` ([`ConvNchw::out_len`] elements,
+    /// overwritten).
+    pub(crate) fn forward_into(
+        &self,
+        x: &[f32],
+        w: &[f32],
+        part: Range<usize>,
+        y: &mut [f32],
+    ) -> Result<()> {
         let (n, c, _, _) = self.g.input;
         let (o, po, kk) = (self.out_channels, self.pixels_out(), self.kk());
-        let mut y = vec![0f32; n * o * po];
+        if y.len() != n * o * po {
+            bail!("conv-nchw: {} outputs for {}", y.len(), n * o * po)
+        }
+        if part.is_empty() {
+            y.fill(0.0);
+        }
         let chunk = self.chunk().min(part.len().max(1));
         let mut cols = vec![0f32; if self.pointwise() { 0 } else { chunk * kk * po }];
         for b in 0..n {
@@ -100,7 +143,7 @@ impl ConvNchw {
                 )?;
             }
         }
-        Ok(y)
+        Ok(())
     }
 
     /// The gradients of input channels `part`: the weight's columns of those channels
@@ -113,11 +156,42 @@ impl ConvNchw {
         g: &[f32],
         part: Range<usize>,
     ) -> Result<(Vec<f32>, Vec<f32>)> {
-        let (n, c, h, wd) = self.g.input;
-        let (o, po, kk) = (self.out_channels, self.pixels_out(), self.kk());
+        let (n, _, h, wd) = self.g.input;
+        let (o, kk) = (self.out_channels, self.kk());
         let pc = part.len();
         let mut dw = vec![0f32; o * pc * kk];
         let mut dx = vec![0f32; if self.input_grad { n * pc * h * wd } else { 0 }];
+        self.backward_into(x, w, g, part, &mut dw, &mut dx)?;
+        Ok((dw, dx))
+    }
+
+    /// [`ConvNchw::backward_part`] into caller buffers: the weight gradient is added
+    /// into `dw` (O, |part|·k·k); the input gradient is written into `dx` (N, |part|,
+    /// H, W), which must hold zeros for a kernel larger than 1×1 (it is scattered into)
+    /// and is left alone when the op takes no input gradient.
+    pub(crate) fn backward_into(
+        &self,
+        x: &[f32],
+        w: &[f32],
+        g: &[f32],
+        part: Range<usize>,
+        dw: &mut [f32],
+        dx: &mut [f32],
+    ) -> Result<()> {
+        let (n, c, h, wd) = self.g.input;
+        let (o, po, kk) = (self.out_channels, self.pixels_out(), self.kk());
+        let pc = part.len();
+        if dw.len() != o * pc * kk
+            || g.len() != n * o * po
+            || (self.input_grad && dx.len() != n * pc * h * wd)
+        {
+            bail!(
+                "conv-nchw: backward buffers of {} weights, {} inputs and {} gradients",
+                dw.len(),
+                dx.len(),
+                g.len()
+            )
+        }
         let chunk = if self.pointwise() {
             pc.max(1)
         } else {
@@ -173,7 +247,7 @@ impl ConvNchw {
                 }
             }
         }
-        Ok((dw, dx))
+        Ok(())
     }
 }
 

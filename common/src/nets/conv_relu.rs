@@ -327,7 +327,16 @@ mod tests {
             let (y, g) = run(threads);
             assert_eq!(max_abs_diff(&y1, &y), 0.0, "forward on {threads} threads");
             for (a, b) in g1.iter().zip(&g) {
-                assert!(max_abs_diff(a, b) < 1e-3, "gradient on {threads} threads");
+                // Relative: the split sums the same terms in another order.
+                let scale = a
+                    .abs()
+                    .unwrap()
+                    .max_all()
+                    .unwrap()
+                    .to_scalar::<f32>()
+                    .unwrap();
+                let e = max_abs_diff(a, b);
+                assert!(e < 1e-5 * scale, "gradient on {threads} threads off by {e}");
             }
         }
     }

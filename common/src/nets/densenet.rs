@@ -2,7 +2,10 @@
 //! and parameter names), configurable so that one type serves the exact `reference`
 //! DenseNet-121 of REFERENCE §6 and the `compact` network that trains on 2 CPU cores.
 
+use super::dense_block::{self, LayerRefs};
 use super::layers::{Conv, Norm, NormStats, avg_pool_2x2, max_pool_3x3_s2};
+use super::side_grads::SideGrads;
+use candle_core::backprop::GradStore;
 use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 use serde::{Deserialize, Serialize};
@@ -98,6 +101,12 @@ pub struct DenseNet {
     transitions: Vec<Transition>,
     norm5: Norm,
     spec: DenseNetSpec,
+    /// Run each dense block as one op ([`dense_block`]) where it applies.
+    fused_blocks: bool,
+    /// Threads of the fused blocks, instead of `run.op_threads`.
+    block_threads: Option<usize>,
+    /// The fused blocks' parameter gradients, until [`DenseNet::collect_grads`].
+    side: SideGrads,
 }
 
 impl DenseNet {
@@ -142,11 +151,35 @@ impl DenseNet {
             transitions,
             norm5,
             spec: spec.clone(),
+            fused_blocks: true,
+            block_threads: None,
+            side: SideGrads::default(),
         })
     }
 
     pub fn spec(&self) -> &DenseNetSpec {
         &self.spec
+    }
+
+    /// Runs the dense blocks layer by layer through candle's ops instead of as one op
+    /// each (the same function, slower; for comparisons).
+    pub fn unfused(mut self) -> Self {
+        self.fused_blocks = false;
+        self
+    }
+
+    /// Runs the fused dense blocks on `threads` threads whatever their size, instead
+    /// of `run.op_threads` for large feature maps and one thread for small ones.
+    pub fn block_threads(mut self, threads: usize) -> Self {
+        self.block_threads = Some(threads);
+        self
+    }
+
+    /// Moves the dense blocks' parameter gradients from the last `backward()` into
+    /// `grads`. Every backward pass through this trunk must be followed by this call,
+    /// or the blocks' parameters get no gradient.
+    pub fn collect_grads(&self, grads: &mut GradStore) -> Result<()> {
+        self.side.move_into(grads)
     }
 
     /// (N, 3, H, W) → (N, C_out, H/stride, W/stride). A one-channel input stands for
@@ -160,12 +193,26 @@ impl DenseNet {
         let x = self.norm0.forward_relu(&x, stats, update)?;
         let mut x = max_pool_3x3_s2(&x)?;
         for (b, layers) in self.blocks.iter().enumerate() {
-            for l in layers {
-                let y = l.norm1.forward_relu(&x, stats, update)?;
-                let y = l.conv1.forward(&y)?;
-                let y = l.norm2.forward_relu(&y, stats, update)?;
-                let y = l.conv2.forward(&y)?;
-                x = Tensor::cat(&[&x, &y], 1)?;
+            if self.fused_blocks && dense_block::supported(&x) {
+                let refs: Vec<LayerRefs> = layers
+                    .iter()
+                    .map(|l| LayerRefs {
+                        norm1: &l.norm1,
+                        conv1: &l.conv1,
+                        norm2: &l.norm2,
+                        conv2: &l.conv2,
+                    })
+                    .collect();
+                let threads = self.block_threads;
+                x = dense_block::forward(&x, &refs, stats, update, threads, &self.side)?;
+            } else {
+                for l in layers {
+                    let y = l.norm1.forward_relu(&x, stats, update)?;
+                    let y = l.conv1.forward(&y)?;
+                    let y = l.norm2.forward_relu(&y, stats, update)?;
+                    let y = l.conv2.forward(&y)?;
+                    x = Tensor::cat(&[&x, &y], 1)?;
+                }
             }
             if let Some(t) = self.transitions.get(b) {
                 let y = t.norm.forward_relu(&x, stats, update)?;
@@ -214,5 +261,107 @@ mod tests {
         let y = net.forward(&x, NormStats::PerImage, false).unwrap();
         assert_eq!(spec.stride(), 8);
         assert_eq!(y.dims(), &[2, spec.out_channels(), 8, 8]);
+    }
+
+    /// The fused dense blocks compute what the layer-by-layer form computes: outputs,
+    /// the gradients of the input and of every parameter, and the running statistics,
+    /// in training (per-image statistics, updated) and eval (running statistics) form.
+    #[test]
+    fn fused_blocks_match_the_layer_by_layer_form() {
+        use crate::nets::im2col::max_abs_diff;
+        use candle_core::Var;
+        let d = Device::Cpu;
+        let vm = VarMap::new();
+        let vb = VarBuilder::from_varmap(&vm, DType::F32, &d);
+        let spec = DenseNetSpec {
+            blocks: vec![3, 2],
+            growth: 4,
+            bn_size: 2,
+            init_features: 6,
+            stem_kernel: 3,
+        };
+        let plain = DenseNet::new(&spec, vb.clone()).unwrap().unfused();
+        let x = Var::randn(0f32, 1.0, (2, 3, 20, 20), &d).unwrap();
+        let vars: Vec<(String, Var)> = vm
+            .data()
+            .lock()
+            .unwrap()
+            .iter()
+            .map(|(k, v)| (k.clone(), v.clone()))
+            .collect();
+        let snapshot = || -> Vec<Tensor> {
+            vars.iter()
+                .map(|(_, v)| v.as_tensor().copy().unwrap())
+                .collect()
+        };
+        let restore = |s: &[Tensor]| {
+            for ((_, v), t) in vars.iter().zip(s) {
+                v.set(t).unwrap();
+            }
+        };
+        let scale = |t: &Tensor| {
+            t.abs()
+                .unwrap()
+                .max_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap()
+                .max(1e-3)
+        };
+        for (threads, stats, update) in [
+            (1, NormStats::PerImage, true),
+            (1, NormStats::Running, false),
+            (1, NormStats::PerImage, false),
+            (3, NormStats::PerImage, true),
+            (2, NormStats::Running, false),
+        ] {
+            let fused = DenseNet::new(&spec, vb.clone())
+                .unwrap()
+                .block_threads(threads);
+            let before = snapshot();
+            let run = |net: &DenseNet| {
+                let y = net.forward(&x, stats, update).unwrap();
+                let r = Tensor::ones(y.dims(), DType::F32, &d)
+                    .unwrap()
+                    .cumsum(3)
+                    .unwrap()
+                    .cos()
+                    .unwrap();
+                let mut g = (&y * &r).unwrap().sum_all().unwrap().backward().unwrap();
+                net.collect_grads(&mut g).unwrap();
+                (y, g)
+            };
+            let (yf, gf) = run(&fused);
+            let after_fused = snapshot();
+            restore(&before);
+            let (yp, gp) = run(&plain);
+            let after_plain = snapshot();
+            let what = format!("{stats:?}, update {update}, {threads} threads");
+            assert!(
+                max_abs_diff(&yf, &yp) < 1e-4 * scale(&yp),
+                "{what}: outputs"
+            );
+            let gx = (gf.get(&x).unwrap(), gp.get(&x).unwrap());
+            assert!(max_abs_diff(gx.0, gx.1) < 1e-4 * scale(gx.1), "{what}: dx");
+            // Each gradient is compared at the scale of the largest: some (the stem
+            // norm's, whose scale every per-image norm after it undoes) are float
+            // rounding of sums that cancel to nearly zero.
+            let largest = vars
+                .iter()
+                .filter_map(|(_, v)| gp.get(v))
+                .map(scale)
+                .fold(0f32, f32::max);
+            for ((name, v), (a, b)) in vars.iter().zip(after_fused.iter().zip(&after_plain)) {
+                if name.contains("running_") {
+                    assert!(max_abs_diff(a, b) < 1e-4 * scale(b), "{what}: {name}");
+                    continue;
+                }
+                let (Some(a), Some(b)) = (gf.get(v), gp.get(v)) else {
+                    panic!("{what}: {name} has a gradient in one form only")
+                };
+                let e = max_abs_diff(a, b);
+                assert!(e < 1e-4 * largest, "{what}: gradient of {name} off by {e}");
+            }
+        }
     }
 }

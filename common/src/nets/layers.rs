@@ -110,9 +110,31 @@ impl Norm {
         if relu { y.relu() } else { Ok(y) }
     }
 
+    /// γ (C).
+    pub(crate) fn weight(&self) -> &Tensor {
+        &self.weight
+    }
+
+    /// β (C).
+    pub(crate) fn bias(&self) -> &Tensor {
+        &self.bias
+    }
+
+    pub(crate) fn eps(&self) -> f64 {
+        self.eps
+    }
+
+    /// The running mean and (unbiased) variance, detached.
+    pub(crate) fn running(&self) -> (Tensor, Tensor) {
+        (
+            self.running_mean.as_detached_tensor(),
+            self.running_var.as_detached_tensor(),
+        )
+    }
+
     /// Moves the running statistics towards a batch's, given each image's mean and
     /// biased variance per channel ((N, C) each) over `count` values per channel.
-    fn update_running(&self, mean: &Tensor, var: &Tensor, count: usize) -> Result<()> {
+    pub(crate) fn update_running(&self, mean: &Tensor, var: &Tensor, count: usize) -> Result<()> {
         let count = count as f64;
         let batch_mean = mean.detach().mean(0)?;
         // Variance over the whole batch: E[var_i] + Var[mean_i].
@@ -167,6 +189,11 @@ impl Conv {
 
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         self.forward_with(x, &self.weight)
+    }
+
+    /// The (O, C, k, k) kernel.
+    pub(crate) fn weight(&self) -> &Tensor {
+        &self.weight
     }
 
     /// For an input that stands for one plane copied into every input channel (the

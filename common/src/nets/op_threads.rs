@@ -10,6 +10,7 @@
 
 use candle_core::Result;
 use std::ops::Range;
+use std::sync::OnceLock;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 static OP_THREADS: AtomicUsize = AtomicUsize::new(1);
@@ -62,21 +63,56 @@ pub fn for_each_part<T: Send>(
         return Ok(vec![f(ranges[0].clone(), slice)?]);
     }
     let f = &f;
-    std::thread::scope(|s| {
+    let Some(pool) = pool() else {
+        return std::thread::scope(|s| {
+            let mut parts = ranges.into_iter().zip(slices);
+            let (first, first_slice) = parts.next().expect("split gives at least one range");
+            let others: Vec<_> = parts
+                .map(|(r, slice)| s.spawn(move || f(r, slice)))
+                .collect();
+            let mut out = vec![f(first, first_slice)?];
+            for h in others {
+                match h.join() {
+                    Ok(r) => out.push(r?),
+                    Err(panic) => std::panic::resume_unwind(panic),
+                }
+            }
+            Ok(out)
+        });
+    };
+    let mut results: Vec<Option<Result<T>>> = (0..ranges.len()).map(|_| None).collect();
+    let (first_slot, other_slots) = results
+        .split_first_mut()
+        .expect("split gives at least one range");
+    pool.in_place_scope(|s| {
         let mut parts = ranges.into_iter().zip(slices);
         let (first, first_slice) = parts.next().expect("split gives at least one range");
-        let others: Vec<_> = parts
-            .map(|(r, slice)| s.spawn(move || f(r, slice)))
-            .collect();
-        let mut out = vec![f(first, first_slice)?];
-        for h in others {
-            match h.join() {
-                Ok(r) => out.push(r?),
-                Err(panic) => std::panic::resume_unwind(panic),
-            }
+        for ((r, slice), slot) in parts.zip(other_slots.iter_mut()) {
+            s.spawn(move |_| *slot = Some(f(r, slice)));
         }
-        Ok(out)
+        *first_slot = Some(f(first, first_slice));
+    });
+    results
+        .into_iter()
+        .map(|r| r.unwrap_or_else(|| Err(candle_core::Error::Msg("an op part never ran".into()))))
+        .collect()
+}
+
+/// The workers that run every part but the first (which runs on the calling thread):
+/// one per core but one, started once. Parts start within microseconds on them,
+/// where a fresh thread per part cost about as much as a DenseNet layer's norms.
+/// `None` (scoped threads instead) if the pool cannot be built.
+fn pool() -> Option<&'static rayon::ThreadPool> {
+    static POOL: OnceLock<Option<rayon::ThreadPool>> = OnceLock::new();
+    POOL.get_or_init(|| {
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(cores.saturating_sub(1).max(1))
+            .thread_name(|i| format!("armada-op-{i}"))
+            .build()
+            .ok()
     })
+    .as_ref()
 }
 
 #[cfg(test)]

@@ -7,6 +7,7 @@ use super::densenet::{DenseNet, DenseNetSpec};
 use super::layers::{Conv, Norm, NormStats};
 use super::rotation::RotationTables;
 use super::seeded_init::seeded_builder;
+use candle_core::backprop::GradStore;
 use candle_core::{DType, Device, Result, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
 use serde::{Deserialize, Serialize};
@@ -298,6 +299,17 @@ impl PushGraspNet {
         [0, 1, 2].map(|c| -COLOUR_MEAN[c] / COLOUR_STD[c])
     }
 
+    /// `loss.backward()` with the gradients the trunks' fused dense blocks computed
+    /// beside candle's graph ([`DenseNet::collect_grads`]): use this, not
+    /// `loss.backward()`, for any loss computed through [`PushGraspNet::q_at`].
+    pub fn backward(&self, loss: &Tensor) -> Result<GradStore> {
+        let mut grads = loss.backward()?;
+        for t in &self.trunks {
+            t.collect_grads(&mut grads)?;
+        }
+        Ok(grads)
+    }
+
     /// Rotated input tensors (colour N×3×S×S, depth N×1×S×S) for (input, rotation) pairs.
     fn batch_inputs(&self, items: &[(&PreparedInput, usize)]) -> Result<(Tensor, Tensor)> {
         let s = self.tables.side;
@@ -531,7 +543,7 @@ mod tests {
                 col: 22,
             }])
             .unwrap();
-        let grads = q.sum_all().unwrap().backward().unwrap();
+        let grads = net.backward(&q.sum_all().unwrap()).unwrap();
         for (name, var) in net.parameters() {
             let has = grads.get(&var).is_some();
             assert_eq!(has, name.starts_with("grasp."), "{name}");
