@@ -269,19 +269,42 @@ fn layer_params<'a>(p: &[&'a [f32]], l: usize) -> LayerParams<'a> {
     }
 }
 
-/// z (O, hw) = w (O, C) · a (C, hw), the output rows split over `threads`.
-fn pointwise(
+/// dst (m × n, row stride `stride`) = a · b, or += with `accumulate`. On several
+/// threads b's columns are split, each part multiplying into its own buffer (so each
+/// thread packs only its share of b, the larger operand here) and the parts are copied
+/// into place after.
+fn gemm_by_columns(
     threads: usize,
-    w: &[f32],
-    a: &[f32],
-    c: usize,
-    hw: usize,
-    z: &mut [f32],
+    dst: &mut [f32],
+    stride: usize,
+    accumulate: bool,
+    a: MatRef,
+    b: MatRef,
 ) -> Result<()> {
-    for_each_part(threads, z.len() / hw.max(1), z, hw, |rows, z| {
-        let wm = MatRef::rows(&w[rows.start * c..], rows.len(), c);
-        sgemm(z, false, wm, MatRef::rows(a, c, hw))
+    if threads <= 1 {
+        return sgemm_rows(dst, stride, accumulate, a, b);
+    }
+    let parts = for_each_part(threads, b.cols, &mut [], 0, |cols, _| {
+        let mut out = vec![0f32; a.rows * cols.len()];
+        let part = MatRef {
+            data: &b.data[cols.start * b.col_stride..],
+            cols: cols.len(),
+            ..b
+        };
+        sgemm(&mut out, false, a, part)?;
+        Ok((cols, out))
     })?;
+    for (cols, out) in parts {
+        let width = cols.len();
+        for (i, src) in out.chunks_exact(width.max(1)).enumerate() {
+            let d = &mut dst[i * stride + cols.start..][..width];
+            if accumulate {
+                d.iter_mut().zip(src).for_each(|(d, s)| *d += s);
+            } else {
+                d.copy_from_slice(src);
+            }
+        }
+    }
     Ok(())
 }
 
@@ -327,7 +350,9 @@ impl DenseBlockOp {
             (n1.fixed, n2.fixed) = (Some(s1), Some(s2));
         }
         let s1 = n1.forward(th, &f[..c * hw], hw, a1)?;
-        pointwise(th, p.c1w, a1, c, hw, z1)?;
+        // z1 (inner, hw) = W1 (inner, c) · a1 (c, hw)
+        let w1 = MatRef::rows(p.c1w, g.inner, c);
+        gemm_by_columns(th, z1, hw, false, w1, MatRef::rows(a1, c, hw))?;
         let s2 = n2.forward(th, z1, hw, a2)?;
         Ok((s1, s2))
     }
@@ -434,12 +459,11 @@ impl DenseBlockOp {
                     &mut dn2w[0],
                     &mut rest[0],
                 )?;
-                // dW1 += dZ1 · a1ᵀ by rows of dW1; dA1 = W1ᵀ · dZ1 by rows of dA1.
+                // dW1 += dZ1 · a1ᵀ by columns of dW1; dA1 = W1ᵀ · dZ1 by rows of dA1.
                 let a1 = &a1[..];
-                for_each_part(th, g.inner, &mut dp[base + 2], c, |rows, d| {
-                    let dz = MatRef::rows(&dz1[rows.start * hw..], rows.len(), hw);
-                    sgemm_rows(d, c, true, dz, MatRef::rows(a1, c, hw).t())
-                })?;
+                let dz = MatRef::rows(&dz1, g.inner, hw);
+                let a1t = MatRef::rows(a1, c, hw).t();
+                gemm_by_columns(th, &mut dp[base + 2], c, true, dz, a1t)?;
                 let w1 = lp.c1w;
                 let da1 = &mut da1[..c * hw];
                 for_each_part(th, c, da1, hw, |rows, d| {

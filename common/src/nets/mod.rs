@@ -39,6 +39,7 @@ pub mod seeded_init;
 pub mod sgd;
 pub mod sgemm;
 pub mod side_grads;
+mod spin_pool;
 pub mod strided_conv;
 
 pub use action_mask::{ActionMask, ActionMaskParams, FingerCheck};

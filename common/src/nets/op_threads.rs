@@ -8,9 +8,10 @@
 //! the batch size and the thread count, so a run stays deterministic; results at
 //! different thread counts differ only in the summation order of weight gradients.
 
+use super::spin_pool;
 use candle_core::Result;
 use std::ops::Range;
-use std::sync::OnceLock;
+use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 static OP_THREADS: AtomicUsize = AtomicUsize::new(1);
@@ -63,56 +64,52 @@ pub fn for_each_part<T: Send>(
         return Ok(vec![f(ranges[0].clone(), slice)?]);
     }
     let f = &f;
-    let Some(pool) = pool() else {
-        return std::thread::scope(|s| {
-            let mut parts = ranges.into_iter().zip(slices);
-            let (first, first_slice) = parts.next().expect("split gives at least one range");
-            let others: Vec<_> = parts
-                .map(|(r, slice)| s.spawn(move || f(r, slice)))
-                .collect();
-            let mut out = vec![f(first, first_slice)?];
-            for h in others {
-                match h.join() {
-                    Ok(r) => out.push(r?),
-                    Err(panic) => std::panic::resume_unwind(panic),
-                }
-            }
-            Ok(out)
-        });
-    };
-    let mut results: Vec<Option<Result<T>>> = (0..ranges.len()).map(|_| None).collect();
-    let (first_slot, other_slots) = results
-        .split_first_mut()
-        .expect("split gives at least one range");
-    pool.in_place_scope(|s| {
-        let mut parts = ranges.into_iter().zip(slices);
-        let (first, first_slice) = parts.next().expect("split gives at least one range");
-        for ((r, slice), slot) in parts.zip(other_slots.iter_mut()) {
-            s.spawn(move |_| *slot = Some(f(r, slice)));
+    // Parts but the first go to the spinning workers; each takes its input and leaves
+    // its result in its own cell.
+    type Cell<'a, T> = Mutex<(Option<(Range<usize>, &'a mut [f32])>, Option<Result<T>>)>;
+    let mut parts = ranges.into_iter().zip(slices);
+    let (first, first_slice) = parts.next().expect("split gives at least one range");
+    let cells: Vec<Cell<T>> = parts.map(|p| Mutex::new((Some(p), None))).collect();
+    let take = |c: &Cell<T>| {
+        let mut g = c.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some((r, slice)) = g.0.take() {
+            g.1 = Some(f(r, slice));
         }
-        *first_slot = Some(f(first, first_slice));
+    };
+    let jobs: Vec<Box<dyn Fn() + Sync + '_>> = cells
+        .iter()
+        .map(|c| Box::new(move || take(c)) as Box<dyn Fn() + Sync + '_>)
+        .collect();
+    let refs: Vec<&(dyn Fn() + Sync)> = jobs.iter().map(|j| j.as_ref()).collect();
+    let mut first_input = Some((first, first_slice));
+    let ran = spin_pool::run(&refs, || {
+        let (r, slice) = first_input.take().expect("the first part runs once");
+        f(r, slice)
     });
-    results
-        .into_iter()
-        .map(|r| r.unwrap_or_else(|| Err(candle_core::Error::Msg("an op part never ran".into()))))
-        .collect()
-}
-
-/// The workers that run every part but the first (which runs on the calling thread):
-/// one per core but one, started once. Parts start within microseconds on them,
-/// where a fresh thread per part cost about as much as a DenseNet layer's norms.
-/// `None` (scoped threads instead) if the pool cannot be built.
-fn pool() -> Option<&'static rayon::ThreadPool> {
-    static POOL: OnceLock<Option<rayon::ThreadPool>> = OnceLock::new();
-    POOL.get_or_init(|| {
-        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(cores.saturating_sub(1).max(1))
-            .thread_name(|i| format!("armada-op-{i}"))
-            .build()
-            .ok()
-    })
-    .as_ref()
+    let head = match ran {
+        Some(r) => r,
+        // Another thread holds the workers: scoped threads instead.
+        None => {
+            let (r, slice) = first_input.take().expect("the first part has not run");
+            std::thread::scope(|s| {
+                for c in &cells {
+                    s.spawn(|| take(c));
+                }
+                f(r, slice)
+            })
+        }
+    };
+    drop(refs);
+    drop(jobs);
+    let mut out = vec![head?];
+    for c in cells {
+        let (_, result) = c.into_inner().unwrap_or_else(|e| e.into_inner());
+        out.push(
+            result
+                .unwrap_or_else(|| Err(candle_core::Error::Msg("an op part never ran".into())))?,
+        );
+    }
+    Ok(out)
 }
 
 #[cfg(test)]
