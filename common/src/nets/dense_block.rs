@@ -54,8 +54,14 @@ pub(crate) struct LayerRefs<'a> {
     pub conv2: &'a Conv,
 }
 
+/// A channel's mean and biased variance.
+type MeanVar = (f32, f32);
+
 /// Mean and biased variance of each (image, channel), image-major.
-type Stats = Vec<(f32, f32)>;
+type Stats = Vec<MeanVar>;
+
+/// Per layer, the running (mean, variance) of each channel of its two norms.
+type RunningStats = Vec<[Vec<MeanVar>; 2]>;
 
 #[derive(Debug, Clone, Copy)]
 struct Geometry {
@@ -109,7 +115,7 @@ struct DenseBlockOp {
     params: Vec<Tensor>,
     /// Running (mean, variance) per channel of each layer's two norms, when the block
     /// normalises with them.
-    running: Option<Vec<[Vec<(f32, f32)>; 2]>>,
+    running: Option<RunningStats>,
     eps: f32,
     keep: bool,
     threads: usize,
@@ -132,7 +138,7 @@ struct ImageNorm<'a> {
     gamma: &'a [f32],
     beta: &'a [f32],
     eps: f32,
-    fixed: Option<&'a [(f32, f32)]>,
+    fixed: Option<&'a [MeanVar]>,
 }
 
 impl ImageNorm<'_> {
@@ -172,7 +178,7 @@ impl ImageNorm<'_> {
         x: &[f32],
         y: &[f32],
         dy: &[f32],
-        stats: &[(f32, f32)],
+        stats: &[MeanVar],
         dx: &mut [f32],
         accumulate: bool,
         dgamma: &mut [f32],
@@ -341,7 +347,7 @@ impl DenseBlockOp {
         a1: &mut [f32],
         z1: &mut [f32],
         a2: &mut [f32],
-        stats: Option<(&[(f32, f32)], &[(f32, f32)])>,
+        stats: Option<(&[MeanVar], &[MeanVar])>,
     ) -> Result<(Stats, Stats)> {
         let g = &self.geo;
         let (c, hw, th) = (g.channels_in(l), g.hw(), self.threads);
@@ -563,7 +569,7 @@ pub(crate) fn supported(x: &Tensor) -> bool {
 }
 
 /// Per-channel (mean, variance) pairs of a norm's running statistics.
-fn running_pairs(norm: &Norm) -> Result<Vec<(f32, f32)>> {
+fn running_pairs(norm: &Norm) -> Result<Vec<MeanVar>> {
     let (m, v) = norm.running();
     Ok(m.to_vec1::<f32>()?
         .into_iter()
