@@ -359,35 +359,36 @@ mod tests {
         assert!(matches!(e, Err(EnvError::BadAction { .. })));
     }
 
-    #[test]
-    fn grasping_the_highest_block_of_an_isolated_cube_clears_the_scene() {
-        let cfg = PushGraspSimConfig::default();
+    /// An environment with one cube at (x, 0) on the table, and `primitive` at the
+    /// heightmap cell of (x_action, 0), rotation 0.
+    fn one_cube(cfg: &PushGraspSimConfig, x: f64, primitive: Primitive, x_action: f64) -> Outcome {
         let objects = vec![super::super::scenario::PlacedObject {
             shape: crate::sim::BlockShape::Cube,
             colour: [200, 50, 50],
-            position: [-0.5, 0.0, 0.0],
+            position: [x, 0.0, 0.0],
             euler: [0.0, 0.0, 0.0],
             lower_to_table: true,
         }];
-        let mut env = PushGraspEnv::new(
-            &cfg,
-            Scenario::Fixed {
-                name: "one".into(),
-                objects,
-            },
-            3,
-        )
-        .unwrap();
-        let col = ((-0.5 - cfg.workspace_x[0]) / cfg.heightmap_resolution) as usize;
+        let scenario = Scenario::Fixed {
+            name: "one".into(),
+            objects,
+        };
+        let mut env = PushGraspEnv::new(cfg, scenario, 3).unwrap();
+        let col = ((x_action - cfg.workspace_x[0]) / cfg.heightmap_resolution) as usize;
         let row = ((0.0 - cfg.workspace_y[0]) / cfg.heightmap_resolution) as usize;
-        let out = env
-            .step(&PgAction {
-                primitive: Primitive::Grasp,
-                rotation: 0,
-                row,
-                col,
-            })
-            .unwrap();
+        env.step(&PgAction {
+            primitive,
+            rotation: 0,
+            row,
+            col,
+        })
+        .unwrap()
+    }
+
+    #[test]
+    fn grasping_the_highest_block_of_an_isolated_cube_clears_the_scene() {
+        let cfg = PushGraspSimConfig::default();
+        let out = one_cube(&cfg, -0.5, Primitive::Grasp, -0.5);
         assert!(out.grasp_success, "{out:?}");
         assert_eq!(out.reward, 1.0);
         assert_eq!(out.objects_left, 0);
@@ -400,34 +401,9 @@ mod tests {
     #[test]
     fn pushing_a_block_off_the_workspace_is_penalised() {
         let cfg = PushGraspSimConfig::default();
-        let objects = vec![super::super::scenario::PlacedObject {
-            shape: crate::sim::BlockShape::Cube,
-            colour: [200, 50, 50],
-            position: [cfg.workspace_x[1] - 0.03, 0.0, 0.0],
-            euler: [0.0, 0.0, 0.0],
-            lower_to_table: true,
-        }];
-        let mut env = PushGraspEnv::new(
-            &cfg,
-            Scenario::Fixed {
-                name: "edge".into(),
-                objects,
-            },
-            3,
-        )
-        .unwrap();
-        // Start 7 cm behind the block and push 10 cm along +x (rotation 0).
-        let x = cfg.workspace_x[1] - 0.10;
-        let col = ((x - cfg.workspace_x[0]) / cfg.heightmap_resolution) as usize;
-        let row = ((0.0 - cfg.workspace_y[0]) / cfg.heightmap_resolution) as usize;
-        let out = env
-            .step(&PgAction {
-                primitive: Primitive::Push,
-                rotation: 0,
-                row,
-                col,
-            })
-            .unwrap();
+        // The block 3 cm inside the edge; start 7 cm behind it and push 10 cm along +x.
+        let edge = cfg.workspace_x[1];
+        let out = one_cube(&cfg, edge - 0.03, Primitive::Push, edge - 0.10);
         assert_eq!(out.left_workspace.len(), 1, "{out:?}");
         assert_eq!(out.objects_left, 0);
         assert!(out.change);
