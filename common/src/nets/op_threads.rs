@@ -1,12 +1,14 @@
-//! The threads that the fused CPU ops split their samples over (`run.op_threads`).
+//! The threads that the fused CPU ops split their work over (`run.op_threads`).
 //!
 //! candle's own parallelism (`run.compute_threads`, rayon inside every tensor op and
 //! matmul) made every network unit slower on this project's 2-core machine: the ops
 //! are small and each one synchronises its threads. The fused ops instead hand each
-//! thread a contiguous range of samples for the whole op, with its own buffers and a
-//! single-threaded matmul, so the threads meet once per op. The split depends only on
-//! the batch size and the thread count, so a run stays deterministic; results at
-//! different thread counts differ only in the summation order of weight gradients.
+//! thread a contiguous range (of samples, channels, columns…) for a whole op or step,
+//! with its own buffers and a single-threaded matmul, so the threads meet once per op
+//! or step; the parts beyond the first run on [`super::spin_pool`]'s persistent
+//! workers. The split depends only on the sizes and the thread count, so a run stays
+//! deterministic; results at different thread counts differ only in the summation
+//! order of weight gradients.
 
 use super::spin_pool;
 use candle_core::Result;
@@ -48,8 +50,9 @@ pub fn cut<'a>(mut buf: &'a mut [f32], ranges: &[Range<usize>], unit: usize) -> 
 }
 
 /// Runs `f(range, slice)` for each range of [`split`]`(n, threads)` with its slice of
-/// `buf` ([`cut`] with `unit`), the first on the calling thread and the others on
-/// scoped threads; returns the results in range order, or the first error.
+/// `buf` ([`cut`] with `unit`), the first on the calling thread and the others on the
+/// spinning workers (on scoped threads while another thread uses the workers); returns
+/// the results in range order, or the first error.
 pub fn for_each_part<T: Send>(
     threads: usize,
     n: usize,
