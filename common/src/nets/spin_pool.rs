@@ -1,10 +1,11 @@
 //! Persistent worker threads that pick up a fused op's parts within microseconds.
 //!
 //! A DenseNet-121 train step splits some 700 steps of its dense blocks over two
-//! threads. Starting a scoped thread per step, or waking a sleeping rayon worker, cost
-//! 50–70 µs a time on this project's VM, as much as the work it moved. These workers
-//! spin for a while after each job (about a millisecond) before they park, so that the
-//! next step of the same op finds them awake; idle for longer, they use no CPU.
+//! threads. Waking a sleeping rayon worker cost 67.5 µs a time on this project's VM,
+//! and with it (or a fresh scoped thread per step) two threads were no faster than one.
+//! These workers spin for a while after each job (about a millisecond) before they
+//! park, so that the next step of the same op finds them awake (a hand-off then costs
+//! about 1.3 µs); idle for longer, they use no CPU.
 //!
 //! Jobs borrow from the caller's stack: [`run`] erases their lifetime, and is sound
 //! because it returns (or unwinds) only after every worker has finished its job.
