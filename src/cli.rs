@@ -301,8 +301,8 @@ pub struct BenchArgs {
     /// densenet121 for only the DenseNet-121 units of `../shared/peers/bench_vpg.py`.
     #[arg(long, value_name = "NAME")]
     pub net: Option<String>,
-    /// `bench net`: run DenseNet blocks layer by layer through candle's ops instead of
-    /// as one fused op each (same results, for comparing the two).
+    /// `bench net`: run the DenseNet-121 units' dense blocks layer by layer through
+    /// candle's ops instead of as one fused op each (same results; for comparing).
     #[arg(long)]
     pub unfused: bool,
 }
