@@ -122,7 +122,8 @@ else
 fi
 echo "run folder $run; stop with Ctrl-C or deploy/local.sh stop --run-dir $run_dir --run-id $run_id"
 
-# Follow the actors' progress until Ctrl-C or every armada process has exited.
+# Follow the learner's progress (updates/s, loss, weights version: its own line every
+# 10 s) and each actor's until Ctrl-C or every armada process has exited.
 while true; do
   sleep 10
   any=0
@@ -130,9 +131,21 @@ while true; do
     case "$name" in prometheus) continue ;; esac
     alive "$pid" && any=1
   done < "$pids"
-  [ "$any" = 1 ] || { echo "every process has exited; see $run/logs"; stop_all; exit 1; }
+  if [ "$any" = 0 ]; then
+    # Every armada process has ended by itself (e.g. ARMADA_SMOKE_SECONDS): report how.
+    rc=0
+    while read -r name pid; do
+      case "$name" in prometheus) continue ;; esac
+      if ! wait "$pid" 2>/dev/null; then echo "$name exited with an error; see $run/logs/$name.log" >&2; rc=1; fi
+    done < "$pids"
+    echo "every process has exited; see $run/logs"
+    stop_all
+    exit "$rc"
+  fi
+  line=$(grep -a '^learner \[' "$run/logs/learner.log" 2>/dev/null | tail -n 1 || true)
+  echo "${line:-learner [$task] no update yet}"
   for i in $(seq 0 $((actors - 1))); do
-    line=$(grep -a '^\S* \[' "$run/logs/actor-$i.log" 2>/dev/null | tail -n 1 || true)
+    line=$(grep -a '^actor-[0-9]* ' "$run/logs/actor-$i.log" 2>/dev/null | tail -n 1 || true)
     [ -n "$line" ] && echo "$line"
   done
 done

@@ -140,22 +140,20 @@ impl ActionLog {
             / self.started.elapsed().as_secs_f64().max(1e-9)
     }
 
-    /// One progress line.
-    pub fn progress(
-        &self,
-        max_actions: u64,
-        updates: u64,
-        updates_per_s: f64,
-        loss: f64,
-    ) -> String {
+    /// One progress line; the learner's figures (updates, updates/s, loss) only where
+    /// this process has them (an actor process does not: the learner prints its own).
+    pub fn progress(&self, max_actions: u64, learner: Option<(u64, f64, f64)>) -> String {
         let s = &self.stats;
         let of = if max_actions > 0 {
             format!("/{max_actions}")
         } else {
             String::new()
         };
+        let learner = learner.map_or(String::new(), |(updates, per_s, loss)| {
+            format!("  {updates} updates ({per_s:.2}/s)  loss {loss:.4}")
+        });
         format!(
-            "[{}{of}] grasp {:5.1}% (last {} grasps)  push→grasp {:5.1}%  ε {:.3}  episodes {} (cleared {})  {:.2} actions/s  {} updates ({:.2}/s)  loss {:.4}",
+            "[{}{of}] grasp {:5.1}% (last {} grasps)  push→grasp {:5.1}%  ε {:.3}  episodes {} (cleared {})  {:.2} actions/s{learner}",
             s.actions,
             100.0 * s.grasp_success(),
             s.grasps_in_window(),
@@ -164,9 +162,6 @@ impl ActionLog {
             s.episodes,
             s.clears,
             self.actions_per_s(),
-            updates,
-            updates_per_s,
-            loss,
         )
     }
 

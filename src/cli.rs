@@ -187,7 +187,7 @@ pub struct ReportArgs {
 pub enum EvalPolicy {
     /// The trained network of --checkpoint, ε = 0 (pick-place: the mean action).
     Learned,
-    /// REFERENCE §8's depth heuristics: the best grasp, else the best push (pick-place:
+    /// docs/reference.md §8's depth heuristics: the best grasp, else the best push (pick-place:
     /// the scripted expert for the whole task).
     Heuristic,
     /// Only the learned grasp map.
@@ -214,7 +214,7 @@ pub struct EvalArgs {
     /// each is evaluated into its own subfolder and a table compares them.
     #[arg(long, value_name = "FILE", num_args = 1..)]
     pub scenario: Vec<PathBuf>,
-    /// Test runs (REFERENCE §11: 30).
+    /// Test runs (docs/reference.md §11: 30).
     #[arg(long, default_value_t = 30)]
     pub runs: usize,
     /// Pick-place: evaluation episodes.
@@ -232,7 +232,7 @@ pub struct EvalArgs {
     #[arg(long, default_value_t = 100)]
     pub max_actions: usize,
     /// Occupied heightmap cells below which the workspace counts as clear
-    /// (REFERENCE §10: 10 when testing).
+    /// (docs/reference.md §10: 10 when testing).
     #[arg(long, default_value_t = 10)]
     pub clear_cells: usize,
     /// Report folder: report.md, metrics.json, steps.jsonl (pick-place: episodes.jsonl
@@ -298,7 +298,7 @@ pub struct BenchArgs {
     #[arg(long, default_value_t = 1.0)]
     pub scale: f64,
     /// `bench net`: which push-grasp network, compact or reference (default: both), or
-    /// densenet121 for only the DenseNet-121 units of `../shared/peers/bench_vpg.py`.
+    /// densenet121 for only the DenseNet-121 units of `deploy/peers/bench_vpg.py`.
     #[arg(long, value_name = "NAME")]
     pub net: Option<String>,
     /// `bench net`: run the DenseNet-121 units' dense blocks layer by layer through
@@ -346,6 +346,9 @@ pub enum BenchWhat {
     Net,
     /// Pick-place SAC: update at batch 256 and 64, NatureCNN update, one action.
     Sac,
+    /// Generated inputs for every reader of outside bytes (wire decoders, reassembler,
+    /// log, snapshot, checkpoint, scenario): inputs, panics (must be 0), peak RSS.
+    Fuzz,
 }
 
 #[derive(Args, Debug)]

@@ -1,4 +1,4 @@
-//! The reference's test metrics (REFERENCE §12, `evaluate.py`), exactly: per run t,
+//! The reference's test metrics (docs/reference.md §12, `evaluate.py`), exactly: per run t,
 //! G_t grasps, S_t successful grasps, A_t actions, N objects; completed_t = S_t ≥ N.
 //! Completion = 100·#completed/T; grasp success = 100·mean over completed runs of
 //! S_t/G_t; action efficiency = 100·mean over completed runs of N/A_t; grasp-to-push
@@ -14,7 +14,7 @@ pub struct RunCounts {
     pub grasps: usize,
     pub successes: usize,
     /// The simulator went unstable during the run's last action and was restarted
-    /// (REFERENCE §10); the run ended there and counts as it stood.
+    /// (docs/reference.md §10); the run ended there and counts as it stood.
     pub sim_restarted: bool,
 }
 

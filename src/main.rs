@@ -9,12 +9,14 @@ mod pick_place_metrics;
 mod plots;
 mod process;
 mod qmap_picture;
+mod smoke;
 mod train_stats;
 
 use clap::Parser;
 use cli::{Cli, Command};
 
 fn main() {
+    smoke::start();
     let cli = Cli::parse();
     process::configure_compute(&cli.common);
     process::init_logging();

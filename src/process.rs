@@ -5,13 +5,16 @@ use anyhow::Context;
 use armada_common::{Bus, Config, Metrics};
 use std::net::SocketAddr;
 
-/// Logging to stderr; `RUST_LOG` overrides the default filter.
+/// Armada's own crates log at `info`; dependencies (zenoh above all) only their
+/// errors, so a single-process run prints nothing a user cannot act on.
+/// `RUST_LOG` replaces this filter (e.g. `RUST_LOG=info,zenoh=debug`).
+pub const DEFAULT_LOG_FILTER: &str =
+    "error,armada=info,armada_common=info,armada_actor=info,armada_learner=info,armada_replay=info";
+
+/// Logging to stderr; `RUST_LOG` overrides [`DEFAULT_LOG_FILTER`].
 pub fn init_logging() {
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| {
-        tracing_subscriber::EnvFilter::new(
-            "info,zenoh=warn,zenoh_transport=warn,zenoh_link_tcp=warn,zenoh_config=warn,zenoh_runtime=warn",
-        )
-    });
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(DEFAULT_LOG_FILTER));
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
@@ -113,9 +116,20 @@ pub fn wait_for_shutdown() -> anyhow::Result<()> {
         .context("signal runtime")?;
     rt.block_on(async {
         let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
+        // `ARMADA_SMOKE_SECONDS` (crate::smoke): stop as on Ctrl-C when the bound passes.
+        let bound = async {
+            match crate::smoke::remaining() {
+                Some(left) => tokio::time::sleep(left).await,
+                None => std::future::pending::<()>().await,
+            }
+        };
         tokio::select! {
             r = tokio::signal::ctrl_c() => r,
             _ = term.recv() => Ok(()),
+            _ = bound => {
+                tracing::info!("{}: time bound reached, stopping", crate::smoke::VAR);
+                Ok(())
+            }
         }
     })
     .context("waiting for a shutdown signal")?;

@@ -1,5 +1,5 @@
 //! Running figures of a push-grasp training run, from its action records: grasp
-//! success over the last `window` grasps (REFERENCE §12: the training curve of plot.py,
+//! success over the last `window` grasps (docs/reference.md §12: the training curve of plot.py,
 //! here divided by the grasps in the window, not damped by the step), push-then-grasp
 //! success (grasps whose previous action was a push), ε, episodes and clears.
 

@@ -3,12 +3,12 @@
 //! thread of `armada train` and as the process `armada actor`.
 
 use crate::adder::{Adder, Step};
-use crate::pacing::Pacer;
+use crate::pacing::{Pacer, PacingInputs, PacingPlan};
 use crate::policy::{Heuristic, QGreedy};
 use crate::tasks::push_grasp::{EnvError, PushGraspEnv, Scenario};
 use armada_common::nets::checkpoint;
 use armada_common::nets::{ActionMask, ActionMaskParams, PushGraspNet, QMaps};
-use armada_common::weights::WeightsReceiver;
+use armada_common::weights::{WeightsCheck, WeightsReceiver};
 use armada_common::wire::{HeightmapObs, Observation, Primitive};
 use armada_common::{Bus, BusError, Config, Task};
 use prometheus::{IntCounter, IntGauge};
@@ -204,28 +204,32 @@ fn score(
 
 /// Swaps in newer weights if the learner published some; bad weights are refused and
 /// the actor goes on with what it has.
+/// The receiver's check of incoming weights: this network's tensors, all finite.
+pub(crate) fn layout_check(vars: &[(String, candle_core::Var)]) -> WeightsCheck {
+    let layout = checkpoint::Layout::of(vars);
+    Arc::new(move |w| {
+        layout
+            .check_bytes(&w.weights, &format!("weights v{}", w.version))
+            .map_err(|e| e.to_string())
+    })
+}
+
+/// Swaps in newer weights; `version` moves only when they were taken.
 fn refresh(net: &PushGraspNet, rx: &WeightsReceiver, version: &mut u64) {
+    rx.resync(Duration::from_millis(500));
     let Some(w) = rx.newer_than(*version) else {
         return;
     };
-    if w.network != net.spec().name {
-        tracing::warn!(
-            "ignoring weights v{} for network `{}` (this actor runs `{}`)",
-            w.version,
-            w.network,
-            net.spec().name
-        );
-        *version = w.version;
-        return;
-    }
     let origin = format!("weights v{}", w.version);
     let res = checkpoint::from_bytes(&w.weights, &origin)
         .and_then(|t| checkpoint::assign(&net.variables(), &t, &origin));
     match res {
-        Ok(()) => tracing::debug!("acting with weights v{}", w.version),
+        Ok(()) => {
+            tracing::debug!("acting with weights v{}", w.version);
+            *version = w.version;
+        }
         Err(e) => tracing::warn!("refused {origin}: {e}"),
     }
-    *version = w.version;
 }
 
 /// Runs the push-grasp actor until `opts.stop` is set.
@@ -248,7 +252,12 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
     let discount = cfg.learner.push_grasp.discount as f32;
 
     // The learner's latest weights, if it answers in time.
-    let rx = WeightsReceiver::new(bus, Task::PushGrasp)?;
+    let rx = WeightsReceiver::new(
+        bus,
+        Task::PushGrasp,
+        &net.spec().name,
+        layout_check(&net.variables()),
+    )?;
     let mut version = 0;
     let deadline = Instant::now() + Duration::from_secs_f64(acfg.initial_weights_wait_s);
     while !opts.stop.load(Ordering::Relaxed) {
@@ -280,20 +289,22 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
     let mut scored = score(&net, &obs, mask)?;
     let mut t: u64 = opts.start_action;
     let heuristic = Heuristic::default();
-    // Consecutive no-change outcomes per primitive [push, grasp] (REFERENCE §8: the
+    // Consecutive no-change outcomes per primitive [push, grasp] (docs/reference.md §8: the
     // training counters start at the threshold, so the first of each is heuristic).
     let mut no_change = [acfg.bootstrap_after; 2];
     let table = &cfg.replay.push_grasp;
-    let pacer = (acfg.max_actions_ahead > 0)
-        .then(|| {
-            Pacer::new(
-                &rx,
-                cfg.learner.push_grasp.batch_size as f64 / table.samples_per_insert,
-                table.min_size_to_sample as f64 + acfg.max_actions_ahead as f64,
-                cfg.train.actors,
-            )
-        })
-        .flatten();
+    let pacer = (acfg.max_actions_ahead > 0).then(|| {
+        let batch = cfg.learner.push_grasp.batch_size as usize;
+        let plan = PacingPlan::new(&PacingInputs::new(
+            cfg,
+            table,
+            batch,
+            batch as f64 / table.samples_per_insert,
+            0,
+            acfg.max_actions_ahead as u64,
+        ));
+        Pacer::new(&rx, plan, cfg.train.actors)
+    });
     let mut session_actions = 0u64;
     while !opts.stop.load(Ordering::Relaxed) {
         if let Some(p) = &pacer {

@@ -6,7 +6,7 @@
 //! `armada train --task pick-place` and as `armada actor --task pick-place`.
 
 use crate::adder::{Adder, Step};
-use crate::pacing::Pacer;
+use crate::pacing::{Pacer, PacingInputs, PacingPlan};
 use crate::rollout::RolloutError;
 use crate::tasks::pick_place::{PickPlaceEnv, PpObservation};
 use armada_common::nets::checkpoint;
@@ -108,16 +108,20 @@ fn to_obs(o: &PpObservation, side: u32) -> Observation {
     Observation::PickPlace(ImageStateObs::pack(side as u16, &o.image, &o.state, false))
 }
 
+/// Swaps in newer weights; true when it did. `version` moves only when they were taken.
 fn refresh(policy: &SacPolicy, rx: &WeightsReceiver, version: &mut u64) -> bool {
+    rx.resync(Duration::from_millis(500));
     let Some(w) = rx.newer_than(*version) else {
         return false;
     };
     let origin = format!("weights v{}", w.version);
     let res = checkpoint::from_bytes(&w.weights, &origin)
         .and_then(|t| checkpoint::assign(&named_vars(&policy.vars), &t, &origin));
-    *version = w.version;
     match res {
-        Ok(()) => true,
+        Ok(()) => {
+            *version = w.version;
+            true
+        }
         Err(e) => {
             tracing::warn!("refused {origin}: {e}");
             false
@@ -147,7 +151,12 @@ pub fn run_pick_place(
         .wrapping_mul(0x9e37_79b9_7f4a_7c15)
         .wrapping_add(opts.index + 1);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let rx = WeightsReceiver::new(bus, Task::PickPlace)?;
+    let rx = WeightsReceiver::new(
+        bus,
+        Task::PickPlace,
+        &armada_common::nets::sac::network_name(policy.spec.extractor),
+        crate::rollout::layout_check(&named_vars(&policy.vars)),
+    )?;
     let _ = rx.fetch(Duration::from_millis(500));
     let mut version = 0;
     let mut trained = refresh(&policy, &rx, &mut version) && version > 1;
@@ -163,16 +172,17 @@ pub fn run_pick_place(
     let random_steps = cfg.learner.pick_place.learning_starts as u64;
     let sac = &cfg.learner.pick_place;
     // Keep near `updates_per_step` gradient steps per environment step.
-    let pacer = (sac.max_steps_ahead > 0 && sac.updates_per_step > 0.0)
-        .then(|| {
-            Pacer::new(
-                &rx,
-                1.0 / sac.updates_per_step,
-                sac.learning_starts as f64 + sac.max_steps_ahead as f64,
-                cfg.train.actors,
-            )
-        })
-        .flatten();
+    let pacer = (sac.max_steps_ahead > 0 && sac.updates_per_step > 0.0).then(|| {
+        let plan = PacingPlan::new(&PacingInputs::new(
+            cfg,
+            &cfg.replay.pick_place,
+            sac.batch_size,
+            1.0 / sac.updates_per_step,
+            sac.learning_starts,
+            sac.max_steps_ahead,
+        ));
+        Pacer::new(&rx, plan, cfg.train.actors)
+    });
     while !opts.stop.load(Ordering::Relaxed) {
         if let Some(p) = &pacer {
             p.wait(&rx, env_steps, &opts.stop);

@@ -114,7 +114,7 @@ struct Inner {
     sender: String,
     chunk_bytes: usize,
     max_message_bytes: usize,
-    chunk_timeout: Duration,
+    reassembly: Limits,
     metrics: Metrics,
     next_message_id: AtomicU64,
     _token: zenoh::liveliness::LivelinessToken,
@@ -225,7 +225,7 @@ impl Bus {
                 sender: format!("{id}.{}", incarnation()),
                 chunk_bytes: cfg.bus.chunk_bytes,
                 max_message_bytes: cfg.bus.max_message_bytes,
-                chunk_timeout: Duration::from_secs_f64(cfg.bus.chunk_timeout_s),
+                reassembly: Limits::of(&cfg.bus),
                 metrics: metrics.clone(),
                 next_message_id: AtomicU64::new(0),
                 _token: token,
@@ -388,7 +388,7 @@ impl Bus {
                     Err(e) => return self.reject(e),
                 };
                 let mut r = reassembly.lock().unwrap_or_else(|p| p.into_inner());
-                match r.add(chunk, max, self.inner.chunk_timeout) {
+                match r.add(chunk, self.inner.reassembly) {
                     Ok(Some(done)) => done,
                     Ok(None) => return None,
                     Err(e) => return self.reject(e),
@@ -567,72 +567,162 @@ fn incarnation() -> u64 {
     }
 }
 
-/// Partial chunked messages, bounded in count, size and age.
+/// Partial chunked messages of one subscription, bounded in count (in all and per
+/// sender), in bytes held ([`Limits::budget`]) and in age.
 #[derive(Default)]
 struct Reassembly {
     pending: HashMap<(String, u64), Partial>,
+    /// Bytes of all pieces held.
+    held: usize,
 }
 
 struct Partial {
     started: Instant,
     total_len: usize,
-    pieces: Vec<Option<Vec<u8>>>,
-    have: usize,
+    count: u32,
+    /// Pieces by index: memory grows with the bytes received, never with `count`.
+    pieces: std::collections::BTreeMap<u32, Vec<u8>>,
+    bytes: usize,
 }
 
 /// Most partial messages held at once per subscription.
 const MAX_PARTIAL: usize = 64;
+/// Most partial messages of one sender held at once.
+const MAX_PARTIAL_PER_SENDER: usize = 8;
+/// The smallest `bus.chunk_bytes` a sender may use (the config refuses less), so a
+/// message of `n` bytes has at most `ceil(n / MIN_CHUNK_BYTES)` chunks.
+const MIN_CHUNK_BYTES: u64 = 1024;
+
+/// What a subscription's reassembly accepts.
+#[derive(Debug, Clone, Copy)]
+pub struct Limits {
+    /// Largest whole message.
+    pub max: usize,
+    /// Bytes of partial messages held at once.
+    pub budget: usize,
+    /// Age after which a partial message is dropped.
+    pub timeout: Duration,
+}
+
+impl Limits {
+    /// The limits of `cfg.bus`.
+    pub fn of(cfg: &BusConfig) -> Self {
+        Self {
+            max: cfg.max_message_bytes,
+            budget: cfg.reassembly_budget_bytes,
+            timeout: Duration::from_secs_f64(cfg.chunk_timeout_s),
+        }
+    }
+}
+
+/// A subscription's reassembly on its own, for tools that feed it bytes (`armada
+/// bench fuzz`): decodes a chunk envelope and adds it.
+pub struct Reassembler {
+    inner: Reassembly,
+    limits: Limits,
+}
+
+impl Reassembler {
+    pub fn new(limits: Limits) -> Self {
+        Self {
+            inner: Reassembly::default(),
+            limits,
+        }
+    }
+
+    /// The whole message once its last chunk arrived.
+    pub fn add(&mut self, bytes: &[u8]) -> Result<Option<Vec<u8>>, DecodeError> {
+        let chunk = wire::decode::<Chunk>(bytes, self.limits.max)?;
+        self.inner.add(chunk, self.limits)
+    }
+
+    /// Bytes of partial messages held.
+    pub fn held(&self) -> usize {
+        self.inner.held
+    }
+}
 
 impl Reassembly {
     fn add(
         &mut self,
         env: Envelope<Chunk>,
-        max: usize,
-        timeout: Duration,
+        limits: Limits,
     ) -> Result<Option<Vec<u8>>, DecodeError> {
         let now = Instant::now();
-        self.pending
-            .retain(|_, p| now.duration_since(p.started) < timeout);
+        let mut expired = 0;
+        self.pending.retain(|_, p| {
+            let keep = now.duration_since(p.started) < limits.timeout;
+            if !keep {
+                expired += p.bytes;
+            }
+            keep
+        });
+        self.held -= expired;
         let c = env.body;
         let invalid = |m: &str| DecodeError::Invalid {
             kind: "chunk",
             message: m.into(),
         };
-        if c.total_len as usize > max {
+        if c.total_len > limits.max as u64 {
             return Err(DecodeError::Oversized {
-                len: c.total_len as usize,
-                max,
+                len: c.total_len.min(usize::MAX as u64) as usize,
+                max: limits.max,
             });
         }
+        // Every piece but the last holds at least MIN_CHUNK_BYTES.
+        if c.count < 2 || u64::from(c.count) > c.total_len.div_ceil(MIN_CHUNK_BYTES) {
+            return Err(invalid("chunk count does not fit the message length"));
+        }
         let key = (env.header.sender, c.message_id);
-        if !self.pending.contains_key(&key) && self.pending.len() >= MAX_PARTIAL {
-            return Err(invalid("too many partial messages"));
+        if !self.pending.contains_key(&key) {
+            if self.pending.len() >= MAX_PARTIAL {
+                return Err(invalid("too many partial messages"));
+            }
+            let of_sender = self.pending.keys().filter(|(s, _)| *s == key.0).count();
+            if of_sender >= MAX_PARTIAL_PER_SENDER {
+                return Err(invalid("too many partial messages from one sender"));
+            }
+        }
+        if self.held + c.data.len() > limits.budget {
+            return Err(DecodeError::OverBudget {
+                held: self.held,
+                budget: limits.budget,
+            });
         }
         let p = self.pending.entry(key.clone()).or_insert_with(|| Partial {
             started: now,
             total_len: c.total_len as usize,
-            pieces: vec![None; c.count as usize],
-            have: 0,
+            count: c.count,
+            pieces: Default::default(),
+            bytes: 0,
         });
-        if p.total_len != c.total_len as usize || p.pieces.len() != c.count as usize {
-            self.pending.remove(&key);
+        if p.total_len != c.total_len as usize || p.count != c.count {
+            let p = self.pending.remove(&key).expect("present");
+            self.held -= p.bytes;
             return Err(invalid("chunks of one message disagree"));
         }
-        let slot = &mut p.pieces[c.index as usize];
-        if slot.is_none() {
-            *slot = Some(c.data.into_vec());
-            p.have += 1;
+        if p.pieces.contains_key(&c.index) {
+            return Ok(None); // a repeated piece
         }
-        if p.have < p.pieces.len() {
+        if p.bytes + c.data.len() > p.total_len {
+            let p = self.pending.remove(&key).expect("present");
+            self.held -= p.bytes;
+            return Err(invalid("chunks exceed the message length"));
+        }
+        p.bytes += c.data.len();
+        self.held += c.data.len();
+        p.pieces.insert(c.index, c.data.into_vec());
+        if p.pieces.len() < p.count as usize {
             return Ok(None);
         }
         let p = self.pending.remove(&key).expect("present");
-        let mut whole = Vec::with_capacity(p.total_len);
-        for piece in p.pieces.into_iter().flatten() {
-            whole.extend_from_slice(&piece);
-        }
-        if whole.len() != p.total_len {
+        self.held -= p.bytes;
+        if p.bytes != p.total_len {
             return Err(invalid("chunks do not add up to the message length"));
+        }
+        let mut whole = Vec::with_capacity(p.total_len);
+        for piece in p.pieces.into_values() {
+            whole.extend_from_slice(&piece);
         }
         Ok(Some(whole))
     }
@@ -743,6 +833,71 @@ mod tests {
                 .render()
                 .contains("armada_bus_messages_sent_total{kind=\"weights\"} 1")
         );
+    }
+
+    fn chunk(sender: &str, id: u64, index: u32, count: u32, total: u64, n: usize) -> Vec<u8> {
+        wire::encode(
+            sender,
+            0,
+            0,
+            &Chunk {
+                message_id: id,
+                index,
+                count,
+                total_len: total,
+                data: vec![index as u8; n].into(),
+            },
+        )
+    }
+
+    fn limits(max: usize, budget: usize) -> Limits {
+        Limits {
+            max,
+            budget,
+            timeout: Duration::from_secs(30),
+        }
+    }
+
+    #[test]
+    fn reassembly_checks_counts_lengths_and_its_budget_before_holding_anything() {
+        let mut r = Reassembler::new(limits(1 << 20, 8192));
+        // u32::MAX pieces for a 4 KiB message: refused, nothing held.
+        let e = r.add(&chunk("a.1", 1, 0, u32::MAX, 4096, 16)).unwrap_err();
+        assert_eq!(e.reason(), "invalid");
+        // Longer than the largest message.
+        let e = r.add(&chunk("a.1", 2, 0, 4, 2 << 20, 16)).unwrap_err();
+        assert_eq!(e.reason(), "oversized");
+        assert_eq!(r.held(), 0);
+        // Pieces that add up to more than the message.
+        assert_eq!(r.add(&chunk("a.1", 3, 0, 2, 2048, 1500)).unwrap(), None);
+        let e = r.add(&chunk("a.1", 3, 1, 2, 2048, 1500)).unwrap_err();
+        assert_eq!(e.reason(), "invalid");
+        assert_eq!(r.held(), 0, "the refused message's pieces are released");
+        // The budget: 8 KiB of pieces at most.
+        for id in 10..14 {
+            assert_eq!(r.add(&chunk("b.1", id, 0, 4, 8192, 2048)).unwrap(), None);
+        }
+        assert_eq!(r.held(), 8192);
+        let e = r.add(&chunk("c.1", 20, 0, 4, 8192, 2048)).unwrap_err();
+        assert_eq!(e.reason(), "over_budget");
+        // A whole message still goes through once there is room.
+        let mut r = Reassembler::new(limits(1 << 20, 1 << 20));
+        assert_eq!(r.add(&chunk("d.1", 1, 1, 2, 2048, 1024)).unwrap(), None);
+        let whole = r.add(&chunk("d.1", 1, 0, 2, 2048, 1024)).unwrap().unwrap();
+        assert_eq!(&whole[..1024], &[0u8; 1024][..]);
+        assert_eq!(&whole[1024..], &[1u8; 1024][..]);
+        assert_eq!(r.held(), 0);
+    }
+
+    #[test]
+    fn one_sender_holds_a_bounded_number_of_partial_messages() {
+        let mut r = Reassembler::new(limits(1 << 20, 1 << 30));
+        for id in 0..MAX_PARTIAL_PER_SENDER as u64 {
+            assert_eq!(r.add(&chunk("e.1", id, 0, 2, 2048, 1024)).unwrap(), None);
+        }
+        let e = r.add(&chunk("e.1", 99, 0, 2, 2048, 1024)).unwrap_err();
+        assert_eq!(e.reason(), "invalid");
+        assert_eq!(r.add(&chunk("f.1", 99, 0, 2, 2048, 1024)).unwrap(), None);
     }
 
     #[test]

@@ -12,7 +12,7 @@ pub mod task;
 pub mod weights;
 pub mod wire;
 
-pub use bus::{Bus, BusError, Responder, Subscription};
+pub use bus::{Bus, BusError, Reassembler, Responder, Subscription};
 pub use config::Config;
 pub use metrics::Metrics;
 pub use task::Task;

@@ -1,4 +1,4 @@
-//! Deep Q-learning of the push and grasp networks (REFERENCE §5, §7), one update read
+//! Deep Q-learning of the push and grasp networks (docs/reference.md §5, §7), one update read
 //! top to bottom in [`Dqn::update`]:
 //!
 //! 1. expand each sampled transition's heightmaps;
@@ -7,7 +7,7 @@
 //!    is dropped for terminal steps and, as the reference, for steps that neither
 //!    changed the scene nor grasped;
 //! 3. Q(s, a) at the executed pixel and rotation, with gradients; grasps also at the
-//!    symmetric rotation k + n/2 (REFERENCE §7);
+//!    symmetric rotation k + n/2 (docs/reference.md §7);
 //!    optionally also at augmented copies of s (mirrored and shifted, [`Augment`]) with
 //!    the same label y;
 //! 4. loss = Σ IS-weight · Huber(Q − y); backward; SGD with momentum and weight decay;
@@ -174,7 +174,7 @@ impl Dqn {
         })
     }
 
-    /// The label y of one transition (REFERENCE §5).
+    /// The label y of one transition (docs/reference.md §5).
     fn target(&self, e: &Expanded) -> Result<f32, DqnError> {
         let reward = if e.grasp || self.cfg.push_rewards {
             e.reward

@@ -23,7 +23,7 @@ use std::time::{Duration, Instant};
 
 /// Name of the actor network in weight broadcasts and checkpoints.
 pub fn network_name(cfg: &Config) -> String {
-    format!("sac-{:?}", cfg.net.pick_place.extractor).to_lowercase()
+    armada_common::nets::sac::network_name(cfg.net.pick_place.extractor)
 }
 
 fn net_err(e: candle_core::Error) -> LearnerError {

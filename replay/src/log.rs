@@ -103,11 +103,43 @@ fn spawn_syncer() -> Option<std::sync::mpsc::SyncSender<File>> {
     Some(tx)
 }
 
-/// What [`SegmentLog::open`] read back.
+/// The segments [`SegmentLog::open`] found, read back one at a time by
+/// [`Recovery::read_each`], so recovery holds one segment in memory, never the log.
+pub struct Recovery {
+    /// `(segment index, path, is the newest)` in log order.
+    segments: Vec<(usize, PathBuf, bool)>,
+}
+
+/// Every record of a log at once (tests and tools on small logs).
+#[derive(Debug, Default)]
 pub struct Recovered {
     /// `(segment index, payload)` in log order.
     pub records: Vec<(usize, Vec<u8>)>,
     pub damage: Vec<Damage>,
+}
+
+impl Recovery {
+    /// Hands every valid record, in log order, to `each(segment index, payload)`;
+    /// repairs damage as it goes (a torn tail is cut, corruption moved aside) and
+    /// returns what it found.
+    pub fn read_each(self, mut each: impl FnMut(usize, &[u8])) -> Result<Vec<Damage>, LogError> {
+        let mut damage = vec![];
+        for (index, path, is_last) in self.segments {
+            let (records, dmg) = read_segment(&path, is_last)?;
+            for r in &records {
+                each(index, r);
+            }
+            damage.extend(dmg);
+        }
+        Ok(damage)
+    }
+
+    /// Reads everything into memory.
+    pub fn collect(self) -> Result<Recovered, LogError> {
+        let mut records = vec![];
+        let damage = self.read_each(|i, r| records.push((i, r.to_vec())))?;
+        Ok(Recovered { records, damage })
+    }
 }
 
 fn segment_name(number: u64) -> String {
@@ -115,8 +147,9 @@ fn segment_name(number: u64) -> String {
 }
 
 impl SegmentLog {
-    /// Opens (or creates) the log in `dir`, returning it with every valid record.
-    pub fn open(dir: &Path, segment_bytes: u64) -> Result<(Self, Recovered), LogError> {
+    /// Opens (or creates) the log in `dir`; the returned [`Recovery`] reads back the
+    /// records it already holds.
+    pub fn open(dir: &Path, segment_bytes: u64) -> Result<(Self, Recovery), LogError> {
         std::fs::create_dir_all(dir).map_err(io(dir))?;
         let mut numbers = vec![];
         for entry in std::fs::read_dir(dir).map_err(io(dir))? {
@@ -132,21 +165,18 @@ impl SegmentLog {
             }
         }
         numbers.sort_unstable();
-        let mut records = vec![];
-        let mut damage = vec![];
         let mut segments = vec![];
+        let mut to_read = vec![];
         let last_index = numbers.len().saturating_sub(1);
         for (i, &n) in numbers.iter().enumerate() {
             let path = dir.join(segment_name(n));
-            let (recs, dmg) = read_segment(&path, i == last_index)?;
-            if recs.is_empty() && dmg.is_empty() {
+            let len = std::fs::metadata(&path).map_err(io(&path))?.len();
+            if len == 0 {
                 // An empty segment (a start with no inserts) holds nothing: remove it.
                 std::fs::remove_file(&path).map_err(io(&path))?;
                 continue;
             }
-            let index = segments.len();
-            records.extend(recs.into_iter().map(|r| (index, r)));
-            damage.extend(dmg);
+            to_read.push((segments.len(), path.clone(), i == last_index));
             segments.push(Segment {
                 path,
                 number: n,
@@ -176,7 +206,7 @@ impl SegmentLog {
                 dirty: false,
                 background: None,
             },
-            Recovered { records, damage },
+            Recovery { segments: to_read },
         ))
     }
 
@@ -361,7 +391,7 @@ mod tests {
 
     fn write_records(dir: &Path, n: usize, segment_bytes: u64) {
         let (mut log, rec) = SegmentLog::open(dir, segment_bytes).unwrap();
-        assert!(rec.records.is_empty());
+        assert!(rec.collect().unwrap().records.is_empty());
         for i in 0..n {
             let full = log.append(&[i as u8; 100], Some(i as u64)).unwrap();
             log.commit(false).unwrap();
@@ -377,6 +407,7 @@ mod tests {
         let d = tempfile::tempdir().unwrap();
         write_records(d.path(), 50, 1000);
         let (log, rec) = SegmentLog::open(d.path(), 1000).unwrap();
+        let rec = rec.collect().unwrap();
         assert!(rec.damage.is_empty());
         assert_eq!(rec.records.len(), 50);
         for (i, (_, r)) in rec.records.iter().enumerate() {
@@ -403,6 +434,7 @@ mod tests {
             }
         }
         let (_log, rec) = SegmentLog::open(d.path(), 1 << 20).unwrap();
+        let rec = rec.collect().unwrap();
         assert_eq!(rec.records.len(), 4);
         assert!(matches!(
             rec.damage[..],
@@ -420,6 +452,7 @@ mod tests {
         bytes[3 * 108 + 8 + 5] ^= 0xff; // flip a payload byte of record 3
         std::fs::write(&seg, &bytes).unwrap();
         let (_log, rec) = SegmentLog::open(d.path(), 1 << 20).unwrap();
+        let rec = rec.collect().unwrap();
         assert_eq!(rec.records.len(), 3);
         match &rec.damage[..] {
             [

@@ -18,6 +18,7 @@ pub struct TableMetrics {
     pub duplicates: IntCounter,
     pub out_of_order: IntCounter,
     pub orphans: IntCounter,
+    pub senders_forgotten: IntCounter,
     pub lost: IntCounter,
     pub wait_seconds: Counter,
     pub log_bytes: IntCounter,
@@ -79,6 +80,10 @@ impl TableMetrics {
             orphans: counter(
                 "armada_replay_orphans_total",
                 "Transitions whose previous observation was unknown (not stored).",
+            ),
+            senders_forgotten: counter(
+                "armada_replay_senders_forgotten_total",
+                "Senders forgotten because the table remembered replay.max_senders of them.",
             ),
             lost: counter(
                 "armada_replay_lost_sequences_total",

@@ -32,8 +32,8 @@ impl LogRecord {
     }
 
     pub fn decode(bytes: &[u8]) -> Result<Self, String> {
-        let (r, used): (LogRecord, usize) =
-            bincode::serde::decode_from_slice(bytes, config()).map_err(|e| e.to_string())?;
+        // Bounded by the record's length: a damaged length field cannot allocate.
+        let (r, used): (LogRecord, usize) = armada_common::wire::decode_bounded(bytes)?;
         if used != bytes.len() {
             return Err(format!("{} trailing bytes", bytes.len() - used));
         }

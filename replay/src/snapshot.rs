@@ -19,6 +19,11 @@ pub struct SenderState {
     pub duplicates: u64,
 }
 
+/// The CRC-32 a snapshot and a log record carry over their bytes.
+pub fn checksum(bytes: &[u8]) -> u32 {
+    crc32fast::hash(bytes)
+}
+
 /// The snapshot file's content.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Snapshot {
@@ -63,16 +68,22 @@ impl Snapshot {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
             Err(e) => return Err(format!("{}: {e}", path.display())),
         };
+        Self::from_bytes(&bytes)
+            .map(Some)
+            .map_err(|e| format!("{}: {e}", path.display()))
+    }
+
+    /// Decodes a snapshot file's bytes (magic, checksum, body).
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self, String> {
         if bytes.len() < 8 || &bytes[..4] != MAGIC {
-            return Err(format!("{}: not an Armada replay snapshot", path.display()));
+            return Err("not an Armada replay snapshot".into());
         }
         let crc = u32::from_le_bytes(bytes[4..8].try_into().expect("4 bytes"));
         if crc32fast::hash(&bytes[8..]) != crc {
-            return Err(format!("{}: checksum mismatch", path.display()));
+            return Err("checksum mismatch".into());
         }
-        let (s, _): (Snapshot, usize) = bincode::serde::decode_from_slice(&bytes[8..], config())
-            .map_err(|e| format!("{}: {e}", path.display()))?;
-        Ok(Some(s))
+        let (s, _): (Snapshot, usize) = armada_common::wire::decode_bounded(&bytes[8..])?;
+        Ok(s)
     }
 }
 

@@ -65,6 +65,8 @@ pub struct Worker {
     table: Table,
     log: SegmentLog,
     senders: HashMap<String, SenderState>,
+    /// When each sender was last heard from (a counter), to forget the idlest.
+    sender_touch: HashMap<String, u64>,
     episodes: HashMap<(String, u64), OpenEpisode>,
     touch: u64,
     pending: VecDeque<Pending>,
@@ -100,6 +102,7 @@ impl Worker {
             table: Table::new(table_cfg, seed),
             log,
             senders: HashMap::new(),
+            sender_touch: HashMap::new(),
             episodes: HashMap::new(),
             touch: 0,
             pending: VecDeque::new(),
@@ -112,7 +115,16 @@ impl Worker {
             uncommitted: 0,
             uncommitted_since: None,
         };
-        for d in &recovered.damage {
+        // One segment in memory at a time; each record goes straight into the table.
+        let mut n = 0usize;
+        let damage = recovered.read_each(|segment, bytes| {
+            n += 1;
+            w.metrics.recovered.inc();
+            if let Err(e) = w.replay_record(segment, bytes) {
+                tracing::error!(table = %task, "skipped an unreadable log record in {}: {e}", dir.display());
+            }
+        })?;
+        for d in &damage {
             match d {
                 Damage::TornTail { .. } => {
                     w.metrics.damage_torn.inc();
@@ -122,13 +134,6 @@ impl Worker {
                     w.metrics.damage_corrupt.inc();
                     tracing::error!(table = %task, "{d}");
                 }
-            }
-        }
-        let n = recovered.records.len();
-        for (segment, bytes) in recovered.records {
-            w.metrics.recovered.inc();
-            if let Err(e) = w.replay_record(segment, &bytes) {
-                tracing::error!(table = %task, "skipped an unreadable log record in {}: {e}", dir.display());
             }
         }
         match Snapshot::read(&dir.join("snapshot.bin")) {
@@ -165,7 +170,7 @@ impl Worker {
                 self.log.set_last_key(segment, key);
             }
             LogRecord::Skip { sender, seq } => {
-                self.senders.entry(sender).or_default().last_seq = seq;
+                self.sender_state(&sender).last_seq = seq;
             }
             LogRecord::Anchor {
                 sender,
@@ -190,7 +195,7 @@ impl Worker {
     fn apply_snapshot(&mut self, s: Snapshot) {
         self.table.update_priorities(&s.priorities);
         for (sender, snap) in s.senders {
-            let st = self.senders.entry(sender).or_default();
+            let st = self.sender_state(&sender);
             if snap.last_seq >= st.last_seq {
                 *st = SenderState {
                     stored: st.stored.max(snap.stored),
@@ -347,7 +352,7 @@ impl Worker {
                     let Some(full) = self.append(&rec.encode(), None) else {
                         return false;
                     };
-                    self.senders.entry(sender.clone()).or_default().last_seq = seq;
+                    self.sender_state(&sender).last_seq = seq;
                     self.to_ack.insert(sender);
                     if full {
                         self.rotate();
@@ -450,7 +455,7 @@ impl Worker {
             self.episodes.insert(
                 ep_key,
                 OpenEpisode {
-                    next_step: t.step + 1,
+                    next_step: t.step.saturating_add(1),
                     obs: next_obs,
                     touched: self.touch,
                 },
@@ -467,12 +472,32 @@ impl Worker {
                 }
             }
         }
-        let st = self.senders.entry(header.sender).or_default();
+        let st = self.sender_state(&header.sender);
         if st.stored == 0 {
             st.first_seq = header.seq;
         }
         st.stored += 1;
         st.last_seq = header.seq;
+    }
+
+    /// The state of `sender`, created if new; the map holds at most
+    /// `replay.max_senders`, forgetting the sender idle the longest.
+    fn sender_state(&mut self, sender: &str) -> &mut SenderState {
+        self.touch += 1;
+        if !self.senders.contains_key(sender) && self.senders.len() >= self.cfg.max_senders {
+            if let Some(idlest) = self
+                .sender_touch
+                .iter()
+                .min_by_key(|(_, t)| **t)
+                .map(|(k, _)| k.clone())
+            {
+                self.senders.remove(&idlest);
+                self.sender_touch.remove(&idlest);
+                self.metrics.senders_forgotten.inc();
+            }
+        }
+        self.sender_touch.insert(sender.to_string(), self.touch);
+        self.senders.entry(sender.to_string()).or_default()
     }
 
     fn commit(&mut self, wrote: bool) -> Result<(), ReplayError> {

@@ -44,18 +44,20 @@ impl Reporter {
 
 pub fn run(common: &CommonArgs, args: &BenchArgs) -> anyhow::Result<()> {
     let r = Reporter { json: args.json };
+    let scale = crate::smoke::bench_scale(args.scale);
     match args.what {
-        BenchWhat::Replay => bench_replay(common, args.scale, &r),
-        BenchWhat::Bus => bench_bus(common, args.scale, &r),
+        BenchWhat::Replay => bench_replay(common, scale, &r),
+        BenchWhat::Bus => bench_bus(common, scale, &r),
         BenchWhat::Net => {
             crate::commands::bench_net::bench(common, args, &|n, v, u| r.emit(n, v, u))
         }
         BenchWhat::Sac => {
-            crate::commands::bench_sac::bench(common, args.scale, &|n, v, u| r.emit(n, v, u))
+            crate::commands::bench_sac::bench(common, scale, &|n, v, u| r.emit(n, v, u))
         }
-        BenchWhat::Sim => {
-            crate::commands::sim::bench(common, args.scale, &|n, v, u| r.emit(n, v, u))
+        BenchWhat::Fuzz => {
+            crate::commands::bench_fuzz::bench(common, scale, &|n, v, u| r.emit(n, v, u))
         }
+        BenchWhat::Sim => crate::commands::sim::bench(common, scale, &|n, v, u| r.emit(n, v, u)),
     }
 }
 

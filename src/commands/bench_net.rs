@@ -1,4 +1,4 @@
-//! `armada bench net`: network timings, in the units `../shared/peers/bench_vpg.py`
+//! `armada bench net`: network timings, in the units `deploy/peers/bench_vpg.py`
 //! measures in PyTorch (`--parts bare,trunk_train`), so the two compare in one run.
 //!
 //! - `<net>_decision_ms`: Q maps of both primitives at every rotation for one heightmap
@@ -63,13 +63,13 @@ pub fn bench(
     let (rows, cols) = sim.heightmap_shape();
     let rotations = sim.num_rotations as usize;
     let dev = default_device();
-    let reps = ((5.0 * args.scale).round() as usize).max(1);
+    let reps = ((5.0 * crate::smoke::bench_scale(args.scale)).round() as usize).max(1);
     let (colour, depth) = scene(rows, cols);
     let presets: Vec<NetPreset> = match args.net.as_deref() {
         None => vec![NetPreset::Compact, NetPreset::Reference],
         Some("compact") => vec![NetPreset::Compact],
         Some("reference") => vec![NetPreset::Reference],
-        // Only the DenseNet-121 units of `../shared/peers/bench_vpg.py` (the reference
+        // Only the DenseNet-121 units of `deploy/peers/bench_vpg.py` (the reference
         // decision alone takes minutes on 2 cores).
         Some("densenet121") => vec![],
         Some(other) => {

@@ -1,8 +1,8 @@
-//! `armada eval --task push-grasp`: the reference test protocol (REFERENCE §11–12).
+//! `armada eval --task push-grasp`: the reference test protocol (docs/reference.md §11–12).
 //! ε = 0; a run ends when the workspace is clear (fewer than 10 occupied cells) or after
 //! more than 10 consecutive actions without change, or at `--max-actions`; the metrics
 //! are `evaluate.py`'s. Policies: the learned network (`--checkpoint`), `heuristic`
-//! (REFERENCE §8's depth heuristics), `grasp-only` (the learned grasp map only) and
+//! (docs/reference.md §8's depth heuristics), `grasp-only` (the learned grasp map only) and
 //! `random`.
 
 use crate::cli::{CommonArgs, EvalArgs, EvalPolicy};
@@ -82,7 +82,7 @@ fn run_scenarios(cfg: Config, common: &CommonArgs, args: &EvalArgs) -> anyhow::R
         .collect();
     let f = |v: &serde_json::Value| v.as_f64().map_or("–".into(), |x| format!("{x:.1}"));
     let mut md = format!(
-        "# Push-grasp evaluation: {} arrangements\n\nPolicy: {}{}; {} runs each. Metrics as REFERENCE §12 (percent; means over completed runs). Each arrangement's report, metrics and steps are in its folder.\n\n| arrangement | completion | grasp success | action efficiency | grasp-to-push |\n|---|---|---|---|---|\n",
+        "# Push-grasp evaluation: {} arrangements\n\nPolicy: {}{}; {} runs each. Metrics as docs/reference.md §12 (percent; means over completed runs). Each arrangement's report, metrics and steps are in its folder.\n\n| arrangement | completion | grasp success | action efficiency | grasp-to-push |\n|---|---|---|---|---|\n",
         rows.len(),
         format!("{:?}", args.policy).to_lowercase(),
         if args.adapt { " with --adapt" } else { "" },
@@ -129,7 +129,7 @@ fn push_grasp(
     out: &std::path::Path,
     print_json: bool,
 ) -> anyhow::Result<serde_json::Value> {
-    // REFERENCE §10: the empty-workspace test uses 10 cells when testing.
+    // docs/reference.md §10: the empty-workspace test uses 10 cells when testing.
     cfg.sim.push_grasp.reset_min_cells = args.clear_cells;
     let sim = cfg.sim.push_grasp.clone();
     let (rows, cols) = sim.heightmap_shape();
@@ -201,6 +201,9 @@ fn push_grasp(
         std::fs::create_dir_all(&pictures)?;
     }
     for run in 0..args.runs {
+        if run > 0 && crate::smoke::expired() {
+            break;
+        }
         let mut env = PushGraspEnv::new(&sim, scenario.clone(), seed.wrapping_add(run as u64))?;
         let objects = env.scene().objects.len();
         // --adapt: a fresh learner (weights from the checkpoint, optimizer state empty)
@@ -374,7 +377,7 @@ fn push_grasp(
                 counts.sim_restarted = true;
                 break;
             }
-            if out.needs_reset || counts.actions >= args.max_actions {
+            if out.needs_reset || counts.actions >= args.max_actions || crate::smoke::expired() {
                 break;
             }
         }
@@ -414,7 +417,7 @@ fn push_grasp(
     let f = |v: Option<f64>| v.map_or("–".into(), |x| format!("{x:.1}"));
     let mut md = String::from("# Push-grasp evaluation\n\n");
     md += &format!(
-        "Scenario: {}; policy: {}{}; {} runs; seed {seed}. Metrics as REFERENCE §12 (percent; means over completed runs).\n\n",
+        "Scenario: {}; policy: {}{}; {} runs; seed {seed}. Metrics as docs/reference.md §12 (percent; means over completed runs).\n\n",
         json["scenario"].as_str().unwrap_or(""),
         json["policy"].as_str().unwrap_or(""),
         if args.adapt {
@@ -438,7 +441,7 @@ fn push_grasp(
     if m.sim_restarts > 0 {
         md += &format!(
             "\n{} of {} runs ended when the simulator went unstable (a block thrown by the \
-             solver; REFERENCE §10 restarts the simulation); they count as they stood.\n",
+             solver; docs/reference.md §10 restarts the simulation); they count as they stood.\n",
             m.sim_restarts, m.runs
         );
     }

@@ -114,6 +114,9 @@ pub fn run(mut cfg: Config, common: &CommonArgs, args: &EvalArgs) -> anyhow::Res
     let mut log = std::fs::File::create(args.out.join("episodes.jsonl"))?;
     let mut outcomes = vec![];
     for episode in 0..args.episodes {
+        if episode > 0 && crate::smoke::expired() {
+            break;
+        }
         let ep_seed = seed.wrapping_mul(1_000_003).wrapping_add(episode as u64);
         let mut obs = env.reset(ep_seed);
         let mut ret = 0.0;

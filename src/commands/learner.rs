@@ -5,6 +5,7 @@ use crate::cli::{CommonArgs, LearnerArgs};
 use crate::process;
 use anyhow::Context;
 use armada_common::{Metrics, Task};
+use std::time::{Duration, Instant};
 
 pub fn run(common: &CommonArgs, _args: &LearnerArgs) -> anyhow::Result<()> {
     let cfg = common.load_config()?;
@@ -16,17 +17,28 @@ pub fn run(common: &CommonArgs, _args: &LearnerArgs) -> anyhow::Result<()> {
         Task::PushGrasp => armada_learner::spawn_push_grasp(&cfg, &bus)?,
         Task::PickPlace => armada_learner::spawn_pick_place(&cfg, &bus)?,
     };
+    let task = common.task.unwrap_or(Task::PushGrasp);
+    let lm = armada_learner::metrics::LearnerMetrics::new(&metrics, task.as_str());
     let (tx, rx) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
         let _ = process::wait_for_shutdown();
         let _ = tx.send(());
     });
-    while rx
-        .recv_timeout(std::time::Duration::from_millis(500))
-        .is_err()
-    {
+    // A progress line every 10 s: what `deploy/local.sh` follows beside the actors'.
+    let (mut last_t, mut last_updates) = (Instant::now(), lm.updates.get());
+    while rx.recv_timeout(Duration::from_millis(500)).is_err() {
         if learner.is_finished() {
             break;
+        }
+        if last_t.elapsed() >= Duration::from_secs(10) {
+            let updates = lm.updates.get();
+            let per_s = (updates - last_updates) as f64 / last_t.elapsed().as_secs_f64();
+            eprintln!(
+                "learner [{task}] {updates} updates ({per_s:.2}/s)  loss {:.4}  weights version {}",
+                lm.loss.get(),
+                lm.version.get()
+            );
+            (last_t, last_updates) = (Instant::now(), updates);
         }
     }
     let s = learner.stop().context("learner failed")?;

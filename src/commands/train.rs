@@ -121,7 +121,7 @@ pub fn run(common: &CommonArgs, args: &TrainArgs) -> anyhow::Result<()> {
                         (lm.updates.get() - updates0) as f64 / started.elapsed().as_secs_f64();
                     eprintln!(
                         "{}",
-                        log.progress(target, lm.updates.get(), ups, lm.loss.get())
+                        log.progress(target, Some((lm.updates.get(), ups, lm.loss.get())))
                     );
                 }
                 if target > 0 && log.stats.actions >= target {

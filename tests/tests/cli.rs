@@ -149,3 +149,19 @@ fn pick_place_snapshot_and_bench() {
     ]);
     assert!(!ok && err.contains("num_objects"), "{err}");
 }
+
+/// A short `bench fuzz`: generated inputs for every reader of outside bytes, no panic.
+#[test]
+fn bench_fuzz_finds_no_panic() {
+    let (ok, out, err) = run(&["--metrics-addr", "", "bench", "fuzz", "--scale", "0.01", "--json"]);
+    assert!(ok, "{err}");
+    let figure = |name: &str| {
+        out.lines()
+            .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+            .find(|v| v["bench"] == name)
+            .and_then(|v| v["value"].as_f64())
+            .unwrap_or_else(|| panic!("no {name} in {out}"))
+    };
+    assert!(figure("fuzz_inputs") >= 100_000.0);
+    assert_eq!(figure("fuzz_panics"), 0.0);
+}

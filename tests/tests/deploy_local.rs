@@ -149,7 +149,12 @@ fn local_run_scrapes_and_survives_actor_and_learner_kills() {
     let learner_metrics = format!("127.0.0.1:{}", mport + 1);
 
     // Prometheus (started by local.sh when installed) reads an Armada metric back.
-    if which("prometheus") {
+    // Not optional: .ci/run installs it, and without it this check would pass unchecked.
+    assert!(
+        which("prometheus"),
+        "no `prometheus` binary on PATH: install Debian's `prometheus` package (.ci/run does)"
+    );
+    {
         let q = "/api/v1/query?query=armada_actor_actions_total";
         let prom = format!("127.0.0.1:{pport}");
         let ok = wait_for(Duration::from_secs(60), || {
@@ -157,8 +162,6 @@ fn local_run_scrapes_and_survives_actor_and_learner_kills() {
                 .is_ok_and(|b| b.contains("\"result\":[{"))
         });
         assert!(ok, "Prometheus did not scrape armada_actor_actions_total");
-    } else {
-        eprintln!("SKIPPED the Prometheus part: no `prometheus` binary (apt install prometheus)");
     }
 
     // Every metric the Grafana dashboard plots is served by some process of the run.

@@ -39,7 +39,7 @@ fn replay_metrics_pass_promtool() {
         "armada_replay_items{table=\"push-grasp\"} 0",
         "armada_replay_items{table=\"pick-place\"} 0",
         "armada_replay_inserts_total",
-        "armada_replay_samples_per_insert_target{table=\"pick-place\"} 256",
+        "armada_replay_samples_per_insert_target{table=\"pick-place\"} 64",
         "armada_messages_rejected_total{reason=\"malformed\"} 0",
         "armada_replay_commit_seconds_bucket",
     ];
@@ -74,8 +74,8 @@ fn replay_metrics_pass_promtool() {
                 String::from_utf8_lossy(&out.stderr)
             );
         }
-        Err(e) => eprintln!(
-            "SKIPPED the promtool check: promtool not found ({e}); install Debian's `prometheus` package (.ci/run does)"
+        Err(e) => panic!(
+            "promtool not found ({e}): install Debian's `prometheus` package (.ci/run does); this check is not skipped"
         ),
     }
     assert_eq!(

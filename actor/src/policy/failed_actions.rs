@@ -2,7 +2,7 @@
 //! test runs (`armada eval --avoid-repeats CELLS`).
 //!
 //! The simulation is deterministic: a greedy policy that sees the same heightmap after a
-//! failed action takes the same action again, and fails again, until REFERENCE §11's
+//! failed action takes the same action again, and fails again, until docs/reference.md §11's
 //! ten-failure limit ends the run (most of one checkpoint's failed test runs; README,
 //! "Results so far").
 //! This memory takes every action that changed nothing, and its neighbours within a few

@@ -1,9 +1,9 @@
-//! The reference's hand-made push and grasp heuristics (REFERENCE §8, heuristic
+//! The reference's hand-made push and grasp heuristics (docs/reference.md §8, heuristic
 //! bootstrap), computed on the depth heightmap alone. At each rotation θ, with
 //! d = (cos θ, sin θ) in (column, row) = (x, y) coordinates:
 //!
 //! - grasp: the cell is more than `height_m` higher than both cells `reach` pixels
-//!   away along ±d (the jaws close along d, REFERENCE §4);
+//!   away along ±d (the jaws close along d, docs/reference.md §4);
 //! - push: the cell `reach` pixels ahead along d is more than `height_m` higher than
 //!   the cell (a push from there runs into an object).
 //!
@@ -13,7 +13,7 @@ use super::q_greedy::Choice;
 use armada_common::nets::action_mask::box_sum;
 use armada_common::wire::Primitive;
 
-/// REFERENCE §8: 25 px (5 cm at 2 mm), 2 cm, a 25 × 25 box.
+/// docs/reference.md §8: 25 px (5 cm at 2 mm), 2 cm, a 25 × 25 box.
 pub struct Heuristic {
     pub reach: usize,
     pub height_m: f32,

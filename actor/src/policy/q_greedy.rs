@@ -1,4 +1,4 @@
-//! ε-greedy over pixel-wise Q maps (REFERENCE §8): the primitive is chosen at random
+//! ε-greedy over pixel-wise Q maps (docs/reference.md §8): the primitive is chosen at random
 //! with probability ε, otherwise push if max Q_push > max Q_grasp, else grasp; the pixel
 //! and rotation are always the argmax of the chosen primitive's map — among the pixels
 //! the action mask allows, when there is one (`sim.push-grasp.action_mask`).

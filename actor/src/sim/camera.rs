@@ -2,7 +2,7 @@
 //! metres), shaded colour and a per-pixel object id.
 //!
 //! Camera frame as OpenCV: x right, y down, z forward. Pixel (u, v) looks along
-//! `((u − cx)/fx, (v − cy)/fy, 1)`, exactly the back-projection of REFERENCE §2, so the
+//! `((u − cx)/fx, (v − cy)/fy, 1)`, exactly the back-projection of docs/reference.md §2, so the
 //! heightmap built from the point cloud inverts the render.
 
 use super::ray_scene::RayScene;
@@ -47,7 +47,7 @@ const AMBIENT: f32 = 0.35;
 const MAX_RANGE: f32 = 10.0;
 
 impl Camera {
-    /// The camera of the push-grasp configuration (REFERENCE §2 intrinsics and pose).
+    /// The camera of the push-grasp configuration (docs/reference.md §2 intrinsics and pose).
     pub fn from_config(c: &PushGraspSimConfig) -> Self {
         let v = |a: [f64; 3]| Vector::new(a[0] as f32, a[1] as f32, a[2] as f32);
         Self {

@@ -1,4 +1,4 @@
-//! Heightmaps: REFERENCE §2's orthographic max-height projection of the camera's point
+//! Heightmaps: docs/reference.md §2's orthographic max-height projection of the camera's point
 //! cloud, and a direct top-down ray-cast heightmap to check it against.
 
 use super::camera::{Camera, RgbdFrame, shade};
@@ -32,7 +32,7 @@ impl Heightmap {
         }
     }
 
-    /// REFERENCE §2: back-project every pixel, move it to the world, keep points inside
+    /// docs/reference.md §2: back-project every pixel, move it to the world, keep points inside
     /// the workspace (x, y) and below z_max, and let the highest point of each cell win
     /// (the reference sorts by z and writes in order; keeping the maximum is the same).
     /// Height = z − z_min clamped at 0; empty cells are NaN.
@@ -96,7 +96,7 @@ impl Heightmap {
         hm
     }
 
-    /// The "valid" heightmap of REFERENCE §2: NaN replaced by 0.
+    /// The "valid" heightmap of docs/reference.md §2: NaN replaced by 0.
     pub fn valid_heights(&self) -> Vec<f32> {
         self.height
             .iter()
@@ -115,7 +115,7 @@ impl Heightmap {
         (best / self.cols, best % self.cols)
     }
 
-    /// Cells higher than `threshold` metres (REFERENCE §10's emptiness test uses 0.02).
+    /// Cells higher than `threshold` metres (docs/reference.md §10's emptiness test uses 0.02).
     pub fn cells_above(&self, threshold: f32) -> usize {
         self.height.iter().filter(|h| **h > threshold).count()
     }

@@ -149,7 +149,7 @@ impl Scene {
         id
     }
 
-    /// Drops `shapes` one at a time as REFERENCE §3 (x, y uniform inside the drop margin,
+    /// Drops `shapes` one at a time as docs/reference.md §3 (x, y uniform inside the drop margin,
     /// z = drop height, three uniform Euler angles), each settled before the next.
     pub fn drop_objects(&mut self, shapes: &[BlockShape], rng: &mut impl Rng) {
         let c = &self.cfg;

@@ -1,10 +1,10 @@
-//! The block shapes: the reference training set (REFERENCE §3) and a novel set for
+//! The block shapes: the reference training set (docs/reference.md §3) and a novel set for
 //! generalisation tests, as convex or compound rapier shapes in their local frames.
 
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 
-/// The 10-colour Tableau palette of REFERENCE §3; object i gets `PALETTE[i % 10]`.
+/// The 10-colour Tableau palette of docs/reference.md §3; object i gets `PALETTE[i % 10]`.
 pub const PALETTE: [[u8; 3]; 10] = [
     [78, 121, 167],
     [89, 161, 79],
@@ -18,7 +18,7 @@ pub const PALETTE: [[u8; 3]; 10] = [
     [255, 157, 167],
 ];
 
-/// A block shape. The first eight are REFERENCE §3's meshes 0–4 and 6–8 (there is no
+/// A block shape. The first eight are docs/reference.md §3's meshes 0–4 and 6–8 (there is no
 /// 5.obj); the rest never appear in training.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]

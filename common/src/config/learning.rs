@@ -1,5 +1,5 @@
 //! Configuration of networks, learners, actors and the single-process `train` run.
-//! Values marked REFERENCE come from `../shared/REFERENCE.md`.
+//! Values marked REFERENCE come from `docs/reference.md`.
 
 use super::ConfigError;
 use crate::nets::push_grasp::{BatchNormMode, PushGraspNetSpec};
@@ -19,7 +19,7 @@ pub struct NetConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum NetPreset {
-    /// REFERENCE §6: four DenseNet-121 trunks, 2× input scale, 640 px padded input.
+    /// docs/reference.md §6: four DenseNet-121 trunks, 2× input scale, 640 px padded input.
     Reference,
     /// Small DenseNet trunks at heightmap resolution: practical on 2 CPU cores.
     Compact,
@@ -47,7 +47,7 @@ pub struct PushGraspNetConfig {
     /// One colour and one depth trunk for both primitives: "preset" (reference no,
     /// compact yes), "yes" or "no".
     pub share_trunk: Sharing,
-    /// always-train (REFERENCE §6: BatchNorm never leaves train mode) |
+    /// always-train (docs/reference.md §6: BatchNorm never leaves train mode) |
     /// eval-when-acting (running statistics for acting and targets).
     pub batchnorm: BatchNormMode,
     /// Rotations per forward pass when computing all Q maps (0 = the preset's).
@@ -126,22 +126,22 @@ pub struct LearnerConfig {
 pub struct DqnConfig {
     /// Transitions per update.
     pub batch_size: u32,
-    /// γ (REFERENCE §5: `--future_reward_discount` 0.5).
+    /// γ (docs/reference.md §5: `--future_reward_discount` 0.5).
     pub discount: f64,
-    /// SGD (REFERENCE §7: lr 1e-4, momentum 0.9, weight decay 2e-5). The default lr is
+    /// SGD (docs/reference.md §7: lr 1e-4, momentum 0.9, weight decay 2e-5). The default lr is
     /// 1e-3: the reference's 1e-4 fine-tunes ImageNet-pretrained trunks; the compact
     /// network starts from scratch and barely moved at 1e-4 (README, "Training").
     pub learning_rate: f64,
     pub momentum: f64,
     pub weight_decay: f64,
-    /// Huber loss threshold (REFERENCE §7: SmoothL1, δ = 1).
+    /// Huber loss threshold (docs/reference.md §7: SmoothL1, δ = 1).
     pub huber_delta: f64,
-    /// Train grasps at rotations k and k + n/2 (REFERENCE §7).
+    /// Train grasps at rotations k and k + n/2 (docs/reference.md §7).
     pub grasp_symmetry: bool,
-    /// Add the push reward to push targets (REFERENCE §5: `--push_rewards`).
+    /// Add the push reward to push targets (docs/reference.md §5: `--push_rewards`).
     pub push_rewards: bool,
     /// Drop the future term when a step neither changed the scene nor grasped
-    /// (REFERENCE §5).
+    /// (docs/reference.md §5).
     pub future_only_on_change: bool,
     /// Compute max Q(s′) with a target network copied every `target_update_every`
     /// updates instead of the current weights (REFERENCE: no target network).
@@ -222,6 +222,7 @@ impl LearnerConfig {
                 "at most 16 copies, shifts of at most 64 cells",
             ));
         }
+        self.pick_place.validate()?;
         if self.broadcast_every == 0 {
             return Err(bad("broadcast_every", "must be ≥ 1"));
         }
@@ -240,19 +241,19 @@ pub struct ActorConfig {
     pub push_grasp: PushGraspActorConfig,
 }
 
-/// ε-greedy acting over the Q maps (REFERENCE §8).
+/// ε-greedy acting over the Q maps (docs/reference.md §8).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PushGraspActorConfig {
     /// ε = max(epsilon_start · epsilon_decay^t, epsilon_min) with `--explore_rate_decay`
-    /// (REFERENCE §8: 0.5, 0.9998, 0.1); t counts this actor's actions.
+    /// (docs/reference.md §8: 0.5, 0.9998, 0.1); t counts this actor's actions.
     pub epsilon_start: f64,
     pub epsilon_decay: f64,
     pub epsilon_min: f64,
     /// Seconds a new actor waits for the learner's first weights before acting with
     /// its own initial ones.
     pub initial_weights_wait_s: f64,
-    /// REFERENCE §8 `--heuristic_bootstrap`: after `bootstrap_after` consecutive
+    /// docs/reference.md §8 `--heuristic_bootstrap`: after `bootstrap_after` consecutive
     /// no-change outcomes of the chosen primitive (counters start there, so the first
     /// push and grasp are heuristic), act with the depth heuristic instead. Off in the
     /// reference by default; on here, because the compact network starts from scratch
@@ -262,7 +263,7 @@ pub struct PushGraspActorConfig {
     /// The actor waits while it runs more than this many actions ahead of the
     /// learner's updates (one update per `batch_size / samples_per_insert` actions of
     /// the replay table), so the update-to-data ratio holds on a busy machine
-    /// (REFERENCE §7: one update per action). 0: never wait (Ape-X).
+    /// (docs/reference.md §7: one update per action). 0: never wait (Ape-X).
     pub max_actions_ahead: u32,
 }
 
@@ -308,10 +309,11 @@ pub struct TrainConfig {
     pub max_actions: u64,
     /// Print a progress line every this many actions.
     pub progress_every: u64,
-    /// Window of the grasp success rate (REFERENCE §10 plots: 200).
+    /// Window of the grasp success rate (docs/reference.md §10 plots: 200).
     pub success_window: usize,
     /// Pick-place: stop after this many environment steps over all actors (0: until
-    /// Ctrl-C), and scripted-expert demonstration episodes per actor first.
+    /// Ctrl-C), and scripted-expert demonstration episodes per actor first (the
+    /// defaults are the measured hybrid recipe of `docs/results/pick-place.md`).
     pub max_env_steps: u64,
     pub demos: u64,
     /// Pick-place: after the first `demos`, one more demonstration after every this
@@ -327,8 +329,8 @@ impl Default for TrainConfig {
             max_actions: 2500,
             progress_every: 10,
             success_window: 200,
-            max_env_steps: 20_000,
-            demos: 0,
+            max_env_steps: 40_000,
+            demos: 50,
             demo_every: 0,
         }
     }

@@ -67,32 +67,32 @@ pub struct SimConfig {
     pub pick_place: PickPlaceSimConfig,
 }
 
-/// The push-grasp scene. Values marked REFERENCE come from `../shared/REFERENCE.md`.
+/// The push-grasp scene. Values marked REFERENCE come from `docs/reference.md`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PushGraspSimConfig {
-    /// Workspace limits in metres, world = robot frame (REFERENCE §1, simulation).
+    /// Workspace limits in metres, world = robot frame (docs/reference.md §1, simulation).
     pub workspace_x: [f64; 2],
     pub workspace_y: [f64; 2],
     pub workspace_z: [f64; 2],
-    /// Heightmap cell size in metres (REFERENCE §1: 0.002 → 224 × 224).
+    /// Heightmap cell size in metres (docs/reference.md §1: 0.002 → 224 × 224).
     pub heightmap_resolution: f64,
-    /// Pinhole intrinsics (REFERENCE §2).
+    /// Pinhole intrinsics (docs/reference.md §2).
     pub camera_width: u32,
     pub camera_height: u32,
     pub camera_fx: f64,
     pub camera_fy: f64,
     pub camera_cx: f64,
     pub camera_cy: f64,
-    /// Camera position and the point it looks at (REFERENCE §2: behind the workspace on
+    /// Camera position and the point it looks at (docs/reference.md §2: behind the workspace on
     /// the −x side, 0.5 m up, pitched 45° down to meet the table at x ≈ −0.5).
     pub camera_eye: [f64; 3],
     pub camera_target: [f64; 3],
     /// Standard deviation of Gaussian depth noise, metres (0: none).
     pub depth_noise_std: f64,
-    /// Objects dropped per scene (REFERENCE §3: `--num_obj` 10).
+    /// Objects dropped per scene (docs/reference.md §3: `--num_obj` 10).
     pub num_objects: usize,
-    /// Drop height and the margin kept from the workspace edges (REFERENCE §3: 0.15, 0.1).
+    /// Drop height and the margin kept from the workspace edges (docs/reference.md §3: 0.15, 0.1).
     pub drop_height: f64,
     pub drop_margin: f64,
     /// Block density, kg/m³ (wooden toy blocks).
@@ -127,37 +127,37 @@ pub struct PushGraspSimConfig {
     /// (to another arm configuration, at a joint limit) stops as unreachable: the
     /// kinematic links would otherwise cross the table in one step and throw blocks.
     pub arm_max_joint_step: f64,
-    /// Push length and approach height, metres (REFERENCE §4: 0.10, 0.1).
+    /// Push length and approach height, metres (docs/reference.md §4: 0.10, 0.1).
     pub push_length: f64,
     pub push_approach_height: f64,
     /// Half-width in cells of the window whose maximum sets the push height
-    /// (REFERENCE §4: round(0.01 / 0.002) = 5).
+    /// (docs/reference.md §4: round(0.01 / 0.002) = 5).
     pub push_window_half_cells: usize,
     /// Fingertip clearance above that maximum, metres.
     pub push_clearance: f64,
     /// Grasp depth below the surface and minimum fingertip height, metres
-    /// (REFERENCE §4: surface − 0.04, at least z_min + 0.02 — that 0.02 is the height of
+    /// (docs/reference.md §4: surface − 0.04, at least z_min + 0.02 — that 0.02 is the height of
     /// V-REP's gripper target frame; ours is the fingertip, so it goes lower).
     pub grasp_depth: f64,
     pub grasp_min_height: f64,
-    /// Grasp approach and lift height above the target, metres (REFERENCE §4: 0.15).
+    /// Grasp approach and lift height above the target, metres (docs/reference.md §4: 0.15).
     pub grasp_approach_height: f64,
-    /// Rotations of the action space: index k means θ = k·360°/n (REFERENCE §1: 16).
+    /// Rotations of the action space: index k means θ = k·360°/n (docs/reference.md §1: 16).
     pub num_rotations: u32,
-    /// Change detection (REFERENCE §5): cells whose height changed by more than
+    /// Change detection (docs/reference.md §5): cells whose height changed by more than
     /// `change_min_m` (and at most `change_max_m`) count; a change is more than
     /// `change_min_cells` of them.
     pub change_min_m: f64,
     pub change_max_m: f64,
     pub change_min_cells: usize,
-    /// Rewards (REFERENCE §5): grasp success, push that changed the scene.
+    /// Rewards (docs/reference.md §5): grasp success, push that changed the scene.
     pub grasp_reward: f64,
     pub push_reward: f64,
     /// Subtracted from an action's reward for each block it moved out of the workspace
     /// (not in REFERENCE, whose push reward pays for any change, this one included; a
     /// block pushed off can no longer be grasped, so the run cannot complete).
     pub left_workspace_penalty: f64,
-    /// Reset (REFERENCE §10): fewer than `reset_min_cells` cells above `reset_height_m`
+    /// Reset (docs/reference.md §10): fewer than `reset_min_cells` cells above `reset_height_m`
     /// (training; 10 in testing), or more than `reset_no_change` actions without change.
     pub reset_height_m: f64,
     pub reset_min_cells: usize,
@@ -246,7 +246,7 @@ impl Default for PushGraspSimConfig {
 }
 
 impl PushGraspSimConfig {
-    /// Heightmap (rows, cols): rows index y, columns x (REFERENCE §2: 224 × 224).
+    /// Heightmap (rows, cols): rows index y, columns x (docs/reference.md §2: 224 × 224).
     pub fn heightmap_shape(&self) -> (usize, usize) {
         let res = self.heightmap_resolution;
         (
@@ -433,6 +433,9 @@ pub struct BusConfig {
     pub max_message_bytes: usize,
     /// Incomplete chunked messages are dropped after this many seconds.
     pub chunk_timeout_s: f64,
+    /// Bytes of incomplete chunked messages one subscription holds at most; pieces
+    /// beyond it are refused (`reason="over_budget"`). At least `max_message_bytes`.
+    pub reassembly_budget_bytes: usize,
     /// Raw Zenoh settings, `key = "JSON5 value"`, applied last (as `--zenoh KEY=JSON5`).
     pub zenoh: BTreeMap<String, String>,
 }
@@ -447,6 +450,7 @@ impl Default for BusConfig {
             chunk_bytes: 4 << 20,
             max_message_bytes: 512 << 20,
             chunk_timeout_s: 30.0,
+            reassembly_budget_bytes: (512 << 20) + (8 << 20),
             zenoh: BTreeMap::new(),
         }
     }
@@ -513,7 +517,7 @@ pub struct TableConfig {
 }
 
 impl TableConfig {
-    /// Push-grasp: REFERENCE §9 replays by surprise; we use proportional PER over |TD|.
+    /// Push-grasp: docs/reference.md §9 replays by surprise; we use proportional PER over |TD|.
     /// The reference takes one replayed update per real transition (§7 "Schedule"),
     /// hence two sampled items per insert.
     pub fn push_grasp_default() -> Self {
@@ -530,8 +534,8 @@ impl TableConfig {
         }
     }
 
-    /// Pick-place: stable-baselines3 SAC defaults (uniform buffer, batch 256, one gradient
-    /// step per environment step, i.e. 256 sampled items per insert).
+    /// Pick-place: stable-baselines3 SAC's uniform buffer and one gradient step per
+    /// environment step, with batch 64 (SB3: 256), i.e. 64 sampled items per insert.
     pub fn pick_place_default() -> Self {
         Self {
             capacity: 100_000,
@@ -539,9 +543,9 @@ impl TableConfig {
             priority_exponent: 0.6,
             importance_exponent: 0.4,
             importance_anneal_samples: 1_000_000,
-            min_size_to_sample: 256,
-            samples_per_insert: 256.0,
-            error_buffer: 256.0 * 1000.0,
+            min_size_to_sample: 64,
+            samples_per_insert: 64.0,
+            error_buffer: 64.0 * 1000.0,
             priority_epsilon: 1e-6,
         }
     }
@@ -599,6 +603,10 @@ pub struct ReplayConfig {
     pub sample_timeout_ms: u64,
     /// Open episodes remembered per table (their last observation, for shared observations).
     pub max_open_episodes: usize,
+    /// Senders whose sequence numbers a table remembers; beyond this the one idle the
+    /// longest is forgotten (its items stay; were it to return, its next transition
+    /// starts it afresh), so forged sender ids cannot grow the map without bound.
+    pub max_senders: usize,
     #[serde(
         rename = "push-grasp",
         default = "TableConfig::push_grasp_default",
@@ -665,6 +673,7 @@ impl Default for ReplayConfig {
             snapshot_interval_s: 30.0,
             sample_timeout_ms: 2_000,
             max_open_episodes: 4_096,
+            max_senders: 1_024,
             push_grasp: TableConfig::push_grasp_default(),
             pick_place: TableConfig::pick_place_default(),
         }
@@ -779,6 +788,12 @@ impl Config {
                 reason: "must be ≥ bus.chunk_bytes".into(),
             });
         }
+        if self.bus.reassembly_budget_bytes < self.bus.max_message_bytes {
+            return Err(ConfigError::Invalid {
+                key: "bus.reassembly_budget_bytes".into(),
+                reason: "must be ≥ bus.max_message_bytes (a smaller budget refuses the largest messages)".into(),
+            });
+        }
         if !(self.bus.chunk_timeout_s.is_finite() && self.bus.chunk_timeout_s > 0.0) {
             return Err(ConfigError::Invalid {
                 key: "bus.chunk_timeout_s".into(),
@@ -814,6 +829,12 @@ impl Config {
             return Err(ConfigError::Invalid {
                 key: "replay.snapshot_interval_s".into(),
                 reason: "must be > 0".into(),
+            });
+        }
+        if self.replay.max_senders == 0 {
+            return Err(ConfigError::Invalid {
+                key: "replay.max_senders".into(),
+                reason: "must be ≥ 1".into(),
             });
         }
         if self.replay.max_open_episodes == 0 {
@@ -1012,6 +1033,39 @@ mod tests {
             .with_overrides(&["run.id=a/b".into()])
             .unwrap_err();
         assert!(err.to_string().contains("run.id"), "{err}");
+    }
+
+    #[test]
+    fn sac_and_bus_settings_that_cannot_work_are_refused_with_their_keys() {
+        for (set, key) in [
+            (
+                "learner.pick-place.batch_size=0",
+                "learner.pick-place.batch_size",
+            ),
+            (
+                "learner.pick-place.batch_size=100000",
+                "learner.pick-place.batch_size",
+            ),
+            ("learner.pick-place.tau=0", "learner.pick-place.tau"),
+            (
+                "learner.pick-place.updates_per_step=nan",
+                "learner.pick-place.updates_per_step",
+            ),
+            (
+                "learner.pick-place.reward_scale=0",
+                "learner.pick-place.reward_scale",
+            ),
+            (
+                "bus.reassembly_budget_bytes=1024",
+                "bus.reassembly_budget_bytes",
+            ),
+            ("replay.max_senders=0", "replay.max_senders"),
+        ] {
+            let err = Config::default()
+                .with_overrides(&[set.to_string()])
+                .unwrap_err();
+            assert!(err.to_string().contains(key), "{set}: {err}");
+        }
     }
 
     #[test]

@@ -279,7 +279,8 @@ impl SacNetConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SacConfig {
-    /// Transitions per update (SB3: 256).
+    /// Transitions per update (SB3: 256; 64 here: four times the updates per second
+    /// on two cores, the measured recipe of `docs/results/pick-place.md`).
     pub batch_size: usize,
     /// γ (SB3: 0.99).
     pub discount: f64,
@@ -318,10 +319,54 @@ pub struct SacConfig {
     pub parallel_update: bool,
 }
 
+impl SacConfig {
+    /// Largest batch a SAC learner may ask for (the replay's sample bound is higher;
+    /// this keeps a batch's images within a few hundred MB).
+    pub const MAX_BATCH: usize = 4096;
+
+    pub(super) fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |k: &str, r: &str| ConfigError::Invalid {
+            key: format!("learner.pick-place.{k}"),
+            reason: r.into(),
+        };
+        if self.batch_size == 0 || self.batch_size > Self::MAX_BATCH {
+            return Err(bad("batch_size", "must be in 1..=4096"));
+        }
+        if !(0.0..1.0).contains(&self.discount) {
+            return Err(bad("discount", "must be in [0, 1)"));
+        }
+        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
+            return Err(bad("learning_rate", "must be a finite number > 0"));
+        }
+        if !(self.tau > 0.0 && self.tau <= 1.0) {
+            return Err(bad("tau", "must be in (0, 1]"));
+        }
+        if !(self.initial_alpha.is_finite() && self.initial_alpha > 0.0) {
+            return Err(bad("initial_alpha", "must be a finite number > 0"));
+        }
+        if !self.target_entropy.is_finite() {
+            return Err(bad("target_entropy", "must be a finite number"));
+        }
+        if !(self.updates_per_step.is_finite() && self.updates_per_step >= 0.0) {
+            return Err(bad(
+                "updates_per_step",
+                "must be a finite number ≥ 0 (0: actors are not paced)",
+            ));
+        }
+        if !(self.reward_scale.is_finite() && self.reward_scale > 0.0) {
+            return Err(bad("reward_scale", "must be a finite number > 0"));
+        }
+        if !(self.bc_weight.is_finite() && self.bc_weight >= 0.0) {
+            return Err(bad("bc_weight", "must be a finite number ≥ 0"));
+        }
+        Ok(())
+    }
+}
+
 impl Default for SacConfig {
     fn default() -> Self {
         Self {
-            batch_size: 256,
+            batch_size: 64,
             discount: 0.99,
             learning_rate: 3e-4,
             tau: 0.005,

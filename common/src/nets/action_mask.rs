@@ -1,5 +1,5 @@
 //! Which heightmap pixels a push-grasp action may target: a prior on the action space
-//! that the reference does not use (REFERENCE §8 takes the argmax over every pixel).
+//! that the reference does not use (docs/reference.md §8 takes the argmax over every pixel).
 //!
 //! - a **grasp** at rotation k and pixel p lies on an object (its height is above
 //!   `grasp_min_height_m`) and, when `fingers` is set, leaves room for both fingers:
@@ -7,7 +7,7 @@
 //!   axis d = (cos θ, sin θ), ± width/2 across it, each grown by a margin (the guarded
 //!   descent stops a few millimetres before a contact), are nowhere higher than
 //!   `clearance_m` above the fingertip's target (surface − grasp depth, at least the
-//!   minimum fingertip height; REFERENCE §4). A finger that would land on a block is
+//!   minimum fingertip height; docs/reference.md §4). A finger that would land on a block is
 //!   the most common failed grasp without this check;
 //! - a **push** pixel lies within `push_radius_cells` (Chebyshev distance) of a cell
 //!   on an object, so a 10 cm push from it can reach one (the same for every rotation).

@@ -4,10 +4,10 @@
 //! mapped along, should have the same outcome.
 //!
 //! - **Mirror.** Rows index y and rotation k means θ = k·360°/n with direction
-//!   (cos θ, sin θ) in (column, row) coordinates (REFERENCE §6). Reversing the rows maps
+//!   (cos θ, sin θ) in (column, row) coordinates (docs/reference.md §6). Reversing the rows maps
 //!   (cos θ, sin θ) to (cos θ, −sin θ) = the direction of −θ, so rotation k becomes
 //!   (n − k) mod n and row r becomes rows − 1 − r. The camera looks along +x from
-//!   y = 0 (REFERENCE §2), so occlusions mirror with the scene.
+//!   y = 0 (docs/reference.md §2), so occlusions mirror with the scene.
 //! - **Shift.** Every cell moves by (dr, dc); cells shifted in from outside are empty
 //!   table. A fully convolutional network sees a new input whenever the shift is not a
 //!   multiple of its stride; the executed pixel moves along.

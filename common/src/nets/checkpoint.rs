@@ -79,6 +79,73 @@ pub fn from_bytes(bytes: &[u8], origin: &str) -> Result<BTreeMap<String, Tensor>
     Ok(map.into_iter().collect())
 }
 
+/// The names, shapes and dtypes of a network's variables: what a checkpoint or a
+/// weight broadcast must hold. Plain data, so it can check bytes on any thread.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Layout(Vec<(String, Vec<usize>, candle_core::DType)>);
+
+impl Layout {
+    pub fn of(vars: &[(String, Var)]) -> Self {
+        Self(
+            vars.iter()
+                .map(|(n, v)| (n.clone(), v.dims().to_vec(), v.dtype()))
+                .collect(),
+        )
+    }
+
+    /// Checks that `tensors` name exactly these tensors, with these shapes and dtypes,
+    /// and that every value is finite.
+    pub fn check(
+        &self,
+        tensors: &BTreeMap<String, Tensor>,
+        origin: &str,
+    ) -> Result<(), CheckpointError> {
+        let mismatch = |tensor: &str, reason: String| CheckpointError::Mismatch {
+            origin: origin.into(),
+            tensor: tensor.into(),
+            reason,
+        };
+        for (name, dims, dtype) in &self.0 {
+            let t = tensors
+                .get(name)
+                .ok_or_else(|| mismatch(name, "missing".into()))?;
+            if t.dims() != dims.as_slice() {
+                return Err(mismatch(
+                    name,
+                    format!("shape {:?}, the network expects {dims:?}", t.dims()),
+                ));
+            }
+            if t.dtype() != *dtype {
+                return Err(mismatch(
+                    name,
+                    format!("dtype {:?}, expected {dtype:?}", t.dtype()),
+                ));
+            }
+            let finite = t
+                .flatten_all()
+                .and_then(|f| f.to_dtype(candle_core::DType::F32))
+                .and_then(|f| f.to_vec1::<f32>())
+                .map(|v| v.iter().all(|x| x.is_finite()))
+                .unwrap_or(false);
+            if !finite {
+                return Err(mismatch(name, "holds a non-finite value".into()));
+            }
+        }
+        if let Some(extra) = tensors
+            .keys()
+            .find(|k| !self.0.iter().any(|(n, ..)| n == *k))
+        {
+            return Err(mismatch(extra, "not a tensor of this network".into()));
+        }
+        Ok(())
+    }
+
+    /// Checks safetensors `bytes` against this layout.
+    pub fn check_bytes(&self, bytes: &[u8], origin: &str) -> Result<(), CheckpointError> {
+        self.check(&from_bytes(bytes, origin)?, origin)
+    }
+}
+
 /// Copies `tensors` into `vars` after checking that both name the same tensors with the
 /// same shapes and that every value is finite. Nothing is assigned unless all pass.
 pub fn assign(
@@ -86,45 +153,20 @@ pub fn assign(
     tensors: &BTreeMap<String, Tensor>,
     origin: &str,
 ) -> Result<(), CheckpointError> {
-    let mismatch = |tensor: &str, reason: String| CheckpointError::Mismatch {
-        origin: origin.into(),
-        tensor: tensor.into(),
-        reason,
-    };
-    for (name, var) in vars {
-        let t = tensors
-            .get(name)
-            .ok_or_else(|| mismatch(name, "missing".into()))?;
-        if t.dims() != var.dims() {
-            return Err(mismatch(
-                name,
-                format!("shape {:?}, the network expects {:?}", t.dims(), var.dims()),
-            ));
-        }
-        if t.dtype() != var.dtype() {
-            return Err(mismatch(
-                name,
-                format!("dtype {:?}, expected {:?}", t.dtype(), var.dtype()),
-            ));
-        }
-        let finite = t
-            .flatten_all()
-            .and_then(|f| f.to_dtype(candle_core::DType::F32))
-            .and_then(|f| f.to_vec1::<f32>())
-            .map(|v| v.iter().all(|x| x.is_finite()))
-            .unwrap_or(false);
-        if !finite {
-            return Err(mismatch(name, "holds a non-finite value".into()));
-        }
-    }
-    if let Some(extra) = tensors.keys().find(|k| !vars.iter().any(|(n, _)| n == *k)) {
-        return Err(mismatch(extra, "not a tensor of this network".into()));
-    }
+    Layout::of(vars).check(tensors, origin)?;
     for (name, var) in vars {
         let t = tensors[name]
             .to_device(var.device())
-            .map_err(|e| mismatch(name, e.to_string()))?;
-        var.set(&t).map_err(|e| mismatch(name, e.to_string()))?;
+            .map_err(|e| CheckpointError::Mismatch {
+                origin: origin.into(),
+                tensor: name.clone(),
+                reason: e.to_string(),
+            })?;
+        var.set(&t).map_err(|e| CheckpointError::Mismatch {
+            origin: origin.into(),
+            tensor: name.clone(),
+            reason: e.to_string(),
+        })?;
     }
     Ok(())
 }

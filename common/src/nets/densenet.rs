@@ -1,6 +1,6 @@
 //! DenseNet feature trunks (Huang et al.; torchvision's `densenet121().features` layout
 //! and parameter names), configurable so that one type serves the exact `reference`
-//! DenseNet-121 of REFERENCE §6 and the `compact` network that trains on 2 CPU cores.
+//! DenseNet-121 of docs/reference.md §6 and the `compact` network that trains on 2 CPU cores.
 
 use super::dense_block::{self, LayerRefs};
 use super::layers::{Conv, Norm, NormStats, avg_pool_2x2, max_pool_3x3_s2};
@@ -27,7 +27,7 @@ pub struct DenseNetSpec {
 }
 
 impl DenseNetSpec {
-    /// DenseNet-121 exactly (REFERENCE §6: torchvision `densenet121().features`).
+    /// DenseNet-121 exactly (docs/reference.md §6: torchvision `densenet121().features`).
     pub fn densenet121() -> Self {
         Self {
             blocks: vec![6, 12, 24, 16],

@@ -3,7 +3,7 @@
 //!
 //! candle 0.11's CPU `conv2d` runs its generic kernels slowly and differentiates
 //! through `conv_transpose2d`, which is slower still for strides above 1
-//! (`../shared/STACK.md`; `armada bench sac`: NatureCNN updates were 13× slower than
+//! (`armada bench sac`: NatureCNN updates were 13× slower than
 //! PyTorch). Building the patch matrix from `narrow`/`stack` instead is correct but
 //! its backward pads every tap back to the full input size. These ops copy each patch
 //! entry once and, backward, add each back once. CPU and f32 only: callers fall back

@@ -233,7 +233,7 @@ impl Conv {
 
 /// A "same" stride-1 convolution as one matmul over a patch matrix. candle 0.11 runs its
 /// generic 3×3 kernel at ≈ 7 GFLOP/s on this machine against 50–90 for a matmul
-/// (`../shared/STACK.md`); the backward pass follows from narrow/stack/matmul. On the
+/// (`armada bench net`); the backward pass follows from narrow/stack/matmul. On the
 /// CPU [`Conv`] uses the faster patch op of [`super::im2col`]; this form serves other
 /// devices.
 pub fn im2col_conv(x: &Tensor, weight: &Tensor, kernel: usize, padding: usize) -> Result<Tensor> {

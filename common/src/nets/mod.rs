@@ -1,7 +1,7 @@
 //! Networks shared by the actor (acting) and the learner (training), in candle.
 //!
 //! - [`densenet`]: DenseNet feature trunks (`reference` = DenseNet-121, `compact`).
-//! - [`push_grasp`]: the two fully convolutional Q-networks of REFERENCE §6.
+//! - [`push_grasp`]: the two fully convolutional Q-networks of docs/reference.md §6.
 //! - [`action_mask`]: the valid pixels of each primitive (acting and targets).
 //! - [`augment`]: label-preserving mirror and shift of a transition (learner).
 //! - [`rotation`]: input/output rotation by precomputed gather indices (no grid_sample).

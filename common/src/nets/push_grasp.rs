@@ -1,4 +1,4 @@
-//! Push-Net and Grasp-Net (REFERENCE §6): per primitive a colour trunk and a depth
+//! Push-Net and Grasp-Net (docs/reference.md §6): per primitive a colour trunk and a depth
 //! trunk (DenseNet features), concatenated, then BN → ReLU → 1×1 conv → BN → ReLU →
 //! 1×1 conv to one Q value per cell, evaluated at every rotation of the input and mapped
 //! back onto the heightmap. Pixel-wise Q maps, 16 × rows × cols per primitive.
@@ -13,10 +13,10 @@ use candle_nn::{VarBuilder, VarMap};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
-/// ImageNet normalisation of the colour input (REFERENCE §6).
+/// ImageNet normalisation of the colour input (docs/reference.md §6).
 const COLOUR_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
 const COLOUR_STD: [f32; 3] = [0.229, 0.224, 0.225];
-/// Depth input normalisation: (d − 0.01) / 0.03 (REFERENCE §6).
+/// Depth input normalisation: (d − 0.01) / 0.03 (docs/reference.md §6).
 const DEPTH_MEAN: f32 = 0.01;
 const DEPTH_STD: f32 = 0.03;
 

@@ -1,7 +1,7 @@
 //! Rotation of the network input and output by precomputed gather indices, replacing
-//! the reference's `affine_grid` + `grid_sample` (REFERENCE §6), which candle lacks.
+//! the reference's `affine_grid` + `grid_sample` (docs/reference.md §6), which candle lacks.
 //!
-//! Conventions (REFERENCE §6): coordinates are normalised with `align_corners = False`
+//! Conventions (docs/reference.md §6): coordinates are normalised with `align_corners = False`
 //! (x = column, y = row); output pixel p of the rotated input samples the input at
 //! R(θ)·p with nearest sampling and zero fill, R(θ) = [[cos θ, −sin θ], [sin θ, cos θ]].
 //! So "to the right" in the rotated image is direction (cos θ, sin θ) in the heightmap:

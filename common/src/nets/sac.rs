@@ -450,6 +450,11 @@ pub fn snapshot(m: &VarMap) -> Result<std::collections::BTreeMap<String, Tensor>
 }
 
 /// A policy alone (what an actor needs): the actor network and its parameters.
+/// Name of the SAC actor network in weight broadcasts and checkpoints.
+pub fn network_name(extractor: ExtractorKind) -> String {
+    format!("sac-{extractor:?}").to_lowercase()
+}
+
 pub struct SacPolicy {
     pub spec: SacSpec,
     pub actor: Actor,

@@ -14,8 +14,15 @@ use thiserror::Error;
 pub const MAGIC: [u8; 4] = *b"ARMD";
 /// Bumped on any incompatible change of a message layout.
 pub const SCHEMA_VERSION: u16 = 1;
-/// Hard ceiling on what bincode may claim while decoding one message (1 GiB).
+/// Hard ceiling on what bincode may claim while decoding one message (1 GiB); the
+/// limit of one decode is far lower, see [`claim_limit`].
 const BINCODE_LIMIT: usize = 1 << 30;
+/// What decoding a header may claim: a sender id is one short key chunk.
+const HEADER_LIMIT: usize = 4096;
+/// Decoded structures may take more memory than their bytes (a varint `u64` is one
+/// byte on the wire and eight in memory); bincode may claim this many times the
+/// message's length, and never more than this many times the key's `max_len`.
+pub const CLAIM_FACTOR: usize = 16;
 
 /// What a message is; the receiver checks it against what the key carries.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -102,6 +109,8 @@ pub enum DecodeError {
     TrailingBytes(usize),
     #[error("invalid {kind} message: {message}")]
     Invalid { kind: &'static str, message: String },
+    #[error("partial messages hold {held} bytes, the budget is {budget}")]
+    OverBudget { held: usize, budget: usize },
 }
 
 impl DecodeError {
@@ -116,16 +125,55 @@ impl DecodeError {
             DecodeError::MalformedBody { .. } => "malformed",
             DecodeError::TrailingBytes(_) => "trailing_bytes",
             DecodeError::Invalid { .. } => "invalid",
+            DecodeError::OverBudget { .. } => "over_budget",
         }
     }
 }
 
-fn config() -> bincode::config::Configuration<
+type Bincode<const N: usize> = bincode::config::Configuration<
     bincode::config::LittleEndian,
     bincode::config::Varint,
-    bincode::config::Limit<BINCODE_LIMIT>,
-> {
+    bincode::config::Limit<N>,
+>;
+
+fn config() -> Bincode<BINCODE_LIMIT> {
     bincode::config::standard().with_limit::<BINCODE_LIMIT>()
+}
+
+/// The allocation bound of one decode of `len` bytes under a key's `max_len`:
+/// `CLAIM_FACTOR` × the smaller, at least 4 KiB, at most [`BINCODE_LIMIT`]. A field that
+/// claims more (a 30-byte message announcing a 1 GiB string) is refused before any
+/// allocation.
+pub fn claim_limit(len: usize, max_len: usize) -> usize {
+    len.min(max_len)
+        .saturating_mul(CLAIM_FACTOR)
+        .clamp(HEADER_LIMIT, BINCODE_LIMIT)
+}
+
+/// Decodes a bincode `T` (standard config) from untrusted bytes — a log record, a
+/// snapshot — with the allocation bound of [`claim_limit`] for their length.
+pub fn decode_bounded<T: DeserializeOwned>(bytes: &[u8]) -> Result<(T, usize), String> {
+    decode_limited(bytes, claim_limit(bytes.len(), usize::MAX)).map_err(|e| e.to_string())
+}
+
+/// Decodes a `T` with bincode's limit set to the smallest power of four at or above
+/// `limit` (bincode takes its limit as a constant).
+fn decode_limited<T: DeserializeOwned>(
+    bytes: &[u8],
+    limit: usize,
+) -> Result<(T, usize), bincode::error::DecodeError> {
+    macro_rules! tiers {
+        ($($bits:literal),*) => {
+            $(if limit <= 1usize << $bits {
+                return bincode::serde::decode_from_slice(
+                    bytes,
+                    bincode::config::standard().with_limit::<{ 1usize << $bits }>(),
+                );
+            })*
+        };
+    }
+    tiers!(12, 14, 16, 18, 20, 22, 24, 26, 28);
+    bincode::serde::decode_from_slice(bytes, config())
 }
 
 /// Encodes `body` behind a header. Encoding our own types cannot fail.
@@ -152,7 +200,7 @@ pub fn decode_header(bytes: &[u8], max_len: usize) -> Result<(Header, usize), De
             max: max_len,
         });
     }
-    let (header, used): (Header, usize) = bincode::serde::decode_from_slice(bytes, config())
+    let (header, used): (Header, usize) = decode_limited(bytes, HEADER_LIMIT)
         .map_err(|e| DecodeError::MalformedHeader(e.to_string()))?;
     if header.magic != MAGIC {
         return Err(DecodeError::BadMagic(header.magic));
@@ -178,12 +226,10 @@ pub fn decode<T: Message>(bytes: &[u8], max_len: usize) -> Result<Envelope<T>, D
         });
     }
     let rest = &bytes[used..];
-    let (body, body_used): (T, usize) =
-        bincode::serde::decode_from_slice(rest, config()).map_err(|e| {
-            DecodeError::MalformedBody {
-                kind: T::KIND.as_str(),
-                message: e.to_string(),
-            }
+    let (body, body_used): (T, usize) = decode_limited(rest, claim_limit(rest.len(), max_len))
+        .map_err(|e| DecodeError::MalformedBody {
+            kind: T::KIND.as_str(),
+            message: e.to_string(),
         })?;
     if body_used != rest.len() {
         return Err(DecodeError::TrailingBytes(rest.len() - body_used));

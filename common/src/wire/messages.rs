@@ -9,11 +9,11 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 
 /// Most items one sample request may ask for.
-pub const MAX_BATCH: u32 = 65_536;
+pub const MAX_BATCH: u32 = 4_096;
 /// Most priority updates in one message.
 pub const MAX_PRIORITY_UPDATES: usize = 1 << 20;
 
-/// Push-grasp primitive (REFERENCE §4).
+/// Push-grasp primitive (docs/reference.md §4).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Primitive {
     Push,
@@ -75,7 +75,7 @@ pub struct Transition {
     pub done: bool,
     /// The episode was cut at s_{t+1} by a limit (bootstrapping still applies).
     pub truncated: bool,
-    /// Push-grasp: the scene changed (REFERENCE §5); pick-place: the step is a
+    /// Push-grasp: the scene changed (docs/reference.md §5); pick-place: the step is a
     /// scripted-expert demonstration's.
     pub change: bool,
     /// Push-grasp: grasp success; pick-place: the task succeeded at this step.

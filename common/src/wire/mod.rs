@@ -5,8 +5,8 @@ mod messages;
 mod observation;
 
 pub use envelope::{
-    DecodeError, Envelope, Header, MAGIC, Message, MessageKind, SCHEMA_VERSION, decode,
-    decode_header, encode,
+    CLAIM_FACTOR, DecodeError, Envelope, Header, MAGIC, Message, MessageKind, SCHEMA_VERSION,
+    claim_limit, decode, decode_bounded, decode_header, encode,
 };
 pub use messages::*;
 pub use observation::*;

@@ -14,6 +14,9 @@ pub const MAX_SIDE: u16 = 4096;
 /// Dimension of the pick-place state vector (seed 001).
 pub const PICK_PLACE_STATE_DIM: usize = 26;
 
+/// Most an lz4 block can expand (the format's bound; see `Blob::check`).
+pub const MAX_LZ4_RATIO: usize = 255;
+
 /// How a blob's bytes are coded.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Codec {
@@ -63,6 +66,13 @@ impl Blob {
                 Ok(self.data.to_vec())
             }
             Codec::Lz4 => {
+                if self.raw_len as usize > self.data.len().saturating_mul(MAX_LZ4_RATIO) + 64 {
+                    return Err(format!(
+                        "lz4 blob of {} bytes cannot expand to {}",
+                        self.data.len(),
+                        self.raw_len
+                    ));
+                }
                 let out = lz4_flex::decompress(&self.data, self.raw_len as usize)
                     .map_err(|e| format!("lz4: {e}"))?;
                 if out.len() != self.raw_len as usize {
@@ -92,16 +102,24 @@ impl Blob {
         if self.codec == Codec::Raw && self.data.len() != expected_raw {
             return Err(format!("{what}: raw data of {} bytes", self.data.len()));
         }
-        // lz4 expands by at most 255x; anything claiming more is not lz4.
-        if self.codec == Codec::Lz4 && (self.data.is_empty() || self.data.len() > expected_raw + 16)
+        // An lz4 block expands by at most 255× (a 15-bit run per 255-byte length
+        // byte, plus a short header); anything claiming more is not lz4, and is refused
+        // here, before `expand` allocates `raw_len` bytes for it.
+        if self.codec == Codec::Lz4
+            && (self.data.is_empty()
+                || self.data.len() > expected_raw + 16
+                || expected_raw > self.data.len().saturating_mul(MAX_LZ4_RATIO) + 64)
         {
-            return Err(format!("{what}: implausible lz4 size {}", self.data.len()));
+            return Err(format!(
+                "{what}: implausible lz4 size {} for {expected_raw} bytes",
+                self.data.len()
+            ));
         }
         Ok(())
     }
 }
 
-/// Push-grasp observation: colour and depth heightmaps (REFERENCE §2), rows index y.
+/// Push-grasp observation: colour and depth heightmaps (docs/reference.md §2), rows index y.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct HeightmapObs {
     pub height: u16,

@@ -263,3 +263,83 @@ proptest! {
         decode_all(&bytes[..c]);
     }
 }
+
+#[test]
+fn a_header_claiming_a_huge_sender_is_refused_by_the_claim_limit() {
+    let real = encode(
+        "x",
+        0,
+        0,
+        &Ack {
+            task: Task::PushGrasp,
+            highest_seq: 1,
+        },
+    );
+    // magic (4) + schema (1) + kind (1), then a varint sender length of 1 GiB.
+    let mut b = real[..6].to_vec();
+    b.push(0xfd);
+    b.extend_from_slice(&(1u64 << 30).to_le_bytes());
+    b.extend_from_slice(b"abc");
+    let err = decode::<Ack>(&b, usize::MAX).unwrap_err();
+    // Refused by the limit before any allocation, not by running out of bytes.
+    assert!(
+        matches!(&err, DecodeError::MalformedHeader(m) if m.contains("Limit")),
+        "{err:?}"
+    );
+}
+
+#[test]
+fn a_body_may_claim_only_a_bounded_multiple_of_its_length() {
+    assert_eq!(claim_limit(10, usize::MAX), 4096);
+    assert_eq!(claim_limit(1 << 20, usize::MAX), CLAIM_FACTOR << 20);
+    assert_eq!(claim_limit(1 << 20, 1 << 10), 4096);
+    // Weights whose byte buffer claims 1 GiB in a few bytes.
+    let real = encode(
+        "learner.1",
+        0,
+        0,
+        &WeightsAnnounce {
+            task: Task::PushGrasp,
+            version: 1,
+            updates: 1,
+            network: "n".into(),
+            weights: vec![].into(),
+        },
+    );
+    let mut b = real[..real.len() - 1].to_vec();
+    b.push(0xfd); // u64 varint follows
+    b.extend_from_slice(&(1u64 << 30).to_le_bytes());
+    let err = decode::<WeightsAnnounce>(&b, usize::MAX).unwrap_err();
+    assert!(
+        matches!(&err, DecodeError::MalformedBody { message, .. } if message.contains("Limit")),
+        "{err:?}"
+    );
+}
+
+#[test]
+fn an_lz4_blob_cannot_claim_more_than_lz4_can_expand() {
+    let mut t = push_grasp_transition(1, true);
+    let Observation::PushGrasp(h) = &mut t.next_obs else {
+        unreachable!()
+    };
+    h.height = 4096;
+    h.width = 4096;
+    h.colour = Blob {
+        codec: Codec::Lz4,
+        raw_len: 4096 * 4096 * 3,
+        data: vec![0].into(),
+    };
+    h.depth = Blob {
+        codec: Codec::Lz4,
+        raw_len: 4096 * 4096 * 2,
+        data: vec![0].into(),
+    };
+    let err = decode::<Transition>(&encode("a", 1, 0, &t), MAX).unwrap_err();
+    assert_eq!(err.reason(), "invalid", "{err}");
+    let blob = Blob {
+        codec: Codec::Lz4,
+        raw_len: 1 << 30,
+        data: vec![0; 4].into(),
+    };
+    assert!(blob.expand().is_err());
+}

@@ -1,4 +1,4 @@
-//! Change detection between consecutive depth heightmaps (REFERENCE §5).
+//! Change detection between consecutive depth heightmaps (docs/reference.md §5).
 
 use armada_common::config::PushGraspSimConfig;
 
@@ -15,7 +15,7 @@ pub fn changed_cells(prev: &[f32], next: &[f32], cfg: &PushGraspSimConfig) -> us
         .count()
 }
 
-/// REFERENCE §5: the scene changed when more than `change_min_cells` cells changed.
+/// docs/reference.md §5: the scene changed when more than `change_min_cells` cells changed.
 pub fn scene_changed(prev: &[f32], next: &[f32], cfg: &PushGraspSimConfig) -> bool {
     changed_cells(prev, next, cfg) > cfg.change_min_cells
 }

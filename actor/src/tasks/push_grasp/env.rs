@@ -40,7 +40,7 @@ pub struct PgAction {
 pub struct Outcome {
     pub reward: f32,
     pub grasp_success: bool,
-    /// REFERENCE §5 change (or a successful grasp).
+    /// docs/reference.md §5 change (or a successful grasp).
     pub change: bool,
     /// Blocks left in the workspace.
     pub objects_left: usize,
@@ -50,7 +50,7 @@ pub struct Outcome {
     pub left_workspace: Vec<u32>,
     /// The simulation became unstable and the scene was rebuilt.
     pub restarted: bool,
-    /// REFERENCE §10: the workspace is (nearly) empty or too many actions changed nothing.
+    /// docs/reference.md §10: the workspace is (nearly) empty or too many actions changed nothing.
     pub needs_reset: bool,
     /// How the primitive went, for logs ("grasped", "closed on nothing", "pushed", …).
     pub note: &'static str,
@@ -69,7 +69,7 @@ pub struct PushGraspEnv {
     camera: Camera,
     rng: ChaCha8Rng,
     heightmap: Heightmap,
-    /// Consecutive no-change outcomes per primitive [push, grasp] (REFERENCE §10).
+    /// Consecutive no-change outcomes per primitive [push, grasp] (docs/reference.md §10).
     pub no_change: [u32; 2],
     /// Simulator restarts since construction.
     pub restarts: u32,
@@ -180,7 +180,7 @@ impl PushGraspEnv {
         self.scene.settle();
         let mut restarted = false;
         if self.scene.unstable() {
-            // REFERENCE §10: restart the simulation and re-add the objects.
+            // docs/reference.md §10: restart the simulation and re-add the objects.
             tracing::warn!("simulator unstable; rebuilding the scene");
             self.restarts += 1;
             let seed = self.seed;

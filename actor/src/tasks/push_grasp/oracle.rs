@@ -264,7 +264,7 @@ mod tests {
     use crate::tasks::push_grasp::Scenario;
     use armada_common::config::PushGraspSimConfig;
 
-    /// One REFERENCE §11 run with the oracle: ends when the workspace is clear or after
+    /// One docs/reference.md §11 run with the oracle: ends when the workspace is clear or after
     /// more than 10 consecutive actions without change. Returns (cleared, grasps, successes).
     fn run(seed: u64) -> (bool, u32, u32) {
         let cfg = PushGraspSimConfig::default();
@@ -334,6 +334,8 @@ mod tests {
             eprintln!("run {seed}: cleared {c}, {ok}/{grasps} grasps");
         }
         eprintln!("oracle clutter: {cleared}/30 runs cleared; grasp success {s}/{g}");
+        // The goal the README quotes: at least 90% of clutter runs cleared.
+        assert!(cleared >= 27, "only {cleared}/30 clutter runs cleared");
     }
 
     /// Regression guard: the oracle clears two 10-object scenes (28 of seeds 0–29 clear).

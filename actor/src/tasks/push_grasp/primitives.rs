@@ -1,4 +1,4 @@
-//! The push and grasp primitives of REFERENCE §4 (simulation variants), executed as arm
+//! The push and grasp primitives of docs/reference.md §4 (simulation variants), executed as arm
 //! motions through inverse kinematics on a physical scene.
 
 use crate::sim::arm::{ArmRig, Stop, hand_rotation};
@@ -23,7 +23,7 @@ pub struct PrimitiveResult {
     pub note: &'static str,
 }
 
-/// The world point of heightmap cell (row, col) at its height (REFERENCE §1).
+/// The world point of heightmap cell (row, col) at its height (docs/reference.md §1).
 pub fn cell_point(
     hm: &Heightmap,
     cfg: &PushGraspSimConfig,
@@ -56,7 +56,7 @@ fn go_home(rig: &mut ArmRig, scene: &mut Scene) -> bool {
     ok
 }
 
-/// REFERENCE §4 push: closed fingers, fingertip at the maximum height of the window around
+/// docs/reference.md §4 push: closed fingers, fingertip at the maximum height of the window around
 /// the cell, 10 cm along (cos θ, sin θ), clamped to the workspace.
 pub fn push(
     rig: &mut ArmRig,
@@ -118,7 +118,7 @@ pub fn push(
     }
 }
 
-/// REFERENCE §4 grasp: open, descend to 4 cm below the surface (at least 2 cm above the
+/// docs/reference.md §4 grasp: open, descend to 4 cm below the surface (at least 2 cm above the
 /// table), close with a bounded squeeze, lift 15 cm. Success: the fingers are not fully
 /// closed and a block is held between them; that block is the one removed.
 pub fn grasp(
@@ -166,7 +166,7 @@ pub fn grasp(
             }
         }
     }
-    // Open above the table either way: a grasped block leaves the scene (REFERENCE §3
+    // Open above the table either way: a grasped block leaves the scene (docs/reference.md §3
     // moves it out of the workspace); anything caught in a failed grasp drops back here
     // instead of riding home with the hand, out of the workspace.
     rig.open(scene);
@@ -256,6 +256,11 @@ mod tests {
             *by_shape.entry(format!("{s:?}: {note}")).or_insert(0) += 1;
         }
         eprintln!("oracle grasps: {ok}/200 succeeded; failures {by_shape:?}");
+        // The goal the README quotes: at least 95% of isolated grasps.
+        assert!(
+            ok >= 190,
+            "only {ok}/200 oracle grasps succeeded: {by_shape:?}"
+        );
     }
 
     /// A push moves the block it meets along (cos θ, sin θ), waking it from sleep.

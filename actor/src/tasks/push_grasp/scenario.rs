@@ -1,5 +1,5 @@
-//! Scenarios: random clutter (REFERENCE §3), the reference's preset test-case text files
-//! (REFERENCE §11) and Armada's own TOML arrangements.
+//! Scenarios: random clutter (docs/reference.md §3), the reference's preset test-case text files
+//! (docs/reference.md §11) and Armada's own TOML arrangements.
 
 use crate::sim::Scene;
 use crate::sim::shapes::{BlockShape, PALETTE};
@@ -45,7 +45,7 @@ pub struct PlacedObject {
 /// How a scene is made.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Scenario {
-    /// `count` blocks dropped at random (REFERENCE §3). `novel` uses the novel shapes.
+    /// `count` blocks dropped at random (docs/reference.md §3). `novel` uses the novel shapes.
     Random { count: usize, novel: bool },
     /// A fixed arrangement.
     Fixed {
@@ -53,6 +53,11 @@ pub enum Scenario {
         objects: Vec<PlacedObject>,
     },
 }
+
+/// Most objects a scenario file may place.
+pub const MAX_OBJECTS: usize = 64;
+/// Highest a scenario may stack an object above the table, metres.
+pub const MAX_STACK_HEIGHT_M: f64 = 0.3;
 
 /// A TOML arrangement file.
 #[derive(Debug, Deserialize)]
@@ -94,7 +99,7 @@ impl Scenario {
             source,
         })?;
         if path.extension().is_some_and(|e| e == "toml") {
-            Self::from_toml(&text, path)
+            Self::from_toml(&text, path, cfg)
         } else {
             Self::from_preset(&text, path, cfg)
         }
@@ -158,12 +163,52 @@ impl Scenario {
         Ok(Scenario::Fixed { name, objects })
     }
 
-    /// Armada's TOML arrangement format (see `scenarios/push-grasp/`).
-    pub fn from_toml(text: &str, path: &Path) -> Result<Self, ScenarioError> {
-        let f: ArrangementFile = toml::from_str(text).map_err(|e| ScenarioError::Toml {
+    /// Armada's TOML arrangement format (see `scenarios/push-grasp/`). Every number
+    /// must be finite, every object's centre inside the workspace and at most
+    /// [`MAX_STACK_HEIGHT_M`] above the table, and a file holds 1..=[`MAX_OBJECTS`]
+    /// objects.
+    pub fn from_toml(
+        text: &str,
+        path: &Path,
+        cfg: &PushGraspSimConfig,
+    ) -> Result<Self, ScenarioError> {
+        let bad = |message: String| ScenarioError::Toml {
             path: path.to_owned(),
-            message: e.to_string(),
-        })?;
+            message,
+        };
+        let f: ArrangementFile = toml::from_str(text).map_err(|e| bad(e.to_string()))?;
+        if f.objects.is_empty() || f.objects.len() > MAX_OBJECTS {
+            return Err(bad(format!(
+                "{} objects (a scenario holds 1..={MAX_OBJECTS})",
+                f.objects.len()
+            )));
+        }
+        for (i, o) in f.objects.iter().enumerate() {
+            let numbers = [o.position[0], o.position[1], o.z, o.yaw_deg]
+                .into_iter()
+                .chain(o.euler_deg.into_iter().flatten());
+            if numbers.into_iter().any(|v| !v.is_finite()) {
+                return Err(bad(format!("object {}: a number is not finite", i + 1)));
+            }
+            let [x, y] = o.position;
+            let inside = (cfg.workspace_x[0]..=cfg.workspace_x[1]).contains(&x)
+                && (cfg.workspace_y[0]..=cfg.workspace_y[1]).contains(&y);
+            if !inside {
+                return Err(bad(format!(
+                    "object {}: position [{x}, {y}] is outside the workspace x {:?}, y {:?}",
+                    i + 1,
+                    cfg.workspace_x,
+                    cfg.workspace_y
+                )));
+            }
+            if !(0.0..=MAX_STACK_HEIGHT_M).contains(&o.z) {
+                return Err(bad(format!(
+                    "object {}: z = {} m (must be in 0..={MAX_STACK_HEIGHT_M})",
+                    i + 1,
+                    o.z
+                )));
+            }
+        }
         let objects = f
             .objects
             .iter()
@@ -197,7 +242,7 @@ impl Scenario {
                 } else {
                     &BlockShape::TRAINING
                 };
-                // REFERENCE §3: shapes drawn uniformly with replacement.
+                // docs/reference.md §3: shapes drawn uniformly with replacement.
                 let shapes: Vec<BlockShape> = (0..*count)
                     .map(|_| set[rng.random_range(0..set.len())])
                     .collect();
@@ -263,6 +308,26 @@ mod tests {
         let e = Scenario::from_preset("5.obj 0 0 0 0 0 0 0 0 0\n", Path::new("x.txt"), &cfg)
             .unwrap_err();
         assert!(e.to_string().contains("5.obj"), "{e}");
+    }
+
+    #[test]
+    fn toml_arrangements_refuse_non_finite_and_outside_values() {
+        let cfg = PushGraspSimConfig::default();
+        let file = |body: &str| format!("name = \"t\"\n[[object]]\nshape = \"cube\"\n{body}\n");
+        let load = |text: &str| Scenario::from_toml(text, Path::new("t.toml"), &cfg);
+        assert!(load(&file("position = [-0.5, 0.0]")).is_ok());
+        for (body, what) in [
+            ("position = [nan, 0.0]", "finite"),
+            ("position = [-0.5, inf]", "finite"),
+            ("position = [-0.5, 0.0]\nyaw_deg = nan", "finite"),
+            ("position = [3.0, 0.0]", "outside the workspace"),
+            ("position = [-0.5, 0.0]\nz = 2.0", "z ="),
+            ("position = [-0.5, 0.0]\nz = -0.1", "z ="),
+        ] {
+            let e = load(&file(body)).unwrap_err().to_string();
+            assert!(e.contains(what) && e.contains("t.toml"), "{body}: {e}");
+        }
+        assert!(load("name = \"empty\"\nobject = []\n").is_err());
     }
 
     #[test]
