@@ -259,7 +259,7 @@ mod tests {
         WeightsAnnounce {
             task: Task::PushGrasp,
             version,
-            updates: version * 5,
+            updates: version.saturating_mul(5),
             network: "net".into(),
             weights: ByteBuf::from(weights.to_vec()),
         }

@@ -3,6 +3,7 @@
 //!
 //! - [`dqn`]: deep Q-learning of the push-grasp networks, one update top to bottom;
 //! - [`sac`]: soft actor-critic of the pick-place networks, one update top to bottom;
+//! - [`sac_batch`], [`sac_prefetch`]: sampled items to tensors, one batch ahead;
 //! - [`run`]: the learner loop (sample → update → priorities → broadcast → checkpoint);
 //! - [`replay_client`]: typed access to a replay table over the bus.
 
@@ -11,6 +12,7 @@ pub mod metrics;
 pub mod replay_client;
 pub mod run;
 pub mod sac;
+pub mod sac_batch;
 pub mod sac_prefetch;
 pub mod sac_run;
 

@@ -5,7 +5,7 @@
 
 use crate::replay_client::ReplayClient;
 use crate::sac::SacBatch;
-use crate::sac_run::to_batch;
+use crate::sac_batch::to_batch;
 use armada_common::nets::SacSpec;
 use armada_common::wire::SampleStatus;
 use candle_core::Device;

@@ -153,7 +153,15 @@ fn pick_place_snapshot_and_bench() {
 /// A short `bench fuzz`: generated inputs for every reader of outside bytes, no panic.
 #[test]
 fn bench_fuzz_finds_no_panic() {
-    let (ok, out, err) = run(&["--metrics-addr", "", "bench", "fuzz", "--scale", "0.01", "--json"]);
+    let (ok, out, err) = run(&[
+        "--metrics-addr",
+        "",
+        "bench",
+        "fuzz",
+        "--scale",
+        "0.01",
+        "--json",
+    ]);
     assert!(ok, "{err}");
     let figure = |name: &str| {
         out.lines()

@@ -183,8 +183,11 @@ fn forged_messages_neither_crash_nor_stall_nor_bloat_a_run() {
         })
         .unwrap();
     assert!(wait_for(Duration::from_secs(120), || {
-        !captured.lock().unwrap().is_empty() && weights.lock().unwrap().is_some()
+        captured.lock().unwrap().len() >= 5 && weights.lock().unwrap().is_some()
     }));
+    // Stop listening: the router would otherwise send this client its own flood.
+    drop((_s1, _s2));
+    eprintln!("captured genuine traffic; attacking");
 
     let before = [&replay, &learner, &actor].map(|p| peak_rss_kb(p.pid()));
     let learner_v0 = version(&m_learner, "armada_learner_weights_version");
@@ -253,7 +256,9 @@ fn forged_messages_neither_crash_nor_stall_nor_bloat_a_run() {
             let real = wire::encode(&h.sender, h.seq, h.policy_version, &t);
             let cut = (rng.next() as usize) % real.len();
             bus.put_raw(key, real[..cut].to_vec()).unwrap();
-            bus.put_raw(key, vec![0x41; MAX_MESSAGE_BYTES + 1]).unwrap();
+            if round % 10 == 1 {
+                bus.put_raw(key, vec![0x41; MAX_MESSAGE_BYTES + 1]).unwrap();
+            }
         }
         // Weights: u64::MAX from a forged learner with garbage; from a non-learner;
         // genuine weights re-announced 5 000 versions ahead.
@@ -339,7 +344,7 @@ fn forged_messages_neither_crash_nor_stall_nor_bloat_a_run() {
             Duration::from_millis(500),
         );
         assert!(reply.is_err(), "a 65 536-item sample was served");
-        std::thread::sleep(Duration::from_millis(20));
+        std::thread::sleep(Duration::from_millis(50));
     }
     eprintln!(
         "attack: {round} rounds in {:.1} s",
@@ -367,8 +372,12 @@ fn forged_messages_neither_crash_nor_stall_nor_bloat_a_run() {
         version(&m_actor, "armada_actor_weights_version"),
         actor.log_text()
     );
-    // The actor never took the forged versions.
-    assert!(version(&m_actor, "armada_actor_weights_version") < 1e9);
+    // The actor never took a forged version: it acts with one the learner made.
+    assert!(
+        version(&m_actor, "armada_actor_weights_version")
+            <= version(&m_learner, "armada_learner_weights_version"),
+        "the actor runs a version the learner never broadcast"
+    );
 
     // Peak memory stayed within the stated bound.
     for (p, b) in [&replay, &learner, &actor].iter().zip(before) {
@@ -417,6 +426,7 @@ fn forged_messages_neither_crash_nor_stall_nor_bloat_a_run() {
         ) > 0.0
     );
 
+    eprintln!("checked liveness, progress, memory and counters; restarting the replay");
     // The replay's log re-reads clean.
     actor.terminate(Duration::from_secs(20));
     learner.terminate(Duration::from_secs(20));

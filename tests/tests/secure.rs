@@ -198,8 +198,14 @@ fn only_certified_roles_publish_what_they_may() {
 
     // Weights: an actor may not publish them; the learner's reach the actors.
     let other = client(&good, &good, "actor-2", port, "actor");
-    let rx = WeightsReceiver::new(&other, Task::PushGrasp).unwrap();
-    let fake = WeightsPublisher::new(&actor, Task::PushGrasp).unwrap();
+    let any_bytes: armada_common::weights::WeightsCheck = std::sync::Arc::new(|_| Ok(()));
+    let rx = WeightsReceiver::new(&other, Task::PushGrasp, "compact", any_bytes).unwrap();
+    // Through the actor's TLS session but under the learner's bus id, so that only the
+    // router's access control (not the receiver's sender rule) can stop it.
+    let mut sec = Config::default();
+    sec.run.id = "sec".into();
+    let impostor = actor.attach(&sec, "learner", "learner").unwrap();
+    let fake = WeightsPublisher::new(&impostor, Task::PushGrasp).unwrap();
     fake.publish(99, 0, "compact", vec![1, 2, 3]).unwrap();
     std::thread::sleep(Duration::from_secs(1));
     assert!(

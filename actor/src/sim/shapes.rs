@@ -4,6 +4,15 @@
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 
+/// Distance between two colours (RGB, Euclidean).
+pub fn colour_distance(a: [u8; 3], b: [u8; 3]) -> f64 {
+    a.iter()
+        .zip(&b)
+        .map(|(x, y)| (*x as f64 - *y as f64).powi(2))
+        .sum::<f64>()
+        .sqrt()
+}
+
 /// The 10-colour Tableau palette of docs/reference.md §3; object i gets `PALETTE[i % 10]`.
 pub const PALETTE: [[u8; 3]; 10] = [
     [78, 121, 167],

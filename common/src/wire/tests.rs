@@ -292,7 +292,7 @@ fn a_header_claiming_a_huge_sender_is_refused_by_the_claim_limit() {
 fn a_body_may_claim_only_a_bounded_multiple_of_its_length() {
     assert_eq!(claim_limit(10, usize::MAX), 4096);
     assert_eq!(claim_limit(1 << 20, usize::MAX), CLAIM_FACTOR << 20);
-    assert_eq!(claim_limit(1 << 20, 1 << 10), 4096);
+    assert_eq!(claim_limit(1 << 20, 1 << 10), CLAIM_FACTOR << 10);
     // Weights whose byte buffer claims 1 GiB in a few bytes.
     let real = encode(
         "learner.1",

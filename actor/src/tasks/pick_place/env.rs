@@ -17,6 +17,7 @@ use crate::sim::camera::{Camera, look_at};
 use crate::sim::gripper::{FINGER, GripperParams};
 use crate::sim::panda_arm::{PandaRig, PandaRigParams};
 use crate::sim::scene::Scene;
+use crate::sim::shapes::colour_distance;
 use armada_common::config::{ObjectSource, PickPlaceMode, PickPlaceSimConfig};
 use nalgebra::Vector3;
 use rand::SeedableRng;
@@ -687,15 +688,6 @@ impl PickPlaceEnv {
     pub fn info(&self) -> StepInfo {
         self.info
     }
-}
-
-/// Distance between two colours (RGB, Euclidean).
-pub fn colour_distance(a: [u8; 3], b: [u8; 3]) -> f64 {
-    a.iter()
-        .zip(&b)
-        .map(|(x, y)| (*x as f64 - *y as f64).powi(2))
-        .sum::<f64>()
-        .sqrt()
 }
 
 #[cfg(test)]

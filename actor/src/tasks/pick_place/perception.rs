@@ -295,8 +295,9 @@ impl StereoRig {
         };
         let cost = |i: usize, j: usize| -> Option<f64> {
             let e = epipolar_distance(f, &a[i].point, &b[j].point);
-            (e <= MAX_EPIPOLAR_PX)
-                .then(|| e + COLOUR_WEIGHT * super::env::colour_distance(a[i].colour, b[j].colour))
+            (e <= MAX_EPIPOLAR_PX).then(|| {
+                e + COLOUR_WEIGHT * crate::sim::shapes::colour_distance(a[i].colour, b[j].colour)
+            })
         };
         // Best assignment of a's detections to distinct b's (or to none), maximising
         // the number of pairs, then minimising the cost.
