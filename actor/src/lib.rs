@@ -7,6 +7,8 @@
 //! - [`rollout`], [`rollout_pick_place`]: the actor loops (observe → act → send → swap
 //!   weights) of the two tasks.
 
+#![forbid(unsafe_code)]
+
 pub mod adder;
 pub mod pacing;
 pub mod policy;

@@ -7,6 +7,8 @@
 //! - [`run`]: the learner loop (sample → update → priorities → broadcast → checkpoint);
 //! - [`replay_client`]: typed access to a replay table over the bus.
 
+#![forbid(unsafe_code)]
+
 pub mod dqn;
 pub mod metrics;
 pub mod replay_client;

@@ -6,6 +6,8 @@
 //! acknowledges them on `acks/<sender>`; the learner queries `replay/<task>/sample` and
 //! publishes `replay/<task>/priorities`.
 
+#![forbid(unsafe_code)]
+
 pub mod log;
 pub mod metrics;
 pub mod rate_limiter;
