@@ -484,17 +484,17 @@ impl Worker {
     /// `replay.max_senders`, forgetting the sender idle the longest.
     fn sender_state(&mut self, sender: &str) -> &mut SenderState {
         self.touch += 1;
-        if !self.senders.contains_key(sender) && self.senders.len() >= self.cfg.max_senders {
-            if let Some(idlest) = self
+        if !self.senders.contains_key(sender)
+            && self.senders.len() >= self.cfg.max_senders
+            && let Some(idlest) = self
                 .sender_touch
                 .iter()
                 .min_by_key(|(_, t)| **t)
                 .map(|(k, _)| k.clone())
-            {
-                self.senders.remove(&idlest);
-                self.sender_touch.remove(&idlest);
-                self.metrics.senders_forgotten.inc();
-            }
+        {
+            self.senders.remove(&idlest);
+            self.sender_touch.remove(&idlest);
+            self.metrics.senders_forgotten.inc();
         }
         self.sender_touch.insert(sender.to_string(), self.touch);
         self.senders.entry(sender.to_string()).or_default()
