@@ -32,6 +32,31 @@ pub fn wait_for(timeout: Duration, mut cond: impl FnMut() -> bool) -> bool {
     cond()
 }
 
+/// Flags of an `armada` process of run `run_id` in `dir` on loopback, with a free
+/// metrics port: a `router` listens on `endpoint`, a `client` or `peer` connects to it.
+pub fn loopback_args(run_id: &str, dir: &Path, mode: &str, endpoint: String) -> Vec<String> {
+    let side = if mode == "router" {
+        "--listen"
+    } else {
+        "--connect"
+    };
+    [
+        "--run-id",
+        run_id,
+        "--run-dir",
+        &dir.display().to_string(),
+        "--metrics-addr",
+        "127.0.0.1:0",
+        "--bus-mode",
+        mode,
+        side,
+        &endpoint,
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect()
+}
+
 /// A configuration for a test-side peer that connects to `port` on loopback.
 pub fn peer_config(run_id: &str, port: u16) -> Config {
     Config::loopback_peer(run_id, port)

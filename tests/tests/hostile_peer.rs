@@ -23,7 +23,7 @@ use armada_common::wire::{
     WeightsAnnounce,
 };
 use armada_common::{Bus, Config, Metrics, Task};
-use armada_tests::{Proc, free_port, http_get, logged_metrics_addr, wait_for};
+use armada_tests::{Proc, free_port, http_get, logged_metrics_addr, loopback_args, wait_for};
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -109,28 +109,7 @@ fn forged_messages_neither_crash_nor_stall_nor_bloat_a_run() {
     let dir = tempfile::tempdir().unwrap();
     let port = free_port();
     let base = |mode: &str| -> Vec<String> {
-        let mut a: Vec<String> = [
-            "--run-id",
-            "h",
-            "--run-dir",
-            dir.path().to_str().unwrap(),
-            "--metrics-addr",
-            "127.0.0.1:0",
-            "--bus-mode",
-            mode,
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
-        a.push(
-            if mode == "router" {
-                "--listen"
-            } else {
-                "--connect"
-            }
-            .into(),
-        );
-        a.push(format!("tcp/127.0.0.1:{port}"));
+        let mut a = loopback_args("h", dir.path(), mode, format!("tcp/127.0.0.1:{port}"));
         a.extend(settings());
         a
     };

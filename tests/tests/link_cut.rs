@@ -4,7 +4,7 @@
 //! every proxied connection and stops listening, restoring listens again on the same
 //! port.
 
-use armada_tests::{Proc, free_port, wait_for};
+use armada_tests::{Proc, free_port, loopback_args, wait_for};
 use std::io::{Read, Write};
 use std::net::{Shutdown, TcpListener, TcpStream};
 use std::path::Path;
@@ -111,28 +111,7 @@ fn a_cut_link_is_restored_without_restarting_anything() {
     let dir = tempfile::tempdir().unwrap();
     let (router, proxied) = (free_port(), free_port());
     let base = |mode: &str, endpoint: String| -> Vec<String> {
-        let mut a: Vec<String> = [
-            "--run-id",
-            "c",
-            "--run-dir",
-            dir.path().to_str().unwrap(),
-            "--metrics-addr",
-            "127.0.0.1:0",
-            "--bus-mode",
-            mode,
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
-        a.extend([
-            if mode == "router" {
-                "--listen"
-            } else {
-                "--connect"
-            }
-            .to_string(),
-            endpoint,
-        ]);
+        let mut a = loopback_args("c", dir.path(), mode, endpoint);
         a.extend(settings());
         a
     };
