@@ -221,8 +221,9 @@ fn refresh(net: &PushGraspNet, rx: &WeightsReceiver, version: &mut u64) {
         return;
     };
     let origin = format!("weights v{}", w.version);
+    // The receiver checked these bytes against the network when they arrived.
     let res = checkpoint::from_bytes(&w.weights, &origin)
-        .and_then(|t| checkpoint::assign(&net.variables(), &t, &origin));
+        .and_then(|t| checkpoint::set(&net.variables(), &t, &origin));
     match res {
         Ok(()) => {
             tracing::debug!("acting with weights v{}", w.version);

@@ -115,8 +115,9 @@ fn refresh(policy: &SacPolicy, rx: &WeightsReceiver, version: &mut u64) -> bool 
         return false;
     };
     let origin = format!("weights v{}", w.version);
+    // The receiver checked these bytes against the network when they arrived.
     let res = checkpoint::from_bytes(&w.weights, &origin)
-        .and_then(|t| checkpoint::assign(&named_vars(&policy.vars), &t, &origin));
+        .and_then(|t| checkpoint::set(&named_vars(&policy.vars), &t, &origin));
     match res {
         Ok(()) => {
             *version = w.version;

@@ -140,9 +140,10 @@ fn step(obs: &Observation, i: usize, episode_len: usize) -> Step {
     }
 }
 
-/// Bytes one transition message takes on the wire; `first` steps also carry s_0.
-fn message_bytes(obs: &Observation, first: bool) -> usize {
-    let t = Transition {
+/// A successful push-grasp grasp with observation `obs`; `first` steps also carry s_0
+/// (the transition `bench replay` sizes and `bench fuzz` mutates).
+pub(crate) fn grasp_transition(obs: &Observation, first: bool) -> Transition {
+    Transition {
         task: Task::PushGrasp,
         episode: 1,
         step: if first { 0 } else { 1 },
@@ -161,8 +162,18 @@ fn message_bytes(obs: &Observation, first: bool) -> usize {
         success: true,
         initial_priority: 1.0,
         oldest_unacked: 1,
-    };
-    wire::encode("actor-0.1765000000000", 12345, 3, &t).len()
+    }
+}
+
+/// Bytes one transition message takes on the wire; `first` steps also carry s_0.
+fn message_bytes(obs: &Observation, first: bool) -> usize {
+    wire::encode(
+        "actor-0.1765000000000",
+        12345,
+        3,
+        &grasp_transition(obs, first),
+    )
+    .len()
 }
 
 /// Feeds `n` transitions through an adder and waits for every acknowledgement.

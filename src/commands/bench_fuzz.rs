@@ -31,26 +31,7 @@ const SLOW_ROUNDS: f64 = 50_000.0;
 fn seeds() -> Vec<Vec<u8>> {
     let hm = HeightmapObs::pack(8, 8, &[9; 8 * 8 * 3], &[0.01; 64], true);
     let obs = Observation::PushGrasp(hm);
-    let t = Transition {
-        task: Task::PushGrasp,
-        episode: 1,
-        step: 0,
-        obs: Some(obs.clone()),
-        action: Action::PushGrasp {
-            primitive: Primitive::Grasp,
-            rotation: 3,
-            row: 4,
-            col: 5,
-        },
-        reward: 1.0,
-        next_obs: obs.clone(),
-        done: false,
-        truncated: false,
-        change: true,
-        success: true,
-        initial_priority: 1.0,
-        oldest_unacked: 1,
-    };
+    let t = crate::commands::bench::grasp_transition(&obs, true);
     let item = SampledItem {
         key: 7,
         probability: 0.5,
@@ -67,10 +48,9 @@ fn seeds() -> Vec<Vec<u8>> {
             success: true,
         },
     };
-    let enc = |b: Vec<u8>| b;
     vec![
-        enc(wire::encode("actor-0.1", 1, 0, &t)),
-        enc(wire::encode(
+        wire::encode("actor-0.1", 1, 0, &t),
+        wire::encode(
             "replay.1",
             0,
             0,
@@ -78,8 +58,8 @@ fn seeds() -> Vec<Vec<u8>> {
                 task: Task::PushGrasp,
                 highest_seq: 9,
             },
-        )),
-        enc(wire::encode(
+        ),
+        wire::encode(
             "learner.1",
             0,
             0,
@@ -87,8 +67,8 @@ fn seeds() -> Vec<Vec<u8>> {
                 task: Task::PushGrasp,
                 batch_size: 2,
             },
-        )),
-        enc(wire::encode(
+        ),
+        wire::encode(
             "replay.1",
             0,
             0,
@@ -98,8 +78,8 @@ fn seeds() -> Vec<Vec<u8>> {
                 beta: 0.4,
                 items: vec![item],
             },
-        )),
-        enc(wire::encode(
+        ),
+        wire::encode(
             "learner.1",
             0,
             0,
@@ -110,8 +90,8 @@ fn seeds() -> Vec<Vec<u8>> {
                     priority: 0.5,
                 }],
             },
-        )),
-        enc(wire::encode(
+        ),
+        wire::encode(
             "learner.1",
             3,
             3,
@@ -122,8 +102,8 @@ fn seeds() -> Vec<Vec<u8>> {
                 network: "tiny".into(),
                 weights: vec![1, 2, 3].into(),
             },
-        )),
-        enc(wire::encode(
+        ),
+        wire::encode(
             "actor-0.1",
             0,
             0,
@@ -134,23 +114,23 @@ fn seeds() -> Vec<Vec<u8>> {
                 total_len: 2048,
                 data: vec![5; 1024].into(),
             },
-        )),
-        enc(wire::encode(
+        ),
+        wire::encode(
             "x.1",
             0,
             0,
             &StatsRequest {
                 task: Task::PickPlace,
             },
-        )),
-        enc(wire::encode(
+        ),
+        wire::encode(
             "x.1",
             0,
             0,
             &WeightsRequest {
                 task: Task::PickPlace,
             },
-        )),
+        ),
         LogRecord::Insert {
             key: 3,
             message: wire::encode("actor-0.1", 1, 0, &t).into(),
@@ -278,7 +258,8 @@ pub fn bench(
         tally.feed("log record", || drop(LogRecord::decode(&b)));
         tally.feed("snapshot", || {
             let mut file = b"ARSN".to_vec();
-            file.extend_from_slice(&crc32fast_hash(&b).to_le_bytes());
+            // The snapshot's checksum, so that mutated bodies reach the decoder.
+            file.extend_from_slice(&armada_replay::snapshot::checksum(&b).to_le_bytes());
             file.extend_from_slice(&b);
             drop(Snapshot::from_bytes(&file));
             drop(Snapshot::from_bytes(&b));
@@ -307,11 +288,6 @@ pub fn bench(
         anyhow::bail!("{} inputs made a reader panic", tally.panics);
     }
     Ok(())
-}
-
-fn crc32fast_hash(b: &[u8]) -> u32 {
-    // The snapshot's checksum, so that mutated bodies reach the decoder.
-    armada_replay::snapshot::checksum(b)
 }
 
 /// Log segment files, checkpoints and scenario files.

@@ -154,19 +154,29 @@ pub fn assign(
     origin: &str,
 ) -> Result<(), CheckpointError> {
     Layout::of(vars).check(tensors, origin)?;
+    set(vars, tensors, origin)
+}
+
+/// Copies `tensors` into `vars` without the value checks: for tensors that already
+/// passed [`Layout::check`] (weight broadcasts, checked when they arrive). A missing
+/// tensor or a shape mismatch is still an error.
+pub fn set(
+    vars: &[(String, Var)],
+    tensors: &BTreeMap<String, Tensor>,
+    origin: &str,
+) -> Result<(), CheckpointError> {
+    let mismatch = |tensor: &str, reason: String| CheckpointError::Mismatch {
+        origin: origin.into(),
+        tensor: tensor.into(),
+        reason,
+    };
     for (name, var) in vars {
-        let t = tensors[name]
+        let t = tensors
+            .get(name)
+            .ok_or_else(|| mismatch(name, "missing".into()))?
             .to_device(var.device())
-            .map_err(|e| CheckpointError::Mismatch {
-                origin: origin.into(),
-                tensor: name.clone(),
-                reason: e.to_string(),
-            })?;
-        var.set(&t).map_err(|e| CheckpointError::Mismatch {
-            origin: origin.into(),
-            tensor: name.clone(),
-            reason: e.to_string(),
-        })?;
+            .map_err(|e| mismatch(name, e.to_string()))?;
+        var.set(&t).map_err(|e| mismatch(name, e.to_string()))?;
     }
     Ok(())
 }
