@@ -255,6 +255,23 @@ pub struct EvalArgs {
     /// reference's test protocol (`actor::policy::FailedActions`).
     #[arg(long, value_name = "CELLS")]
     pub avoid_repeats: Option<usize>,
+    /// Push-grasp: run preset arrangements exactly as written, every run the same
+    /// (default: each run perturbed as `eval.push-grasp` says).
+    #[arg(long)]
+    pub no_perturb: bool,
+    /// Push-grasp: the three test sets — random clutter (`--random`, default 10 blocks),
+    /// every arrangement of `--scenario-dir` (or the `--scenario` files), novel objects
+    /// (`--novel`, default 10) — for each of `--suite-policies`, into one table
+    /// (`<out>/report.md`, `<out>/metrics.json`).
+    #[arg(long)]
+    pub suite: bool,
+    /// Push-grasp `--suite`: the arrangement folder.
+    #[arg(long, value_name = "DIR", default_value = "scenarios/push-grasp")]
+    pub scenario_dir: PathBuf,
+    /// Push-grasp `--suite`: the policies, comma-separated (default: learned and
+    /// grasp-only with a checkpoint, and heuristic and masked-grasp).
+    #[arg(long, value_enum, value_delimiter = ',', value_name = "POLICY,…")]
+    pub suite_policies: Vec<EvalPolicy>,
 }
 
 #[derive(Args, Debug)]

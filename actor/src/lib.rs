@@ -3,6 +3,7 @@
 //! - [`adder`]: sequence numbers, shared observations, bounded outbox, resend;
 //! - [`sim`], [`robot`], [`tasks`]: the physics scenes and environments;
 //! - [`policy`]: ε-greedy over Q maps;
+//! - [`eval`]: the push-grasp test protocol, its metrics and test policies;
 //! - [`pacing`]: holds an actor to the learner's updates per environment step;
 //! - [`rollout`], [`rollout_pick_place`]: the actor loops (observe → act → send → swap
 //!   weights) of the two tasks.
@@ -10,6 +11,7 @@
 #![forbid(unsafe_code)]
 
 pub mod adder;
+pub mod eval;
 pub mod pacing;
 pub mod policy;
 pub mod robot;

@@ -315,7 +315,7 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
         let started = Instant::now();
         let epsilon = acfg.epsilon(t);
         let maps = &scored.maps;
-        let mut c = QGreedy::choose(maps, scored.mask.as_ref(), epsilon, &mut rng);
+        let mut c = QGreedy::choose(maps, scored.mask.as_ref(), epsilon, acfg.explore, &mut rng);
         let slot = |p: Primitive| if p == Primitive::Push { 0 } else { 1 };
         let mut used_heuristic = false;
         if acfg.heuristic_bootstrap && no_change[slot(c.primitive)] >= acfg.bootstrap_after {

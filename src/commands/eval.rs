@@ -1,34 +1,36 @@
-//! `armada eval --task push-grasp`: the reference test protocol (docs/reference.md §11–12).
-//! ε = 0; a run ends when the workspace is clear (fewer than 10 occupied cells) or after
-//! more than 10 consecutive actions without change, or at `--max-actions`; the metrics
-//! are `evaluate.py`'s. Policies: the learned network (`--checkpoint`), `heuristic`
-//! (docs/reference.md §8's depth heuristics), `grasp-only` (the learned grasp map only) and
-//! `random`.
+//! `armada eval --task push-grasp`: the reference test protocol (docs/reference.md
+//! §11–12) run by [`armada_actor::eval`]. This file parses the flags, builds the
+//! policy (the checkpoint's network, or a baseline), and writes `report.md`,
+//! `metrics.json`, `steps.jsonl` and the Q-map pictures.
 
 use crate::cli::{CommonArgs, EvalArgs, EvalPolicy};
-use crate::eval_metrics::{RunCounts, metrics};
 use anyhow::{Context, bail};
-use armada_actor::policy::{Choice, FailedActions, Heuristic, QGreedy};
-use armada_actor::tasks::push_grasp::{PushGraspEnv, Scenario};
-use armada_common::Task;
-use armada_common::config::Config;
-use armada_common::nets::{
-    ActionMask, ActionMaskParams, Checkpoint, PushGraspNet, checkpoint, default_device,
+use armada_actor::eval::{
+    self, Decision, EvalError, Executed, Greedy, HeuristicPolicy, MaskedGrasp, RandomAction,
+    RunCounts, TestEvent, TestMetrics, TestPolicy, TestSpec, greedy_decision, packed,
 };
-use armada_common::wire::{HeightmapObs, Observation, Primitive, SampledItem, StoredTransition};
+use armada_actor::policy::FailedActions;
+use armada_actor::sim::Heightmap;
+use armada_actor::tasks::push_grasp::Scenario;
+use armada_common::Task;
+use armada_common::config::{Config, NetPreset, PushGraspNetConfig};
+use armada_common::nets::{ActionMaskParams, Checkpoint, PushGraspNet, checkpoint, default_device};
+use armada_common::wire::{Observation, Primitive, SampledItem, StoredTransition};
 use armada_learner::dqn::Dqn;
-use rand::{Rng, SeedableRng};
+use candle_core::Tensor;
 use rand_chacha::ChaCha8Rng;
+use std::collections::BTreeMap;
 use std::io::Write;
+use std::path::Path;
 use std::sync::Arc;
 
 /// Clutter figures quoted in seed 000's comparison table (completion, grasp success,
 /// action efficiency), for the report.
 const PUBLISHED: &[(&str, &str)] = &[
-    ("seed 000, proposed (2024)", "100.0 | 87.0 | 91.0 | –"),
+    ("seed 000, proposed (2024)", "100.0 | – | 87.0 | 91.0 | –"),
     (
         "VPG as quoted by seed 000 (2018, ref. 10)",
-        "100.0 | 65.4 | 59.7 | –",
+        "100.0 | – | 65.4 | 59.7 | –",
     ),
 ];
 
@@ -37,105 +39,23 @@ pub fn run(common: &CommonArgs, args: &EvalArgs) -> anyhow::Result<()> {
     if common.task.unwrap_or(Task::PushGrasp) == Task::PickPlace {
         return super::eval_pick_place::run(cfg, common, args);
     }
+    if args.suite {
+        return super::eval_suite::run(cfg, common, args);
+    }
+    let cfg = test_config(cfg, args);
+    let mut policy = build_policy(&cfg, args, args.policy)?;
     if args.scenario.len() > 1 {
-        return run_scenarios(cfg, common, args);
+        let files = args.scenario.clone();
+        let json = evaluate_arrangements(&cfg, common, args, policy.as_mut(), &files, &args.out)?;
+        if args.json {
+            println!("{}", serde_json::to_string(&json)?);
+        } else {
+            eprintln!("{}", args.out.join("report.md").display());
+        }
+        return Ok(());
     }
-    push_grasp(
-        cfg,
-        common,
-        args,
-        args.scenario.first().map(|p| p.as_path()),
-        &args.out,
-        args.json,
-    )
-    .map(|_| ())
-}
-
-/// Several `--scenario` files: each into `<out>/<file stem>/`, then one table (a row per
-/// arrangement and their mean, as seed 000's hard-case table) in `<out>/report.md` and
-/// `<out>/metrics.json`; `--json` prints `{"scenarios": {name: metrics}, "mean": …}`.
-fn run_scenarios(cfg: Config, common: &CommonArgs, args: &EvalArgs) -> anyhow::Result<()> {
-    let mut rows = vec![];
-    for path in &args.scenario {
-        let name = path
-            .file_stem()
-            .and_then(|n| n.to_str())
-            .with_context(|| format!("{}: not a file name", path.display()))?
-            .to_string();
-        let out = args.out.join(&name);
-        let json = push_grasp(cfg.clone(), common, args, Some(path), &out, false)?;
-        rows.push((name, json["metrics"].clone()));
-    }
-    let keys = [
-        "completion",
-        "grasp_success",
-        "action_efficiency",
-        "grasp_to_push_ratio",
-    ];
-    let mean: serde_json::Map<String, serde_json::Value> = keys
-        .iter()
-        .map(|k| {
-            let v: Vec<f64> = rows.iter().filter_map(|(_, m)| m[*k].as_f64()).collect();
-            let m = (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
-            (k.to_string(), serde_json::json!(m))
-        })
-        .collect();
-    let f = |v: &serde_json::Value| v.as_f64().map_or("–".into(), |x| format!("{x:.1}"));
-    let mut md = format!(
-        "# Push-grasp evaluation: {} arrangements\n\nPolicy: {}{}; {} runs each. Metrics as docs/reference.md §12 (percent; means over completed runs). Each arrangement's report, metrics and steps are in its folder.\n\n| arrangement | completion | grasp success | action efficiency | grasp-to-push |\n|---|---|---|---|---|\n",
-        rows.len(),
-        format!("{:?}", args.policy).to_lowercase(),
-        if args.adapt { " with --adapt" } else { "" },
-        args.runs
-    );
-    for (name, m) in &rows {
-        md += &format!(
-            "| [{name}]({name}/report.md) | {} | {} | {} | {} |\n",
-            f(&m["completion"]),
-            f(&m["grasp_success"]),
-            f(&m["action_efficiency"]),
-            f(&m["grasp_to_push_ratio"])
-        );
-    }
-    let mean = serde_json::Value::Object(mean);
-    md += &format!(
-        "| **mean** | {} | {} | {} | {} |\n",
-        f(&mean["completion"]),
-        f(&mean["grasp_success"]),
-        f(&mean["action_efficiency"]),
-        f(&mean["grasp_to_push_ratio"])
-    );
-    let scenarios: serde_json::Map<String, serde_json::Value> = rows.into_iter().collect();
-    let json = serde_json::json!({ "scenarios": scenarios, "mean": mean });
-    std::fs::write(
-        args.out.join("metrics.json"),
-        serde_json::to_string_pretty(&json)?,
-    )?;
-    std::fs::write(args.out.join("report.md"), md)?;
-    if args.json {
-        println!("{}", serde_json::to_string(&json)?);
-    } else {
-        eprintln!("{}", args.out.join("report.md").display());
-    }
-    Ok(())
-}
-
-/// One push-grasp evaluation into `out`; returns what `metrics.json` holds.
-fn push_grasp(
-    mut cfg: Config,
-    common: &CommonArgs,
-    args: &EvalArgs,
-    scenario_file: Option<&std::path::Path>,
-    out: &std::path::Path,
-    print_json: bool,
-) -> anyhow::Result<serde_json::Value> {
-    // docs/reference.md §10: the empty-workspace test uses 10 cells when testing.
-    cfg.sim.push_grasp.reset_min_cells = args.clear_cells;
-    let sim = cfg.sim.push_grasp.clone();
-    let (rows, cols) = sim.heightmap_shape();
-    let rotations = sim.num_rotations as usize;
-    let scenario = match (scenario_file, args.random, args.novel) {
-        (Some(path), None, None) => Scenario::load(path, &sim)?,
+    let scenario = match (args.scenario.first(), args.random, args.novel) {
+        (Some(path), None, None) => Scenario::load(path, &cfg.sim.push_grasp)?,
         (None, Some(n), None) => Scenario::Random {
             count: n,
             novel: false,
@@ -145,267 +65,333 @@ fn push_grasp(
             novel: true,
         },
         (None, None, None) => Scenario::Random {
-            count: sim.num_objects,
+            count: cfg.sim.push_grasp.num_objects,
             novel: false,
         },
         _ => bail!("give one of --scenario FILE, --random N, --novel N"),
     };
-    if args.adapt && args.policy != EvalPolicy::Learned {
+    let json = evaluate(&cfg, common, args, policy.as_mut(), scenario, &args.out)?;
+    let m = &json["metrics"];
+    if args.json {
+        println!("{}", serde_json::to_string(m)?);
+    } else {
+        let f = |k: &str| m[k].as_f64().map_or("–".into(), |x| format!("{x:.1}"));
+        eprintln!(
+            "completion {}% ({} of {} runs), grasp success {}% (raw, all runs: {}%), action efficiency {}% — {}",
+            f("completion"),
+            m["completed"],
+            m["runs"],
+            f("grasp_success"),
+            f("raw_grasp_success"),
+            f("action_efficiency"),
+            args.out.join("report.md").display()
+        );
+    }
+    Ok(())
+}
+
+/// The configuration of test runs: the clear-workspace test of `--clear-cells`
+/// (docs/reference.md §10: 10 cells when testing) and `--no-perturb`.
+pub fn test_config(mut cfg: Config, args: &EvalArgs) -> Config {
+    cfg.sim.push_grasp.reset_min_cells = args.clear_cells;
+    if args.no_perturb {
+        cfg.eval.push_grasp.perturb = false;
+    }
+    cfg
+}
+
+/// The network preset a checkpoint was saved with.
+fn preset_of(name: &str) -> Option<NetPreset> {
+    match name {
+        "reference" => Some(NetPreset::Reference),
+        "compact" => Some(NetPreset::Compact),
+        "tiny" => Some(NetPreset::Tiny),
+        _ => None,
+    }
+}
+
+/// The network of `--checkpoint`: its configuration and weights.
+fn load_network(
+    cfg: &Config,
+    args: &EvalArgs,
+) -> anyhow::Result<(PushGraspNetConfig, BTreeMap<String, Tensor>, String)> {
+    let dir = args
+        .checkpoint
+        .as_ref()
+        .context("--checkpoint DIR is needed for this policy")?;
+    let found =
+        Checkpoint::find(dir)?.with_context(|| format!("no checkpoint in {}", dir.display()))?;
+    let c = Checkpoint::load(&found)?;
+    let mut ncfg = cfg.net.push_grasp.clone();
+    ncfg.preset = preset_of(&c.meta.network)
+        .with_context(|| format!("{}: unknown network `{}`", found.display(), c.meta.network))?;
+    eprintln!(
+        "policy: {} network from {} (update {})",
+        c.meta.network,
+        found.display(),
+        c.meta.updates
+    );
+    Ok((ncfg, c.model, found.display().to_string()))
+}
+
+/// The policy `which` as `args` configure it.
+pub fn build_policy(
+    cfg: &Config,
+    args: &EvalArgs,
+    which: EvalPolicy,
+) -> anyhow::Result<Box<dyn TestPolicy>> {
+    let sim = &cfg.sim.push_grasp;
+    let rotations = sim.num_rotations as usize;
+    let (rows, cols) = sim.heightmap_shape();
+    if args.adapt && which != EvalPolicy::Learned {
         bail!("--adapt trains the learned network: use it with --policy learned");
     }
-    // The checkpoint's weights, for --adapt to restore at every run.
-    let mut adapt_from = None;
-    let net = match args.policy {
+    Ok(match which {
         EvalPolicy::Learned | EvalPolicy::GraspOnly => {
-            let dir = args
-                .checkpoint
-                .as_ref()
-                .context("--checkpoint DIR is needed for this policy")?;
-            let found = Checkpoint::find(dir)?
-                .with_context(|| format!("no checkpoint in {}", dir.display()))?;
-            let c = Checkpoint::load(&found)?;
-            let mut ncfg = cfg.net.push_grasp.clone();
-            ncfg.preset = match c.meta.network.as_str() {
-                "reference" => armada_common::config::NetPreset::Reference,
-                "compact" => armada_common::config::NetPreset::Compact,
-                "tiny" => armada_common::config::NetPreset::Tiny,
-                other => bail!("{}: unknown network `{other}`", found.display()),
-            };
-            let net = PushGraspNet::new(
-                &ncfg.spec(rotations),
-                rows,
-                cols,
-                cfg.run.seed,
-                &default_device(),
-            )?;
-            checkpoint::assign(&net.variables(), &c.model, &found.display().to_string())?;
-            adapt_from = Some((ncfg.clone(), c.model.clone(), found.display().to_string()));
-            eprintln!(
-                "policy: {} network from {} (update {})",
-                c.meta.network,
-                found.display(),
-                c.meta.updates
-            );
-            Some(net)
-        }
-        _ => None,
-    };
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    let seed = common.seed.unwrap_or(cfg.run.seed);
-    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xe7a1);
-    let heuristic = Heuristic::default();
-    let mut runs = vec![];
-    let mut steps = std::fs::File::create(out.join("steps.jsonl"))?;
-    let pictures = out.join("steps");
-    if net.is_some() && !args.no_pictures {
-        std::fs::create_dir_all(&pictures)?;
-    }
-    for run in 0..args.runs {
-        if run > 0 && crate::smoke::expired() {
-            break;
-        }
-        let mut env = PushGraspEnv::new(&sim, scenario.clone(), seed.wrapping_add(run as u64))?;
-        let objects = env.scene().objects.len();
-        // --adapt: a fresh learner (weights from the checkpoint, optimizer state empty)
-        // for every run, as the reference restores its weights before each test run.
-        let mut dqn = match (&adapt_from, args.adapt) {
-            (Some((ncfg, model, origin)), true) => {
-                let d = Dqn::new(
-                    ncfg,
-                    &cfg.learner.push_grasp,
-                    sim.action_mask_params(),
-                    (rows, cols),
-                    rotations,
+            let (ncfg, model, origin) = load_network(cfg, args)?;
+            if args.adapt {
+                Box::new(Adapting {
+                    cfg: cfg.clone(),
+                    net: ncfg,
+                    model,
+                    origin,
+                    dqn: None,
+                    failed: args.avoid_repeats.map(FailedActions::new),
+                })
+            } else {
+                let net = PushGraspNet::new(
+                    &ncfg.spec(rotations),
+                    rows,
+                    cols,
                     cfg.run.seed,
                     &default_device(),
                 )?;
-                checkpoint::assign(&d.net.variables(), model, origin)?;
-                Some(d)
-            }
-            _ => None,
-        };
-        let mut counts = RunCounts {
-            objects,
-            ..Default::default()
-        };
-        let mut failed = args.avoid_repeats.map(FailedActions::new);
-        loop {
-            let h = env.observe();
-            let o = HeightmapObs::pack(h.rows as u16, h.cols as u16, &h.colour, &h.height, false);
-            let acting = dqn.as_ref().map(|d| &d.net).or(net.as_ref());
-            let choice: Choice = match (&args.policy, acting) {
-                (EvalPolicy::Learned, Some(net)) | (EvalPolicy::GraspOnly, Some(net)) => {
-                    let depth = o.depth_m().map_err(anyhow::Error::msg)?;
-                    let input = net.prepare(&o.colour().map_err(anyhow::Error::msg)?, &depth);
-                    let mut maps = net.q_maps(&input)?;
-                    if args.policy == EvalPolicy::GraspOnly {
-                        maps.push.iter_mut().for_each(|v| *v = f32::NEG_INFINITY);
-                    }
-                    if let Some(f) = &failed {
-                        f.suppress(&mut maps);
-                    }
-                    let mask = sim
-                        .action_mask_params()
-                        .map(|p| ActionMask::new(&depth, h.rows, h.cols, &p));
-                    let c = QGreedy::choose(&maps, mask.as_ref(), 0.0, &mut rng);
-                    if !args.no_pictures {
-                        let png =
-                            pictures.join(format!("run{run:03}_step{:03}.png", counts.actions + 1));
-                        let res = sim.heightmap_resolution;
-                        crate::qmap_picture::draw(
-                            &png,
-                            &h.colour,
-                            h.rows,
-                            h.cols,
-                            &maps,
-                            &crate::qmap_picture::Decision {
-                                choice: &c,
-                                push_px: sim.push_length / res,
-                                jaw_px: sim.gripper_max_opening / res,
-                                caption: format!(
-                                    "run {run}, action {}: {} at ({}, {}), rotation {}, Q {:.3}",
-                                    counts.actions + 1,
-                                    if c.primitive == Primitive::Push {
-                                        "push"
-                                    } else {
-                                        "grasp"
-                                    },
-                                    c.row,
-                                    c.col,
-                                    c.rotation,
-                                    c.q
-                                ),
-                            },
-                        )?;
-                    }
-                    c
-                }
-                (EvalPolicy::Heuristic, _) => heuristic
-                    .choose(Primitive::Grasp, &h.height, h.rows, h.cols, rotations)
-                    .or_else(|| {
-                        heuristic.choose(Primitive::Push, &h.height, h.rows, h.cols, rotations)
-                    })
-                    .unwrap_or(Choice {
-                        primitive: Primitive::Push,
-                        rotation: 0,
-                        row: rows / 2,
-                        col: cols / 2,
-                        q: 0.0,
-                        explored: false,
-                    }),
-                (EvalPolicy::Random, _) => Choice {
-                    primitive: if rng.random::<bool>() {
-                        Primitive::Push
-                    } else {
-                        Primitive::Grasp
-                    },
-                    rotation: rng.random_range(0..rotations),
-                    row: rng.random_range(0..rows),
-                    col: rng.random_range(0..cols),
-                    q: 0.0,
-                    explored: true,
-                },
-                (EvalPolicy::MaskedGrasp, _) => {
-                    let p = sim.action_mask_params().unwrap_or(ActionMaskParams {
-                        grasp_min_height_m: sim.mask_grasp_min_height as f32,
-                        grasp_inset_cells: 0,
-                        push_radius_cells: 0,
-                        rotations,
-                        fingers: None,
-                    });
-                    let mask = ActionMask::new(&h.height, h.rows, h.cols, &p);
-                    let allowed: Vec<(usize, usize, usize)> = (0..rotations)
-                        .flat_map(|k| {
-                            (0..h.rows).flat_map(move |r| (0..h.cols).map(move |c| (k, r, c)))
-                        })
-                        .filter(|&(k, r, c)| mask.allows(true, k, r, c))
-                        .collect();
-                    let (rotation, row, col) = allowed[rng.random_range(0..allowed.len())];
-                    Choice {
-                        primitive: Primitive::Grasp,
-                        rotation,
-                        row,
-                        col,
-                        q: 0.0,
-                        explored: true,
-                    }
-                }
-                _ => unreachable!("learned policies have a network"),
-            };
-            let out = env.step(&choice.action())?;
-            counts.actions += 1;
-            if let Some(f) = failed.as_mut() {
-                f.record(&choice, out.change);
-            }
-            if let Some(d) = dqn.as_mut() {
-                let n = env.observe();
-                let next =
-                    HeightmapObs::pack(n.rows as u16, n.cols as u16, &n.colour, &n.height, false);
-                let cleared = out.objects_left == 0;
-                let item = SampledItem {
-                    key: 0,
-                    probability: 1.0,
-                    weight: 1.0,
-                    behaviour_version: 0,
-                    transition: StoredTransition {
-                        obs: Arc::new(Observation::PushGrasp(o.clone())),
-                        action: choice.wire_action(),
-                        reward: out.reward,
-                        next_obs: Arc::new(Observation::PushGrasp(next)),
-                        done: out.needs_reset && cleared,
-                        truncated: out.needs_reset && !cleared,
-                        change: out.change,
-                        success: out.grasp_success,
-                    },
-                };
-                d.update(&[item])?;
-            }
-            if choice.primitive == Primitive::Grasp {
-                counts.grasps += 1;
-                counts.successes += out.grasp_success as usize;
-            }
-            let line = serde_json::json!({
-                "run": run, "action": counts.actions,
-                "primitive": if choice.primitive == Primitive::Grasp { "grasp" } else { "push" },
-                "rotation": choice.rotation, "row": choice.row, "col": choice.col, "q": choice.q,
-                "grasp_success": out.grasp_success, "change": out.change, "objects_left": out.objects_left,
-                "outcome": out.note, "sim_restarted": out.restarted,
-            });
-            writeln!(steps, "{line}")?;
-            if out.restarted {
-                // The scene was rebuilt from scratch: what follows is not this run.
-                counts.sim_restarted = true;
-                break;
-            }
-            if out.needs_reset || counts.actions >= args.max_actions || crate::smoke::expired() {
-                break;
+                checkpoint::assign(&net.variables(), &model, &origin)?;
+                Box::new(Greedy {
+                    net,
+                    mask: sim.action_mask_params(),
+                    grasp_only: which == EvalPolicy::GraspOnly,
+                    failed: args.avoid_repeats.map(FailedActions::new),
+                })
             }
         }
-        eprintln!(
-            "run {}/{}: {} objects, {} actions, {} grasps, {} successful{}",
-            run + 1,
-            args.runs,
-            counts.objects,
-            counts.actions,
-            counts.grasps,
-            counts.successes,
-            if counts.completed() {
-                " — completed"
-            } else if counts.sim_restarted {
-                " — simulator unstable, restarted"
-            } else {
-                ""
-            }
-        );
-        runs.push(counts);
+        EvalPolicy::Heuristic => Box::new(HeuristicPolicy { rotations }),
+        EvalPolicy::Random => Box::new(RandomAction { rotations }),
+        EvalPolicy::MaskedGrasp => Box::new(MaskedGrasp {
+            mask: sim.action_mask_params().unwrap_or(ActionMaskParams {
+                grasp_min_height_m: sim.mask_grasp_min_height as f32,
+                grasp_inset_cells: 0,
+                push_radius_cells: 0,
+                rotations,
+                fingers: None,
+            }),
+        }),
+    })
+}
+
+/// `--adapt`: the reference's test-time training — one learner update on each
+/// executed action, the checkpoint's weights restored (optimizer state empty) at the
+/// start of every run (docs/reference.md §11).
+struct Adapting {
+    cfg: Config,
+    net: PushGraspNetConfig,
+    model: BTreeMap<String, Tensor>,
+    origin: String,
+    dqn: Option<Dqn>,
+    failed: Option<FailedActions>,
+}
+
+impl TestPolicy for Adapting {
+    fn name(&self) -> String {
+        "learned".into()
     }
-    let m = metrics(&runs);
+
+    fn begin_run(&mut self) -> Result<(), EvalError> {
+        let sim = &self.cfg.sim.push_grasp;
+        let policy_error = |e: &dyn std::fmt::Display| EvalError::Policy(e.to_string());
+        let d = Dqn::new(
+            &self.net,
+            &self.cfg.learner.push_grasp,
+            sim.action_mask_params(),
+            sim.heightmap_shape(),
+            sim.num_rotations as usize,
+            self.cfg.run.seed,
+            &default_device(),
+        )
+        .map_err(|e| policy_error(&e))?;
+        checkpoint::assign(&d.net.variables(), &self.model, &self.origin)
+            .map_err(|e| policy_error(&e))?;
+        self.dqn = Some(d);
+        if let Some(f) = self.failed.as_mut() {
+            f.clear();
+        }
+        Ok(())
+    }
+
+    fn decide(&mut self, h: &Heightmap, rng: &mut ChaCha8Rng) -> Result<Decision, EvalError> {
+        let dqn = self
+            .dqn
+            .as_ref()
+            .ok_or(EvalError::Policy("no run begun".into()))?;
+        let mask = self.cfg.sim.push_grasp.action_mask_params();
+        greedy_decision(&dqn.net, h, mask, false, self.failed.as_ref(), rng)
+    }
+
+    fn after_step(&mut self, s: &Executed<'_>) -> Result<(), EvalError> {
+        if let Some(f) = self.failed.as_mut() {
+            f.record(s.choice, s.outcome.change);
+        }
+        let dqn = self
+            .dqn
+            .as_mut()
+            .ok_or(EvalError::Policy("no run begun".into()))?;
+        let cleared = s.outcome.objects_left == 0;
+        let item = SampledItem {
+            key: 0,
+            probability: 1.0,
+            weight: 1.0,
+            behaviour_version: 0,
+            transition: StoredTransition {
+                obs: Arc::new(Observation::PushGrasp(packed(s.before))),
+                action: s.choice.wire_action(),
+                reward: s.outcome.reward,
+                next_obs: Arc::new(Observation::PushGrasp(packed(s.after))),
+                done: s.outcome.needs_reset && cleared,
+                truncated: s.outcome.needs_reset && !cleared,
+                change: s.outcome.change,
+                success: s.outcome.grasp_success,
+            },
+        };
+        dqn.update(&[item])
+            .map_err(|e| EvalError::Policy(e.to_string()))?;
+        Ok(())
+    }
+}
+
+/// The scenario's name in reports.
+fn scenario_name(s: &Scenario) -> String {
+    match s {
+        Scenario::Random { count, novel } => {
+            format!("random {count}{}", if *novel { " novel" } else { "" })
+        }
+        Scenario::Fixed { name, .. } => name.clone(),
+    }
+}
+
+/// "83.3 (25/30, 95% CI 66.4–92.7)".
+pub fn with_interval(value: Option<f64>, k: usize, n: usize, ci: Option<[f64; 2]>) -> String {
+    match (value, ci) {
+        (Some(v), Some([lo, hi])) => format!("{v:.1} ({k}/{n}, {lo:.1}–{hi:.1})"),
+        _ => "–".into(),
+    }
+}
+
+fn f1(v: Option<f64>) -> String {
+    v.map_or("–".into(), |x| format!("{x:.1}"))
+}
+
+/// One evaluation of `policy` on `scenario` into `out`; returns what `metrics.json`
+/// holds.
+pub fn evaluate(
+    cfg: &Config,
+    common: &CommonArgs,
+    args: &EvalArgs,
+    policy: &mut dyn TestPolicy,
+    scenario: Scenario,
+    out: &Path,
+) -> anyhow::Result<serde_json::Value> {
+    let sim = &cfg.sim.push_grasp;
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let seed = common.seed.unwrap_or(cfg.run.seed);
+    let name = scenario_name(&scenario);
+    let spec = TestSpec {
+        sim: sim.clone(),
+        scenario,
+        perturbation: cfg.eval.push_grasp.clone(),
+        runs: args.runs,
+        max_actions: args.max_actions,
+        seed,
+    };
+    let mut steps = std::fs::File::create(out.join("steps.jsonl"))?;
+    let pictures = out.join("steps");
+    let policy_name = policy.name();
+    let res = sim.heightmap_resolution;
+    let mut on_event = |e: TestEvent<'_>| -> anyhow::Result<()> {
+        match e {
+            TestEvent::Step {
+                run,
+                counts,
+                heightmap: h,
+                decision,
+                outcome,
+            } => {
+                let c = &decision.choice;
+                let primitive = if c.primitive == Primitive::Grasp {
+                    "grasp"
+                } else {
+                    "push"
+                };
+                if let (Some(maps), false) = (&decision.maps, args.no_pictures) {
+                    std::fs::create_dir_all(&pictures)?;
+                    let png = pictures.join(format!("run{run:03}_step{:03}.png", counts.actions));
+                    crate::qmap_picture::draw(
+                        &png,
+                        &h.colour,
+                        h.rows,
+                        h.cols,
+                        maps,
+                        &crate::qmap_picture::Decision {
+                            choice: c,
+                            push_px: sim.push_length / res,
+                            jaw_px: sim.gripper_max_opening / res,
+                            caption: format!(
+                                "run {run}, action {}: {primitive} at ({}, {}), rotation {}, Q {:.3}",
+                                counts.actions, c.row, c.col, c.rotation, c.q
+                            ),
+                        },
+                    )?;
+                }
+                let line = serde_json::json!({
+                    "run": run, "action": counts.actions, "primitive": primitive,
+                    "rotation": c.rotation, "row": c.row, "col": c.col, "q": c.q,
+                    "grasp_success": outcome.grasp_success, "change": outcome.change,
+                    "objects_left": outcome.objects_left, "outcome": outcome.note,
+                    "sim_restarted": outcome.restarted,
+                });
+                writeln!(steps, "{line}")?;
+            }
+            TestEvent::RunEnd { run, counts } => {
+                eprintln!(
+                    "{policy_name} on {name}: run {}/{}: {} objects, {} actions, {} grasps, {} successful{}",
+                    run + 1,
+                    args.runs,
+                    counts.objects,
+                    counts.actions,
+                    counts.grasps,
+                    counts.successes,
+                    if counts.completed() {
+                        " — completed"
+                    } else if counts.sim_restarted {
+                        " — simulator unstable, restarted"
+                    } else {
+                        ""
+                    }
+                );
+            }
+        }
+        Ok(())
+    };
+    let runs: Vec<RunCounts> =
+        eval::run_test(&spec, policy, &mut on_event, &crate::smoke::expired)?;
+    let m = eval::metrics(&runs);
+    let perturbed = spec.perturbation.perturb && matches!(spec.scenario, Scenario::Fixed { .. });
     let json = serde_json::json!({
         "task": "push-grasp",
-        "policy": format!("{:?}", args.policy).to_lowercase(),
+        "policy": policy_name,
         "adapt": args.adapt,
         "avoid_repeats": args.avoid_repeats,
-        "scenario": match &scenario { Scenario::Random { count, novel } => format!("random {count}{}", if *novel { " novel" } else { "" }), Scenario::Fixed { name, .. } => name.clone() },
+        "scenario": name,
+        "perturbed": perturbed,
         "seed": seed,
         "metrics": m,
         "runs": runs,
@@ -414,26 +400,46 @@ fn push_grasp(
         out.join("metrics.json"),
         serde_json::to_string_pretty(&json)?,
     )?;
-    let f = |v: Option<f64>| v.map_or("–".into(), |x| format!("{x:.1}"));
+    std::fs::write(out.join("report.md"), report(&json, &m, args))?;
+    Ok(json)
+}
+
+/// report.md of one evaluation.
+fn report(json: &serde_json::Value, m: &TestMetrics, args: &EvalArgs) -> String {
     let mut md = String::from("# Push-grasp evaluation\n\n");
     md += &format!(
-        "Scenario: {}; policy: {}{}; {} runs; seed {seed}. Metrics as docs/reference.md §12 (percent; means over completed runs).\n\n",
+        "Scenario: {}{}; policy: {}{}; {} runs; seed {}. Metrics as docs/reference.md §12 \
+         (percent; grasp success and efficiency are means over completed runs); beside \
+         them the raw grasp success over every run. Counts and 95% Wilson intervals in \
+         brackets.\n\n",
         json["scenario"].as_str().unwrap_or(""),
+        if json["perturbed"].as_bool() == Some(true) {
+            " (perturbed per run, `eval.push-grasp`)"
+        } else {
+            ""
+        },
         json["policy"].as_str().unwrap_or(""),
         if args.adapt {
             " with test-time training (--adapt)"
         } else {
             ""
         },
-        m.runs
+        m.runs,
+        json["seed"],
     );
-    md += "| | completion | grasp success | action efficiency | grasp-to-push |\n|---|---|---|---|---|\n";
+    md += "| | completion | raw grasp success | grasp success | action efficiency | grasp-to-push |\n|---|---|---|---|---|---|\n";
     md += &format!(
-        "| Armada (this run) | {:.1} | {} | {} | {} |\n",
-        m.completion,
-        f(m.grasp_success),
-        f(m.action_efficiency),
-        f(m.grasp_to_push_ratio)
+        "| Armada (this run) | {} | {} | {} | {} | {} |\n",
+        with_interval(Some(m.completion), m.completed, m.runs, m.completion_ci95),
+        with_interval(
+            m.raw_grasp_success,
+            m.successes,
+            m.grasps,
+            m.raw_grasp_success_ci95
+        ),
+        f1(m.grasp_success),
+        f1(m.action_efficiency),
+        f1(m.grasp_to_push_ratio)
     );
     for (name, row) in PUBLISHED {
         md += &format!("| {name} | {row} |\n");
@@ -445,18 +451,131 @@ fn push_grasp(
             m.sim_restarts, m.runs
         );
     }
-    std::fs::write(out.join("report.md"), md)?;
-    if print_json {
-        println!("{}", serde_json::to_string(&json["metrics"])?);
-    } else {
-        eprintln!(
-            "completion {:.1}%, grasp success {}%, action efficiency {}%, grasp-to-push {}% — {}",
-            m.completion,
-            f(m.grasp_success),
-            f(m.action_efficiency),
-            f(m.grasp_to_push_ratio),
-            out.join("report.md").display()
+    md
+}
+
+/// Pooled figures over several evaluations: completion and raw grasp success from the
+/// summed counts (with intervals), the other figures as means of the evaluations'.
+pub fn pooled(all: &[&serde_json::Value]) -> serde_json::Value {
+    let sum = |k: &str| all.iter().filter_map(|m| m[k].as_u64()).sum::<u64>() as usize;
+    let (runs, completed, grasps, successes) = (
+        sum("runs"),
+        sum("completed"),
+        sum("grasps"),
+        sum("successes"),
+    );
+    let mean = |k: &str| {
+        let v: Vec<f64> = all.iter().filter_map(|m| m[k].as_f64()).collect();
+        (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+    };
+    serde_json::json!({
+        "runs": runs,
+        "completed": completed,
+        "completion": (runs > 0).then(|| 100.0 * completed as f64 / runs as f64),
+        "completion_ci95": eval::wilson_95(completed, runs),
+        "mean_completion": mean("completion"),
+        "grasps": grasps,
+        "successes": successes,
+        "raw_grasp_success": (grasps > 0).then(|| 100.0 * successes as f64 / grasps as f64),
+        "raw_grasp_success_ci95": eval::wilson_95(successes, grasps),
+        "grasp_success": mean("grasp_success"),
+        "action_efficiency": mean("action_efficiency"),
+        "grasp_to_push_ratio": mean("grasp_to_push_ratio"),
+    })
+}
+
+/// A cell "value (k/n, lo–hi)" from pooled or single metrics.
+pub fn cell(m: &serde_json::Value, value: &str, k: &str, n: &str, ci: &str) -> String {
+    let ci = m[ci]
+        .as_array()
+        .and_then(|a| Some([a.first()?.as_f64()?, a.get(1)?.as_f64()?]));
+    with_interval(
+        m[value].as_f64(),
+        m[k].as_u64().unwrap_or(0) as usize,
+        m[n].as_u64().unwrap_or(0) as usize,
+        ci,
+    )
+}
+
+/// Several arrangement files: each into `<out>/<file stem>/`, then one table (a row per
+/// arrangement and the pooled figures, as seed 000's hard-case table) in
+/// `<out>/report.md` and `<out>/metrics.json`. Returns `{"scenarios": {name: metrics},
+/// "mean": pooled}`.
+pub fn evaluate_arrangements(
+    cfg: &Config,
+    common: &CommonArgs,
+    args: &EvalArgs,
+    policy: &mut dyn TestPolicy,
+    files: &[std::path::PathBuf],
+    out: &Path,
+) -> anyhow::Result<serde_json::Value> {
+    let mut rows = vec![];
+    for path in files {
+        let name = path
+            .file_stem()
+            .and_then(|n| n.to_str())
+            .with_context(|| format!("{}: not a file name", path.display()))?
+            .to_string();
+        let scenario = Scenario::load(path, &cfg.sim.push_grasp)?;
+        let json = evaluate(cfg, common, args, policy, scenario, &out.join(&name))?;
+        rows.push((name, json["metrics"].clone()));
+        if crate::smoke::expired() {
+            break;
+        }
+    }
+    let all: Vec<&serde_json::Value> = rows.iter().map(|(_, m)| m).collect();
+    let mean = pooled(&all);
+    let mut md = format!(
+        "# Push-grasp evaluation: {} arrangements\n\nPolicy: {}{}; {} runs each{}. Metrics \
+         as docs/reference.md §12 (percent); raw grasp success over every run; counts and \
+         95% Wilson intervals in brackets. The last row pools the runs. Each \
+         arrangement's report, metrics and steps are in its folder.\n\n\
+         | arrangement | completion | raw grasp success | grasp success | action efficiency |\n|---|---|---|---|---|\n",
+        rows.len(),
+        policy.name(),
+        if args.adapt { " with --adapt" } else { "" },
+        args.runs,
+        if cfg.eval.push_grasp.perturb {
+            ", perturbed per run"
+        } else {
+            ""
+        },
+    );
+    for (name, m) in &rows {
+        md += &format!(
+            "| [{name}]({name}/report.md) | {} | {} | {} | {} |\n",
+            cell(m, "completion", "completed", "runs", "completion_ci95"),
+            cell(
+                m,
+                "raw_grasp_success",
+                "successes",
+                "grasps",
+                "raw_grasp_success_ci95"
+            ),
+            f1(m["grasp_success"].as_f64()),
+            f1(m["action_efficiency"].as_f64()),
         );
     }
+    md += &format!(
+        "| **all runs** | {} | {} | {} (mean) | {} (mean) |\n",
+        cell(&mean, "completion", "completed", "runs", "completion_ci95"),
+        cell(
+            &mean,
+            "raw_grasp_success",
+            "successes",
+            "grasps",
+            "raw_grasp_success_ci95"
+        ),
+        f1(mean["grasp_success"].as_f64()),
+        f1(mean["action_efficiency"].as_f64()),
+    );
+    let scenarios: serde_json::Map<String, serde_json::Value> = rows.into_iter().collect();
+    let json = serde_json::json!({ "scenarios": scenarios, "mean": mean });
+    std::fs::create_dir_all(out)?;
+    std::fs::write(
+        out.join("metrics.json"),
+        serde_json::to_string_pretty(&json)?,
+    )?;
+    std::fs::write(out.join("report.md"), md)?;
     Ok(json)
 }

@@ -8,6 +8,7 @@ pub mod bench_sac;
 pub mod config;
 pub mod eval;
 pub mod eval_pick_place;
+pub mod eval_suite;
 pub mod learner;
 pub mod replay;
 pub mod report;

@@ -184,3 +184,96 @@ fn several_scenarios_get_a_table_and_a_folder_each() {
         "{md}"
     );
 }
+
+/// `--suite`: every set for every policy, one table; preset runs are perturbed unless
+/// `--no-perturb`, and then two runs of an arrangement are the same run.
+#[test]
+fn the_suite_covers_three_sets_and_arrangement_runs_are_perturbed() {
+    let dir = tempfile::tempdir().unwrap();
+    let grid = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("scenarios/push-grasp/grid-2x2-cubes.toml");
+    let grid = grid.to_str().unwrap();
+    let out = dir.path().join("suite");
+    let (ok, json, err) = eval(
+        &out,
+        &[
+            "--suite",
+            "--suite-policies",
+            "heuristic,masked-grasp",
+            "--runs",
+            "1",
+            "--max-actions",
+            "2",
+            "--random",
+            "3",
+            "--novel",
+            "3",
+            "--scenario",
+            grid,
+            "--json",
+        ],
+    );
+    assert!(ok, "{err}");
+    let m: serde_json::Value = serde_json::from_str(json.trim()).unwrap();
+    for policy in ["heuristic", "masked-grasp"] {
+        for set in ["random", "arrangements", "novel"] {
+            assert_eq!(m["policies"][policy][set]["runs"], 1, "{policy} {set}: {m}");
+        }
+        assert!(
+            out.join(policy)
+                .join("arrangements/grid-2x2-cubes/report.md")
+                .is_file()
+        );
+    }
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(
+        md.contains("| heuristic |") && md.contains("| masked-grasp |"),
+        "{md}"
+    );
+
+    // Two runs of one arrangement: the same run without the perturbation.
+    let steps = |extra: &[&str], name: &str| -> (serde_json::Value, Vec<serde_json::Value>) {
+        let out = dir.path().join(name);
+        let mut args = vec![
+            "--policy",
+            "heuristic",
+            "--runs",
+            "2",
+            "--max-actions",
+            "2",
+            "--scenario",
+            grid,
+        ];
+        args.extend_from_slice(extra);
+        let (ok, _, err) = eval(&out, &args);
+        assert!(ok, "{err}");
+        let m: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap())
+                .unwrap();
+        let lines = std::fs::read_to_string(out.join("steps.jsonl")).unwrap();
+        (
+            m,
+            lines
+                .lines()
+                .map(|l| serde_json::from_str(l).unwrap())
+                .collect(),
+        )
+    };
+    let run = |lines: &[serde_json::Value], r: u64| -> Vec<serde_json::Value> {
+        lines
+            .iter()
+            .filter(|l| l["run"] == r)
+            .map(|l| {
+                let mut l = l.clone();
+                l.as_object_mut().unwrap().remove("run");
+                l
+            })
+            .collect()
+    };
+    let (m, exact) = steps(&["--no-perturb"], "exact");
+    assert_eq!(m["perturbed"], false);
+    assert_eq!(run(&exact, 0), run(&exact, 1), "unperturbed runs repeat");
+    let (m, _) = steps(&[], "perturbed");
+    assert_eq!(m["perturbed"], true);
+    assert!(m["metrics"]["completion_ci95"].is_array(), "{m}");
+}

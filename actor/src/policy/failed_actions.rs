@@ -38,6 +38,11 @@ impl FailedActions {
         }
     }
 
+    /// Forgets every failed action (a new run).
+    pub fn clear(&mut self) {
+        self.failed.clear();
+    }
+
     /// No failed action since the last change.
     pub fn is_empty(&self) -> bool {
         self.failed.is_empty()

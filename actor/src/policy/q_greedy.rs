@@ -1,8 +1,11 @@
 //! ε-greedy over pixel-wise Q maps (docs/reference.md §8): the primitive is chosen at random
 //! with probability ε, otherwise push if max Q_push > max Q_grasp, else grasp; the pixel
 //! and rotation are always the argmax of the chosen primitive's map — among the pixels
-//! the action mask allows, when there is one (`sim.push-grasp.action_mask`).
+//! the action mask allows, when there is one (`sim.push-grasp.action_mask`). With
+//! [`Exploration::Masked`] an explored action also draws its pixel and rotation,
+//! uniformly among those the mask allows.
 
+use armada_common::config::Exploration;
 use armada_common::nets::{ActionMask, QMaps};
 use armada_common::wire::Primitive;
 use rand::Rng;
@@ -46,10 +49,12 @@ impl Choice {
 pub struct QGreedy;
 
 impl QGreedy {
+    /// The greedy action (ε = 0), or with probability ε an explored one.
     pub fn choose(
         maps: &QMaps,
         mask: Option<&ActionMask>,
         epsilon: f64,
+        explore: Exploration,
         rng: &mut impl Rng,
     ) -> Choice {
         let explored = rng.random::<f64>() < epsilon;
@@ -64,7 +69,19 @@ impl QGreedy {
         } else {
             Primitive::Grasp
         };
-        let (q, rotation, row, col) = maps.best(primitive == Primitive::Grasp, mask);
+        let grasp = primitive == Primitive::Grasp;
+        let drawn = match (explored, explore, mask) {
+            (true, Exploration::Masked, Some(m)) => m.sample(grasp, rng),
+            _ => None,
+        };
+        let (q, rotation, row, col) = match drawn {
+            Some((k, r, c)) => {
+                let i = (k * maps.rows + r) * maps.cols + c;
+                let q = if grasp { maps.grasp[i] } else { maps.push[i] };
+                (q, k, r, c)
+            }
+            None => maps.best(grasp, mask),
+        };
         Choice {
             primitive,
             rotation,
@@ -99,7 +116,7 @@ mod tests {
     #[test]
     fn greedy_takes_the_better_primitive_at_its_argmax() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-        let c = QGreedy::choose(&maps(), None, 0.0, &mut rng);
+        let c = QGreedy::choose(&maps(), None, 0.0, Exploration::Masked, &mut rng);
         assert_eq!(
             (c.primitive, c.rotation, c.row, c.col),
             (Primitive::Push, 2, 1, 3)
@@ -114,7 +131,7 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
         let mut grasps = 0;
         for _ in 0..200 {
-            let c = QGreedy::choose(&maps(), None, 1.0, &mut rng);
+            let c = QGreedy::choose(&maps(), None, 1.0, Exploration::Primitive, &mut rng);
             assert!(c.explored);
             if c.primitive == Primitive::Grasp {
                 grasps += 1;
@@ -122,5 +139,44 @@ mod tests {
             }
         }
         assert!((60..140).contains(&grasps), "{grasps}");
+    }
+
+    /// Masked exploration draws pixels inside the mask only, and all over it.
+    #[test]
+    fn masked_exploration_draws_inside_the_mask() {
+        use armada_common::nets::ActionMaskParams;
+        let (rows, cols, rotations) = (24, 24, 4);
+        let mut depth = vec![0.0f32; rows * cols];
+        for r in 8..14 {
+            for c in 10..16 {
+                depth[r * cols + c] = 0.03;
+            }
+        }
+        let p = ActionMaskParams {
+            grasp_min_height_m: 0.01,
+            grasp_inset_cells: 0,
+            push_radius_cells: 2,
+            rotations,
+            fingers: None,
+        };
+        let mask = ActionMask::new(&depth, rows, cols, &p);
+        let maps = QMaps {
+            rotations,
+            rows,
+            cols,
+            push: vec![0.0; rotations * rows * cols],
+            grasp: vec![0.0; rotations * rows * cols],
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut seen = std::collections::BTreeSet::new();
+        for _ in 0..400 {
+            let c = QGreedy::choose(&maps, Some(&mask), 1.0, Exploration::Masked, &mut rng);
+            let grasp = c.primitive == Primitive::Grasp;
+            assert!(mask.allows(grasp, c.rotation, c.row, c.col), "{c:?}");
+            if grasp {
+                seen.insert((c.row, c.col));
+            }
+        }
+        assert!(seen.len() > 20, "{} distinct grasp cells", seen.len());
     }
 }

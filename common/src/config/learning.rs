@@ -241,15 +241,49 @@ pub struct ActorConfig {
     pub push_grasp: PushGraspActorConfig,
 }
 
+/// How ε falls with the actor's action count t.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EpsilonSchedule {
+    /// max(epsilon_start · epsilon_decay^t, epsilon_min): the reference's
+    /// `--explore_rate_decay` (docs/reference.md §8).
+    Exponential,
+    /// From epsilon_start down to epsilon_min in a straight line over
+    /// `epsilon_decay_actions`, then epsilon_min: a schedule that fits the run's length
+    /// (not in the reference).
+    Linear,
+}
+
+/// What an explored (ε) action is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Exploration {
+    /// A random primitive at the argmax pixel and rotation of its Q map
+    /// (docs/reference.md §8).
+    Primitive,
+    /// A random primitive at a pixel and rotation drawn uniformly among those the action
+    /// mask allows (`sim.push-grasp.action_mask`): exploration with the priors, so the
+    /// replay holds labelled grasps and pushes all over the objects instead of only
+    /// where the network already looks (not in the reference).
+    Masked,
+}
+
 /// ε-greedy acting over the Q maps (docs/reference.md §8).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PushGraspActorConfig {
-    /// ε = max(epsilon_start · epsilon_decay^t, epsilon_min) with `--explore_rate_decay`
-    /// (docs/reference.md §8: 0.5, 0.9998, 0.1); t counts this actor's actions.
+    /// exponential (docs/reference.md §8) | linear (default: fits `train.max_actions`).
+    pub epsilon_schedule: EpsilonSchedule,
+    /// ε at the first action (docs/reference.md §8: 0.5).
     pub epsilon_start: f64,
+    /// Per-action factor of the exponential schedule (docs/reference.md §8: 0.9998).
     pub epsilon_decay: f64,
+    /// Actions over which the linear schedule reaches epsilon_min.
+    pub epsilon_decay_actions: u64,
+    /// Floor of ε (docs/reference.md §8: 0.1).
     pub epsilon_min: f64,
+    /// primitive (docs/reference.md §8) | masked (default).
+    pub explore: Exploration,
     /// Seconds a new actor waits for the learner's first weights before acting with
     /// its own initial ones.
     pub initial_weights_wait_s: f64,
@@ -270,9 +304,12 @@ pub struct PushGraspActorConfig {
 impl Default for PushGraspActorConfig {
     fn default() -> Self {
         Self {
+            epsilon_schedule: EpsilonSchedule::Linear,
             epsilon_start: 0.5,
             epsilon_decay: 0.9998,
-            epsilon_min: 0.1,
+            epsilon_decay_actions: 4000,
+            epsilon_min: 0.05,
+            explore: Exploration::Masked,
             initial_weights_wait_s: 10.0,
             heuristic_bootstrap: true,
             bootstrap_after: 2,
@@ -284,7 +321,16 @@ impl Default for PushGraspActorConfig {
 impl PushGraspActorConfig {
     /// ε after `t` actions.
     pub fn epsilon(&self, t: u64) -> f64 {
-        (self.epsilon_start * self.epsilon_decay.powf(t as f64)).max(self.epsilon_min)
+        match self.epsilon_schedule {
+            EpsilonSchedule::Exponential => {
+                (self.epsilon_start * self.epsilon_decay.powf(t as f64)).max(self.epsilon_min)
+            }
+            EpsilonSchedule::Linear => {
+                let f = (t as f64 / self.epsilon_decay_actions.max(1) as f64).min(1.0);
+                (self.epsilon_start + f * (self.epsilon_min - self.epsilon_start))
+                    .max(self.epsilon_min.min(self.epsilon_start))
+            }
+        }
     }
 
     fn validate(&self) -> Result<(), ConfigError> {
@@ -326,7 +372,7 @@ impl Default for TrainConfig {
     fn default() -> Self {
         Self {
             actors: 1,
-            max_actions: 2500,
+            max_actions: 5000,
             progress_every: 10,
             success_window: 200,
             max_env_steps: 40_000,

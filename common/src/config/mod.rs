@@ -5,12 +5,14 @@
 //! identical. Unknown keys are refused by serde (`deny_unknown_fields`), bad values
 //! by [`Config::validate`], each error naming the key.
 
+mod eval;
 mod learning;
 mod pick_place;
 
+pub use eval::{EvalConfig, PushGraspEvalConfig};
 pub use learning::{
-    ActorConfig, DqnConfig, LearnerConfig, NetConfig, NetPreset, PushGraspActorConfig,
-    PushGraspNetConfig, Sharing, TrainConfig,
+    ActorConfig, DqnConfig, EpsilonSchedule, Exploration, LearnerConfig, NetConfig, NetPreset,
+    PushGraspActorConfig, PushGraspNetConfig, Sharing, TrainConfig,
 };
 pub use pick_place::{ObjectSource, PickPlaceMode, PickPlaceSimConfig, SacConfig, SacNetConfig};
 
@@ -55,6 +57,7 @@ pub struct Config {
     pub learner: LearnerConfig,
     pub actor: ActorConfig,
     pub train: TrainConfig,
+    pub eval: EvalConfig,
 }
 
 /// Simulation settings, one table per task.
@@ -845,6 +848,7 @@ impl Config {
         }
         self.sim.push_grasp.validate()?;
         self.sim.pick_place.validate()?;
+        self.eval.validate()?;
         learning::validate(&self.net, &self.learner, &self.actor, &self.train)?;
         self.replay.push_grasp.validate("replay.push-grasp")?;
         self.replay.pick_place.validate("replay.pick-place")?;

@@ -199,6 +199,26 @@ impl ActionMask {
         }
     }
 
+    /// A (rotation, row, col) drawn uniformly among those the mask allows for the
+    /// primitive (true = grasp; a push's rotation is drawn uniformly, its mask being the
+    /// same at every rotation); None when it allows none.
+    pub fn sample(&self, grasp: bool, rng: &mut impl rand::Rng) -> Option<(usize, usize, usize)> {
+        let (valid, any) = self.of(grasp);
+        if !any {
+            return None;
+        }
+        let count = valid.iter().filter(|&&v| v).count();
+        let pick = rng.random_range(0..count);
+        let (i, _) = valid.iter().enumerate().filter(|(_, v)| **v).nth(pick)?;
+        let n = self.rows * self.cols;
+        let (rotation, cell) = if valid.len() == n {
+            (rng.random_range(0..self.rotations), i)
+        } else {
+            (i / n, i % n)
+        };
+        Some((rotation, cell / self.cols, cell % self.cols))
+    }
+
     fn of(&self, grasp: bool) -> (&[bool], bool) {
         if grasp {
             (&self.grasp, self.any_grasp)

@@ -252,6 +252,7 @@ mod tests {
                 colour: PALETTE[0],
                 position: [-0.5, 0.0, 0.0],
                 euler: [0.0; 3],
+                world_turn: 0.0,
                 lower_to_table: true,
             }],
         };
@@ -367,6 +368,7 @@ mod tests {
             colour: [200, 50, 50],
             position: [x, 0.0, 0.0],
             euler: [0.0, 0.0, 0.0],
+            world_turn: 0.0,
             lower_to_table: true,
         }];
         let scenario = Scenario::Fixed {

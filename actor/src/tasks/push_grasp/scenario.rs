@@ -37,6 +37,9 @@ pub struct PlacedObject {
     pub position: [f64; 3],
     /// Euler angles (a, b, c), rotation = Rx(a)·Ry(b)·Rz(c).
     pub euler: [f64; 3],
+    /// A turn about the world's vertical applied after `euler`, radians (the
+    /// evaluation's perturbation; 0 in files).
+    pub world_turn: f64,
     /// Lower the block until its lowest point is `position[2]` above the table
     /// (preset files and TOML arrangements) instead of placing its centre there.
     pub lower_to_table: bool,
@@ -153,6 +156,7 @@ impl Scenario {
                 colour: [v[0], v[1], v[2]].map(|c| (c.clamp(0.0, 1.0) * 255.0).round() as u8),
                 position: [x, y, 0.0],
                 euler: [v[6], v[7], v[8]],
+                world_turn: 0.0,
                 lower_to_table: true,
             });
         }
@@ -222,6 +226,7 @@ impl Scenario {
                     0.0,
                     o.yaw_deg.to_radians(),
                 ]),
+                world_turn: 0.0,
                 lower_to_table: true,
             })
             .collect();
@@ -250,7 +255,8 @@ impl Scenario {
             }
             Scenario::Fixed { objects, .. } => {
                 for o in objects {
-                    let rot = Rotation::from_rotation_x(o.euler[0] as f32)
+                    let rot = Rotation::from_rotation_z(o.world_turn as f32)
+                        * Rotation::from_rotation_x(o.euler[0] as f32)
                         * Rotation::from_rotation_y(o.euler[1] as f32)
                         * Rotation::from_rotation_z(o.euler[2] as f32);
                     let mut pos = Vector::new(

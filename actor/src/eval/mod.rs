@@ -1,0 +1,33 @@
+//! Push-grasp evaluation as a library: the reference's test protocol
+//! ([`run_test`], docs/reference.md §11), its metrics with intervals ([`metrics`]), the
+//! per-run perturbation of preset arrangements ([`perturbed`]) and the test policies
+//! ([`TestPolicy`]: the learned network and the baselines without one). `armada eval`
+//! parses flags, builds a policy and writes the reports.
+
+mod metrics;
+mod perturb;
+mod policies;
+mod protocol;
+
+pub use metrics::{RunCounts, TestMetrics, metrics, wilson_95};
+pub use perturb::{perturbed, test_sim};
+pub use policies::{
+    Decision, Executed, Greedy, HeuristicPolicy, MaskedGrasp, RandomAction, TestPolicy,
+    greedy_decision, packed,
+};
+pub use protocol::{TestEvent, TestSpec, run_test};
+
+use crate::tasks::push_grasp::EnvError;
+use thiserror::Error;
+
+#[derive(Debug, Error)]
+pub enum EvalError {
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    #[error("network: {0}")]
+    Net(#[from] candle_core::Error),
+    #[error("heightmap: {0}")]
+    Observation(String),
+    #[error("{0}")]
+    Policy(String),
+}

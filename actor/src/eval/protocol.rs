@@ -1,0 +1,181 @@
+//! The test protocol (docs/reference.md §11): ε = 0; a run ends when the workspace is
+//! clear, after more than `reset_no_change` consecutive actions without change, or at
+//! `max_actions`; each run is a new scene from the run's seed (preset arrangements
+//! perturbed by [`super::perturbed`]).
+
+use super::EvalError;
+use super::metrics::RunCounts;
+use super::perturb::{perturbed, test_sim};
+use super::policies::{Decision, Executed, TestPolicy};
+use crate::sim::Heightmap;
+use crate::tasks::push_grasp::{Outcome, PushGraspEnv, Scenario};
+use armada_common::config::{PushGraspEvalConfig, PushGraspSimConfig};
+use armada_common::wire::Primitive;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+/// One test: a scene, how many runs, and the seed they derive from.
+#[derive(Debug, Clone)]
+pub struct TestSpec {
+    /// The scene settings; `reset_min_cells` is the clear-workspace test
+    /// (docs/reference.md §10: 10 cells when testing).
+    pub sim: PushGraspSimConfig,
+    pub scenario: Scenario,
+    pub perturbation: PushGraspEvalConfig,
+    pub runs: usize,
+    pub max_actions: usize,
+    /// Run r uses seed + r (its scene, its perturbation, its depth noise).
+    pub seed: u64,
+}
+
+/// What a test reports as it goes.
+pub enum TestEvent<'a> {
+    /// An executed action; `heightmap` is what the policy saw.
+    Step {
+        run: usize,
+        counts: &'a RunCounts,
+        heightmap: &'a Heightmap,
+        decision: &'a Decision,
+        outcome: &'a Outcome,
+    },
+    /// A finished run.
+    RunEnd { run: usize, counts: &'a RunCounts },
+}
+
+/// Runs the test with `policy`; `on_event` sees every action and run, `stop` ends the
+/// test after the current run. Returns each run's counts.
+pub fn run_test<E: From<EvalError>>(
+    spec: &TestSpec,
+    policy: &mut dyn TestPolicy,
+    on_event: &mut dyn FnMut(TestEvent<'_>) -> Result<(), E>,
+    stop: &dyn Fn() -> bool,
+) -> Result<Vec<RunCounts>, E> {
+    let mut rng = ChaCha8Rng::seed_from_u64(spec.seed ^ 0xe7a1);
+    let sim = test_sim(&spec.sim, &spec.perturbation, &spec.scenario);
+    let mut runs = vec![];
+    for run in 0..spec.runs {
+        if run > 0 && stop() {
+            break;
+        }
+        let seed = spec.seed.wrapping_add(run as u64);
+        let scenario = perturbed(&spec.scenario, &spec.perturbation, &sim, seed);
+        let mut env = PushGraspEnv::new(&sim, scenario, seed).map_err(EvalError::from)?;
+        let mut counts = RunCounts {
+            objects: env.scene().objects.len(),
+            ..Default::default()
+        };
+        policy.begin_run()?;
+        loop {
+            let before = env.observe().clone();
+            let decision = policy.decide(&before, &mut rng)?;
+            let outcome = env
+                .step(&decision.choice.action())
+                .map_err(EvalError::from)?;
+            counts.actions += 1;
+            if decision.choice.primitive == Primitive::Grasp {
+                counts.grasps += 1;
+                counts.successes += outcome.grasp_success as usize;
+            }
+            counts.sim_restarted |= outcome.restarted;
+            policy.after_step(&Executed {
+                before: &before,
+                after: env.observe(),
+                choice: &decision.choice,
+                outcome: &outcome,
+            })?;
+            on_event(TestEvent::Step {
+                run,
+                counts: &counts,
+                heightmap: &before,
+                decision: &decision,
+                outcome: &outcome,
+            })?;
+            // A restart rebuilt the scene from scratch: what follows is not this run.
+            if outcome.restarted
+                || outcome.needs_reset
+                || counts.actions >= spec.max_actions
+                || stop()
+            {
+                break;
+            }
+        }
+        on_event(TestEvent::RunEnd {
+            run,
+            counts: &counts,
+        })?;
+        runs.push(counts);
+    }
+    Ok(runs)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::policies::HeuristicPolicy;
+    use crate::sim::shapes::BlockShape;
+    use crate::tasks::push_grasp::PlacedObject;
+
+    fn spec(perturb: bool) -> TestSpec {
+        let mut sim = PushGraspSimConfig::default();
+        sim.reset_min_cells = 10;
+        let cube = |x: f64| PlacedObject {
+            shape: BlockShape::Cube,
+            colour: [200, 40, 40],
+            position: [x, 0.0, 0.0],
+            euler: [0.0; 3],
+            world_turn: 0.0,
+            lower_to_table: true,
+        };
+        TestSpec {
+            sim,
+            scenario: Scenario::Fixed {
+                name: "two cubes".into(),
+                objects: vec![cube(-0.55), cube(-0.45)],
+            },
+            perturbation: PushGraspEvalConfig {
+                perturb,
+                ..Default::default()
+            },
+            runs: 2,
+            max_actions: 6,
+            seed: 5,
+        }
+    }
+
+    /// The first heightmap of each run, and the counts.
+    fn first_views(spec: &TestSpec) -> (Vec<Vec<f32>>, Vec<RunCounts>) {
+        let mut firsts = vec![];
+        let mut policy = HeuristicPolicy { rotations: 16 };
+        let runs = run_test::<EvalError>(
+            spec,
+            &mut policy,
+            &mut |e| {
+                if let TestEvent::Step {
+                    counts, heightmap, ..
+                } = e
+                    && counts.actions == 1
+                {
+                    firsts.push(heightmap.height.clone());
+                }
+                Ok(())
+            },
+            &|| false,
+        )
+        .unwrap();
+        (firsts, runs)
+    }
+
+    /// Without the perturbation two runs of an arrangement are the same run; with it
+    /// they start from different scenes. The heuristic clears two isolated cubes.
+    #[test]
+    fn perturbed_runs_differ_and_unperturbed_runs_repeat() {
+        let (same, runs) = first_views(&spec(false));
+        assert_eq!(same.len(), 2);
+        assert_eq!(same[0], same[1]);
+        assert_eq!(runs[0], runs[1]);
+        assert!(runs.iter().all(|r| r.completed()), "{runs:?}");
+        let (moved, runs) = first_views(&spec(true));
+        assert_ne!(moved[0], moved[1]);
+        assert_eq!(runs.len(), 2);
+    }
+}
