@@ -1,6 +1,6 @@
 //! Command-line arguments: shared flags and one subcommand per role or tool.
 
-use armada_common::{Config, Task};
+use armada_core::{Config, Task};
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 

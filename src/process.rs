@@ -2,14 +2,14 @@
 //! bus, and waiting for Ctrl-C / SIGTERM.
 
 use anyhow::Context;
-use armada_common::{Bus, Config, Metrics};
+use armada_core::{Bus, Config, Metrics};
 use std::net::SocketAddr;
 
 /// Armada's own crates log at `info`; dependencies (zenoh above all) only their
 /// errors, so a single-process run prints nothing a user cannot act on.
 /// `RUST_LOG` replaces this filter (e.g. `RUST_LOG=info,zenoh=debug`).
 pub const DEFAULT_LOG_FILTER: &str =
-    "error,armada=info,armada_common=info,armada_actor=info,armada_learner=info,armada_replay=info";
+    "error,armada=info,armada_core=info,armada_actor=info,armada_learner=info,armada_replay=info";
 
 /// Logging to stderr; `RUST_LOG` overrides [`DEFAULT_LOG_FILTER`].
 pub fn init_logging() {
@@ -33,12 +33,12 @@ pub fn configure_compute(common: &crate::cli::CommonArgs) {
         return;
     };
     if cfg.run.flush_denormals {
-        armada_common::denormals::flush_to_zero();
+        armada_core::denormals::flush_to_zero();
     }
     if cfg.run.keep_freed_memory {
         keep_freed_memory();
     }
-    armada_common::nets::op_threads::set_op_threads(match cfg.run.op_threads {
+    armada_nets::op_threads::set_op_threads(match cfg.run.op_threads {
         0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
         n => n,
     });

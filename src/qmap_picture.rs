@@ -4,8 +4,8 @@
 
 use anyhow::Context;
 use armada_actor::policy::Choice;
-use armada_common::nets::QMaps;
-use armada_common::wire::Primitive;
+use armada_core::wire::Primitive;
+use armada_nets::QMaps;
 use plotters::prelude::*;
 use plotters::style::colors::colormaps::ViridisRGB;
 use std::path::Path;

@@ -2,7 +2,7 @@
 //! rate and steps/s: `cargo run --release -p armada-actor --example pp_expert -- N
 //! OBJECTS [gt]`; `PP_TOML='gripper_force = 10.0'` overrides `[sim.pick-place]` keys.
 use armada_actor::tasks::pick_place::PickPlaceEnv;
-use armada_common::config::{ObjectSource, PickPlaceSimConfig};
+use armada_core::config::{ObjectSource, PickPlaceSimConfig};
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();

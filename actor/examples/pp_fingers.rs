@@ -1,7 +1,7 @@
 //! Debugging aid: closes and opens the pick-place gripper in free air and prints both
 //! finger openings per control step: `cargo run --release -p armada-actor --example pp_fingers`.
 use armada_actor::tasks::pick_place::PickPlaceEnv;
-use armada_common::config::{PickPlaceMode, PickPlaceSimConfig};
+use armada_core::config::{PickPlaceMode, PickPlaceSimConfig};
 fn main() {
     let cfg = PickPlaceSimConfig {
         num_objects: 1,

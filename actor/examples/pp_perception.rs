@@ -3,7 +3,7 @@
 //! of the estimate nearest each object (median, mean, 95th percentile, max) and how
 //! many objects both cameras matched.
 use armada_actor::tasks::pick_place::{ObjectEstimate, PickPlaceEnv};
-use armada_common::config::PickPlaceSimConfig;
+use armada_core::config::PickPlaceSimConfig;
 use rand::SeedableRng;
 
 fn main() {

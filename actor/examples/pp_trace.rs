@@ -2,7 +2,7 @@
 //! `cargo run --release -p armada-actor --example pp_trace -- SEED OBJECTS` (`GT=1`:
 //! ground-truth positions).
 use armada_actor::tasks::pick_place::{ObjectEstimate, PickPlaceEnv};
-use armada_common::config::{ObjectSource, PickPlaceMode, PickPlaceSimConfig};
+use armada_core::config::{ObjectSource, PickPlaceMode, PickPlaceSimConfig};
 fn main() {
     let mut args = std::env::args().skip(1);
     let seed: u64 = args.next().and_then(|s| s.parse().ok()).unwrap_or(0);

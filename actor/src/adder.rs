@@ -10,11 +10,11 @@
 //! replay's callback runs inside `put`, and its acknowledgement comes back through our
 //! own ack callback.
 
-use armada_common::bus::Publisher;
-use armada_common::config::AdderConfig;
-use armada_common::wire::{self as wire_codec, MessageKind};
-use armada_common::wire::{Ack, Action, Observation, Transition};
-use armada_common::{Bus, BusError, Subscription, Task};
+use armada_core::bus::Publisher;
+use armada_core::config::AdderConfig;
+use armada_core::wire::{self as wire_codec, MessageKind};
+use armada_core::wire::{Ack, Action, Observation, Transition};
+use armada_core::{Bus, BusError, Subscription, Task};
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};

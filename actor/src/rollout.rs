@@ -6,11 +6,11 @@ use crate::adder::{Adder, Step};
 use crate::pacing::{Pacer, PacingInputs, PacingPlan};
 use crate::policy::{Heuristic, QGreedy};
 use crate::tasks::push_grasp::{EnvError, PushGraspEnv, Scenario};
-use armada_common::nets::checkpoint;
-use armada_common::nets::{ActionMask, ActionMaskParams, PushGraspNet, QMaps};
-use armada_common::weights::{WeightsCheck, WeightsReceiver};
-use armada_common::wire::{HeightmapObs, Observation, Primitive};
-use armada_common::{Bus, BusError, Config, Task};
+use armada_core::weights::{WeightsCheck, WeightsReceiver};
+use armada_core::wire::{HeightmapObs, Observation, Primitive};
+use armada_core::{Bus, BusError, Config, Task};
+use armada_nets::checkpoint;
+use armada_nets::{ActionMask, ActionMaskParams, PushGraspNet, QMaps};
 use prometheus::{IntCounter, IntGauge};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -237,8 +237,11 @@ fn refresh(net: &PushGraspNet, rx: &WeightsReceiver, version: &mut u64) {
 pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u64, RolloutError> {
     let sim = &cfg.sim.push_grasp;
     let (rows, cols) = sim.heightmap_shape();
-    let spec = cfg.net.push_grasp.spec(sim.num_rotations as usize);
-    let device = armada_common::nets::default_device();
+    let spec = armada_nets::push_grasp::PushGraspNetSpec::from_config(
+        &cfg.net.push_grasp,
+        sim.num_rotations as usize,
+    );
+    let device = armada_nets::default_device();
     // The run seed, as the learner: before the first broadcast the actor acts with
     // the learner's initial weights.
     let net = PushGraspNet::new(&spec, rows, cols, cfg.run.seed, &device)?;

@@ -9,12 +9,12 @@ use crate::adder::{Adder, Step};
 use crate::pacing::{Pacer, PacingInputs, PacingPlan};
 use crate::rollout::RolloutError;
 use crate::tasks::pick_place::{PickPlaceEnv, PpObservation};
-use armada_common::nets::checkpoint;
-use armada_common::nets::sac::{SacPolicy, named_vars};
-use armada_common::sampling::standard_normal as normal;
-use armada_common::weights::WeightsReceiver;
-use armada_common::wire::{Action, ImageStateObs, Observation};
-use armada_common::{Bus, Config, Task};
+use armada_core::sampling::standard_normal as normal;
+use armada_core::weights::WeightsReceiver;
+use armada_core::wire::{Action, ImageStateObs, Observation};
+use armada_core::{Bus, Config, Task};
+use armada_nets::checkpoint;
+use armada_nets::sac::{SacPolicy, named_vars};
 use prometheus::{IntCounter, IntGauge};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -137,11 +137,11 @@ pub fn run_pick_place(
     opts: PickPlaceRolloutOptions,
 ) -> Result<u64, RolloutError> {
     let sim = &cfg.sim.pick_place;
-    let device = armada_common::nets::default_device();
+    let device = armada_nets::default_device();
     // The run seed, as the learner: before the first broadcast the actor acts with
     // the learner's initial weights.
     let policy = SacPolicy::new(
-        &cfg.net.pick_place.spec(sim.image_size),
+        &armada_nets::SacSpec::from_config(&cfg.net.pick_place, sim.image_size),
         cfg.run.seed,
         &device,
     )?;
@@ -155,7 +155,7 @@ pub fn run_pick_place(
     let rx = WeightsReceiver::new(
         bus,
         Task::PickPlace,
-        &armada_common::nets::sac::network_name(policy.spec.extractor),
+        &armada_nets::sac::network_name(policy.spec.extractor),
         crate::rollout::layout_check(&named_vars(&policy.vars)),
     )?;
     let _ = rx.fetch(Duration::from_millis(500));

@@ -13,13 +13,13 @@
 //! 4. loss = Σ IS-weight · Huber(Q − y); backward; SGD with momentum and weight decay;
 //! 5. new priorities |Q(s, a) − y| for the replay.
 
-use armada_common::config::{DqnConfig, PushGraspNetConfig};
-use armada_common::nets::augment::Augment;
-use armada_common::nets::checkpoint::{self, CheckpointError};
-use armada_common::nets::push_grasp::{PixelQuery, PreparedInput};
-use armada_common::nets::sgd::{Sgd, SgdParams};
-use armada_common::nets::{ActionMask, ActionMaskParams, PushGraspNet};
-use armada_common::wire::{Action, Observation, Primitive, SampledItem};
+use armada_core::config::{DqnConfig, PushGraspNetConfig};
+use armada_core::wire::{Action, Observation, Primitive, SampledItem};
+use armada_nets::augment::Augment;
+use armada_nets::checkpoint::{self, CheckpointError};
+use armada_nets::push_grasp::{PixelQuery, PreparedInput};
+use armada_nets::sgd::{Sgd, SgdParams};
+use armada_nets::{ActionMask, ActionMaskParams, PushGraspNet};
 use candle_core::{Device, Tensor};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -104,7 +104,7 @@ impl Dqn {
         seed: u64,
         device: &Device,
     ) -> Result<Self, DqnError> {
-        let spec = net_cfg.spec(rotations);
+        let spec = armada_nets::push_grasp::PushGraspNetSpec::from_config(net_cfg, rotations);
         let (rows, cols) = heightmap;
         let net = PushGraspNet::new(&spec, rows, cols, seed, device)?;
         let target = if cfg.target_network {
@@ -352,8 +352,8 @@ pub fn huber(x: &Tensor, delta: f64) -> candle_core::Result<Tensor> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use armada_common::config::NetPreset;
-    use armada_common::wire::{HeightmapObs, StoredTransition};
+    use armada_core::config::NetPreset;
+    use armada_core::wire::{HeightmapObs, StoredTransition};
     use std::sync::Arc;
 
     fn obs(rows: usize, cols: usize, block: Option<(usize, usize)>) -> Arc<Observation> {

@@ -1,6 +1,6 @@
 //! The learner's Prometheus families, labelled by task.
 
-use armada_common::Metrics;
+use armada_core::Metrics;
 use prometheus::{Gauge, Histogram, IntCounter, IntGauge};
 
 #[derive(Clone)]

@@ -1,9 +1,9 @@
 //! The learner's side of the replay: sample batches, send priorities back, read stats.
 
-use armada_common::wire::{
+use armada_core::wire::{
     KeyPriority, PriorityUpdate, SampleReply, SampleRequest, SampleStatus, StatsReply, StatsRequest,
 };
-use armada_common::{Bus, BusError, Task};
+use armada_core::{Bus, BusError, Task};
 use std::time::{Duration, Instant};
 use thiserror::Error;
 

@@ -5,10 +5,10 @@
 use crate::dqn::{Dqn, DqnError};
 use crate::metrics::LearnerMetrics;
 use crate::replay_client::ReplayClient;
-use armada_common::nets::checkpoint::{self, Checkpoint, CheckpointMeta};
-use armada_common::weights::WeightsPublisher;
-use armada_common::wire::{KeyPriority, SampleStatus};
-use armada_common::{Bus, BusError, Config, Task};
+use armada_core::weights::WeightsPublisher;
+use armada_core::wire::{KeyPriority, SampleStatus};
+use armada_core::{Bus, BusError, Config, Task};
+use armada_nets::checkpoint::{self, Checkpoint, CheckpointMeta};
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::sync::Arc;
@@ -81,7 +81,7 @@ pub fn spawn_push_grasp(cfg: &Config, bus: &Bus) -> Result<LearnerHandle, Learne
         .name("learner-push-grasp".into())
         .spawn(move || {
             if flush {
-                armada_common::denormals::flush_to_zero();
+                armada_core::denormals::flush_to_zero();
             }
             state.run(&s)
         })
@@ -104,7 +104,7 @@ impl PushGraspLearner {
     fn new(cfg: &Config, bus: &Bus) -> Result<Self, LearnerError> {
         let sim = &cfg.sim.push_grasp;
         let (rows, cols) = sim.heightmap_shape();
-        let device = armada_common::nets::default_device();
+        let device = armada_nets::default_device();
         let mut dqn = Dqn::new(
             &cfg.net.push_grasp,
             &cfg.learner.push_grasp,

@@ -11,9 +11,9 @@
 //!    through the critics before step 2, so that 2 and 3 run at once on two threads;
 //! 4. target ← τ·critic + (1 − τ)·target.
 
-use armada_common::config::SacConfig;
-use armada_common::nets::adam::{Adam, AdamParams};
-use armada_common::nets::sac::{SacNets, SacSpec, prepare_images};
+use armada_core::config::SacConfig;
+use armada_nets::adam::{Adam, AdamParams};
+use armada_nets::sac::{SacNets, SacSpec, prepare_images};
 use candle_core::{D, DType, Device, Result, Tensor, Var};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -137,7 +137,7 @@ pub fn normal_noise(
     let n = rows * cols;
     let mut v = Vec::with_capacity(n);
     while v.len() < n {
-        let (a, b) = armada_common::sampling::standard_normal_pair(rng);
+        let (a, b) = armada_core::sampling::standard_normal_pair(rng);
         v.push(a);
         v.push(b);
     }
@@ -538,11 +538,8 @@ mod tests {
         let run = |seed| {
             let mut sac = Sac::new(&SacSpec::compact(), &SacConfig::default(), seed, &d).unwrap();
             let stats = [sac.update(&b).unwrap(), sac.update(&b).unwrap()];
-            let weights = armada_common::nets::sac::snapshot(&sac.nets.actor_vars).unwrap();
-            (
-                stats,
-                armada_common::nets::checkpoint::to_bytes(&weights).unwrap(),
-            )
+            let weights = armada_nets::sac::snapshot(&sac.nets.actor_vars).unwrap();
+            (stats, armada_nets::checkpoint::to_bytes(&weights).unwrap())
         };
         let (a, wa) = run(11);
         let (b2, wb) = run(11);

@@ -2,14 +2,14 @@
 //! rewards scaled, demonstration flags), as the prefetching thread builds it.
 
 use crate::sac::SacBatch;
-use armada_common::nets::sac::prepare_images;
-use armada_common::wire::{Action, Observation, SampledItem};
+use armada_core::wire::{Action, Observation, SampledItem};
+use armada_nets::sac::prepare_images;
 use candle_core::{Device, Tensor};
 
 /// Turns sampled items into a batch; items that are not pick-place are an error.
 pub fn to_batch(
     items: &[SampledItem],
-    spec: &armada_common::nets::SacSpec,
+    spec: &armada_nets::SacSpec,
     reward_scale: f32,
     device: &Device,
 ) -> Result<SacBatch, String> {

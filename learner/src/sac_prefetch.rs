@@ -6,8 +6,8 @@
 use crate::replay_client::ReplayClient;
 use crate::sac::SacBatch;
 use crate::sac_batch::to_batch;
-use armada_common::nets::SacSpec;
-use armada_common::wire::SampleStatus;
+use armada_core::wire::SampleStatus;
+use armada_nets::SacSpec;
 use candle_core::Device;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};

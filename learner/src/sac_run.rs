@@ -9,10 +9,10 @@ use crate::replay_client::ReplayClient;
 use crate::run::{LearnerError, LearnerHandle, LearnerSummary};
 use crate::sac::Sac;
 use crate::sac_prefetch::{Fetched, PrefetchOptions, Prefetcher};
-use armada_common::nets::checkpoint::{self, Checkpoint, CheckpointMeta};
-use armada_common::nets::sac::{named_vars, snapshot};
-use armada_common::weights::WeightsPublisher;
-use armada_common::{Bus, Config, Task};
+use armada_core::weights::WeightsPublisher;
+use armada_core::{Bus, Config, Task};
+use armada_nets::checkpoint::{self, Checkpoint, CheckpointMeta};
+use armada_nets::sac::{named_vars, snapshot};
 use candle_core::{Device, Tensor};
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -22,7 +22,7 @@ use std::time::{Duration, Instant};
 
 /// Name of the actor network in weight broadcasts and checkpoints.
 pub fn network_name(cfg: &Config) -> String {
-    armada_common::nets::sac::network_name(cfg.net.pick_place.extractor)
+    armada_nets::sac::network_name(cfg.net.pick_place.extractor)
 }
 
 fn net_err(e: candle_core::Error) -> LearnerError {
@@ -39,7 +39,7 @@ pub fn spawn_pick_place(cfg: &Config, bus: &Bus) -> Result<LearnerHandle, Learne
         .name("learner-pick-place".into())
         .spawn(move || {
             if flush {
-                armada_common::denormals::flush_to_zero();
+                armada_core::denormals::flush_to_zero();
             }
             state.run(&s)
         })
@@ -61,8 +61,9 @@ struct PickPlaceLearner {
 
 impl PickPlaceLearner {
     fn new(cfg: &Config, bus: &Bus) -> Result<Self, LearnerError> {
-        let device = armada_common::nets::default_device();
-        let spec = cfg.net.pick_place.spec(cfg.sim.pick_place.image_size);
+        let device = armada_nets::default_device();
+        let spec =
+            armada_nets::SacSpec::from_config(&cfg.net.pick_place, cfg.sim.pick_place.image_size);
         let mut sac =
             Sac::new(&spec, &cfg.learner.pick_place, cfg.run.seed, &device).map_err(net_err)?;
         let mut version = 0;

@@ -1,6 +1,6 @@
 //! The replay's Prometheus families, labelled by table.
 
-use armada_common::Metrics;
+use armada_core::Metrics;
 use prometheus::{Counter, Gauge, Histogram, IntCounter, IntGauge};
 
 /// Metric handles of one table (label values resolved once).

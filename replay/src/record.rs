@@ -1,6 +1,6 @@
 //! What one log record holds.
 
-use armada_common::wire::Observation;
+use armada_core::wire::Observation;
 use serde::{Deserialize, Serialize};
 use serde_bytes::ByteBuf;
 
@@ -33,7 +33,7 @@ impl LogRecord {
 
     pub fn decode(bytes: &[u8]) -> Result<Self, String> {
         // Bounded by the record's length: a damaged length field cannot allocate.
-        let (r, used): (LogRecord, usize) = armada_common::wire::decode_bounded(bytes)?;
+        let (r, used): (LogRecord, usize) = armada_core::wire::decode_bounded(bytes)?;
         if used != bytes.len() {
             return Err(format!("{} trailing bytes", bytes.len() - used));
         }

@@ -2,7 +2,7 @@
 //! rate-limiter counters and per-sender sequence state. Written atomically
 //! (temporary file, fsync, rename).
 
-use armada_common::wire::KeyPriority;
+use armada_core::wire::KeyPriority;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -82,7 +82,7 @@ impl Snapshot {
         if crc32fast::hash(&bytes[8..]) != crc {
             return Err("checksum mismatch".into());
         }
-        let (s, _): (Snapshot, usize) = armada_common::wire::decode_bounded(&bytes[8..])?;
+        let (s, _): (Snapshot, usize) = armada_core::wire::decode_bounded(&bytes[8..])?;
         Ok(s)
     }
 }

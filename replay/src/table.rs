@@ -6,8 +6,8 @@
 
 use crate::rate_limiter::RateLimiter;
 use crate::sum_tree::SumTree;
-use armada_common::config::{SamplerKind, TableConfig};
-use armada_common::wire::{KeyPriority, SampledItem, StoredTransition};
+use armada_core::config::{SamplerKind, TableConfig};
+use armada_core::wire::{KeyPriority, SampledItem, StoredTransition};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -292,7 +292,7 @@ fn sampled(item: &Item, probability: f64, weight: f32) -> SampledItem {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use armada_common::wire::{Action, HeightmapObs, Observation, Primitive};
+    use armada_core::wire::{Action, HeightmapObs, Observation, Primitive};
     use std::sync::Arc;
 
     fn transition(tag: u8) -> StoredTransition {

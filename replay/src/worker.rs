@@ -8,12 +8,12 @@ use crate::metrics::TableMetrics;
 use crate::record::LogRecord;
 use crate::snapshot::{SenderState, Snapshot};
 use crate::table::Table;
-use armada_common::config::{FsyncPolicy, ReplayConfig};
-use armada_common::wire::{
+use armada_core::config::{FsyncPolicy, ReplayConfig};
+use armada_core::wire::{
     self, Ack, Envelope, Observation, PriorityUpdate, SampleReply, SampleRequest, SampleStatus,
     SenderStats, StatsReply, StoredTransition, Transition,
 };
-use armada_common::{Bus, Responder, Task};
+use armada_core::{Bus, Responder, Task};
 use serde_bytes::ByteBuf;
 use std::collections::{BTreeSet, HashMap, VecDeque};
 use std::path::{Path, PathBuf};

@@ -6,7 +6,7 @@ use crate::cli::{ActorArgs, CommonArgs};
 use crate::process;
 use anyhow::{Context, bail};
 use armada_actor::{RolloutOptions, run_push_grasp};
-use armada_common::{Metrics, Task};
+use armada_core::{Metrics, Task};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -19,7 +19,7 @@ pub fn run(common: &CommonArgs, args: &ActorArgs) -> anyhow::Result<()> {
         .id
         .clone()
         .unwrap_or_else(|| format!("actor-{}", args.index));
-    armada_common::keys::validate_chunk(&id, "actor id").map_err(anyhow::Error::msg)?;
+    armada_core::keys::validate_chunk(&id, "actor id").map_err(anyhow::Error::msg)?;
     process::prepare_run_dir(&cfg, &id)?;
     let metrics = Metrics::new();
     process::serve_metrics(&cfg, &metrics)?;
@@ -69,13 +69,13 @@ pub fn run(common: &CommonArgs, args: &ActorArgs) -> anyhow::Result<()> {
 
 /// `armada actor --task pick-place`: logs every episode to
 /// `<run>/episodes-<id>.jsonl` and prints a line per episode.
-fn run_pick_place_actor(cfg: &armada_common::Config, args: &ActorArgs) -> anyhow::Result<()> {
+fn run_pick_place_actor(cfg: &armada_core::Config, args: &ActorArgs) -> anyhow::Result<()> {
     use std::io::Write;
     let id = args
         .id
         .clone()
         .unwrap_or_else(|| format!("actor-{}", args.index));
-    armada_common::keys::validate_chunk(&id, "actor id").map_err(anyhow::Error::msg)?;
+    armada_core::keys::validate_chunk(&id, "actor id").map_err(anyhow::Error::msg)?;
     process::prepare_run_dir(cfg, &id)?;
     let metrics = Metrics::new();
     process::serve_metrics(cfg, &metrics)?;

@@ -9,9 +9,9 @@
 
 use crate::cli::CommonArgs;
 use armada_actor::tasks::push_grasp::Scenario;
-use armada_common::nets::checkpoint::{self, Layout};
-use armada_common::wire::{self, *};
-use armada_common::{Reassembler, Task};
+use armada_core::wire::{self, *};
+use armada_core::{Reassembler, Task};
+use armada_nets::checkpoint::{self, Layout};
 use armada_replay::log::SegmentLog;
 use armada_replay::record::LogRecord;
 use armada_replay::snapshot::Snapshot;
@@ -226,9 +226,9 @@ pub fn bench(
         panics: 0,
         first_panic: None,
     };
-    let mut reassembler = Reassembler::new(armada_common::bus::Limits {
+    let mut reassembler = Reassembler::new(armada_core::bus::Limits {
         timeout: Duration::from_secs(1),
-        ..armada_common::bus::Limits::of(&cfg.bus)
+        ..armada_core::bus::Limits::of(&cfg.bus)
     });
     let start = Instant::now();
     let mut last_progress = Instant::now();
@@ -295,7 +295,7 @@ fn slow_targets(
     tally: &mut Tally,
     rng: &mut ChaCha8Rng,
     rounds: u64,
-    cfg: &armada_common::Config,
+    cfg: &armada_core::Config,
 ) -> anyhow::Result<()> {
     let dir = tempfile::tempdir()?;
     let seg = dir.path().join("seg-0000000000.log");

@@ -10,16 +10,16 @@
 //!   mode, Huber on one output pixel, backward, SGD with momentum.
 
 use crate::cli::{BenchArgs, CommonArgs};
-use armada_common::config::{NetPreset, PushGraspNetConfig};
-use armada_common::nets::densenet::{DenseNet, DenseNetSpec};
-use armada_common::nets::layers::NormStats;
-use armada_common::nets::push_grasp::Head;
-use armada_common::nets::sgd::{Sgd, SgdParams};
-use armada_common::nets::{PushGraspNet, default_device};
-use armada_common::wire::{
+use armada_core::config::{NetPreset, PushGraspNetConfig};
+use armada_core::wire::{
     Action, HeightmapObs, Observation, Primitive, SampledItem, StoredTransition,
 };
 use armada_learner::dqn::{Dqn, huber};
+use armada_nets::densenet::{DenseNet, DenseNetSpec};
+use armada_nets::layers::NormStats;
+use armada_nets::push_grasp::Head;
+use armada_nets::sgd::{Sgd, SgdParams};
+use armada_nets::{PushGraspNet, default_device};
 use candle_core::{DType, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use std::sync::Arc;
@@ -81,7 +81,7 @@ pub fn bench(
             preset: *preset,
             ..cfg.net.push_grasp.clone()
         };
-        let spec = ncfg.spec(rotations);
+        let spec = armada_nets::push_grasp::PushGraspNetSpec::from_config(&ncfg, rotations);
         let net = PushGraspNet::new(&spec, rows, cols, cfg.run.seed, &dev)?;
         let input = net.prepare(&colour, &depth);
         // The reference decision is 64 DenseNet-121 passes at 640 px: time it once.

@@ -3,9 +3,9 @@
 //! NatureCNN), and one action for one observation.
 
 use crate::cli::CommonArgs;
-use armada_common::nets::default_device;
-use armada_common::nets::sac::{ExtractorKind, SacSpec, prepare_images};
 use armada_learner::sac::{Sac, SacBatch};
+use armada_nets::default_device;
+use armada_nets::sac::{ExtractorKind, SacSpec, prepare_images};
 use candle_core::{Device, Tensor};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -30,7 +30,7 @@ fn batch(spec: &SacSpec, n: usize, d: &Device, rng: &mut ChaCha8Rng) -> anyhow::
 /// Mean milliseconds of an update at `batch_size`, after one warm-up update.
 fn update_ms(
     spec: &SacSpec,
-    cfg: &armada_common::config::SacConfig,
+    cfg: &armada_core::config::SacConfig,
     batch_size: usize,
     reps: usize,
 ) -> anyhow::Result<f64> {
@@ -52,7 +52,8 @@ pub fn bench(
     emit: &dyn Fn(&str, f64, &str),
 ) -> anyhow::Result<()> {
     let cfg = common.load_config()?;
-    let spec = cfg.net.pick_place.spec(cfg.sim.pick_place.image_size);
+    let spec =
+        armada_nets::SacSpec::from_config(&cfg.net.pick_place, cfg.sim.pick_place.image_size);
     let sac = &cfg.learner.pick_place;
     let reps = ((5.0 * scale).round() as usize).max(1);
     emit(

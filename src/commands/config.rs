@@ -1,7 +1,7 @@
 //! `armada config`: the documented default configuration, or the effective one.
 
 use crate::cli::{CommonArgs, ConfigArgs};
-use armada_common::config::DEFAULT_CONFIG_TOML;
+use armada_core::config::DEFAULT_CONFIG_TOML;
 
 pub fn run(common: &CommonArgs, args: &ConfigArgs) -> anyhow::Result<()> {
     if args.effective {

@@ -12,11 +12,11 @@ use armada_actor::eval::{
 use armada_actor::policy::FailedActions;
 use armada_actor::sim::Heightmap;
 use armada_actor::tasks::push_grasp::Scenario;
-use armada_common::Task;
-use armada_common::config::{Config, NetPreset, PushGraspNetConfig};
-use armada_common::nets::{ActionMaskParams, Checkpoint, PushGraspNet, checkpoint, default_device};
-use armada_common::wire::{Observation, Primitive, SampledItem, StoredTransition};
+use armada_core::Task;
+use armada_core::config::{Config, NetPreset, PushGraspNetConfig};
+use armada_core::wire::{Observation, Primitive, SampledItem, StoredTransition};
 use armada_learner::dqn::Dqn;
+use armada_nets::{ActionMaskParams, Checkpoint, PushGraspNet, checkpoint, default_device};
 use candle_core::Tensor;
 use rand_chacha::ChaCha8Rng;
 use std::collections::BTreeMap;
@@ -160,7 +160,7 @@ pub fn build_policy(
                 })
             } else {
                 let net = PushGraspNet::new(
-                    &ncfg.spec(rotations),
+                    &armada_nets::push_grasp::PushGraspNetSpec::from_config(&ncfg, rotations),
                     rows,
                     cols,
                     cfg.run.seed,

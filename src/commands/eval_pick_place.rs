@@ -9,10 +9,10 @@ use crate::pick_place_metrics::{EpisodeOutcome, PickPlaceMetrics, rms_jerk, summ
 use crate::plots::{Series, bar_chart, line_chart, point_chart};
 use anyhow::{Context, bail};
 use armada_actor::tasks::pick_place::{ACTION_DIM, PickPlaceEnv};
-use armada_common::Task;
-use armada_common::config::{Config, PickPlaceMode};
-use armada_common::nets::sac::{ExtractorKind, SacPolicy, named_vars};
-use armada_common::nets::{Checkpoint, checkpoint, default_device};
+use armada_core::Task;
+use armada_core::config::{Config, PickPlaceMode};
+use armada_nets::sac::{ExtractorKind, SacPolicy, named_vars};
+use armada_nets::{Checkpoint, checkpoint, default_device};
 use plotters::style::RGBColor;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -47,7 +47,8 @@ fn load_policy(cfg: &mut Config, dir: &Path) -> anyhow::Result<SacPolicy> {
         "sac-naturecnn" => ExtractorKind::NatureCnn,
         other => bail!("{}: unknown network `{other}`", found.display()),
     };
-    let spec = cfg.net.pick_place.spec(cfg.sim.pick_place.image_size);
+    let spec =
+        armada_nets::SacSpec::from_config(&cfg.net.pick_place, cfg.sim.pick_place.image_size);
     let policy = SacPolicy::new(&spec, cfg.run.seed, &default_device())?;
     let actor: BTreeMap<_, _> = c
         .model

@@ -7,7 +7,7 @@ use super::eval::{build_policy, cell, evaluate, evaluate_arrangements, test_conf
 use crate::cli::{CommonArgs, EvalArgs, EvalPolicy};
 use anyhow::{Context, bail};
 use armada_actor::tasks::push_grasp::Scenario;
-use armada_common::config::Config;
+use armada_core::config::Config;
 use clap::ValueEnum;
 
 fn policy_name(p: EvalPolicy) -> String {

@@ -4,7 +4,7 @@
 use crate::cli::{CommonArgs, LearnerArgs};
 use crate::process;
 use anyhow::Context;
-use armada_common::{Metrics, Task};
+use armada_core::{Metrics, Task};
 use std::time::{Duration, Instant};
 
 pub fn run(common: &CommonArgs, _args: &LearnerArgs) -> anyhow::Result<()> {

@@ -2,7 +2,7 @@
 
 use crate::cli::{CommonArgs, ReplayArgs};
 use crate::process;
-use armada_common::Metrics;
+use armada_core::Metrics;
 use armada_replay::ReplayService;
 
 pub fn run(common: &CommonArgs, args: &ReplayArgs) -> anyhow::Result<()> {

@@ -6,7 +6,7 @@
 use anyhow::{Context, bail};
 use armada_actor::tasks::pick_place::calibration::project;
 use armada_actor::tasks::pick_place::{ObjectEstimate, PickPlaceEnv};
-use armada_common::config::{ObjectSource, PickPlaceSimConfig};
+use armada_core::config::{ObjectSource, PickPlaceSimConfig};
 use nalgebra::Vector3;
 use plotters::prelude::*;
 use rand::{Rng, SeedableRng};
@@ -200,7 +200,7 @@ pub fn bench(
     check(cfg)?;
     let n = ((400.0 * scale).round() as usize).max(10);
     let pure = PickPlaceSimConfig {
-        mode: armada_common::config::PickPlaceMode::Pure,
+        mode: armada_core::config::PickPlaceMode::Pure,
         object_source: ObjectSource::GroundTruth,
         ..cfg.clone()
     };

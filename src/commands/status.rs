@@ -2,7 +2,7 @@
 
 use crate::cli::{CommonArgs, StatusArgs};
 use crate::process;
-use armada_common::Metrics;
+use armada_core::Metrics;
 use std::time::Duration;
 
 pub fn run(common: &CommonArgs, args: &StatusArgs) -> anyhow::Result<()> {
@@ -11,7 +11,7 @@ pub fn run(common: &CommonArgs, args: &StatusArgs) -> anyhow::Result<()> {
     // A peer that does not listen sees only the processes it connects to; as a client
     // of a router it sees everything the router knows.
     if common.bus_mode.is_none() && !cfg.bus.connect.is_empty() {
-        cfg.bus.mode = armada_common::config::BusMode::Client;
+        cfg.bus.mode = armada_core::config::BusMode::Client;
     }
     let metrics = Metrics::new();
     let bus = process::open_bus(

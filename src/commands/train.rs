@@ -6,10 +6,10 @@ use crate::cli::{CommonArgs, TrainArgs};
 use crate::process;
 use anyhow::{Context, bail};
 use armada_actor::{RolloutOptions, run_push_grasp};
-use armada_common::config::BusMode;
-use armada_common::nets::Checkpoint;
-use armada_common::{Metrics, Task};
+use armada_core::config::BusMode;
+use armada_core::{Metrics, Task};
 use armada_learner::metrics::LearnerMetrics;
+use armada_nets::Checkpoint;
 use armada_replay::ReplayService;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -92,10 +92,11 @@ pub fn run(common: &CommonArgs, args: &TrainArgs) -> anyhow::Result<()> {
     eprintln!(
         "training push-grasp: {} actor(s), network `{}`, run folder {}",
         cfg.train.actors,
-        cfg.net
-            .push_grasp
-            .spec(cfg.sim.push_grasp.num_rotations as usize)
-            .name,
+        armada_nets::push_grasp::PushGraspNetSpec::from_config(
+            &cfg.net.push_grasp,
+            cfg.sim.push_grasp.num_rotations as usize
+        )
+        .name,
         run_path.display()
     );
     let lm = LearnerMetrics::new(&metrics, Task::PushGrasp.as_str());

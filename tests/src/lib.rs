@@ -6,7 +6,7 @@
 //! `[[test]]` entries), so that Cargo builds the `armada` binary first and passes its
 //! path as `CARGO_BIN_EXE_armada`.
 
-use armada_common::Config;
+use armada_core::Config;
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};

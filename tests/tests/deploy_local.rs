@@ -320,13 +320,13 @@ fn which(bin: &str) -> bool {
 }
 
 fn bad_input(port: u16, run_dir: &Path, mport: u16) {
-    use armada_common::wire::{self, Ack, KeyPriority, PriorityUpdate, StatsRequest};
-    use armada_common::{Bus, Config, Metrics, Task};
+    use armada_core::wire::{self, Ack, KeyPriority, PriorityUpdate, StatsRequest};
+    use armada_core::{Bus, Config, Metrics, Task};
     let mut cfg = Config::default();
     cfg.run.id = "t".into();
     cfg.run.dir = run_dir.into();
     cfg.metrics.addr.clear();
-    cfg.bus.mode = armada_common::config::BusMode::Client;
+    cfg.bus.mode = armada_core::config::BusMode::Client;
     cfg.bus.connect = vec![format!("tcp/127.0.0.1:{port}")];
     let bus = Bus::open(&cfg, "tester", "bad-input", &Metrics::new()).unwrap();
     let k = bus.keys().clone();
@@ -376,7 +376,7 @@ fn bad_input(port: u16, run_dir: &Path, mport: u16) {
         }
     }
     // A query of the wrong kind on the sample key gets an error reply, not a crash.
-    let r = bus.query::<_, armada_common::wire::SampleReply>(
+    let r = bus.query::<_, armada_core::wire::SampleReply>(
         &k.sample(Task::PushGrasp),
         &StatsRequest {
             task: Task::PushGrasp,

@@ -3,8 +3,8 @@
 //! weight broadcasts reach the actor, whose weights version advances.
 
 use armada_actor::{RolloutOptions, run_push_grasp};
-use armada_common::config::{BusMode, NetPreset};
-use armada_common::{Bus, Config, Metrics};
+use armada_core::config::{BusMode, NetPreset};
+use armada_core::{Bus, Config, Metrics};
 use armada_replay::ReplayService;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};

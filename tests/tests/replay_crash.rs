@@ -3,8 +3,8 @@
 //! sent is stored exactly once (counted by sender and sequence).
 
 use armada_actor::{Adder, Step};
-use armada_common::wire::{Action, HeightmapObs, Observation, Primitive};
-use armada_common::{Bus, Metrics, Task};
+use armada_core::wire::{Action, HeightmapObs, Observation, Primitive};
+use armada_core::{Bus, Metrics, Task};
 use armada_learner::ReplayClient;
 use armada_tests::{Proc, free_port, peer_config, wait_for};
 use std::path::Path;

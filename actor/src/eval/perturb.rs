@@ -4,7 +4,7 @@
 //! left as it is.
 
 use crate::tasks::push_grasp::Scenario;
-use armada_common::config::{PushGraspEvalConfig, PushGraspSimConfig};
+use armada_core::config::{PushGraspEvalConfig, PushGraspSimConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 

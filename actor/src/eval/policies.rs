@@ -7,9 +7,9 @@ use super::EvalError;
 use crate::policy::{Choice, FailedActions, Heuristic, QGreedy};
 use crate::sim::Heightmap;
 use crate::tasks::push_grasp::Outcome;
-use armada_common::config::Exploration;
-use armada_common::nets::{ActionMask, ActionMaskParams, PushGraspNet, QMaps};
-use armada_common::wire::{HeightmapObs, Primitive};
+use armada_core::config::Exploration;
+use armada_core::wire::{HeightmapObs, Primitive};
+use armada_nets::{ActionMask, ActionMaskParams, PushGraspNet, QMaps};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 

@@ -9,8 +9,8 @@ use super::perturb::{perturbed, test_sim};
 use super::policies::{Decision, Executed, TestPolicy};
 use crate::sim::Heightmap;
 use crate::tasks::push_grasp::{Outcome, PushGraspEnv, Scenario};
-use armada_common::config::{PushGraspEvalConfig, PushGraspSimConfig};
-use armada_common::wire::Primitive;
+use armada_core::config::{PushGraspEvalConfig, PushGraspSimConfig};
+use armada_core::wire::Primitive;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -116,8 +116,10 @@ mod tests {
     use crate::tasks::push_grasp::PlacedObject;
 
     fn spec(perturb: bool) -> TestSpec {
-        let mut sim = PushGraspSimConfig::default();
-        sim.reset_min_cells = 10;
+        let sim = PushGraspSimConfig {
+            reset_min_cells: 10,
+            ..Default::default()
+        };
         let cube = |x: f64| PlacedObject {
             shape: BlockShape::Cube,
             colour: [200, 40, 40],

@@ -11,8 +11,8 @@
 //! it is off by default.
 
 use crate::policy::Choice;
-use armada_common::nets::QMaps;
-use armada_common::wire::Primitive;
+use armada_core::wire::Primitive;
+use armada_nets::QMaps;
 
 /// The failed actions since the last change.
 pub struct FailedActions {

@@ -10,8 +10,8 @@
 //! The mask is blurred with a `blur × blur` box and the best (rotation, pixel) taken.
 
 use super::q_greedy::Choice;
-use armada_common::nets::action_mask::box_sum;
-use armada_common::wire::Primitive;
+use armada_core::wire::Primitive;
+use armada_nets::action_mask::box_sum;
 
 /// docs/reference.md §8: 25 px (5 cm at 2 mm), 2 cm, a 25 × 25 box.
 pub struct Heuristic {

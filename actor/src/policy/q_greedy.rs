@@ -5,9 +5,9 @@
 //! [`Exploration::Masked`] an explored action also draws its pixel and rotation,
 //! uniformly among those the mask allows.
 
-use armada_common::config::Exploration;
-use armada_common::nets::{ActionMask, QMaps};
-use armada_common::wire::Primitive;
+use armada_core::config::Exploration;
+use armada_core::wire::Primitive;
+use armada_nets::{ActionMask, QMaps};
 use rand::Rng;
 
 /// One decision.
@@ -35,8 +35,8 @@ impl Choice {
     }
 
     /// This decision as the wire action stored with its transition.
-    pub fn wire_action(&self) -> armada_common::wire::Action {
-        armada_common::wire::Action::PushGrasp {
+    pub fn wire_action(&self) -> armada_core::wire::Action {
+        armada_core::wire::Action::PushGrasp {
             primitive: self.primitive,
             rotation: self.rotation as u8,
             row: self.row as u16,
@@ -144,7 +144,7 @@ mod tests {
     /// Masked exploration draws pixels inside the mask only, and all over it.
     #[test]
     fn masked_exploration_draws_inside_the_mask() {
-        use armada_common::nets::ActionMaskParams;
+        use armada_nets::ActionMaskParams;
         let (rows, cols, rotations) = (24, 24, 4);
         let mut depth = vec![0.0f32; rows * cols];
         for r in 8..14 {

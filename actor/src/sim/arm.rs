@@ -9,7 +9,7 @@
 use super::gripper::{Gripper, GripperParams, to_pose};
 use super::scene::Scene;
 use crate::robot::ur5::{Joints, Ur5};
-use armada_common::config::PushGraspSimConfig;
+use armada_core::config::PushGraspSimConfig;
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use rapier3d::prelude::*;
 

@@ -7,8 +7,8 @@
 
 use super::ray_scene::RayScene;
 use super::scene::{Scene, TABLE_COLOUR};
-use armada_common::config::PushGraspSimConfig;
-use armada_common::sampling::standard_normal as gaussian;
+use armada_core::config::PushGraspSimConfig;
+use armada_core::sampling::standard_normal as gaussian;
 use rand::Rng;
 use rapier3d::prelude::*;
 use rayon::prelude::*;

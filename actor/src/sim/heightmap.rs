@@ -3,8 +3,8 @@
 
 use super::camera::{Camera, RgbdFrame, shade};
 use super::scene::{Scene, TABLE_COLOUR};
-use armada_common::config::PushGraspSimConfig;
-use armada_common::wire::HeightmapObs;
+use armada_core::config::PushGraspSimConfig;
+use armada_core::wire::HeightmapObs;
 use rapier3d::prelude::*;
 
 /// Colour and height per cell; rows index y, columns index x, cell (0, 0) at

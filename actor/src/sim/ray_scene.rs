@@ -187,7 +187,7 @@ mod tests {
     use super::*;
     use crate::sim::Camera;
     use crate::tasks::push_grasp::Scenario;
-    use armada_common::config::PushGraspSimConfig;
+    use armada_core::config::PushGraspSimConfig;
 
     /// Rays over a 10-block scene (the training shapes, then the novel ones): every hit
     /// is right — 0.2 mm past it the ray is inside the collider it names, 0.2 mm before

@@ -2,7 +2,7 @@
 //! workspace bookkeeping and instability checks.
 
 use super::shapes::{BlockShape, PALETTE};
-use armada_common::config::PushGraspSimConfig;
+use armada_core::config::PushGraspSimConfig;
 use rand::Rng;
 use rapier3d::prelude::*;
 

@@ -295,7 +295,7 @@ mod tests {
     #[test]
     fn rendered_target_calibrates_to_subpixel_error_and_the_true_intrinsics() {
         let cam = camera();
-        let params = SceneParams::from(&armada_common::config::PickPlaceSimConfig::default());
+        let params = SceneParams::from(&armada_core::config::PickPlaceSimConfig::default());
         let cal = calibrate(&cam, params, &target_points([0.5, 0.0], [0.2, 0.38])).unwrap();
         assert!(cal.points >= 40, "{} markers seen", cal.points);
         assert!(cal.rms_px < 0.5, "rms {}", cal.rms_px);

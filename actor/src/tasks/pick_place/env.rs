@@ -18,7 +18,7 @@ use crate::sim::gripper::{FINGER, GripperParams};
 use crate::sim::panda_arm::{PandaRig, PandaRigParams};
 use crate::sim::scene::Scene;
 use crate::sim::shapes::colour_distance;
-use armada_common::config::{ObjectSource, PickPlaceMode, PickPlaceSimConfig};
+use armada_core::config::{ObjectSource, PickPlaceMode, PickPlaceSimConfig};
 use nalgebra::Vector3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;

@@ -3,7 +3,7 @@
 
 use crate::sim::scene::{Scene, SceneParams};
 use crate::sim::shapes::{BlockShape, PALETTE};
-use armada_common::config::PickPlaceSimConfig;
+use armada_core::config::PickPlaceSimConfig;
 use rand::Rng;
 use rapier3d::prelude::*;
 

@@ -14,7 +14,7 @@ use super::calibration::{
 };
 use crate::sim::camera::{Camera, RgbdFrame};
 use crate::sim::scene::{Scene, SceneParams};
-use armada_common::config::PickPlaceSimConfig;
+use armada_core::config::PickPlaceSimConfig;
 use nalgebra::{Matrix3, Vector2, Vector3};
 use rand::Rng;
 use serde::{Deserialize, Serialize};

@@ -1,6 +1,6 @@
 //! Change detection between consecutive depth heightmaps (docs/reference.md §5).
 
-use armada_common::config::PushGraspSimConfig;
+use armada_core::config::PushGraspSimConfig;
 
 /// Cells whose height changed by more than `change_min_m` and at most `change_max_m`,
 /// comparing raw heightmaps (NaN for empty cells counts as no change).

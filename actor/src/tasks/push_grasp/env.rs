@@ -6,8 +6,8 @@ use super::primitives::{HOME, grasp, push};
 use super::scenario::Scenario;
 use crate::sim::arm::ArmRig;
 use crate::sim::{Camera, Heightmap, Scene};
-use armada_common::config::PushGraspSimConfig;
-use armada_common::wire::Primitive;
+use armada_core::config::PushGraspSimConfig;
+use armada_core::wire::Primitive;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use thiserror::Error;
@@ -230,7 +230,7 @@ mod tests {
     use super::*;
     use crate::sim::shapes::{BlockShape, PALETTE};
     use crate::tasks::push_grasp::scenario::PlacedObject;
-    use armada_common::nets::ActionMask;
+    use armada_nets::ActionMask;
 
     /// The action mask's finger check and the simulated gripper agree on the jaw axis:
     /// on a 10 × 5 cm slab lying along x, jaws closing along x (rotation 0) would land

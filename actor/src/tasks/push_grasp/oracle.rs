@@ -5,7 +5,7 @@ use super::env::{PgAction, PushGraspEnv};
 use crate::sim::Scene;
 use crate::sim::gripper::FINGER;
 use crate::sim::shapes::BlockShape;
-use armada_common::wire::Primitive;
+use armada_core::wire::Primitive;
 use rapier3d::prelude::*;
 use std::collections::HashMap;
 
@@ -262,7 +262,7 @@ pub fn action(
 mod tests {
     use super::*;
     use crate::tasks::push_grasp::Scenario;
-    use armada_common::config::PushGraspSimConfig;
+    use armada_core::config::PushGraspSimConfig;
 
     /// One docs/reference.md §11 run with the oracle: ends when the workspace is clear or after
     /// more than 10 consecutive actions without change. Returns (cleared, grasps, successes).

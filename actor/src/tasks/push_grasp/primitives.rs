@@ -3,7 +3,7 @@
 
 use crate::sim::arm::{ArmRig, Stop, hand_rotation};
 use crate::sim::{Heightmap, Scene};
-use armada_common::config::PushGraspSimConfig;
+use armada_core::config::PushGraspSimConfig;
 use nalgebra::{Isometry3, Translation3, Vector3};
 
 /// Where the hand waits between primitives: beyond the far edge of the workspace, out

@@ -3,7 +3,7 @@
 
 use crate::sim::Scene;
 use crate::sim::shapes::{BlockShape, PALETTE};
-use armada_common::config::PushGraspSimConfig;
+use armada_core::config::PushGraspSimConfig;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rapier3d::prelude::*;

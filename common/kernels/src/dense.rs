@@ -230,7 +230,7 @@ impl CustomOp3 for DenseOp {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nets::im2col::max_abs_diff;
+    use crate::im2col::max_abs_diff;
     use candle_core::{Device, Var};
     use candle_nn::VarMap;
 

@@ -1,4 +1,6 @@
-//! Networks shared by the actor (acting) and the learner (training), in candle.
+//! Networks shared by the actor (acting) and the learner (training), in candle, on
+//! the fused CPU ops of `armada-kernels`. Networks build their specs from the plain
+//! configuration types of `armada-core` (never the reverse).
 //!
 //! - [`densenet`]: DenseNet feature trunks (`reference` = DenseNet-121, `compact`).
 //! - [`push_grasp`]: the two fully convolutional Q-networks of docs/reference.md §6.
@@ -7,11 +9,8 @@
 //! - [`rotation`]: input/output rotation by precomputed gather indices (no grid_sample).
 //! - [`layers`]: convolution (1×1 as matmul, 3×3 through im2col), normalisation, pooling
 //!   with the backward passes candle 0.11 lacks.
-//! - [`image_norm`]: per-image BatchNorm as one CPU op with a one-op backward.
-//! - [`relu`]: ReLU as one CPU op with a one-op backward.
 //! - [`sac`]: the pick-place SAC actor and twin critics over a CNN + MLP extractor.
 //! - [`adam`]: Adam with checkpointable moments.
-//! - [`inplace`]: fused in-place CPU kernels for the optimizers and target updates.
 //! - [`sgd`]: SGD with momentum and weight decay (PyTorch semantics).
 //! - [`checkpoint`]: safetensors weights + optimizer state, atomic writes, validation.
 
@@ -19,28 +18,21 @@ pub mod action_mask;
 pub mod adam;
 pub mod augment;
 pub mod checkpoint;
-pub mod conv3x3;
-pub mod conv_nchw;
-pub mod conv_relu;
-pub mod dense;
 pub mod dense_block;
 pub mod densenet;
-pub mod im2col;
-pub mod image_norm;
-pub mod inplace;
 pub mod layers;
-pub mod op_threads;
 pub mod push_grasp;
-pub mod reduce;
-pub mod relu;
 pub mod rotation;
 pub mod sac;
 pub mod seeded_init;
 pub mod sgd;
-pub mod sgemm;
 pub mod side_grads;
-mod spin_pool;
-pub mod strided_conv;
+
+// The kernels, under the names the networks use for them.
+pub use armada_kernels::{
+    conv_nchw, conv_relu, conv3x3, dense, im2col, image_norm, inplace, op_threads, reduce, relu,
+    sgemm, strided_conv,
+};
 
 pub use action_mask::{ActionMask, ActionMaskParams, FingerCheck};
 pub use adam::Adam;

@@ -20,7 +20,7 @@ use std::ops::Range;
 /// Floats in one chunk of the patch matrix (2 MiB).
 const CHUNK_FLOATS: usize = 1 << 19;
 
-pub(crate) struct ConvNchw {
+pub struct ConvNchw {
     g: Nchw,
     out_channels: usize,
     input_grad: bool,
@@ -33,7 +33,7 @@ impl ConvNchw {
     /// one thread when used through [`ConvNchw::forward_into`] and
     /// [`ConvNchw::backward_into`] (other ops' tests compare against it).
     #[cfg(test)]
-    pub(crate) fn new(
+    pub fn new(
         input: (usize, usize, usize, usize),
         out_channels: usize,
         kernel: usize,
@@ -49,7 +49,7 @@ impl ConvNchw {
     }
 
     /// Output elements: N·O·H_out·W_out.
-    pub(crate) fn out_len(&self) -> usize {
+    pub fn out_len(&self) -> usize {
         self.g.input.0 * self.out_channels * self.pixels_out()
     }
 
@@ -106,7 +106,7 @@ impl ConvNchw {
 
     /// [`ConvNchw::forward_part`] written into `y` ([`ConvNchw::out_len`] elements,
     /// overwritten).
-    pub(crate) fn forward_into(
+    pub fn forward_into(
         &self,
         x: &[f32],
         w: &[f32],
@@ -169,7 +169,7 @@ impl ConvNchw {
     /// into `dw` (O, |part|·k·k); the input gradient is written into `dx` (N, |part|,
     /// H, W), which must hold zeros for a kernel larger than 1×1 (it is scattered into)
     /// and is left alone when the op takes no input gradient.
-    pub(crate) fn backward_into(
+    pub fn backward_into(
         &self,
         x: &[f32],
         w: &[f32],
@@ -379,7 +379,7 @@ fn conv_nchw_on(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nets::im2col::max_abs_diff;
+    use crate::im2col::max_abs_diff;
     use candle_core::{Device, Var};
 
     #[test]

@@ -7,6 +7,7 @@ use super::densenet::{DenseNet, DenseNetSpec};
 use super::layers::{Conv, Norm, NormStats};
 use super::rotation::RotationTables;
 use super::seeded_init::seeded_builder;
+use armada_core::config::{NetPreset, PushGraspNetConfig, Sharing};
 use candle_core::backprop::GradStore;
 use candle_core::{DType, Device, Result, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
@@ -20,16 +21,7 @@ const COLOUR_STD: [f32; 3] = [0.229, 0.224, 0.225];
 const DEPTH_MEAN: f32 = 0.01;
 const DEPTH_STD: f32 = 0.03;
 
-/// Which statistics the BatchNorm layers use.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum BatchNormMode {
-    /// The reference: train mode always, per-image statistics, also when acting.
-    AlwaysTrain,
-    /// Per-image statistics in learner updates; running statistics when acting and for
-    /// targets.
-    EvalWhenActing,
-}
+pub use armada_core::config::BatchNormMode;
 
 /// Everything that fixes the network's shape and behaviour.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -98,6 +90,30 @@ impl PushGraspNetSpec {
             batchnorm: BatchNormMode::AlwaysTrain,
             inference_batch: 4,
         }
+    }
+}
+
+impl PushGraspNetSpec {
+    /// The network `cfg` describes, for `rotations` rotations.
+    pub fn from_config(cfg: &PushGraspNetConfig, rotations: usize) -> Self {
+        let mut s = match cfg.preset {
+            NetPreset::Reference => Self::reference(rotations),
+            NetPreset::Compact => Self::compact(rotations),
+            NetPreset::Tiny => Self::tiny(rotations),
+        };
+        if cfg.input_scale > 0.0 {
+            s.input_scale = cfg.input_scale;
+        }
+        if cfg.inference_batch > 0 {
+            s.inference_batch = cfg.inference_batch;
+        }
+        match cfg.share_trunk {
+            Sharing::Preset => {}
+            Sharing::Yes => s.share_trunk = true,
+            Sharing::No => s.share_trunk = false,
+        }
+        s.batchnorm = cfg.batchnorm;
+        s
     }
 }
 

@@ -2,8 +2,18 @@
 //! Values marked REFERENCE come from `docs/reference.md`.
 
 use super::ConfigError;
-use crate::nets::push_grasp::{BatchNormMode, PushGraspNetSpec};
 use serde::{Deserialize, Serialize};
+
+/// Which statistics the BatchNorm layers use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BatchNormMode {
+    /// The reference: train mode always, per-image statistics, also when acting.
+    AlwaysTrain,
+    /// Per-image statistics in learner updates; running statistics when acting and for
+    /// targets.
+    EvalWhenActing,
+}
 
 /// Network settings, one table per task.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
@@ -67,28 +77,6 @@ impl Default for PushGraspNetConfig {
 }
 
 impl PushGraspNetConfig {
-    /// The full network description for `rotations` rotations.
-    pub fn spec(&self, rotations: usize) -> PushGraspNetSpec {
-        let mut s = match self.preset {
-            NetPreset::Reference => PushGraspNetSpec::reference(rotations),
-            NetPreset::Compact => PushGraspNetSpec::compact(rotations),
-            NetPreset::Tiny => PushGraspNetSpec::tiny(rotations),
-        };
-        if self.input_scale > 0.0 {
-            s.input_scale = self.input_scale;
-        }
-        if self.inference_batch > 0 {
-            s.inference_batch = self.inference_batch;
-        }
-        match self.share_trunk {
-            Sharing::Preset => {}
-            Sharing::Yes => s.share_trunk = true,
-            Sharing::No => s.share_trunk = false,
-        }
-        s.batchnorm = self.batchnorm;
-        s
-    }
-
     fn validate(&self) -> Result<(), ConfigError> {
         if !(self.input_scale == 0.0 || (0.25..=4.0).contains(&self.input_scale)) {
             return Err(ConfigError::Invalid {
@@ -150,7 +138,7 @@ pub struct DqnConfig {
     /// Augmented copies of each sampled transition trained beside it, each mirrored
     /// (if `augment_mirror`, with probability ½) and shifted by up to
     /// `augment_max_shift` heightmap cells each way, with the same label (not in
-    /// REFERENCE; [`crate::nets::augment`]). 0: off.
+    /// REFERENCE; `armada_nets::augment`). 0: off.
     pub augment_copies: u32,
     pub augment_mirror: bool,
     pub augment_max_shift: u32,

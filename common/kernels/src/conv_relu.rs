@@ -263,7 +263,7 @@ fn conv_relu_on(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nets::im2col::{im2col_nhwc, max_abs_diff};
+    use crate::im2col::{im2col_nhwc, max_abs_diff};
     use candle_core::{Device, Var};
 
     /// The same computation from candle ops: im2col, matmul, bias, ReLU.

@@ -5,16 +5,20 @@
 //! identical. Unknown keys are refused by serde (`deny_unknown_fields`), bad values
 //! by [`Config::validate`], each error naming the key.
 
+mod action_mask;
 mod eval;
 mod learning;
 mod pick_place;
 
+pub use action_mask::{ActionMaskParams, FingerCheck};
 pub use eval::{EvalConfig, PushGraspEvalConfig};
 pub use learning::{
-    ActorConfig, DqnConfig, EpsilonSchedule, Exploration, LearnerConfig, NetConfig, NetPreset,
-    PushGraspActorConfig, PushGraspNetConfig, Sharing, TrainConfig,
+    ActorConfig, BatchNormMode, DqnConfig, EpsilonSchedule, Exploration, LearnerConfig, NetConfig,
+    NetPreset, PushGraspActorConfig, PushGraspNetConfig, Sharing, TrainConfig,
 };
-pub use pick_place::{ObjectSource, PickPlaceMode, PickPlaceSimConfig, SacConfig, SacNetConfig};
+pub use pick_place::{
+    ExtractorKind, ObjectSource, PickPlaceMode, PickPlaceSimConfig, SacConfig, SacNetConfig,
+};
 
 use crate::task::Task;
 use serde::{Deserialize, Serialize};
@@ -168,7 +172,7 @@ pub struct PushGraspSimConfig {
     /// Restrict actions to plausible pixels (not in REFERENCE, whose argmax is over every
     /// pixel): grasps on cells higher than `mask_grasp_min_height`, pushes within
     /// `mask_push_radius` of such a cell. Used by the actor's argmax and the learner's
-    /// max Q(s′) alike ([`crate::nets::action_mask`]).
+    /// max Q(s′) alike (`armada_nets::action_mask`).
     pub action_mask: bool,
     pub mask_grasp_min_height: f64,
     /// Grasp pixels lie at least this far inside an object (m; 0: on it anywhere).
@@ -259,8 +263,8 @@ impl PushGraspSimConfig {
     }
 
     /// The action mask in heightmap units, None when `action_mask` is off.
-    pub fn action_mask_params(&self) -> Option<crate::nets::ActionMaskParams> {
-        self.action_mask.then(|| crate::nets::ActionMaskParams {
+    pub fn action_mask_params(&self) -> Option<ActionMaskParams> {
+        self.action_mask.then(|| ActionMaskParams {
             grasp_min_height_m: self.mask_grasp_min_height as f32,
             grasp_inset_cells: (self.mask_grasp_inset / self.heightmap_resolution).round() as usize,
             push_radius_cells: (self.mask_push_radius / self.heightmap_resolution).round() as usize,
@@ -268,7 +272,7 @@ impl PushGraspSimConfig {
             fingers: self.mask_finger_check.then(|| {
                 let res = self.heightmap_resolution;
                 let (inner, m) = (self.gripper_max_opening / 2.0, self.mask_finger_margin);
-                crate::nets::FingerCheck {
+                FingerCheck {
                     along_cells: [
                         ((inner - m).max(0.0) / res) as f32,
                         ((inner + self.mask_finger_size[0] + m) / res) as f32,

@@ -57,7 +57,7 @@ fn init_values(init: &Init, shape: &Shape, rng: &mut ChaCha8Rng) -> Vec<f32> {
     };
     let normal = |mean: f64, std: f64, rng: &mut ChaCha8Rng| -> Vec<f32> {
         (0..n)
-            .map(|_| (mean + std * f64::from(crate::sampling::standard_normal(rng))) as f32)
+            .map(|_| (mean + std * f64::from(armada_core::sampling::standard_normal(rng))) as f32)
             .collect()
     };
     match init {

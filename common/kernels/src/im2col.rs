@@ -46,7 +46,7 @@ pub fn im2col_nchw(x: &Tensor, kernel: usize, stride: usize, padding: usize) -> 
 
 /// The geometry of an NCHW convolution's patch matrix.
 #[derive(Clone, Copy)]
-pub(crate) struct Nchw {
+pub struct Nchw {
     /// (N, C, H, W).
     pub input: (usize, usize, usize, usize),
     pub kernel: usize,
@@ -196,7 +196,7 @@ pub fn im2col_nhwc(x: &Tensor, kernel: usize, stride: usize) -> Result<Tensor> {
 
 /// The geometry of a channels-last "valid" convolution's patch matrix.
 #[derive(Clone, Copy)]
-pub(crate) struct Nhwc {
+pub struct Nhwc {
     pub kernel: usize,
     pub stride: usize,
     /// (B, H, W, C).
@@ -297,12 +297,12 @@ impl CustomOp1 for Col2ImNhwc {
     }
 }
 
-/// The largest absolute difference of two tensors (tests of the network code).
-#[cfg(test)]
-pub(crate) fn max_abs_diff(a: &Tensor, b: &Tensor) -> f32 {
+/// The largest absolute difference of two tensors (for the tests of the kernels and
+/// the networks); +∞ when they cannot be compared.
+pub fn max_abs_diff(a: &Tensor, b: &Tensor) -> f32 {
     (a - b)
         .and_then(|d| d.abs()?.max_all()?.to_scalar())
-        .expect("tensors of the same shape")
+        .unwrap_or(f32::INFINITY)
 }
 
 #[cfg(test)]
@@ -310,7 +310,7 @@ mod tests {
     use super::*;
     use candle_core::{Device, Var};
 
-    use crate::nets::im2col::max_abs_diff as diff;
+    use crate::im2col::max_abs_diff as diff;
 
     /// The NCHW patch matrix times the weight is candle's conv2d, forward and both
     /// gradients: DenseNet's 7×7/2 stem with padding 3, a 3×3 "same" convolution, and a

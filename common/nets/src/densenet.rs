@@ -268,7 +268,7 @@ mod tests {
     /// in training (per-image statistics, updated) and eval (running statistics) form.
     #[test]
     fn fused_blocks_match_the_layer_by_layer_form() {
-        use crate::nets::im2col::max_abs_diff;
+        use crate::im2col::max_abs_diff;
         use candle_core::Var;
         let d = Device::Cpu;
         let vm = VarMap::new();

@@ -2,8 +2,19 @@
 //! control rates, cameras, stages and rewards.
 
 use super::ConfigError;
-use crate::nets::sac::{ExtractorKind, SacSpec};
 use serde::{Deserialize, Serialize};
+
+/// Which image CNN the extractor uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ExtractorKind {
+    /// 2× average pooling, then non-overlapping ("patch") convolutions 3→16 (4×4/4)
+    /// and 16→32 (2×2/2): each is a reshape and one matmul, fast forward and backward
+    /// in candle on 2 cores.
+    Compact,
+    /// The Nature-DQN CNN (32 8×8/4, 64 4×4/2, 64 3×3/1), as stable-baselines3.
+    NatureCnn,
+}
 
 /// Who controls which stages (seed 001 §IV-B).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -249,27 +260,12 @@ pub struct SacNetConfig {
 
 impl Default for SacNetConfig {
     fn default() -> Self {
-        let s = SacSpec::compact();
+        // `armada_nets::SacSpec::compact()`'s widths (a test there keeps them equal).
         Self {
-            extractor: s.extractor,
-            image_features: s.image_features,
-            state_features: s.state_features,
-            hidden: s.hidden,
-        }
-    }
-}
-
-impl SacNetConfig {
-    /// The network shapes for images of `image_size`.
-    pub fn spec(&self, image_size: u32) -> SacSpec {
-        SacSpec {
-            extractor: self.extractor,
-            image_size: image_size as usize,
-            state_dim: 26,
-            action_dim: 7,
-            image_features: self.image_features,
-            state_features: self.state_features,
-            hidden: self.hidden.clone(),
+            extractor: ExtractorKind::Compact,
+            image_features: 64,
+            state_features: 64,
+            hidden: vec![256, 256],
         }
     }
 }

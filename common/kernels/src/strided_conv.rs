@@ -131,7 +131,7 @@ mod tests {
                 .permute((0, 3, 1, 2))
                 .unwrap();
             assert_eq!(want.dims(), got.dims(), "layer {i}");
-            let diff = crate::nets::im2col::max_abs_diff;
+            let diff = crate::im2col::max_abs_diff;
             assert!(diff(&want, &got) < 1e-4, "layer {i} forward");
             // A fixed random projection of the output as the loss.
             let r = Tensor::randn(0f32, 1.0, want.dims(), &dev).unwrap();

@@ -8,21 +8,12 @@ use super::im2col::im2col_nhwc;
 use super::relu::relu;
 use super::seeded_init::seeded_builder;
 use super::strided_conv::StridedConv;
+use armada_core::config::SacNetConfig;
 use candle_core::{D, DType, Device, Result, Tensor};
 use candle_nn::{Conv2dConfig, VarBuilder, VarMap};
 use serde::{Deserialize, Serialize};
 
-/// Which image CNN the extractor uses.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum ExtractorKind {
-    /// 2× average pooling, then non-overlapping ("patch") convolutions 3→16 (4×4/4)
-    /// and 16→32 (2×2/2): each is a reshape and one matmul, fast forward and backward
-    /// in candle on 2 cores.
-    Compact,
-    /// The Nature-DQN CNN (32 8×8/4, 64 4×4/2, 64 3×3/1), as stable-baselines3.
-    NatureCnn,
-}
+pub use armada_core::config::ExtractorKind;
 
 /// Shapes of the SAC networks.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -40,6 +31,20 @@ pub struct SacSpec {
 
 impl SacSpec {
     /// The compact default for 2 CPU cores.
+    /// The networks `cfg` describes, for images of `image_size` (the 26-d state and the
+    /// 7-D action of seed 001).
+    pub fn from_config(cfg: &SacNetConfig, image_size: u32) -> Self {
+        Self {
+            extractor: cfg.extractor,
+            image_size: image_size as usize,
+            state_dim: 26,
+            action_dim: 7,
+            image_features: cfg.image_features,
+            state_features: cfg.state_features,
+            hidden: cfg.hidden.clone(),
+        }
+    }
+
     pub fn compact() -> Self {
         Self {
             extractor: ExtractorKind::Compact,
@@ -623,7 +628,7 @@ mod tests {
             .reshape((2, 3, 3, 3))
             .unwrap();
         let got = p.forward(x.as_tensor()).unwrap();
-        let diff = crate::nets::im2col::max_abs_diff;
+        let diff = crate::im2col::max_abs_diff;
         assert!(diff(&want, &got) < 1e-5);
         let gw = want.sqr().unwrap().sum_all().unwrap().backward().unwrap();
         let gg = got.sqr().unwrap().sum_all().unwrap().backward().unwrap();

@@ -22,37 +22,7 @@
 
 use super::QMaps;
 
-/// Where the open fingers land, in heightmap units (see the module docs).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FingerCheck {
-    /// Inner and outer edge of a finger's footprint from the grasp point along the
-    /// jaw axis (cells): opening/2 and opening/2 + finger thickness, widened by the
-    /// margin on each side.
-    pub along_cells: [f32; 2],
-    /// Half the finger's width across the jaw axis, plus the margin (cells).
-    pub half_width_cells: f32,
-    /// The fingertip's target: surface − `depth_m`, at least `min_tip_m` (metres).
-    pub depth_m: f32,
-    pub min_tip_m: f32,
-    /// A footprint cell may be this much higher than the target (metres).
-    pub clearance_m: f32,
-}
-
-/// Mask parameters in heightmap units.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ActionMaskParams {
-    /// A grasp pixel is higher than this above the table (metres).
-    pub grasp_min_height_m: f32,
-    /// A grasp pixel has only object cells within this many cells (Chebyshev): it lies
-    /// inside an object, not on its edge (0: any object cell).
-    pub grasp_inset_cells: usize,
-    /// A push pixel is at most this many cells from a cell on an object.
-    pub push_radius_cells: usize,
-    /// Rotations of the action space (θ_k = k·360°/n).
-    pub rotations: usize,
-    /// Room for the fingers (None: every cell on an object, at every rotation).
-    pub fingers: Option<FingerCheck>,
-}
+pub use armada_core::config::{ActionMaskParams, FingerCheck};
 
 /// Valid pixels of each primitive: grasps per rotation (`rotations × rows × cols`),
 /// pushes the same for every rotation (`rows × cols`).

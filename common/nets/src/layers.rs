@@ -319,7 +319,7 @@ mod tests {
     }
 
     fn close(a: &Tensor, b: &Tensor, tol: f32) {
-        let d = crate::nets::im2col::max_abs_diff(a, b);
+        let d = crate::im2col::max_abs_diff(a, b);
         assert!(d <= tol, "max abs difference {d}");
     }
 

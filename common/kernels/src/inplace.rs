@@ -15,7 +15,7 @@ pub fn supported(t: &Tensor) -> bool {
 }
 
 /// The f32 elements of a contiguous CPU tensor (also the fused ReLU's input check).
-pub(crate) fn f32_contiguous<'a>(s: &'a CpuStorage, l: &Layout, op: &str) -> Result<&'a [f32]> {
+pub fn f32_contiguous<'a>(s: &'a CpuStorage, l: &Layout, op: &str) -> Result<&'a [f32]> {
     let CpuStorage::F32(v) = s else {
         bail!("{op}: expects f32 tensors")
     };
@@ -27,7 +27,7 @@ pub(crate) fn f32_contiguous<'a>(s: &'a CpuStorage, l: &Layout, op: &str) -> Res
 
 /// The f32 elements of a contiguous CPU tensor (copied to contiguous first if need
 /// be), handed to `f` (custom ops' backward passes read their inputs so).
-pub(crate) fn with_f32<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> Result<R>) -> Result<R> {
+pub fn with_f32<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> Result<R>) -> Result<R> {
     let t = t.contiguous()?;
     let (s, l) = t.storage_and_layout();
     match &*s {

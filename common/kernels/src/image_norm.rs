@@ -316,7 +316,7 @@ pub fn image_stats(x: &Tensor) -> Result<(Tensor, Tensor)> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nets::im2col::max_abs_diff;
+    use crate::im2col::max_abs_diff;
     use candle_core::{D, Device, Var};
 
     fn reference(x: &Tensor, g: &Tensor, b: &Tensor) -> Tensor {

@@ -6,7 +6,6 @@ pub mod config;
 pub mod denormals;
 pub mod keys;
 pub mod metrics;
-pub mod nets;
 pub mod sampling;
 pub mod task;
 pub mod weights;

@@ -18,7 +18,7 @@ use std::ops::Range;
 
 /// The geometry of one convolution: C input channels, O outputs, H×W images.
 #[derive(Debug, Clone, Copy)]
-pub(crate) struct Conv3x3 {
+pub struct Conv3x3 {
     pub c: usize,
     pub o: usize,
     pub h: usize,
@@ -225,7 +225,7 @@ impl Conv3x3 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nets::conv_nchw::ConvNchw;
+    use crate::conv_nchw::ConvNchw;
 
     fn values(len: usize, seed: u32) -> Vec<f32> {
         (0..len)
