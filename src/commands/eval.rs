@@ -16,7 +16,9 @@ use armada_core::Task;
 use armada_core::config::{Config, NetPreset, PushGraspNetConfig};
 use armada_core::wire::{Observation, Primitive, SampledItem, StoredTransition};
 use armada_learner::dqn::Dqn;
-use armada_nets::{ActionMaskParams, Checkpoint, PushGraspNet, checkpoint, default_device};
+use armada_nets::{
+    ActionMaskParams, Checkpoint, NetworkId, PushGraspNet, checkpoint, default_device,
+};
 use candle_core::Tensor;
 use rand_chacha::ChaCha8Rng;
 use std::collections::BTreeMap;
@@ -102,11 +104,9 @@ pub fn test_config(mut cfg: Config, args: &EvalArgs) -> Config {
 
 /// The network preset a checkpoint was saved with.
 fn preset_of(name: &str) -> Option<NetPreset> {
-    match name {
-        "reference" => Some(NetPreset::Reference),
-        "compact" => Some(NetPreset::Compact),
-        "tiny" => Some(NetPreset::Tiny),
-        _ => None,
+    match NetworkId::parse(Task::PushGrasp, name)? {
+        NetworkId::PushGrasp(p) => Some(p),
+        NetworkId::PickPlace(_) => None,
     }
 }
 

@@ -11,8 +11,8 @@ use anyhow::{Context, bail};
 use armada_actor::tasks::pick_place::{ACTION_DIM, PickPlaceEnv};
 use armada_core::Task;
 use armada_core::config::{Config, PickPlaceMode};
-use armada_nets::sac::{ExtractorKind, SacPolicy, named_vars};
-use armada_nets::{Checkpoint, checkpoint, default_device};
+use armada_nets::sac::{SacPolicy, named_vars};
+use armada_nets::{Checkpoint, NetworkId, checkpoint, default_device};
 use plotters::style::RGBColor;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -42,10 +42,13 @@ fn load_policy(cfg: &mut Config, dir: &Path) -> anyhow::Result<SacPolicy> {
             c.meta.task
         );
     }
-    cfg.net.pick_place.extractor = match c.meta.network.as_str() {
-        "sac-compact" => ExtractorKind::Compact,
-        "sac-naturecnn" => ExtractorKind::NatureCnn,
-        other => bail!("{}: unknown network `{other}`", found.display()),
+    cfg.net.pick_place.extractor = match NetworkId::parse(Task::PickPlace, &c.meta.network) {
+        Some(NetworkId::PickPlace(extractor)) => extractor,
+        _ => bail!(
+            "{}: unknown pick-place network `{}`",
+            found.display(),
+            c.meta.network
+        ),
     };
     let spec =
         armada_nets::SacSpec::from_config(&cfg.net.pick_place, cfg.sim.pick_place.image_size);

@@ -12,6 +12,7 @@
 //! - [`sac`]: the pick-place SAC actor and twin critics over a CNN + MLP extractor.
 //! - [`adam`]: Adam with checkpointable moments.
 //! - [`sgd`]: SGD with momentum and weight decay (PyTorch semantics).
+//! - [`network_id`]: the typed name of each network (checkpoints, broadcasts).
 //! - [`checkpoint`]: safetensors weights + optimizer state, atomic writes, validation.
 
 pub mod action_mask;
@@ -21,6 +22,7 @@ pub mod checkpoint;
 pub mod dense_block;
 pub mod densenet;
 pub mod layers;
+pub mod network_id;
 pub mod push_grasp;
 pub mod rotation;
 pub mod sac;
@@ -38,6 +40,7 @@ pub use action_mask::{ActionMask, ActionMaskParams, FingerCheck};
 pub use adam::Adam;
 pub use checkpoint::{Checkpoint, CheckpointError};
 pub use densenet::{DenseNet, DenseNetSpec};
+pub use network_id::NetworkId;
 pub use push_grasp::{PushGraspNet, QMaps};
 pub use sac::{SacNets, SacSpec};
 pub use sgd::Sgd;

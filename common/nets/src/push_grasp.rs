@@ -3,6 +3,7 @@
 //! 1×1 conv to one Q value per cell, evaluated at every rotation of the input and mapped
 //! back onto the heightmap. Pixel-wise Q maps, 16 × rows × cols per primitive.
 
+use super::NetworkId;
 use super::densenet::{DenseNet, DenseNetSpec};
 use super::layers::{Conv, Norm, NormStats};
 use super::rotation::RotationTables;
@@ -46,7 +47,7 @@ impl PushGraspNetSpec {
     /// The reference network: four DenseNet-121 trunks at 2× input scale.
     pub fn reference(rotations: usize) -> Self {
         Self {
-            name: "reference".into(),
+            name: NetworkId::PushGrasp(NetPreset::Reference).name().into(),
             trunk: DenseNetSpec::densenet121(),
             head_hidden: 64,
             input_scale: 2.0,
@@ -61,7 +62,7 @@ impl PushGraspNetSpec {
     /// pixels; its Q grid has the reference's 32 mm cells (stride 8 at 4 mm).
     pub fn compact(rotations: usize) -> Self {
         Self {
-            name: "compact".into(),
+            name: NetworkId::PushGrasp(NetPreset::Compact).name().into(),
             trunk: DenseNetSpec::compact(),
             head_hidden: 32,
             input_scale: 0.5,
@@ -75,7 +76,7 @@ impl PushGraspNetSpec {
     /// A tiny network for tests.
     pub fn tiny(rotations: usize) -> Self {
         Self {
-            name: "tiny".into(),
+            name: NetworkId::PushGrasp(NetPreset::Tiny).name().into(),
             trunk: DenseNetSpec {
                 blocks: vec![1, 1],
                 growth: 4,

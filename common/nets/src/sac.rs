@@ -455,9 +455,9 @@ pub fn snapshot(m: &VarMap) -> Result<std::collections::BTreeMap<String, Tensor>
 }
 
 /// A policy alone (what an actor needs): the actor network and its parameters.
-/// Name of the SAC actor network in weight broadcasts and checkpoints.
+/// Name of the SAC networks in weight broadcasts and checkpoints.
 pub fn network_name(extractor: ExtractorKind) -> String {
-    format!("sac-{extractor:?}").to_lowercase()
+    super::NetworkId::PickPlace(extractor).name().into()
 }
 
 pub struct SacPolicy {
