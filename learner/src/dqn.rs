@@ -13,17 +13,20 @@
 //! 4. loss = Σ IS-weight · Huber(Q − y); backward; SGD with momentum and weight decay;
 //! 5. new priorities |Q(s, a) − y| for the replay.
 
+use crate::algorithm::{Algorithm, Batcher, Update};
+use crate::driver::LearnerError;
 use armada_core::config::{DqnConfig, PushGraspNetConfig};
 use armada_core::wire::{Action, Observation, Primitive, SampledItem};
 use armada_nets::augment::Augment;
 use armada_nets::checkpoint::{self, CheckpointError};
 use armada_nets::push_grasp::{PixelQuery, PreparedInput};
 use armada_nets::sgd::{Sgd, SgdParams};
-use armada_nets::{ActionMask, ActionMaskParams, PushGraspNet};
+use armada_nets::{ActionMask, ActionMaskParams, NetworkId, PushGraspNet};
 use candle_core::{Device, Tensor};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::collections::BTreeMap;
+use std::sync::Arc;
 use thiserror::Error;
 
 #[derive(Debug, Error)]
@@ -37,8 +40,7 @@ pub enum DqnError {
 /// Seed of the augmentation draws, mixed with the update count (deterministic).
 const AUGMENT_SEED: u64 = 0xa11c_e5ed;
 
-/// Named tensors (weights or optimizer state).
-pub type Tensors = BTreeMap<String, Tensor>;
+pub use crate::algorithm::Tensors;
 
 /// What one update measured.
 #[derive(Debug, Clone, PartialEq)]
@@ -54,6 +56,7 @@ pub struct UpdateReport {
 /// The learner state of the push-grasp task.
 pub struct Dqn {
     pub net: PushGraspNet,
+    network: NetworkId,
     target: Option<PushGraspNet>,
     opt: Sgd,
     cfg: DqnConfig,
@@ -124,6 +127,7 @@ impl Dqn {
         );
         Ok(Self {
             net,
+            network: NetworkId::PushGrasp(net_cfg.preset),
             target,
             opt,
             cfg: cfg.clone(),
@@ -336,6 +340,66 @@ impl Dqn {
                 origin: origin.into(),
                 reason,
             })?;
+        Ok(())
+    }
+}
+
+/// The driver's view of DQN: sampled items are the batch (each is expanded in
+/// [`Dqn::update`]), sampled just before each update, with priorities sent back.
+impl Algorithm for Dqn {
+    type Batch = Vec<SampledItem>;
+
+    fn network(&self) -> NetworkId {
+        self.network
+    }
+
+    fn batch_size(&self) -> u32 {
+        self.cfg.batch_size
+    }
+
+    fn prefetch(&self) -> bool {
+        false
+    }
+
+    fn batcher(&self) -> Batcher<Self::Batch> {
+        Arc::new(|items: &[SampledItem]| Ok(items.to_vec()))
+    }
+
+    fn update(&mut self, batch: &Self::Batch) -> Result<Update, LearnerError> {
+        let r = Dqn::update(self, batch)?;
+        let mut log = serde_json::Map::new();
+        log.insert("loss".into(), r.loss.into());
+        log.insert("mean_q".into(), r.mean_q.into());
+        log.insert("mean_target".into(), r.mean_target.into());
+        Ok(Update {
+            loss: r.loss as f64,
+            mean_q: r.mean_q as f64,
+            td_errors: Some(r.td_errors),
+            log,
+        })
+    }
+
+    fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    fn policy_weights(&self) -> Result<Tensors, LearnerError> {
+        Ok(self.net.snapshot().map_err(DqnError::from)?)
+    }
+
+    fn state(&self) -> Result<(Tensors, Tensors), LearnerError> {
+        Ok(Dqn::state(self)?)
+    }
+
+    fn restore(
+        &mut self,
+        model: &Tensors,
+        optimizer: Tensors,
+        updates: u64,
+        origin: &str,
+    ) -> Result<(), LearnerError> {
+        Dqn::restore(self, model, optimizer, origin)?;
+        self.updates = updates;
         Ok(())
     }
 }

@@ -1,23 +1,30 @@
 //! The learner role: samples from the replay, updates networks, sends priorities back
 //! and broadcasts weights.
 //!
+//! - [`driver`]: the learner loop of both tasks (resume → sample → update → priorities
+//!   → broadcast → checkpoint);
+//! - [`algorithm`]: what the driver needs of an algorithm (batch, update, weights,
+//!   save and restore);
 //! - [`dqn`]: deep Q-learning of the push-grasp networks, one update top to bottom;
 //! - [`sac`]: soft actor-critic of the pick-place networks, one update top to bottom;
-//! - [`sac_batch`], [`sac_prefetch`]: sampled items to tensors, one batch ahead;
-//! - [`run`]: the learner loop (sample → update → priorities → broadcast → checkpoint);
+//! - [`sac_batch`]: sampled pick-place items to tensors;
+//! - [`prefetch`]: batches made before each update or one ahead on a thread;
 //! - [`replay_client`]: typed access to a replay table over the bus.
 
 #![forbid(unsafe_code)]
 
+pub mod algorithm;
 pub mod dqn;
+pub mod driver;
 pub mod metrics;
+pub mod prefetch;
 pub mod replay_client;
-pub mod run;
 pub mod sac;
 pub mod sac_batch;
-pub mod sac_prefetch;
-pub mod sac_run;
 
+pub use algorithm::{Algorithm, Update};
+pub use driver::{
+    LearnerError, LearnerHandle, LearnerSummary, spawn, spawn_pick_place, spawn_push_grasp,
+    spawn_with,
+};
 pub use replay_client::{ClientError, ReplayClient};
-pub use run::{LearnerError, LearnerHandle, LearnerSummary, spawn_push_grasp};
-pub use sac_run::spawn_pick_place;

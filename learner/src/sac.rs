@@ -11,12 +11,17 @@
 //!    through the critics before step 2, so that 2 and 3 run at once on two threads;
 //! 4. target ← τ·critic + (1 − τ)·target.
 
+use crate::algorithm::{Algorithm, Batcher, Tensors, Update};
+use crate::driver::LearnerError;
 use armada_core::config::SacConfig;
+use armada_nets::NetworkId;
 use armada_nets::adam::{Adam, AdamParams};
-use armada_nets::sac::{SacNets, SacSpec, prepare_images};
+use armada_nets::checkpoint;
+use armada_nets::sac::{SacNets, SacSpec, named_vars, prepare_images, snapshot};
 use candle_core::{D, DType, Device, Result, Tensor, Var};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use std::sync::Arc;
 
 /// A batch of transitions as tensors.
 pub struct SacBatch {
@@ -400,6 +405,112 @@ impl Sac {
             self.nets.actor.sample(&img, &st, &eps)?.0
         };
         a.squeeze(0)?.to_vec1::<f32>()
+    }
+}
+
+/// The driver's view of SAC: batches are tensors made one ahead on the prefetch
+/// thread; the actor's weights are broadcast; checkpoints hold the actor, critics,
+/// target critics and temperature under `actor/`, `critic/`, `target/`,
+/// `temperature/` and the three optimizers' moments.
+impl Algorithm for Sac {
+    type Batch = SacBatch;
+
+    fn network(&self) -> NetworkId {
+        NetworkId::PickPlace(self.nets.spec.extractor)
+    }
+
+    fn batch_size(&self) -> u32 {
+        self.cfg.batch_size as u32
+    }
+
+    fn prefetch(&self) -> bool {
+        true
+    }
+
+    fn batcher(&self) -> Batcher<SacBatch> {
+        let (spec, device) = (self.nets.spec.clone(), self.device.clone());
+        let scale = self.cfg.reward_scale as f32;
+        Arc::new(move |items: &[armada_core::wire::SampledItem]| {
+            crate::sac_batch::to_batch(items, &spec, scale, &device)
+        })
+    }
+
+    fn update(&mut self, batch: &SacBatch) -> std::result::Result<Update, LearnerError> {
+        let st = Sac::update(self, batch)?;
+        let mut log = serde_json::Map::new();
+        log.insert("critic_loss".into(), st.critic_loss.into());
+        log.insert("actor_loss".into(), st.actor_loss.into());
+        log.insert("alpha".into(), st.alpha.into());
+        log.insert("entropy".into(), st.entropy.into());
+        log.insert("mean_q".into(), st.q_mean.into());
+        Ok(Update {
+            loss: st.critic_loss,
+            mean_q: st.q_mean,
+            td_errors: None,
+            log,
+        })
+    }
+
+    fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    fn policy_weights(&self) -> std::result::Result<Tensors, LearnerError> {
+        Ok(snapshot(&self.nets.actor_vars)?)
+    }
+
+    fn state(&self) -> std::result::Result<(Tensors, Tensors), LearnerError> {
+        let mut model = Tensors::new();
+        for (prefix, m) in [
+            ("actor/", &self.nets.actor_vars),
+            ("critic/", &self.nets.critic_vars),
+            ("target/", &self.nets.target_vars),
+        ] {
+            for (k, v) in snapshot(m)? {
+                model.insert(format!("{prefix}{k}"), v);
+            }
+        }
+        for (k, v) in self.temperature()? {
+            model.insert(format!("temperature/{k}"), v);
+        }
+        Ok((model, self.optimizer_state()?))
+    }
+
+    fn restore(
+        &mut self,
+        model: &Tensors,
+        optimizer: Tensors,
+        updates: u64,
+        origin: &str,
+    ) -> std::result::Result<(), LearnerError> {
+        let pick = |prefix: &str| -> Tensors {
+            model
+                .iter()
+                .filter_map(|(k, v)| k.strip_prefix(prefix).map(|k| (k.to_string(), v.clone())))
+                .collect()
+        };
+        checkpoint::assign(&named_vars(&self.nets.actor_vars), &pick("actor/"), origin)?;
+        checkpoint::assign(
+            &named_vars(&self.nets.critic_vars),
+            &pick("critic/"),
+            origin,
+        )?;
+        checkpoint::assign(
+            &named_vars(&self.nets.target_vars),
+            &pick("target/"),
+            origin,
+        )?;
+        self.restore_temperature(&pick("temperature/"))
+            .map_err(|e| LearnerError::Io(format!("{origin}: {e}")))?;
+        if optimizer.is_empty() {
+            // Checkpoints written before Adam's moments were stored hold none.
+            tracing::warn!("{origin} holds no optimizer state; Adam's moments restart");
+        } else {
+            self.restore_optimizers(&optimizer)
+                .map_err(|e| LearnerError::Io(format!("{origin}: optimizer {e}")))?;
+        }
+        self.updates = updates;
+        Ok(())
     }
 }
 

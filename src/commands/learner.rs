@@ -13,11 +13,8 @@ pub fn run(common: &CommonArgs, _args: &LearnerArgs) -> anyhow::Result<()> {
     let metrics = Metrics::new();
     process::serve_metrics(&cfg, &metrics)?;
     let bus = process::open_bus(&cfg, "learner", "learner", &metrics)?;
-    let learner = match common.task.unwrap_or(Task::PushGrasp) {
-        Task::PushGrasp => armada_learner::spawn_push_grasp(&cfg, &bus)?,
-        Task::PickPlace => armada_learner::spawn_pick_place(&cfg, &bus)?,
-    };
     let task = common.task.unwrap_or(Task::PushGrasp);
+    let learner = armada_learner::spawn(&cfg, &bus, task)?;
     let lm = armada_learner::metrics::LearnerMetrics::new(&metrics, task.as_str());
     let (tx, rx) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
