@@ -1,0 +1,32 @@
+#!/usr/bin/env python3
+"""How the failed runs of a push-grasp evaluation ended: for every steps.jsonl under
+the given folders (an `armada eval` or `eval --suite` output), the runs that did not
+clear the workspace, and how many of them repeated one action (primitive, rotation,
+pixel) over their last 11 actions without changing the scene.
+
+    scripts/push-grasp-stuck-runs.py runs/suite-pg-m1
+"""
+import collections
+import json
+import pathlib
+import sys
+
+for root in sys.argv[1:] or ["."]:
+    for steps in sorted(pathlib.Path(root).rglob("steps.jsonl")):
+        runs = collections.defaultdict(list)
+        for line in steps.open():
+            r = json.loads(line)
+            runs[r["run"]].append(r)
+        failed = [v for v in runs.values() if v[-1]["objects_left"] > 0]
+        stuck = [
+            v
+            for v in failed
+            if len(v) >= 11
+            and len({(r["primitive"], r["rotation"], r["row"], r["col"]) for r in v[-11:]}) == 1
+            and not any(r["change"] for r in v[-11:])
+        ]
+        kinds = collections.Counter(v[-1]["primitive"] for v in stuck)
+        print(
+            f"{steps.parent}: {len(runs)} runs, {len(failed)} failed, "
+            f"{len(stuck)} of them repeating one action ({dict(kinds)})"
+        )
