@@ -485,7 +485,7 @@ pub fn pooled(all: &[&serde_json::Value]) -> serde_json::Value {
 }
 
 /// A cell "value (k/n, lo–hi)" from pooled or single metrics.
-pub fn cell(m: &serde_json::Value, value: &str, k: &str, n: &str, ci: &str) -> String {
+fn cell(m: &serde_json::Value, value: &str, k: &str, n: &str, ci: &str) -> String {
     let ci = m[ci]
         .as_array()
         .and_then(|a| Some([a.first()?.as_f64()?, a.get(1)?.as_f64()?]));
@@ -494,6 +494,22 @@ pub fn cell(m: &serde_json::Value, value: &str, k: &str, n: &str, ci: &str) -> S
         m[k].as_u64().unwrap_or(0) as usize,
         m[n].as_u64().unwrap_or(0) as usize,
         ci,
+    )
+}
+
+/// The completion cell of pooled or single metrics.
+pub fn completion_cell(m: &serde_json::Value) -> String {
+    cell(m, "completion", "completed", "runs", "completion_ci95")
+}
+
+/// The raw grasp success cell of pooled or single metrics.
+pub fn raw_grasp_cell(m: &serde_json::Value) -> String {
+    cell(
+        m,
+        "raw_grasp_success",
+        "successes",
+        "grasps",
+        "raw_grasp_success_ci95",
     )
 }
 
@@ -544,28 +560,16 @@ pub fn evaluate_arrangements(
     for (name, m) in &rows {
         md += &format!(
             "| [{name}]({name}/report.md) | {} | {} | {} | {} |\n",
-            cell(m, "completion", "completed", "runs", "completion_ci95"),
-            cell(
-                m,
-                "raw_grasp_success",
-                "successes",
-                "grasps",
-                "raw_grasp_success_ci95"
-            ),
+            completion_cell(m),
+            raw_grasp_cell(m),
             f1(m["grasp_success"].as_f64()),
             f1(m["action_efficiency"].as_f64()),
         );
     }
     md += &format!(
         "| **all runs** | {} | {} | {} (mean) | {} (mean) |\n",
-        cell(&mean, "completion", "completed", "runs", "completion_ci95"),
-        cell(
-            &mean,
-            "raw_grasp_success",
-            "successes",
-            "grasps",
-            "raw_grasp_success_ci95"
-        ),
+        completion_cell(&mean),
+        raw_grasp_cell(&mean),
         f1(mean["grasp_success"].as_f64()),
         f1(mean["action_efficiency"].as_f64()),
     );

@@ -3,7 +3,9 @@
 //! table (`report.md`, `metrics.json`) with each evaluation's own report beside it
 //! (`<out>/<policy>/<set>/`).
 
-use super::eval::{build_policy, cell, evaluate, evaluate_arrangements, test_config};
+use super::eval::{
+    build_policy, completion_cell, evaluate, evaluate_arrangements, raw_grasp_cell, test_config,
+};
 use crate::cli::{CommonArgs, EvalArgs, EvalPolicy};
 use anyhow::{Context, bail};
 use armada_actor::tasks::push_grasp::Scenario;
@@ -158,14 +160,8 @@ fn suite_table(json: &serde_json::Value, args: &EvalArgs) -> String {
                 let m = &sets[set];
                 md += &format!(
                     " {} | {} | {} |",
-                    cell(m, "completion", "completed", "runs", "completion_ci95"),
-                    cell(
-                        m,
-                        "raw_grasp_success",
-                        "successes",
-                        "grasps",
-                        "raw_grasp_success_ci95"
-                    ),
+                    completion_cell(m),
+                    raw_grasp_cell(m),
                     f(&m["action_efficiency"]),
                 );
             }
