@@ -4,7 +4,6 @@ mod action_log;
 mod cli;
 mod commands;
 mod episode_log;
-mod pick_place_metrics;
 mod plots;
 mod process;
 mod qmap_picture;

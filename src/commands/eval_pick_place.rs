@@ -5,16 +5,16 @@
 //! `metrics.json` and `episodes.jsonl`.
 
 use crate::cli::{CommonArgs, EvalArgs, EvalPolicy, ModeArg};
-use crate::pick_place_metrics::{EpisodeOutcome, PickPlaceMetrics, rms_jerk, summarise};
 use crate::plots::{Series, bar_chart, line_chart, point_chart};
 use anyhow::{Context, bail};
-use armada_actor::tasks::pick_place::{ACTION_DIM, PickPlaceEnv};
+use armada_actor::eval::pick_place::{EpisodePolicy, EpisodeSpec, run_episodes};
+use armada_actor::eval::pick_place_metrics::{EpisodeOutcome, PickPlaceMetrics, summarise};
 use armada_core::Task;
 use armada_core::config::{Config, PickPlaceMode};
 use armada_nets::sac::{SacPolicy, named_vars};
 use armada_nets::{Checkpoint, NetworkId, checkpoint, default_device};
 use plotters::style::RGBColor;
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -23,12 +23,6 @@ use std::path::Path;
 /// Seed 001's hybrid figures (§V, Fig. 10) for the report.
 const PUBLISHED: &str =
     "| seed 001, hybrid RL/manual (2025) | 100.0 | 100.0 | ≈ 275 | ≈ 6 | < 5 (9.6 in its log) |\n";
-
-enum Policy {
-    Learned(Box<SacPolicy>),
-    Expert,
-    Random(Box<ChaCha8Rng>),
-}
 
 /// Loads the actor of a pick-place SAC checkpoint (`actor/…` tensors).
 fn load_policy(cfg: &mut Config, dir: &Path) -> anyhow::Result<SacPolicy> {
@@ -94,12 +88,15 @@ pub fn run(mut cfg: Config, common: &CommonArgs, args: &EvalArgs) -> anyhow::Res
                 .as_ref()
                 .context("--checkpoint DIR is needed for the learned policy")?;
             let p = load_policy(&mut cfg, dir)?;
-            ("learned (SAC, mean action)", Policy::Learned(Box::new(p)))
+            (
+                "learned (SAC, mean action)",
+                EpisodePolicy::Learned(Box::new(p)),
+            )
         }
-        EvalPolicy::Heuristic => ("scripted expert", Policy::Expert),
+        EvalPolicy::Heuristic => ("scripted expert", EpisodePolicy::Expert),
         EvalPolicy::Random => (
             "random",
-            Policy::Random(Box::new(ChaCha8Rng::seed_from_u64(seed ^ 0x5eed))),
+            EpisodePolicy::Random(Box::new(ChaCha8Rng::seed_from_u64(seed ^ 0x5eed))),
         ),
         EvalPolicy::GraspOnly => bail!("--policy grasp-only is a push-grasp baseline"),
         EvalPolicy::MaskedGrasp => bail!("--policy masked-grasp is a push-grasp baseline"),
@@ -111,70 +108,26 @@ pub fn run(mut cfg: Config, common: &CommonArgs, args: &EvalArgs) -> anyhow::Res
         PickPlaceMode::Hybrid => "hybrid",
         PickPlaceMode::Pure => "pure",
     };
-    let mut env = PickPlaceEnv::new(&sim, seed);
-    env.render_image = matches!(policy, Policy::Learned(_));
-    env.record_hand_trace(true);
-    let dt = 1.0 / sim.control_hz;
     let mut log = std::fs::File::create(args.out.join("episodes.jsonl"))?;
-    let mut outcomes = vec![];
-    for episode in 0..args.episodes {
-        if episode > 0 && crate::smoke::expired() {
-            break;
-        }
-        let ep_seed = seed.wrapping_mul(1_000_003).wrapping_add(episode as u64);
-        let mut obs = env.reset(ep_seed);
-        let mut ret = 0.0;
-        let last = loop {
-            let out = match &mut policy {
-                Policy::Expert => {
-                    let a = env.expert_action();
-                    env.step(&a)
-                }
-                Policy::Learned(p) => {
-                    let a = p.act(&obs.image, &obs.state, None)?;
-                    let a: [f32; ACTION_DIM] = std::array::from_fn(|i| a[i]);
-                    env.step(&a)
-                }
-                Policy::Random(rng) => {
-                    let a: [f32; ACTION_DIM] = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
-                    env.step(&a)
-                }
-            };
-            ret += out.reward;
-            if out.done {
-                break out;
-            }
-            obs = out.observation;
-        };
-        let i = last.info;
-        let o = EpisodeOutcome {
-            episode,
-            seed: ep_seed,
-            success: i.success,
-            grasped: i.grasps > 0,
-            max_stage: i.max_stage,
-            final_stage: i.stage,
-            lift_height_m: i.lift_height,
-            control_steps: i.steps,
-            policy_steps: i.steps - i.scripted_steps,
-            time_to_success_s: i.success.then_some(i.steps as f64 * dt),
-            rms_jerk: rms_jerk(env.hand_trace(), dt),
-            episode_return: ret,
-            objects_delivered: i.delivered,
-            objects_lost: i.lost,
-        };
-        writeln!(log, "{}", serde_json::to_string(&o)?)?;
-        outcomes.push(o);
-        if (episode + 1) % 10 == 0 || episode + 1 == args.episodes {
-            let wins = outcomes.iter().filter(|o| o.success).count();
+    let spec = EpisodeSpec {
+        sim: sim.clone(),
+        episodes: args.episodes,
+        seed,
+    };
+    let mut on_episode = |o: &EpisodeOutcome, all: &[EpisodeOutcome]| -> anyhow::Result<()> {
+        writeln!(log, "{}", serde_json::to_string(o)?)?;
+        if all.len().is_multiple_of(10) || all.len() == args.episodes {
+            let wins = all.iter().filter(|o| o.success).count();
             eprintln!(
                 "{}/{} episodes, {wins} successful ({:.1}%)",
-                episode + 1,
+                all.len(),
                 args.episodes,
-                100.0 * wins as f64 / outcomes.len() as f64
+                100.0 * wins as f64 / all.len() as f64
             );
         }
-    }
+        Ok(())
+    };
+    let outcomes = run_episodes(&spec, &mut policy, &mut on_episode, &crate::smoke::expired)?;
     let m = summarise(&outcomes);
     let json = serde_json::json!({
         "task": "pick-place",

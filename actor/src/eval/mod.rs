@@ -1,11 +1,17 @@
-//! Push-grasp evaluation as a library: the reference's test protocol
-//! ([`run_test`], docs/reference.md §11), its metrics with intervals ([`metrics`]), the
-//! per-run perturbation of preset arrangements ([`perturbed`]) and the test policies
-//! ([`TestPolicy`]: the learned network and the baselines without one). `armada eval`
-//! parses flags, builds a policy and writes the reports.
+//! Evaluation as a library, for both tasks; `armada eval` parses flags, builds a policy
+//! and writes the reports.
+//!
+//! - Push-grasp: the reference's test protocol ([`run_test`], docs/reference.md §11),
+//!   its metrics with intervals ([`metrics`]), the per-run perturbation of preset
+//!   arrangements ([`perturbed`]) and the test policies ([`TestPolicy`]: the learned
+//!   network and the baselines without one).
+//! - Pick-place ([`pick_place`]): seeded test episodes of the SAC actor, the scripted
+//!   expert or random actions, and their summary ([`pick_place_metrics`]).
 
 mod metrics;
 mod perturb;
+pub mod pick_place;
+pub mod pick_place_metrics;
 mod policies;
 mod protocol;
 

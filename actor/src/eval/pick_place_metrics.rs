@@ -1,4 +1,4 @@
-//! Pick-place evaluation figures (issue 8; the panels of seed 001's Fig. 10): per-episode
+//! Pick-place evaluation figures (the panels of seed 001's Fig. 10): per-episode
 //! outcomes and their summary. Pure functions, tested by hand below.
 
 use nalgebra::Vector3;
