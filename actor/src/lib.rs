@@ -5,11 +5,13 @@
 //! - [`policy`]: ε-greedy over Q maps;
 //! - [`eval`]: the push-grasp test protocol, its metrics and test policies;
 //! - [`pacing`]: holds an actor to the learner's updates per environment step;
-//! - [`rollout`], [`rollout_pick_place`]: the actor loops (observe → act → send → swap
-//!   weights) of the two tasks.
+//! - [`actor_loop`]: the actor skeleton of both tasks (weights, pacing, adder, stop);
+//! - [`rollout`], [`rollout_pick_place`]: the two tasks' steps (observe → act → send)
+//!   as [`actor_loop::ActorTask`]s.
 
 #![forbid(unsafe_code)]
 
+pub mod actor_loop;
 pub mod adder;
 pub mod eval;
 pub mod pacing;

@@ -1,23 +1,25 @@
-//! The push-grasp actor loop: observe → Q maps → ε-greedy action → physics → transition
-//! to the replay, swapping in newer weights between actions. The same loop runs as a
-//! thread of `armada train` and as the process `armada actor`.
+//! The push-grasp actor: observe → Q maps → ε-greedy action (or the depth heuristic
+//! after repeated no-change outcomes) → physics → transition to the replay with the
+//! actor's |TD| estimate as priority, as an [`ActorTask`] of the shared actor loop
+//! ([`crate::actor_loop`]: weights, pacing, adder). The same code runs as a thread of
+//! `armada train` and as the process `armada actor`.
 
-use crate::adder::{Adder, Step};
-use crate::pacing::{Pacer, PacingInputs, PacingPlan};
+use crate::actor_loop::{ActorTask, run_actor};
+use crate::adder::Step;
+use crate::pacing::{PacingInputs, PacingPlan};
 use crate::policy::{Heuristic, QGreedy};
 use crate::tasks::push_grasp::{EnvError, PushGraspEnv, Scenario};
-use armada_core::weights::{WeightsCheck, WeightsReceiver};
 use armada_core::wire::{HeightmapObs, Observation, Primitive};
 use armada_core::{Bus, BusError, Config, Task};
-use armada_nets::checkpoint;
 use armada_nets::{ActionMask, ActionMaskParams, PushGraspNet, QMaps};
 use prometheus::{IntCounter, IntGauge};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
+use std::time::Instant;
 use thiserror::Error;
 
 #[derive(Debug, Error)]
@@ -202,129 +204,113 @@ fn score(
     })
 }
 
-/// Swaps in newer weights if the learner published some; bad weights are refused and
-/// the actor goes on with what it has.
-/// The receiver's check of incoming weights: this network's tensors, all finite.
-pub(crate) fn layout_check(vars: &[(String, candle_core::Var)]) -> WeightsCheck {
-    let layout = checkpoint::Layout::of(vars);
-    Arc::new(move |w| {
-        layout
-            .check_bytes(&w.weights, &format!("weights v{}", w.version))
-            .map_err(|e| e.to_string())
-    })
+/// The push-grasp side of an actor ([`ActorTask`]).
+struct PushGraspActor<'a> {
+    cfg: &'a Config,
+    actor_id: String,
+    net: PushGraspNet,
+    metrics: ActorMetrics,
+    records: Option<std::sync::mpsc::Sender<ActionRecord>>,
+    rng: ChaCha8Rng,
+    env: PushGraspEnv,
+    obs: Observation,
+    /// The Q maps of `obs` under the current weights, when already computed.
+    scored: Option<Scored>,
+    mask: Option<ActionMaskParams>,
+    heuristic: Heuristic,
+    /// This actor's actions in the run (ε follows them).
+    t: u64,
+    episode: u64,
+    /// An episode ended: the next `begin_episode` resets the scene.
+    ended: bool,
+    episode_return: f64,
+    after_push: bool,
+    /// Consecutive no-change outcomes per primitive [push, grasp] (docs/reference.md §8:
+    /// the training counters start at the threshold, so the first of each is heuristic).
+    no_change: [u32; 2],
+    swapped_at: Instant,
 }
 
-/// Swaps in newer weights; `version` moves only when they were taken.
-fn refresh(net: &PushGraspNet, rx: &WeightsReceiver, version: &mut u64) {
-    rx.resync(Duration::from_millis(500));
-    let Some(w) = rx.newer_than(*version) else {
-        return;
-    };
-    let origin = format!("weights v{}", w.version);
-    // The receiver checked these bytes against the network when they arrived.
-    let res = checkpoint::from_bytes(&w.weights, &origin)
-        .and_then(|t| checkpoint::set(&net.variables(), &t, &origin));
-    match res {
-        Ok(()) => {
-            tracing::debug!("acting with weights v{}", w.version);
-            *version = w.version;
-        }
-        Err(e) => tracing::warn!("refused {origin}: {e}"),
+impl ActorTask for PushGraspActor<'_> {
+    fn task(&self) -> Task {
+        Task::PushGrasp
     }
-}
 
-/// Runs the push-grasp actor until `opts.stop` is set.
-pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u64, RolloutError> {
-    let sim = &cfg.sim.push_grasp;
-    let (rows, cols) = sim.heightmap_shape();
-    let spec = armada_nets::push_grasp::PushGraspNetSpec::from_config(
-        &cfg.net.push_grasp,
-        sim.num_rotations as usize,
-    );
-    let device = armada_nets::default_device();
-    // The run seed, as the learner: before the first broadcast the actor acts with
-    // the learner's initial weights.
-    let net = PushGraspNet::new(&spec, rows, cols, cfg.run.seed, &device)?;
-    let metrics = ActorMetrics::new(bus);
-    let seed = cfg
-        .run
-        .seed
-        .wrapping_mul(0x9e37_79b9_7f4a_7c15)
-        .wrapping_add(opts.index + 1);
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let acfg = &cfg.actor.push_grasp;
-    let discount = cfg.learner.push_grasp.discount as f32;
-
-    // The learner's latest weights, if it answers in time.
-    let rx = WeightsReceiver::new(
-        bus,
-        Task::PushGrasp,
-        &net.spec().name,
-        layout_check(&net.variables()),
-    )?;
-    let mut version = 0;
-    let deadline = Instant::now() + Duration::from_secs_f64(acfg.initial_weights_wait_s);
-    while !opts.stop.load(Ordering::Relaxed) {
-        if rx.fetch(Duration::from_millis(500)).is_ok() {
-            break;
-        }
-        if Instant::now() >= deadline {
-            tracing::warn!("no weights from a learner yet; acting with initial weights");
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(200));
+    fn variables(&self) -> Vec<(String, candle_core::Var)> {
+        self.net.variables()
     }
-    refresh(&net, &rx, &mut version);
-    metrics.version.set(version as i64);
-    let mut swapped_at = Instant::now();
-    let mut after_push = false;
-    let mut episode_return = 0.0f64;
 
-    let mut adder = Adder::new(bus, Task::PushGrasp, &cfg.adder)?;
-    let scenario = Scenario::Random {
-        count: sim.num_objects,
-        novel: false,
-    };
-    let mut env = PushGraspEnv::new(sim, scenario, rng.random())?;
-    let mut obs = to_obs(&env);
-    adder.begin_episode(obs.clone());
-    let mut episode = 1;
-    let mask = sim.action_mask_params();
-    let mut scored = score(&net, &obs, mask)?;
-    let mut t: u64 = opts.start_action;
-    let heuristic = Heuristic::default();
-    // Consecutive no-change outcomes per primitive [push, grasp] (docs/reference.md §8: the
-    // training counters start at the threshold, so the first of each is heuristic).
-    let mut no_change = [acfg.bootstrap_after; 2];
-    let table = &cfg.replay.push_grasp;
-    let pacer = (acfg.max_actions_ahead > 0).then(|| {
-        let batch = cfg.learner.push_grasp.batch_size as usize;
-        let plan = PacingPlan::new(&PacingInputs::new(
-            cfg,
-            table,
-            batch,
-            batch as f64 / table.samples_per_insert,
-            0,
-            acfg.max_actions_ahead as u64,
-        ));
-        Pacer::new(&rx, plan, cfg.train.actors)
-    });
-    let mut session_actions = 0u64;
-    while !opts.stop.load(Ordering::Relaxed) {
-        if let Some(p) = &pacer {
-            p.wait(&rx, session_actions, &opts.stop);
+    fn network_name(&self) -> String {
+        self.net.spec().name.clone()
+    }
+
+    fn initial_wait(&self) -> Duration {
+        Duration::from_secs_f64(self.cfg.actor.push_grasp.initial_weights_wait_s)
+    }
+
+    fn pacing(&self) -> Option<PacingPlan> {
+        let acfg = &self.cfg.actor.push_grasp;
+        let table = &self.cfg.replay.push_grasp;
+        (acfg.max_actions_ahead > 0).then(|| {
+            let batch = self.cfg.learner.push_grasp.batch_size as usize;
+            PacingPlan::new(&PacingInputs::new(
+                self.cfg,
+                table,
+                batch,
+                batch as f64 / table.samples_per_insert,
+                0,
+                acfg.max_actions_ahead as u64,
+            ))
+        })
+    }
+
+    fn begin_episode(&mut self) -> Result<Observation, RolloutError> {
+        if self.ended {
+            self.env.reset(self.rng.random())?;
+            self.no_change = [0, 0];
+            self.episode += 1;
+            self.ended = false;
+            self.scored = None;
         }
-        session_actions += 1;
+        self.obs = to_obs(&self.env);
+        Ok(self.obs.clone())
+    }
+
+    fn weights_changed(&mut self, version: u64) {
+        self.metrics.version.set(version as i64);
+        self.swapped_at = Instant::now();
+        // The maps were made with the old weights.
+        self.scored = None;
+    }
+
+    fn steps(&self) -> u64 {
+        self.t
+    }
+
+    fn step(&mut self, version: u64) -> Result<(Step, bool), RolloutError> {
+        let acfg = &self.cfg.actor.push_grasp;
+        let discount = self.cfg.learner.push_grasp.discount as f32;
         let started = Instant::now();
-        let epsilon = acfg.epsilon(t);
+        let scored = match self.scored.take() {
+            Some(s) => s,
+            None => score(&self.net, &self.obs, self.mask)?,
+        };
+        let epsilon = acfg.epsilon(self.t);
         let maps = &scored.maps;
-        let mut c = QGreedy::choose(maps, scored.mask.as_ref(), epsilon, acfg.explore, &mut rng);
+        let mut c = QGreedy::choose(
+            maps,
+            scored.mask.as_ref(),
+            epsilon,
+            acfg.explore,
+            &mut self.rng,
+        );
         let slot = |p: Primitive| if p == Primitive::Push { 0 } else { 1 };
         let mut used_heuristic = false;
-        if acfg.heuristic_bootstrap && no_change[slot(c.primitive)] >= acfg.bootstrap_after {
-            let h = env.observe();
+        if acfg.heuristic_bootstrap && self.no_change[slot(c.primitive)] >= acfg.bootstrap_after {
+            let h = self.env.observe();
             if let Some(hc) =
-                heuristic.choose(c.primitive, &h.height, h.rows, h.cols, maps.rotations)
+                self.heuristic
+                    .choose(c.primitive, &h.height, h.rows, h.cols, maps.rotations)
             {
                 // Keep the network's Q of that pixel as the prediction (priority).
                 let i = (hc.rotation * maps.rows + hc.row) * maps.cols + hc.col;
@@ -341,25 +327,22 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
             }
         }
         let height = {
-            let h = env.observe();
+            let h = self.env.observe();
             let v = h.height[c.row * h.cols + c.col];
             if v.is_finite() { v } else { 0.0 }
         };
-        let out = env.step(&c.action())?;
-        t += 1;
-        no_change[slot(c.primitive)] = if out.change {
-            0
-        } else {
-            no_change[slot(c.primitive)] + 1
-        };
-        let next = to_obs(&env);
+        let out = self.env.step(&c.action())?;
+        self.t += 1;
+        let s = slot(c.primitive);
+        self.no_change[s] = if out.change { 0 } else { self.no_change[s] + 1 };
+        let next = to_obs(&self.env);
         let cleared = out.objects_left == 0;
         // Ape-X: the actor's own |TD| estimate as the initial priority; the next state's
         // maps are needed for the next action anyway.
         let next_scored = if out.needs_reset {
             None
         } else {
-            Some(score(&net, &next, mask)?)
+            Some(score(&self.net, &next, self.mask)?)
         };
         let future = match &next_scored {
             Some(n) if out.change || out.grasp_success => {
@@ -368,7 +351,7 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
             _ => 0.0,
         };
         let priority = (out.reward + future - c.q).abs().max(1e-3);
-        adder.add(Step {
+        let step = Step {
             action: c.wire_action(),
             reward: out.reward,
             next_obs: next.clone(),
@@ -378,84 +361,115 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
             success: out.grasp_success,
             priority,
             policy_version: version,
-        })?;
-        metrics.actions.inc();
-        metrics.env_steps.inc();
-        episode_return += out.reward as f64;
+        };
+        let m = &self.metrics;
+        m.actions.inc();
+        m.env_steps.inc();
+        self.episode_return += out.reward as f64;
         if c.primitive == Primitive::Grasp {
-            metrics.grasps.inc();
+            m.grasps.inc();
             if out.grasp_success {
-                metrics.grasps_ok.inc();
+                m.grasps_ok.inc();
             }
-            if after_push {
-                metrics.ptg.inc();
+            if self.after_push {
+                m.ptg.inc();
                 if out.grasp_success {
-                    metrics.ptg_ok.inc();
+                    m.ptg_ok.inc();
                 }
             }
         }
-        after_push = c.primitive == Primitive::Push && !out.needs_reset;
-        let record = ActionRecord {
-            actor: bus.id().to_string(),
-            action: t,
-            episode,
-            primitive: match c.primitive {
-                Primitive::Push => "push",
-                Primitive::Grasp => "grasp",
-            },
-            rotation: c.rotation,
-            row: c.row,
-            col: c.col,
-            explored: c.explored,
-            heuristic: used_heuristic,
-            epsilon,
-            q: c.q,
-            reward: out.reward,
-            grasp_success: out.grasp_success,
-            change: out.change,
-            objects_left: out.objects_left,
-            outcome: out.note,
-            height,
-            reset: out.needs_reset,
-            cleared,
-            policy_version: version,
-            seconds: started.elapsed().as_secs_f64(),
-        };
-        if let Some(tx) = &opts.records {
-            let _ = tx.send(record);
+        self.after_push = c.primitive == Primitive::Push && !out.needs_reset;
+        m.weights_age.set(self.swapped_at.elapsed().as_secs_f64());
+        if let Some(tx) = &self.records {
+            let _ = tx.send(ActionRecord {
+                actor: self.actor_id.clone(),
+                action: self.t,
+                episode: self.episode,
+                primitive: match c.primitive {
+                    Primitive::Push => "push",
+                    Primitive::Grasp => "grasp",
+                },
+                rotation: c.rotation,
+                row: c.row,
+                col: c.col,
+                explored: c.explored,
+                heuristic: used_heuristic,
+                epsilon,
+                q: c.q,
+                reward: out.reward,
+                grasp_success: out.grasp_success,
+                change: out.change,
+                objects_left: out.objects_left,
+                outcome: out.note,
+                height,
+                reset: out.needs_reset,
+                cleared,
+                policy_version: version,
+                seconds: started.elapsed().as_secs_f64(),
+            });
         }
-        // Newer weights are swapped in between actions.
-        let before = version;
-        refresh(&net, &rx, &mut version);
-        metrics.version.set(version as i64);
-        if version != before {
-            swapped_at = Instant::now();
-        }
-        metrics.weights_age.set(swapped_at.elapsed().as_secs_f64());
         if out.needs_reset {
-            metrics.episodes.inc();
-            metrics.episode_return.set(episode_return);
-            episode_return = 0.0;
-            env.reset(rng.random())?;
-            no_change = [0, 0];
-            obs = to_obs(&env);
-            adder.begin_episode(obs.clone());
-            episode += 1;
-            scored = score(&net, &obs, mask)?;
+            m.episodes.inc();
+            m.episode_return.set(self.episode_return);
+            self.episode_return = 0.0;
+            self.ended = true;
         } else {
-            obs = next;
-            // Recompute when the weights changed since the maps were made.
-            scored = match next_scored {
-                Some(n) if version == before => n,
-                _ => score(&net, &obs, mask)?,
-            };
+            self.obs = next;
+            self.scored = next_scored;
         }
+        Ok((step, out.needs_reset))
     }
-    if !adder.flush(Duration::from_secs(5)) {
-        tracing::warn!(
-            "actor stopped with unacknowledged transitions: {:?}",
-            adder.stats()
-        );
-    }
-    Ok(t)
+}
+
+/// Runs the push-grasp actor until `opts.stop` is set; returns its actions in the run.
+pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u64, RolloutError> {
+    let sim = &cfg.sim.push_grasp;
+    let (rows, cols) = sim.heightmap_shape();
+    let spec = armada_nets::push_grasp::PushGraspNetSpec::from_config(
+        &cfg.net.push_grasp,
+        sim.num_rotations as usize,
+    );
+    // The run seed, as the learner: before the first broadcast the actor acts with
+    // the learner's initial weights.
+    let net = PushGraspNet::new(
+        &spec,
+        rows,
+        cols,
+        cfg.run.seed,
+        &armada_nets::default_device(),
+    )?;
+    let seed = cfg
+        .run
+        .seed
+        .wrapping_mul(0x9e37_79b9_7f4a_7c15)
+        .wrapping_add(opts.index + 1);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let scenario = Scenario::Random {
+        count: sim.num_objects,
+        novel: false,
+    };
+    let env = PushGraspEnv::new(sim, scenario, rng.random())?;
+    let obs = to_obs(&env);
+    let mut actor = PushGraspActor {
+        cfg,
+        actor_id: bus.id().to_string(),
+        net,
+        metrics: ActorMetrics::new(bus),
+        records: opts.records,
+        rng,
+        env,
+        obs,
+        scored: None,
+        mask: sim.action_mask_params(),
+        heuristic: Heuristic::default(),
+        t: opts.start_action,
+        episode: 1,
+        ended: false,
+        episode_return: 0.0,
+        after_push: false,
+        no_change: [cfg.actor.push_grasp.bootstrap_after; 2],
+        swapped_at: Instant::now(),
+    };
+    actor.metrics.version.set(0);
+    run_actor(cfg, bus, &opts.stop, &mut actor)
 }

@@ -3,24 +3,25 @@
 //! controller finishes a pick inside it) → transition to the replay, swapping in newer
 //! weights between steps. Optional demonstrations: the first `demos` episodes are the
 //! scripted expert's, sent like any other transitions. The same loop runs as a thread of
-//! `armada train --task pick-place` and as `armada actor --task pick-place`.
+//! `armada train --task pick-place` and as `armada actor --task pick-place`, as an
+//! [`ActorTask`] of the shared actor loop ([`crate::actor_loop`]: weights, pacing,
+//! adder).
 
-use crate::adder::{Adder, Step};
-use crate::pacing::{Pacer, PacingInputs, PacingPlan};
+use crate::actor_loop::{ActorTask, run_actor};
+use crate::adder::Step;
+use crate::pacing::{PacingInputs, PacingPlan};
 use crate::rollout::RolloutError;
 use crate::tasks::pick_place::{PickPlaceEnv, PpObservation};
 use armada_core::sampling::standard_normal as normal;
-use armada_core::weights::WeightsReceiver;
 use armada_core::wire::{Action, ImageStateObs, Observation};
 use armada_core::{Bus, Config, Task};
-use armada_nets::checkpoint;
 use armada_nets::sac::{SacPolicy, named_vars};
 use prometheus::{IntCounter, IntGauge};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
 /// One finished episode, as the training log and progress line see it.
@@ -108,25 +109,139 @@ fn to_obs(o: &PpObservation, side: u32) -> Observation {
     Observation::PickPlace(ImageStateObs::pack(side as u16, &o.image, &o.state, false))
 }
 
-/// Swaps in newer weights; true when it did. `version` moves only when they were taken.
-fn refresh(policy: &SacPolicy, rx: &WeightsReceiver, version: &mut u64) -> bool {
-    rx.resync(Duration::from_millis(500));
-    let Some(w) = rx.newer_than(*version) else {
-        return false;
-    };
-    let origin = format!("weights v{}", w.version);
-    // The receiver checked these bytes against the network when they arrived.
-    let res = checkpoint::from_bytes(&w.weights, &origin)
-        .and_then(|t| checkpoint::set(&named_vars(&policy.vars), &t, &origin));
-    match res {
-        Ok(()) => {
-            *version = w.version;
-            true
+/// The pick-place side of an actor ([`ActorTask`]).
+struct PickPlaceActor<'a> {
+    cfg: &'a Config,
+    opts: PickPlaceRolloutOptions,
+    actor_id: String,
+    policy: SacPolicy,
+    metrics: Metrics,
+    rng: ChaCha8Rng,
+    env: PickPlaceEnv,
+    obs: PpObservation,
+    /// The learner has made updates (weights after its first broadcast).
+    trained: bool,
+    env_steps: u64,
+    episode: u64,
+    ended: bool,
+    episode_return: f64,
+    started: Instant,
+}
+
+impl ActorTask for PickPlaceActor<'_> {
+    fn task(&self) -> Task {
+        Task::PickPlace
+    }
+
+    fn variables(&self) -> Vec<(String, candle_core::Var)> {
+        named_vars(&self.policy.vars)
+    }
+
+    fn network_name(&self) -> String {
+        armada_nets::sac::network_name(self.policy.spec.extractor)
+    }
+
+    fn initial_wait(&self) -> Duration {
+        Duration::ZERO
+    }
+
+    fn pacing(&self) -> Option<PacingPlan> {
+        // Keep near `updates_per_step` gradient steps per environment step.
+        let sac = &self.cfg.learner.pick_place;
+        (sac.max_steps_ahead > 0 && sac.updates_per_step > 0.0).then(|| {
+            PacingPlan::new(&PacingInputs::new(
+                self.cfg,
+                &self.cfg.replay.pick_place,
+                sac.batch_size,
+                1.0 / sac.updates_per_step,
+                sac.learning_starts,
+                sac.max_steps_ahead,
+            ))
+        })
+    }
+
+    fn begin_episode(&mut self) -> Result<Observation, RolloutError> {
+        if self.ended {
+            self.episode += 1;
+            self.episode_return = 0.0;
+            self.started = Instant::now();
+            self.obs = self.env.reset(self.rng.random());
+            self.ended = false;
         }
-        Err(e) => {
-            tracing::warn!("refused {origin}: {e}");
-            false
+        Ok(to_obs(&self.obs, self.cfg.sim.pick_place.image_size))
+    }
+
+    fn weights_changed(&mut self, version: u64) {
+        self.trained = version > 1;
+        self.metrics.version.set(version as i64);
+    }
+
+    fn steps(&self) -> u64 {
+        self.env_steps
+    }
+
+    fn step(&mut self, version: u64) -> Result<(Step, bool), RolloutError> {
+        // Random actions until the learner has made updates (SB3's learning_starts).
+        let random_steps = self.cfg.learner.pick_place.learning_starts as u64;
+        let demo = self.opts.is_demo(self.episode);
+        let action: [f32; 7] = if demo {
+            self.env.expert_action()
+        } else if !self.trained || self.env_steps < random_steps {
+            std::array::from_fn(|_| self.rng.random_range(-1.0..1.0))
+        } else {
+            let eps: Vec<f32> = (0..7).map(|_| normal(&mut self.rng)).collect();
+            let a = self
+                .policy
+                .act(&self.obs.image, &self.obs.state, Some(&eps))?;
+            std::array::from_fn(|i| a[i])
+        };
+        let out = self.env.step(&action);
+        self.env_steps += 1;
+        self.metrics.steps.inc();
+        self.episode_return += out.reward;
+        let truncated = out.done && !out.info.success && out.info.lost == 0 && !out.info.unstable;
+        let step = Step {
+            action: Action::PickPlace { action },
+            reward: out.reward as f32,
+            next_obs: to_obs(&out.observation, self.cfg.sim.pick_place.image_size),
+            done: out.done && !truncated,
+            truncated,
+            // Pick-place uses `change` to mark demonstration steps (the wire format's
+            // field doc).
+            change: demo,
+            success: out.info.success,
+            priority: 1.0,
+            policy_version: version,
+        };
+        if out.done {
+            let m = &self.metrics;
+            m.episodes.inc();
+            if out.info.success {
+                m.successes.inc();
+            }
+            m.episode_return.set(self.episode_return);
+            if let Some(tx) = &self.opts.records {
+                let _ = tx.send(EpisodeRecord {
+                    actor: self.actor_id.clone(),
+                    episode: self.episode,
+                    env_steps: self.env_steps,
+                    steps: out.info.steps,
+                    scripted_steps: out.info.scripted_steps,
+                    episode_return: self.episode_return,
+                    success: out.info.success,
+                    max_stage: out.info.max_stage,
+                    grasps: out.info.grasps,
+                    lift_height: out.info.lift_height,
+                    demo,
+                    policy_version: version,
+                    seconds: self.started.elapsed().as_secs_f64(),
+                });
+            }
+            self.ended = true;
+        } else {
+            self.obs = out.observation;
         }
+        Ok((step, out.done))
     }
 }
 
@@ -137,128 +252,40 @@ pub fn run_pick_place(
     opts: PickPlaceRolloutOptions,
 ) -> Result<u64, RolloutError> {
     let sim = &cfg.sim.pick_place;
-    let device = armada_nets::default_device();
     // The run seed, as the learner: before the first broadcast the actor acts with
     // the learner's initial weights.
     let policy = SacPolicy::new(
         &armada_nets::SacSpec::from_config(&cfg.net.pick_place, sim.image_size),
         cfg.run.seed,
-        &device,
+        &armada_nets::default_device(),
     )?;
-    let metrics = Metrics::new(bus);
     let seed = cfg
         .run
         .seed
         .wrapping_mul(0x9e37_79b9_7f4a_7c15)
         .wrapping_add(opts.index + 1);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let rx = WeightsReceiver::new(
-        bus,
-        Task::PickPlace,
-        &armada_nets::sac::network_name(policy.spec.extractor),
-        crate::rollout::layout_check(&named_vars(&policy.vars)),
-    )?;
-    let _ = rx.fetch(Duration::from_millis(500));
-    let mut version = 0;
-    let mut trained = refresh(&policy, &rx, &mut version) && version > 1;
-    metrics.version.set(version as i64);
-    let mut adder = Adder::new(bus, Task::PickPlace, &cfg.adder)?;
     let mut env = PickPlaceEnv::new(sim, rng.random());
-    let mut obs = env.reset(rng.random());
-    adder.begin_episode(to_obs(&obs, sim.image_size));
-    let (mut env_steps, mut episode) = (0u64, 1u64);
-    let mut episode_return = 0.0;
-    let mut started = Instant::now();
-    // Random actions until the learner has made updates (SB3's learning_starts).
-    let random_steps = cfg.learner.pick_place.learning_starts as u64;
-    let sac = &cfg.learner.pick_place;
-    // Keep near `updates_per_step` gradient steps per environment step.
-    let pacer = (sac.max_steps_ahead > 0 && sac.updates_per_step > 0.0).then(|| {
-        let plan = PacingPlan::new(&PacingInputs::new(
-            cfg,
-            &cfg.replay.pick_place,
-            sac.batch_size,
-            1.0 / sac.updates_per_step,
-            sac.learning_starts,
-            sac.max_steps_ahead,
-        ));
-        Pacer::new(&rx, plan, cfg.train.actors)
-    });
-    while !opts.stop.load(Ordering::Relaxed) {
-        if let Some(p) = &pacer {
-            p.wait(&rx, env_steps, &opts.stop);
-        }
-        let demo = opts.is_demo(episode);
-        let action: [f32; 7] = if demo {
-            env.expert_action()
-        } else if !trained || env_steps < random_steps {
-            std::array::from_fn(|_| rng.random_range(-1.0..1.0))
-        } else {
-            let eps: Vec<f32> = (0..7).map(|_| normal(&mut rng)).collect();
-            let a = policy.act(&obs.image, &obs.state, Some(&eps))?;
-            std::array::from_fn(|i| a[i])
-        };
-        let out = env.step(&action);
-        env_steps += 1;
-        metrics.steps.inc();
-        episode_return += out.reward;
-        let truncated = out.done && !out.info.success && out.info.lost == 0 && !out.info.unstable;
-        adder.add(Step {
-            action: Action::PickPlace { action },
-            reward: out.reward as f32,
-            next_obs: to_obs(&out.observation, sim.image_size),
-            done: out.done && !truncated,
-            truncated,
-            // Pick-place uses `change` to mark demonstration steps (the wire format's
-            // field doc).
-            change: demo,
-            success: out.info.success,
-            priority: 1.0,
-            policy_version: version,
-        })?;
-        if refresh(&policy, &rx, &mut version) {
-            trained = version > 1;
-        }
-        metrics.version.set(version as i64);
-        if out.done {
-            metrics.episodes.inc();
-            if out.info.success {
-                metrics.successes.inc();
-            }
-            metrics.episode_return.set(episode_return);
-            if let Some(tx) = &opts.records {
-                let _ = tx.send(EpisodeRecord {
-                    actor: bus.id().to_string(),
-                    episode,
-                    env_steps,
-                    steps: out.info.steps,
-                    scripted_steps: out.info.scripted_steps,
-                    episode_return,
-                    success: out.info.success,
-                    max_stage: out.info.max_stage,
-                    grasps: out.info.grasps,
-                    lift_height: out.info.lift_height,
-                    demo,
-                    policy_version: version,
-                    seconds: started.elapsed().as_secs_f64(),
-                });
-            }
-            episode += 1;
-            episode_return = 0.0;
-            started = Instant::now();
-            obs = env.reset(rng.random());
-            adder.begin_episode(to_obs(&obs, sim.image_size));
-        } else {
-            obs = out.observation;
-        }
-    }
-    if !adder.flush(Duration::from_secs(5)) {
-        tracing::warn!(
-            "actor stopped with unacknowledged transitions: {:?}",
-            adder.stats()
-        );
-    }
-    Ok(env_steps)
+    let obs = env.reset(rng.random());
+    let stop = opts.stop.clone();
+    let mut actor = PickPlaceActor {
+        cfg,
+        opts,
+        actor_id: bus.id().to_string(),
+        policy,
+        metrics: Metrics::new(bus),
+        rng,
+        env,
+        obs,
+        trained: false,
+        env_steps: 0,
+        episode: 1,
+        ended: false,
+        episode_return: 0.0,
+        started: Instant::now(),
+    };
+    actor.metrics.version.set(0);
+    run_actor(cfg, bus, &stop, &mut actor)
 }
 
 #[cfg(test)]

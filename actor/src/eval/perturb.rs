@@ -115,12 +115,14 @@ mod tests {
         let a = perturbed(&two(), &cfg, &sim, 1);
         assert_eq!(a, perturbed(&two(), &cfg, &sim, 1));
         assert_ne!(positions(&a), positions(&perturbed(&two(), &cfg, &sim, 2)));
-        // Shift ≤ 2σ per axis, turn ≤ 2σ about the centre (≤ 2 cm away): ≤ 12.5 mm.
+        // Per axis ≤ 2σ of the arrangement's and of the object's shift (√2 · (10 + 2)
+        // mm diagonally), and the turn of ≤ 2σ = 6° about the centre 22.4 mm away
+        // (2.3 mm): at most 19.3 mm.
         for seed in 0..200 {
             let p = perturbed(&two(), &cfg, &sim, seed);
             for (moved, orig) in positions(&p).iter().zip(positions(&two())) {
                 let d = ((moved[0] - orig[0]).powi(2) + (moved[1] - orig[1]).powi(2)).sqrt();
-                assert!(d < 0.0125, "seed {seed}: moved {d} m");
+                assert!(d < 0.0193, "seed {seed}: moved {d} m");
                 assert_eq!(moved[2], orig[2]);
             }
         }

@@ -144,40 +144,66 @@ mod tests {
         }
     }
 
-    /// The first heightmap of each run, and the counts.
-    fn first_views(spec: &TestSpec) -> (Vec<Vec<f32>>, Vec<RunCounts>) {
-        let mut firsts = vec![];
+    /// The first heightmap and the actions of each run, and the counts.
+    type Views = (
+        Vec<Vec<f32>>,
+        Vec<Vec<(usize, usize, usize)>>,
+        Vec<RunCounts>,
+    );
+
+    fn first_views(spec: &TestSpec) -> Views {
+        let (mut firsts, mut actions) = (vec![], vec![vec![]; spec.runs]);
         let mut policy = HeuristicPolicy { rotations: 16 };
         let runs = run_test::<EvalError>(
             spec,
             &mut policy,
             &mut |e| {
                 if let TestEvent::Step {
-                    counts, heightmap, ..
+                    run,
+                    counts,
+                    heightmap,
+                    decision,
+                    ..
                 } = e
-                    && counts.actions == 1
                 {
-                    firsts.push(heightmap.height.clone());
+                    if counts.actions == 1 {
+                        firsts.push(heightmap.height.clone());
+                    }
+                    let c = &decision.choice;
+                    actions[run].push((c.rotation, c.row, c.col));
                 }
                 Ok(())
             },
             &|| false,
         )
         .unwrap();
-        (firsts, runs)
+        (firsts, actions, runs)
     }
 
-    /// Without the perturbation two runs of an arrangement are the same run; with it
-    /// they start from different scenes. The heuristic clears two isolated cubes.
+    /// The largest height difference over cells both maps see.
+    fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+        a.iter()
+            .zip(b)
+            .filter(|(x, y)| x.is_finite() && y.is_finite())
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max)
+    }
+
+    /// Without the perturbation two runs of an arrangement are the same run (the same
+    /// scene to rounding, the same actions and counts); with it they start from scenes
+    /// that differ by millimetres. The heuristic clears two isolated cubes.
     #[test]
     fn perturbed_runs_differ_and_unperturbed_runs_repeat() {
-        let (same, runs) = first_views(&spec(false));
+        let (same, actions, runs) = first_views(&spec(false));
         assert_eq!(same.len(), 2);
-        assert_eq!(same[0], same[1]);
+        assert!(max_diff(&same[0], &same[1]) < 1e-4);
+        assert_eq!(actions[0], actions[1]);
         assert_eq!(runs[0], runs[1]);
         assert!(runs.iter().all(|r| r.completed()), "{runs:?}");
-        let (moved, runs) = first_views(&spec(true));
-        assert_ne!(moved[0], moved[1]);
+        let (moved, _, runs) = first_views(&spec(true));
+        assert!(max_diff(&moved[0], &moved[1]) > 0.005);
         assert_eq!(runs.len(), 2);
+        // The same seed gives the same perturbed runs.
+        assert_eq!(first_views(&spec(true)).2, runs);
     }
 }
