@@ -9,6 +9,7 @@ pub mod config;
 pub mod eval;
 pub mod eval_pick_place;
 pub mod eval_suite;
+pub mod in_process;
 pub mod learner;
 pub mod replay;
 pub mod report;

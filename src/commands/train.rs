@@ -1,19 +1,15 @@
-//! `armada train`: replay, learner and N actors in one process on the in-process bus —
-//! the same roles and code paths as the multi-process run, without a network.
+//! `armada train`: replay, learner and N actors in one process on the in-process bus
+//! ([`super::in_process`]); this file adds push-grasp's actors, action log, progress
+//! line and learning curve (pick-place: `train_pick_place.rs`).
 
+use super::in_process::InProcessRun;
 use crate::action_log::ActionLog;
 use crate::cli::{CommonArgs, TrainArgs};
-use crate::process;
-use anyhow::{Context, bail};
+use anyhow::bail;
 use armada_actor::{RolloutOptions, run_push_grasp};
-use armada_core::config::BusMode;
-use armada_core::{Metrics, Task};
-use armada_learner::metrics::LearnerMetrics;
-use armada_nets::Checkpoint;
-use armada_replay::ReplayService;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
+use armada_core::Task;
+use std::sync::atomic::Ordering;
+use std::time::Instant;
 
 pub fn run(common: &CommonArgs, args: &TrainArgs) -> anyhow::Result<()> {
     let mut cfg = common.load_config()?;
@@ -30,65 +26,30 @@ pub fn run(common: &CommonArgs, args: &TrainArgs) -> anyhow::Result<()> {
     if let Some(n) = args.max_actions {
         cfg.train.max_actions = n;
     }
-    cfg.bus.mode = BusMode::InProcess;
-    cfg.validate()?;
-    let has_checkpoint = Checkpoint::find(&cfg.checkpoint_dir())?.is_some();
-    if has_checkpoint && !args.resume {
-        bail!(
-            "{} already holds checkpoints of run `{}`: pass --resume to continue it, or choose another --run-id",
-            cfg.checkpoint_dir().display(),
-            cfg.run.id
-        );
-    }
-    if !args.resume && cfg.replay_data_dir().exists() {
-        // A fresh run starts with an empty replay.
-        std::fs::remove_dir_all(cfg.replay_data_dir())
-            .with_context(|| format!("cannot clear {}", cfg.replay_data_dir().display()))?;
-    }
-    process::prepare_run_dir(&cfg, "train")?;
+    let mut run = InProcessRun::start(cfg, Task::PushGrasp, args.resume)?;
+    let cfg = run.cfg.clone();
     let run_path = cfg.run_path();
-    let metrics = Metrics::new();
-    process::serve_metrics(&cfg, &metrics)?;
-    let bus = process::open_bus(&cfg, "replay", "replay", &metrics)?;
-    let replay = ReplayService::start(&cfg, &bus)?;
-    let learner = armada_learner::spawn_push_grasp(&cfg, &bus.attach(&cfg, "learner", "learner")?)?;
-
     let mut log = ActionLog::open(
         &run_path.join("actions.jsonl"),
         cfg.train.success_window,
         args.resume,
     )?;
-    let stop = Arc::new(AtomicBool::new(false));
     let (tx, rx) = std::sync::mpsc::channel();
-    let mut actors = vec![];
-    for i in 0..cfg.train.actors {
-        let id = format!("actor-{i}");
-        let actor_bus = bus.attach(&cfg, "actor", &id)?;
-        let opts = RolloutOptions {
-            index: i as u64,
-            stop: stop.clone(),
-            records: Some(tx.clone()),
-            start_action: log.resumed_actions / cfg.train.actors as u64,
-        };
-        let c = cfg.clone();
-        actors.push(
-            std::thread::Builder::new()
-                .name(id.clone())
-                .spawn(move || run_push_grasp(&c, &actor_bus, opts))
-                .context("cannot start an actor thread")?,
-        );
-    }
-    drop(tx);
-    let interrupted = Arc::new(AtomicBool::new(false));
-    {
-        let (stop, interrupted) = (stop.clone(), interrupted.clone());
-        std::thread::spawn(move || {
-            if process::wait_for_shutdown().is_ok() {
-                interrupted.store(true, Ordering::Relaxed);
-                stop.store(true, Ordering::Relaxed);
-            }
-        });
-    }
+    let start_action = log.resumed_actions / cfg.train.actors as u64;
+    let actor_cfg = cfg.clone();
+    run.spawn_actors(move |index, bus, stop| {
+        let records = Some(tx.clone());
+        run_push_grasp(
+            &actor_cfg,
+            &bus,
+            RolloutOptions {
+                index,
+                stop,
+                records,
+                start_action,
+            },
+        )
+    })?;
     eprintln!(
         "training push-grasp: {} actor(s), network `{}`, run folder {}",
         cfg.train.actors,
@@ -99,63 +60,32 @@ pub fn run(common: &CommonArgs, args: &TrainArgs) -> anyhow::Result<()> {
         .name,
         run_path.display()
     );
-    let lm = LearnerMetrics::new(&metrics, Task::PushGrasp.as_str());
+    let lm = run.learner_metrics.clone();
     let started = Instant::now();
     let updates0 = lm.updates.get();
     // max_actions counts the whole run, so --resume goes on to the same total.
     let target = cfg.train.max_actions;
     if target > 0 && log.stats.actions >= target {
-        stop.store(true, Ordering::Relaxed);
+        run.stop.store(true, Ordering::Relaxed);
         eprintln!(
             "the run already has {} actions (train.max_actions = {target})",
             log.stats.actions
         );
     }
     let mut session_actions = 0u64;
-    loop {
-        match rx.recv_timeout(Duration::from_millis(500)) {
-            Ok(r) => {
-                log.record(&r)?;
-                session_actions += 1;
-                if log.stats.actions.is_multiple_of(cfg.train.progress_every) {
-                    let ups =
-                        (lm.updates.get() - updates0) as f64 / started.elapsed().as_secs_f64();
-                    eprintln!(
-                        "{}",
-                        log.progress(target, Some((lm.updates.get(), ups, lm.loss.get())))
-                    );
-                }
-                if target > 0 && log.stats.actions >= target {
-                    stop.store(true, Ordering::Relaxed);
-                }
-            }
-            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {
-                if learner.is_finished() {
-                    stop.store(true, Ordering::Relaxed);
-                }
-            }
-            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
+    run.follow(rx, |r| {
+        log.record(&r)?;
+        session_actions += 1;
+        if log.stats.actions.is_multiple_of(cfg.train.progress_every) {
+            let ups = (lm.updates.get() - updates0) as f64 / started.elapsed().as_secs_f64();
+            eprintln!(
+                "{}",
+                log.progress(target, Some((lm.updates.get(), ups, lm.loss.get())))
+            );
         }
-        if stop.load(Ordering::Relaxed) && actors.iter().all(|a| a.is_finished()) {
-            // Drain what is left.
-            while let Ok(r) = rx.try_recv() {
-                log.record(&r)?;
-                session_actions += 1;
-            }
-            break;
-        }
-    }
-    stop.store(true, Ordering::Relaxed);
-    let mut failure = None;
-    for a in actors {
-        match a.join() {
-            Ok(Ok(_)) => {}
-            Ok(Err(e)) => failure = Some(anyhow::anyhow!("actor failed: {e}")),
-            Err(_) => failure = Some(anyhow::anyhow!("an actor thread panicked")),
-        }
-    }
-    let summary = learner.stop();
-    replay.shutdown();
+        Ok(target > 0 && log.stats.actions >= target)
+    })?;
+    let done = run.finish();
     let plot = run_path.join("plots").join("learning_curve.png");
     if let Err(e) = log.plot(&plot, cfg.train.success_window) {
         tracing::warn!("learning curve not drawn: {e:#}");
@@ -170,7 +100,7 @@ pub fn run(common: &CommonArgs, args: &TrainArgs) -> anyhow::Result<()> {
         s.clears,
         plot.display()
     );
-    let summary = summary.context("learner failed")?;
+    let summary = done.learner?;
     eprintln!(
         "learner: {} updates, weights version {}{}",
         summary.updates,
@@ -180,10 +110,10 @@ pub fn run(common: &CommonArgs, args: &TrainArgs) -> anyhow::Result<()> {
             .map(|u| format!(", resumed from update {u}"))
             .unwrap_or_default()
     );
-    if interrupted.load(Ordering::Relaxed) {
+    if done.interrupted {
         eprintln!("interrupted; continue with the same command and --resume");
     }
-    match failure {
+    match done.failure {
         Some(e) => Err(e),
         None => Ok(()),
     }
