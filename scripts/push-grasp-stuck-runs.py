@@ -1,8 +1,10 @@
 #!/usr/bin/env python3
-"""How the failed runs of a push-grasp evaluation ended: for every steps.jsonl under
-the given folders (an `armada eval` or `eval --suite` output), the runs that did not
-clear the workspace, and how many of them repeated one action (primitive, rotation,
-pixel) over their last 11 actions without changing the scene.
+"""How the failed runs of a push-grasp evaluation ended: for every evaluation folder
+(steps.jsonl and metrics.json) under the given folders (an `armada eval` or `eval
+--suite` output), the runs that did not complete (fewer successful grasps than
+objects), how many of them repeated one action (primitive, rotation, pixel) over their
+last 11 actions without changing the scene, and how many ended with the workspace
+empty (objects pushed out).
 
     scripts/push-grasp-stuck-runs.py runs/suite-pg-m1
 """
@@ -17,7 +19,11 @@ for root in sys.argv[1:] or ["."]:
         for line in steps.open():
             r = json.loads(line)
             runs[r["run"]].append(r)
-        failed = [v for v in runs.values() if v[-1]["objects_left"] > 0]
+        counts = json.loads((steps.parent / "metrics.json").read_text())["runs"]
+        failed = [
+            runs[i] for i, c in enumerate(counts) if c["successes"] < c["objects"] and i in runs
+        ]
+        emptied = sum(1 for v in failed if v[-1]["objects_left"] == 0)
         stuck = [
             v
             for v in failed
@@ -28,5 +34,6 @@ for root in sys.argv[1:] or ["."]:
         kinds = collections.Counter(v[-1]["primitive"] for v in stuck)
         print(
             f"{steps.parent}: {len(runs)} runs, {len(failed)} failed, "
-            f"{len(stuck)} of them repeating one action ({dict(kinds)})"
+            f"{len(stuck)} of them repeating one action ({dict(kinds)}), "
+            f"{emptied} ending with objects pushed out"
         )

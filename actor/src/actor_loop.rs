@@ -6,8 +6,8 @@
 //! pick-place.
 
 use crate::adder::{Adder, Step};
+use crate::error::RolloutError;
 use crate::pacing::{Pacer, PacingPlan};
-use crate::rollout::RolloutError;
 use armada_core::weights::{WeightsCheck, WeightsReceiver};
 use armada_core::wire::Observation;
 use armada_core::{Bus, Config, Task};

@@ -13,6 +13,7 @@
 
 pub mod actor_loop;
 pub mod adder;
+pub mod error;
 pub mod eval;
 pub mod pacing;
 pub mod policy;

@@ -6,11 +6,12 @@
 
 use crate::actor_loop::{ActorTask, run_actor};
 use crate::adder::Step;
+pub use crate::error::RolloutError;
 use crate::pacing::{PacingInputs, PacingPlan};
 use crate::policy::{Heuristic, QGreedy};
-use crate::tasks::push_grasp::{EnvError, PushGraspEnv, Scenario};
+use crate::tasks::push_grasp::{PushGraspEnv, Scenario};
 use armada_core::wire::{HeightmapObs, Observation, Primitive};
-use armada_core::{Bus, BusError, Config, Task};
+use armada_core::{Bus, Config, Task};
 use armada_nets::{ActionMask, ActionMaskParams, PushGraspNet, QMaps};
 use prometheus::{IntCounter, IntGauge};
 use rand::{Rng, SeedableRng};
@@ -20,19 +21,6 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 use std::time::Instant;
-use thiserror::Error;
-
-#[derive(Debug, Error)]
-pub enum RolloutError {
-    #[error(transparent)]
-    Env(#[from] EnvError),
-    #[error(transparent)]
-    Bus(#[from] BusError),
-    #[error("network: {0}")]
-    Net(#[from] candle_core::Error),
-    #[error("heightmap: {0}")]
-    Observation(String),
-}
 
 /// One executed action, as the per-action log and the progress line see it.
 #[derive(Debug, Clone, PartialEq, Serialize)]

@@ -9,8 +9,8 @@
 
 use crate::actor_loop::{ActorTask, run_actor};
 use crate::adder::Step;
+use crate::error::RolloutError;
 use crate::pacing::{PacingInputs, PacingPlan};
-use crate::rollout::RolloutError;
 use crate::tasks::pick_place::{PickPlaceEnv, PpObservation};
 use armada_core::sampling::standard_normal as normal;
 use armada_core::wire::{Action, ImageStateObs, Observation};

@@ -3,7 +3,7 @@
 //! and restore its state. [`crate::dqn::Dqn`] and [`crate::sac::Sac`] implement it; one
 //! driver ([`crate::driver`]) runs both.
 
-use crate::driver::LearnerError;
+use crate::error::LearnerError;
 use armada_core::wire::SampledItem;
 use armada_nets::NetworkId;
 use candle_core::Tensor;

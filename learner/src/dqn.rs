@@ -14,7 +14,8 @@
 //! 5. new priorities |Q(s, a) − y| for the replay.
 
 use crate::algorithm::{Algorithm, Batcher, Update};
-use crate::driver::LearnerError;
+pub use crate::error::DqnError;
+use crate::error::LearnerError;
 use armada_core::config::{DqnConfig, PushGraspNetConfig};
 use armada_core::wire::{Action, Observation, Primitive, SampledItem};
 use armada_nets::augment::Augment;
@@ -27,15 +28,6 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::collections::BTreeMap;
 use std::sync::Arc;
-use thiserror::Error;
-
-#[derive(Debug, Error)]
-pub enum DqnError {
-    #[error("network: {0}")]
-    Candle(#[from] candle_core::Error),
-    #[error(transparent)]
-    Checkpoint(#[from] CheckpointError),
-}
 
 /// Seed of the augmentation draws, mixed with the update count (deterministic).
 const AUGMENT_SEED: u64 = 0xa11c_e5ed;

@@ -4,14 +4,15 @@
 //! is all that differs.
 
 use crate::algorithm::Algorithm;
-use crate::dqn::{Dqn, DqnError};
+use crate::dqn::Dqn;
+pub use crate::error::LearnerError;
 use crate::metrics::LearnerMetrics;
 use crate::prefetch::{BatchSource, Fetched, SampleOptions};
 use crate::replay_client::ReplayClient;
 use crate::sac::Sac;
 use armada_core::weights::WeightsPublisher;
 use armada_core::wire::KeyPriority;
-use armada_core::{Bus, BusError, Config, Task};
+use armada_core::{Bus, Config, Task};
 use armada_nets::NetworkId;
 use armada_nets::checkpoint::{self, Checkpoint, CheckpointMeta};
 use std::collections::BTreeMap;
@@ -19,27 +20,6 @@ use std::io::Write;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
-use thiserror::Error;
-
-#[derive(Debug, Error)]
-pub enum LearnerError {
-    #[error(transparent)]
-    Dqn(#[from] DqnError),
-    #[error("network: {0}")]
-    Net(#[from] candle_core::Error),
-    #[error(transparent)]
-    Bus(#[from] BusError),
-    #[error(transparent)]
-    Checkpoint(#[from] checkpoint::CheckpointError),
-    #[error("checkpoint {path} is for {found}, this learner runs {expected}")]
-    WrongCheckpoint {
-        path: String,
-        found: String,
-        expected: String,
-    },
-    #[error("{0}")]
-    Io(String),
-}
 
 /// What a finished learner reports.
 #[derive(Debug, Clone, PartialEq)]

@@ -9,6 +9,7 @@
 //! - [`sac`]: soft actor-critic of the pick-place networks, one update top to bottom;
 //! - [`sac_batch`]: sampled pick-place items to tensors;
 //! - [`prefetch`]: batches made before each update or one ahead on a thread;
+//! - [`error`]: the learner's errors;
 //! - [`replay_client`]: typed access to a replay table over the bus.
 
 #![forbid(unsafe_code)]
@@ -16,6 +17,7 @@
 pub mod algorithm;
 pub mod dqn;
 pub mod driver;
+pub mod error;
 pub mod metrics;
 pub mod prefetch;
 pub mod replay_client;

@@ -12,7 +12,7 @@
 //! 4. target ← τ·critic + (1 − τ)·target.
 
 use crate::algorithm::{Algorithm, Batcher, Tensors, Update};
-use crate::driver::LearnerError;
+use crate::error::LearnerError;
 use armada_core::config::SacConfig;
 use armada_nets::NetworkId;
 use armada_nets::adam::{Adam, AdamParams};
@@ -23,23 +23,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::sync::Arc;
 
-/// A batch of transitions as tensors.
-pub struct SacBatch {
-    /// Prepared images ([`prepare_images`]).
-    pub images: Tensor,
-    /// (B, 26) f32.
-    pub states: Tensor,
-    /// (B, 7) f32 in [−1, 1].
-    pub actions: Tensor,
-    /// (B,) f32.
-    pub rewards: Tensor,
-    pub next_images: Tensor,
-    pub next_states: Tensor,
-    /// (B,) f32: 1 where the episode ended by reaching a terminal state.
-    pub dones: Tensor,
-    /// (B,) f32: 1 for a scripted-expert demonstration's step.
-    pub demos: Tensor,
-}
+pub use crate::sac_batch::SacBatch;
 
 /// What one update measured.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]

@@ -1,10 +1,27 @@
 //! Sampled pick-place items → a [`SacBatch`] of tensors (images expanded and prepared,
 //! rewards scaled, demonstration flags), as the prefetching thread builds it.
 
-use crate::sac::SacBatch;
 use armada_core::wire::{Action, Observation, SampledItem};
 use armada_nets::sac::prepare_images;
 use candle_core::{Device, Tensor};
+
+/// A batch of transitions as tensors.
+pub struct SacBatch {
+    /// Prepared images (`armada_nets::sac::prepare_images`).
+    pub images: Tensor,
+    /// (B, 26) f32.
+    pub states: Tensor,
+    /// (B, 7) f32 in [−1, 1].
+    pub actions: Tensor,
+    /// (B,) f32.
+    pub rewards: Tensor,
+    pub next_images: Tensor,
+    pub next_states: Tensor,
+    /// (B,) f32: 1 where the episode ended by reaching a terminal state.
+    pub dones: Tensor,
+    /// (B,) f32: 1 for a scripted-expert demonstration's step.
+    pub demos: Tensor,
+}
 
 /// Turns sampled items into a batch; items that are not pick-place are an error.
 pub fn to_batch(

@@ -7,7 +7,7 @@ use anyhow::{Context, bail};
 use armada_actor::sim::{Camera, Heightmap};
 use armada_actor::tasks::push_grasp::Scenario;
 use armada_actor::{Adder, Step};
-use armada_core::wire::{self, Action, HeightmapObs, Observation, Primitive, Transition};
+use armada_core::wire::{self, Action, HeightmapObs, Observation, Primitive};
 use armada_core::{Bus, Config, Metrics, Task};
 use armada_learner::ReplayClient;
 use armada_replay::sum_tree::SumTree;
@@ -140,38 +140,13 @@ fn step(obs: &Observation, i: usize, episode_len: usize) -> Step {
     }
 }
 
-/// A successful push-grasp grasp with observation `obs`; `first` steps also carry s_0
-/// (the transition `bench replay` sizes and `bench fuzz` mutates).
-pub(crate) fn grasp_transition(obs: &Observation, first: bool) -> Transition {
-    Transition {
-        task: Task::PushGrasp,
-        episode: 1,
-        step: if first { 0 } else { 1 },
-        obs: first.then(|| obs.clone()),
-        action: Action::PushGrasp {
-            primitive: Primitive::Grasp,
-            rotation: 3,
-            row: 100,
-            col: 120,
-        },
-        reward: 1.0,
-        next_obs: obs.clone(),
-        done: false,
-        truncated: false,
-        change: true,
-        success: true,
-        initial_priority: 1.0,
-        oldest_unacked: 1,
-    }
-}
-
 /// Bytes one transition message takes on the wire; `first` steps also carry s_0.
 fn message_bytes(obs: &Observation, first: bool) -> usize {
     wire::encode(
         "actor-0.1765000000000",
         12345,
         3,
-        &grasp_transition(obs, first),
+        &super::bench_data::grasp_transition(obs, first),
     )
     .len()
 }

@@ -31,7 +31,7 @@ const SLOW_ROUNDS: f64 = 50_000.0;
 fn seeds() -> Vec<Vec<u8>> {
     let hm = HeightmapObs::pack(8, 8, &[9; 8 * 8 * 3], &[0.01; 64], true);
     let obs = Observation::PushGrasp(hm);
-    let t = crate::commands::bench::grasp_transition(&obs, true);
+    let t = super::bench_data::grasp_transition(&obs, true);
     let item = SampledItem {
         key: 7,
         probability: 0.5,

@@ -41,9 +41,6 @@ pub fn run(common: &CommonArgs, args: &EvalArgs) -> anyhow::Result<()> {
     if common.task.unwrap_or(Task::PushGrasp) == Task::PickPlace {
         return super::eval_pick_place::run(cfg, common, args);
     }
-    if args.suite {
-        return super::eval_suite::run(cfg, common, args);
-    }
     let cfg = test_config(cfg, args);
     let mut policy = build_policy(&cfg, args, args.policy)?;
     if args.scenario.len() > 1 {

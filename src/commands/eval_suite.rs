@@ -9,7 +9,7 @@ use super::eval::{
 use crate::cli::{CommonArgs, EvalArgs, EvalPolicy};
 use anyhow::{Context, bail};
 use armada_actor::tasks::push_grasp::Scenario;
-use armada_core::config::Config;
+use armada_core::Task;
 use clap::ValueEnum;
 
 fn policy_name(p: EvalPolicy) -> String {
@@ -37,8 +37,11 @@ fn arrangement_files(args: &EvalArgs) -> anyhow::Result<Vec<std::path::PathBuf>>
     Ok(files)
 }
 
-pub fn run(cfg: Config, common: &CommonArgs, args: &EvalArgs) -> anyhow::Result<()> {
-    let cfg = test_config(cfg, args);
+pub fn run(common: &CommonArgs, args: &EvalArgs) -> anyhow::Result<()> {
+    if common.task.unwrap_or(Task::PushGrasp) != Task::PushGrasp {
+        bail!("--suite evaluates push-grasp policies (drop --task pick-place)");
+    }
+    let cfg = test_config(common.load_config()?, args);
     let files = arrangement_files(args)?;
     let policies = if args.suite_policies.is_empty() {
         let mut p = vec![];

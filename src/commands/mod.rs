@@ -2,6 +2,7 @@
 
 pub mod actor;
 pub mod bench;
+pub mod bench_data;
 pub mod bench_fuzz;
 pub mod bench_net;
 pub mod bench_sac;

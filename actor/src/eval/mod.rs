@@ -8,6 +8,7 @@
 //! - Pick-place ([`pick_place`]): seeded test episodes of the SAC actor, the scripted
 //!   expert or random actions, and their summary ([`pick_place_metrics`]).
 
+mod error;
 mod metrics;
 mod perturb;
 pub mod pick_place;
@@ -15,6 +16,7 @@ pub mod pick_place_metrics;
 mod policies;
 mod protocol;
 
+pub use error::EvalError;
 pub use metrics::{RunCounts, TestMetrics, metrics, wilson_95};
 pub use perturb::{perturbed, test_sim};
 pub use policies::{
@@ -22,18 +24,3 @@ pub use policies::{
     greedy_decision, packed,
 };
 pub use protocol::{TestEvent, TestSpec, run_test};
-
-use crate::tasks::push_grasp::EnvError;
-use thiserror::Error;
-
-#[derive(Debug, Error)]
-pub enum EvalError {
-    #[error(transparent)]
-    Env(#[from] EnvError),
-    #[error("network: {0}")]
-    Net(#[from] candle_core::Error),
-    #[error("heightmap: {0}")]
-    Observation(String),
-    #[error("{0}")]
-    Policy(String),
-}

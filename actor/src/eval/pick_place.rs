@@ -4,7 +4,7 @@
 //! (seed 001's Fig. 10 figures: success, grasp, stages, lift height, time to success,
 //! smoothness, return).
 
-use super::EvalError;
+use super::error::EvalError;
 use super::pick_place_metrics::{EpisodeOutcome, rms_jerk};
 use crate::tasks::pick_place::{ACTION_DIM, PickPlaceEnv};
 use armada_core::config::PickPlaceSimConfig;

@@ -3,7 +3,7 @@
 //! network — the reference's depth heuristics, a random grasp inside the action mask,
 //! and a random action.
 
-use super::EvalError;
+use super::error::EvalError;
 use crate::policy::{Choice, FailedActions, Heuristic, QGreedy};
 use crate::sim::Heightmap;
 use crate::tasks::push_grasp::Outcome;

@@ -3,7 +3,7 @@
 //! `max_actions`; each run is a new scene from the run's seed (preset arrangements
 //! perturbed by [`super::perturbed`]).
 
-use super::EvalError;
+use super::error::EvalError;
 use super::metrics::RunCounts;
 use super::perturb::{perturbed, test_sim};
 use super::policies::{Decision, Executed, TestPolicy};
