@@ -13,6 +13,8 @@ use armada_core::wire::Observation;
 use armada_core::{Bus, Config, Task};
 use armada_nets::checkpoint;
 use candle_core::Var;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -39,6 +41,17 @@ pub trait ActorTask {
     fn weights_changed(&mut self, version: u64);
     /// Environment steps (or actions) taken, what the actor returns.
     fn steps(&self) -> u64;
+}
+
+/// The random generator of actor `index`: derived from the run seed and the index, so
+/// actors differ and a run repeats.
+pub fn actor_rng(cfg: &Config, index: u64) -> ChaCha8Rng {
+    ChaCha8Rng::seed_from_u64(
+        cfg.run
+            .seed
+            .wrapping_mul(0x9e37_79b9_7f4a_7c15)
+            .wrapping_add(index + 1),
+    )
 }
 
 /// The receiver's check of incoming weights: this network's tensors, all finite.

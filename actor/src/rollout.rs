@@ -4,7 +4,7 @@
 //! ([`crate::actor_loop`]: weights, pacing, adder). The same code runs as a thread of
 //! `armada train` and as the process `armada actor`.
 
-use crate::actor_loop::{ActorTask, run_actor};
+use crate::actor_loop::{ActorTask, actor_rng, run_actor};
 use crate::adder::Step;
 pub use crate::error::RolloutError;
 use crate::pacing::{PacingInputs, PacingPlan};
@@ -14,7 +14,7 @@ use armada_core::wire::{HeightmapObs, Observation, Primitive};
 use armada_core::{Bus, Config, Task};
 use armada_nets::{ActionMask, ActionMaskParams, PushGraspNet, QMaps};
 use prometheus::{IntCounter, IntGauge};
-use rand::{Rng, SeedableRng};
+use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use std::sync::Arc;
@@ -426,12 +426,7 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
         cfg.run.seed,
         &armada_nets::default_device(),
     )?;
-    let seed = cfg
-        .run
-        .seed
-        .wrapping_mul(0x9e37_79b9_7f4a_7c15)
-        .wrapping_add(opts.index + 1);
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut rng = actor_rng(cfg, opts.index);
     let scenario = Scenario::Random {
         count: sim.num_objects,
         novel: false,

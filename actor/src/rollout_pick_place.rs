@@ -7,7 +7,7 @@
 //! [`ActorTask`] of the shared actor loop ([`crate::actor_loop`]: weights, pacing,
 //! adder).
 
-use crate::actor_loop::{ActorTask, run_actor};
+use crate::actor_loop::{ActorTask, actor_rng, run_actor};
 use crate::adder::Step;
 use crate::error::RolloutError;
 use crate::pacing::{PacingInputs, PacingPlan};
@@ -17,7 +17,7 @@ use armada_core::wire::{Action, ImageStateObs, Observation};
 use armada_core::{Bus, Config, Task};
 use armada_nets::sac::{SacPolicy, named_vars};
 use prometheus::{IntCounter, IntGauge};
-use rand::{Rng, SeedableRng};
+use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use std::sync::Arc;
@@ -259,12 +259,7 @@ pub fn run_pick_place(
         cfg.run.seed,
         &armada_nets::default_device(),
     )?;
-    let seed = cfg
-        .run
-        .seed
-        .wrapping_mul(0x9e37_79b9_7f4a_7c15)
-        .wrapping_add(opts.index + 1);
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut rng = actor_rng(cfg, opts.index);
     let mut env = PickPlaceEnv::new(sim, rng.random());
     let obs = env.reset(rng.random());
     let stop = opts.stop.clone();
