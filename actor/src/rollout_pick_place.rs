@@ -138,7 +138,9 @@ impl ActorTask for PickPlaceActor<'_> {
     }
 
     fn network_name(&self) -> String {
-        armada_nets::sac::network_name(self.policy.spec.extractor)
+        armada_nets::NetworkId::PickPlace(self.policy.spec.extractor)
+            .name()
+            .into()
     }
 
     fn initial_wait(&self) -> Duration {

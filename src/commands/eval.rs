@@ -329,7 +329,9 @@ pub fn evaluate(
                     "push"
                 };
                 if let (Some(maps), false) = (&decision.maps, args.no_pictures) {
-                    std::fs::create_dir_all(&pictures)?;
+                    if counts.actions == 1 {
+                        std::fs::create_dir_all(&pictures)?;
+                    }
                     let png = pictures.join(format!("run{run:03}_step{:03}.png", counts.actions));
                     crate::qmap_picture::draw(
                         &png,

@@ -455,11 +455,6 @@ pub fn snapshot(m: &VarMap) -> Result<std::collections::BTreeMap<String, Tensor>
 }
 
 /// A policy alone (what an actor needs): the actor network and its parameters.
-/// Name of the SAC networks in weight broadcasts and checkpoints.
-pub fn network_name(extractor: ExtractorKind) -> String {
-    super::NetworkId::PickPlace(extractor).name().into()
-}
-
 pub struct SacPolicy {
     pub spec: SacSpec,
     pub actor: Actor,
