@@ -1,5 +1,6 @@
 //! The push-grasp actor: observe → Q maps → ε-greedy action (or the depth heuristic
-//! after repeated no-change outcomes) → physics → transition to the replay with the
+//! after repeated no-change outcomes; an explored action drawn inside the action mask
+//! skips the network) → physics → transition to the replay with the
 //! actor's |TD| estimate as priority, as an [`ActorTask`] of the shared actor loop
 //! ([`crate::actor_loop`]: weights, pacing, adder). The same code runs as a thread of
 //! `armada train` and as the process `armada actor`.
@@ -10,6 +11,7 @@ pub use crate::error::RolloutError;
 use crate::pacing::{PacingInputs, PacingPlan};
 use crate::policy::{Heuristic, QGreedy};
 use crate::tasks::push_grasp::{PushGraspEnv, Scenario};
+use armada_core::config::Exploration;
 use armada_core::wire::{HeightmapObs, Observation, Primitive};
 use armada_core::{Bus, Config, Task};
 use armada_nets::{ActionMask, ActionMaskParams, PushGraspNet, QMaps};
@@ -181,9 +183,7 @@ fn score(
     o: &Observation,
     mask: Option<ActionMaskParams>,
 ) -> Result<Scored, RolloutError> {
-    let Observation::PushGrasp(h) = o else {
-        return Err(RolloutError::Observation("not a heightmap".into()));
-    };
+    let h = heightmap(o)?;
     let c = h.colour().map_err(RolloutError::Observation)?;
     let d = h.depth_m().map_err(RolloutError::Observation)?;
     Ok(Scored {
@@ -191,6 +191,25 @@ fn score(
         mask: mask.map(|p| ActionMask::new(&d, h.height as usize, h.width as usize, &p)),
     })
 }
+
+fn heightmap(o: &Observation) -> Result<&HeightmapObs, RolloutError> {
+    match o {
+        Observation::PushGrasp(h) => Ok(h),
+        _ => Err(RolloutError::Observation("not a heightmap".into())),
+    }
+}
+
+/// The action mask of an observation alone (an explored action needs no Q maps).
+fn mask_of(o: &Observation, p: &ActionMaskParams) -> Result<ActionMask, RolloutError> {
+    let h = heightmap(o)?;
+    let d = h.depth_m().map_err(RolloutError::Observation)?;
+    Ok(ActionMask::new(&d, h.height as usize, h.width as usize, p))
+}
+
+/// Initial priority of a transition whose Q estimate the actor did not compute (an
+/// explored action chosen without the network): the |TD error| of a wrong prediction
+/// of a full reward, so that the learner soon samples it and sets its own.
+const UNSCORED_PRIORITY: f32 = 1.0;
 
 /// The push-grasp side of an actor ([`ActorTask`]).
 struct PushGraspActor<'a> {
@@ -204,6 +223,9 @@ struct PushGraspActor<'a> {
     obs: Observation,
     /// The Q maps of `obs` under the current weights, when already computed.
     scored: Option<Scored>,
+    /// Whether the next action explores, drawn right after the previous action so
+    /// that the actor skips the network for the next state of an explored one.
+    next_explores: Option<bool>,
     mask: Option<ActionMaskParams>,
     heuristic: Heuristic,
     /// This actor's actions in the run (ε follows them).
@@ -279,33 +301,54 @@ impl ActorTask for PushGraspActor<'_> {
         let acfg = &self.cfg.actor.push_grasp;
         let discount = self.cfg.learner.push_grasp.discount as f32;
         let started = Instant::now();
-        let scored = match self.scored.take() {
-            Some(s) => s,
-            None => score(&self.net, &self.obs, self.mask)?,
-        };
         let epsilon = acfg.epsilon(self.t);
-        let maps = &scored.maps;
-        let mut c = QGreedy::choose(
-            maps,
-            scored.mask.as_ref(),
-            epsilon,
-            acfg.explore,
-            &mut self.rng,
-        );
+        let explores = match self.next_explores.take() {
+            Some(e) => e,
+            None => self.rng.random::<f64>() < epsilon,
+        };
+        // An explored action drawn inside the mask needs no Q maps.
+        let unscored = match (explores, acfg.explore, &self.mask, &self.scored) {
+            (true, Exploration::Masked, Some(p), None) => {
+                QGreedy::explore_in_mask(&mask_of(&self.obs, p)?, &mut self.rng)
+            }
+            _ => None,
+        };
+        let scored = match unscored {
+            Some(_) => None,
+            None => Some(match self.scored.take() {
+                Some(s) => s,
+                None => score(&self.net, &self.obs, self.mask)?,
+            }),
+        };
+        let mut c = match (unscored, &scored) {
+            (Some(c), _) => c,
+            (None, Some(s)) => QGreedy::choose(
+                &s.maps,
+                s.mask.as_ref(),
+                if explores { 1.0 } else { 0.0 },
+                acfg.explore,
+                &mut self.rng,
+            ),
+            (None, None) => unreachable!("scored when not drawn without maps"),
+        };
         let slot = |p: Primitive| if p == Primitive::Push { 0 } else { 1 };
         let mut used_heuristic = false;
         if acfg.heuristic_bootstrap && self.no_change[slot(c.primitive)] >= acfg.bootstrap_after {
             let h = self.env.observe();
-            if let Some(hc) =
-                self.heuristic
-                    .choose(c.primitive, &h.height, h.rows, h.cols, maps.rotations)
+            let rotations = self.cfg.sim.push_grasp.num_rotations as usize;
+            if let Some(hc) = self
+                .heuristic
+                .choose(c.primitive, &h.height, h.rows, h.cols, rotations)
             {
                 // Keep the network's Q of that pixel as the prediction (priority).
-                let i = (hc.rotation * maps.rows + hc.row) * maps.cols + hc.col;
-                let q = match c.primitive {
-                    Primitive::Push => maps.push[i],
-                    Primitive::Grasp => maps.grasp[i],
-                };
+                let q = scored.as_ref().map_or(0.0, |s| {
+                    let m = &s.maps;
+                    let i = (hc.rotation * m.rows + hc.row) * m.cols + hc.col;
+                    match c.primitive {
+                        Primitive::Push => m.push[i],
+                        Primitive::Grasp => m.grasp[i],
+                    }
+                });
                 c = crate::policy::Choice {
                     q,
                     explored: c.explored,
@@ -326,19 +369,24 @@ impl ActorTask for PushGraspActor<'_> {
         let next = to_obs(&self.env);
         let cleared = out.objects_left == 0;
         // Ape-X: the actor's own |TD| estimate as the initial priority; the next state's
-        // maps are needed for the next action anyway.
-        let next_scored = if out.needs_reset {
+        // maps are needed for the next action anyway, unless it explores.
+        let next_explores = self.rng.random::<f64>() < acfg.epsilon(self.t);
+        self.next_explores = Some(next_explores);
+        let skip_next = next_explores && acfg.explore == Exploration::Masked && self.mask.is_some();
+        let next_scored = if out.needs_reset || skip_next {
             None
         } else {
             Some(score(&self.net, &next, self.mask)?)
         };
-        let future = match &next_scored {
-            Some(n) if out.change || out.grasp_success => {
-                discount * n.maps.best_value(n.mask.as_ref())
+        let wants_future = (out.change || out.grasp_success) && !out.needs_reset;
+        let priority = match (&scored, &next_scored) {
+            (Some(_), Some(n)) if wants_future => {
+                let future = discount * n.maps.best_value(n.mask.as_ref());
+                (out.reward + future - c.q).abs().max(1e-3)
             }
-            _ => 0.0,
+            (Some(_), _) if !wants_future => (out.reward - c.q).abs().max(1e-3),
+            _ => UNSCORED_PRIORITY.max(out.reward.abs()),
         };
-        let priority = (out.reward + future - c.q).abs().max(1e-3);
         let step = Step {
             action: c.wire_action(),
             reward: out.reward,
@@ -427,9 +475,9 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
         &armada_nets::default_device(),
     )?;
     let mut rng = actor_rng(cfg, opts.index);
-    let scenario = Scenario::Random {
+    let scenario = Scenario::Training {
         count: sim.num_objects,
-        novel: false,
+        structured_fraction: sim.structured_scene_fraction,
     };
     let env = PushGraspEnv::new(sim, scenario, rng.random())?;
     let obs = to_obs(&env);
@@ -443,6 +491,7 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
         env,
         obs,
         scored: None,
+        next_explores: None,
         mask: sim.action_mask_params(),
         heuristic: Heuristic::default(),
         t: opts.start_action,

@@ -271,6 +271,7 @@ fn scenario_name(s: &Scenario) -> String {
         Scenario::Random { count, novel } => {
             format!("random {count}{}", if *novel { " novel" } else { "" })
         }
+        Scenario::Training { count, .. } => format!("training {count}"),
         Scenario::Fixed { name, .. } => name.clone(),
     }
 }

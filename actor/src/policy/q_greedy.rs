@@ -49,6 +49,27 @@ impl Choice {
 pub struct QGreedy;
 
 impl QGreedy {
+    /// An explored action of [`Exploration::Masked`] without Q maps, so that the actor
+    /// need not run the network for it: the primitive at random, then the pixel and
+    /// rotation uniformly among those the mask allows (`q` is 0: unknown). None when
+    /// the mask allows no action of the drawn primitive.
+    pub fn explore_in_mask(mask: &ActionMask, rng: &mut impl Rng) -> Option<Choice> {
+        let primitive = if rng.random::<bool>() {
+            Primitive::Push
+        } else {
+            Primitive::Grasp
+        };
+        let (rotation, row, col) = mask.sample(primitive == Primitive::Grasp, rng)?;
+        Some(Choice {
+            primitive,
+            rotation,
+            row,
+            col,
+            q: 0.0,
+            explored: true,
+        })
+    }
+
     /// The greedy action (ε = 0), or with probability ε an explored one.
     pub fn choose(
         maps: &QMaps,

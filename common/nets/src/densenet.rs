@@ -185,13 +185,46 @@ impl DenseNet {
     /// (N, 3, H, W) → (N, C_out, H/stride, W/stride). A one-channel input stands for
     /// that plane copied into all three channels (the reference's depth input).
     pub fn forward(&self, x: &Tensor, stats: NormStats, update: bool) -> Result<Tensor> {
+        let mut levels = self.forward_levels(x, stats, update)?;
+        levels
+            .pop()
+            .ok_or_else(|| candle_core::Error::Msg("a trunk without levels".into()))
+    }
+
+    /// Channels of each of [`DenseNet::forward_levels`]' outputs.
+    pub fn level_channels(&self) -> Vec<usize> {
+        let s = &self.spec;
+        let mut out = vec![s.init_features];
+        let mut c = s.init_features;
+        for (i, &n) in s.blocks.iter().enumerate() {
+            c += n * s.growth;
+            if i + 1 < s.blocks.len() {
+                out.push(c);
+                c /= 2;
+            }
+        }
+        out.push(c);
+        out
+    }
+
+    /// The features at every stride, finest first: the stem (after its BatchNorm and
+    /// ReLU, stride 2), each dense block's output before its transition (strides 4,
+    /// 8, …), and last the final features of [`DenseNet::forward`].
+    pub fn forward_levels(
+        &self,
+        x: &Tensor,
+        stats: NormStats,
+        update: bool,
+    ) -> Result<Vec<Tensor>> {
+        let mut levels = Vec::with_capacity(self.blocks.len() + 1);
         let x = if x.dim(1)? == 1 {
             self.conv0.forward_replicated(x)?
         } else {
             self.conv0.forward(x)?
         };
-        let x = self.norm0.forward_relu(&x, stats, update)?;
-        let mut x = max_pool_3x3_s2(&x)?;
+        let stem = self.norm0.forward_relu(&x, stats, update)?;
+        let mut x = max_pool_3x3_s2(&stem)?;
+        levels.push(stem);
         for (b, layers) in self.blocks.iter().enumerate() {
             if self.fused_blocks && dense_block::supported(&x) {
                 let refs: Vec<LayerRefs> = layers
@@ -216,10 +249,12 @@ impl DenseNet {
             }
             if let Some(t) = self.transitions.get(b) {
                 let y = t.norm.forward_relu(&x, stats, update)?;
+                levels.push(x);
                 x = avg_pool_2x2(&t.conv.forward(&y)?)?;
             }
         }
-        self.norm5.forward(&x, stats, update)
+        levels.push(self.norm5.forward(&x, stats, update)?);
+        Ok(levels)
     }
 }
 

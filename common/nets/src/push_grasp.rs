@@ -8,7 +8,7 @@ use super::densenet::{DenseNet, DenseNetSpec};
 use super::layers::{Conv, Norm, NormStats};
 use super::rotation::RotationTables;
 use super::seeded_init::seeded_builder;
-use armada_core::config::{NetPreset, PushGraspNetConfig, Sharing};
+use armada_core::config::{NetPreset, PushGraspNetConfig};
 use candle_core::backprop::GradStore;
 use candle_core::{DType, Device, Result, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
@@ -38,6 +38,10 @@ pub struct PushGraspNetSpec {
     pub rotations: usize,
     /// One colour and one depth trunk for both primitives instead of two each.
     pub share_trunk: bool,
+    /// Q maps at stride 2 from [`FineHead`] instead of at the trunk's stride from
+    /// [`Head`] (not in docs/reference.md).
+    #[serde(default)]
+    pub fine_head: bool,
     pub batchnorm: BatchNormMode,
     /// Rotations per forward pass when computing all Q maps.
     pub inference_batch: usize,
@@ -53,13 +57,15 @@ impl PushGraspNetSpec {
             input_scale: 2.0,
             rotations,
             share_trunk: false,
+            fine_head: false,
             batchnorm: BatchNormMode::AlwaysTrain,
             inference_batch: 1,
         }
     }
 
     /// The 2-core network: compact DenseNet trunks shared by both primitives, on 4 mm
-    /// pixels; its Q grid has the reference's 32 mm cells (stride 8 at 4 mm).
+    /// pixels, with Q maps on 8 mm cells from the fine head (the trunk's stride 8
+    /// alone gives the reference's 32 mm cells).
     pub fn compact(rotations: usize) -> Self {
         Self {
             name: NetworkId::PushGrasp(NetPreset::Compact).name().into(),
@@ -68,6 +74,7 @@ impl PushGraspNetSpec {
             input_scale: 0.5,
             rotations,
             share_trunk: true,
+            fine_head: true,
             batchnorm: BatchNormMode::AlwaysTrain,
             inference_batch: 8,
         }
@@ -88,6 +95,7 @@ impl PushGraspNetSpec {
             input_scale: 1.0,
             rotations,
             share_trunk: true,
+            fine_head: false,
             batchnorm: BatchNormMode::AlwaysTrain,
             inference_batch: 4,
         }
@@ -95,6 +103,15 @@ impl PushGraspNetSpec {
 }
 
 impl PushGraspNetSpec {
+    /// Stride of the Q grid in network input pixels.
+    pub fn output_stride(&self) -> usize {
+        if self.fine_head {
+            FineHead::STRIDE
+        } else {
+            self.trunk.stride()
+        }
+    }
+
     /// The network `cfg` describes, for `rotations` rotations.
     pub fn from_config(cfg: &PushGraspNetConfig, rotations: usize) -> Self {
         let mut s = match cfg.preset {
@@ -108,11 +125,8 @@ impl PushGraspNetSpec {
         if cfg.inference_batch > 0 {
             s.inference_batch = cfg.inference_batch;
         }
-        match cfg.share_trunk {
-            Sharing::Preset => {}
-            Sharing::Yes => s.share_trunk = true,
-            Sharing::No => s.share_trunk = false,
-        }
+        s.share_trunk = cfg.share_trunk.or_preset(s.share_trunk);
+        s.fine_head = cfg.fine_head.or_preset(s.fine_head);
         s.batchnorm = cfg.batchnorm;
         s
     }
@@ -141,6 +155,96 @@ impl Head {
         let x = self.conv0.forward(&x)?;
         let x = self.norm1.forward_relu(&x, s, u)?;
         self.conv1.forward(&x)
+    }
+}
+
+/// The fine head: a top-down decoder (as a feature pyramid network's) from the final
+/// features (trunk stride) through the first dense block's output (stride 4) to the
+/// stem's (stride 2): at each level the coarser map is upsampled 2× (nearest) and a
+/// 1×1 projection of that level's features is added; then BN → ReLU → 1×1 conv to one
+/// Q value per stride-2 cell. Needs a trunk of at least two dense blocks.
+pub struct FineHead {
+    top_norm: Norm,
+    top: Conv,
+    mid_norm: Norm,
+    mid: Conv,
+    low: Conv,
+    out_norm0: Norm,
+    out_conv0: Conv,
+    out_norm1: Norm,
+    out_conv1: Conv,
+    /// Nearest-upsampling factor from the final features to the first block's.
+    top_up: usize,
+}
+
+impl FineHead {
+    /// Output stride: the stem's.
+    pub const STRIDE: usize = 2;
+
+    /// `levels`: the channels of the (colour and depth concatenated) trunk levels, as
+    /// [`DenseNet::level_channels`] doubled; `trunk_stride` the final level's stride.
+    pub fn new(
+        levels: &[usize],
+        trunk_stride: usize,
+        hidden: usize,
+        vb: VarBuilder,
+    ) -> Result<Self> {
+        if levels.len() < 3 || trunk_stride < 4 {
+            candle_core::bail!("the fine head needs a trunk of at least two dense blocks");
+        }
+        let (low, mid, top) = (levels[0], levels[1], levels[levels.len() - 1]);
+        Ok(Self {
+            top_norm: Norm::new(top, vb.pp("top_norm"))?,
+            top: Conv::new(top, hidden, 1, 1, 0, vb.pp("top"))?,
+            mid_norm: Norm::new(mid, vb.pp("mid_norm"))?,
+            mid: Conv::new(mid, hidden, 1, 1, 0, vb.pp("mid"))?,
+            low: Conv::new(low, hidden, 1, 1, 0, vb.pp("low"))?,
+            out_norm0: Norm::new(hidden, vb.pp("out_norm0"))?,
+            out_conv0: Conv::new(hidden, hidden, 1, 1, 0, vb.pp("out_conv0"))?,
+            out_norm1: Norm::new(hidden, vb.pp("out_norm1"))?,
+            out_conv1: Conv::new(hidden, 1, 1, 1, 0, vb.pp("out_conv1"))?,
+            top_up: trunk_stride / 4,
+        })
+    }
+
+    pub fn forward(&self, levels: &[Tensor], s: NormStats, u: bool) -> Result<Tensor> {
+        let top = &levels[levels.len() - 1];
+        let t = self.top.forward(&self.top_norm.forward_relu(top, s, u)?)?;
+        let t = upsample(&t, self.top_up)?;
+        let t = (t + self
+            .mid
+            .forward(&self.mid_norm.forward_relu(&levels[1], s, u)?)?)?;
+        // The stem's features already passed BatchNorm and ReLU.
+        let t = (upsample(&t, 2)? + self.low.forward(&levels[0])?)?;
+        let t = self
+            .out_conv0
+            .forward(&self.out_norm0.forward_relu(&t, s, u)?)?;
+        self.out_conv1
+            .forward(&self.out_norm1.forward_relu(&t, s, u)?)
+    }
+}
+
+/// Nearest upsampling of N×C×H×W by `f`.
+fn upsample(x: &Tensor, f: usize) -> Result<Tensor> {
+    if f == 1 {
+        return Ok(x.clone());
+    }
+    let (_, _, h, w) = x.dims4()?;
+    x.upsample_nearest2d(h * f, w * f)
+}
+
+/// One primitive's head.
+pub enum QHead {
+    Coarse(Head),
+    Fine(FineHead),
+}
+
+impl QHead {
+    fn forward(&self, levels: &[Tensor], s: NormStats, u: bool) -> Result<Tensor> {
+        match self {
+            QHead::Coarse(h) => h.forward(&levels[levels.len() - 1], s, u),
+            QHead::Fine(h) => h.forward(levels, s, u),
+        }
     }
 }
 
@@ -193,8 +297,8 @@ pub struct PushGraspNet {
     /// Colour and depth trunks: [push_colour, push_depth, grasp_colour, grasp_depth],
     /// or two when shared.
     trunks: Vec<DenseNet>,
-    push_head: Head,
-    grasp_head: Head,
+    push_head: QHead,
+    grasp_head: QHead,
 }
 
 impl PushGraspNet {
@@ -226,14 +330,32 @@ impl PushGraspNet {
             .iter()
             .map(|n| DenseNet::new(&spec.trunk, vb.pp(*n)))
             .collect::<Result<Vec<_>>>()?;
-        let c = 2 * spec.trunk.out_channels();
-        let push_head = Head::new(c, spec.head_hidden, vb.pp("push.head"))?;
-        let grasp_head = Head::new(c, spec.head_hidden, vb.pp("grasp.head"))?;
-        let tables = RotationTables::new(
+        let head = |name: &str| -> Result<QHead> {
+            let vb = vb.pp(name);
+            Ok(if spec.fine_head {
+                let levels: Vec<usize> = trunks[0].level_channels().iter().map(|c| 2 * c).collect();
+                QHead::Fine(FineHead::new(
+                    &levels,
+                    spec.trunk.stride(),
+                    spec.head_hidden,
+                    vb,
+                )?)
+            } else {
+                QHead::Coarse(Head::new(
+                    2 * spec.trunk.out_channels(),
+                    spec.head_hidden,
+                    vb,
+                )?)
+            })
+        };
+        let push_head = head("push.head")?;
+        let grasp_head = head("grasp.head")?;
+        let tables = RotationTables::with_output_stride(
             rows,
             cols,
             spec.input_scale,
             spec.trunk.stride(),
+            spec.output_stride(),
             spec.rotations,
         );
         Ok(Self {
@@ -345,7 +467,8 @@ impl PushGraspNet {
         ))
     }
 
-    /// Concatenated colour and depth features of one primitive's trunks.
+    /// Concatenated colour and depth features of one primitive's trunks, at every
+    /// level ([`DenseNet::forward_levels`]; only the last without the fine head).
     fn features(
         &self,
         grasp: bool,
@@ -353,20 +476,32 @@ impl PushGraspNet {
         depth: &Tensor,
         s: NormStats,
         u: bool,
-    ) -> Result<Tensor> {
+    ) -> Result<Vec<Tensor>> {
         let base = if self.spec.share_trunk || !grasp {
             0
         } else {
             2
         };
-        let fc = self.trunks[base].forward(colour, s, u)?;
         // The depth input is one plane standing for the reference's three identical
         // copies; the stem sums its kernel over input channels, which is exact.
-        let fd = self.trunks[base + 1].forward(depth, s, u)?;
-        Tensor::cat(&[&fc, &fd], 1)
+        let (fc, fd) = if self.spec.fine_head {
+            (
+                self.trunks[base].forward_levels(colour, s, u)?,
+                self.trunks[base + 1].forward_levels(depth, s, u)?,
+            )
+        } else {
+            (
+                vec![self.trunks[base].forward(colour, s, u)?],
+                vec![self.trunks[base + 1].forward(depth, s, u)?],
+            )
+        };
+        fc.iter()
+            .zip(&fd)
+            .map(|(c, d)| Tensor::cat(&[c, d], 1))
+            .collect()
     }
 
-    fn head(&self, grasp: bool, f: &Tensor, s: NormStats, u: bool) -> Result<Tensor> {
+    fn head(&self, grasp: bool, f: &[Tensor], s: NormStats, u: bool) -> Result<Tensor> {
         if grasp {
             self.grasp_head.forward(f, s, u)
         } else {

@@ -70,13 +70,27 @@ impl RotationTables {
     /// smallest multiple of `stride` that covers the diagonal of the scaled heightmap
     /// (reference: 640).
     pub fn new(rows: usize, cols: usize, scale: f64, stride: usize, rotations: usize) -> Self {
+        Self::with_output_stride(rows, cols, scale, stride, stride, rotations)
+    }
+
+    /// As [`RotationTables::new`] for a head whose output has stride `out_stride`
+    /// (dividing `stride`, the trunk's, which still fixes the padded side).
+    pub fn with_output_stride(
+        rows: usize,
+        cols: usize,
+        scale: f64,
+        stride: usize,
+        out_stride: usize,
+        rotations: usize,
+    ) -> Self {
+        debug_assert!(out_stride > 0 && stride.is_multiple_of(out_stride));
         let (sr, sc) = (
             (rows as f64 * scale).round() as usize,
             (cols as f64 * scale).round() as usize,
         );
         let diag = ((sr * sr + sc * sc) as f64).sqrt();
         let side = (diag / stride as f64).ceil() as usize * stride;
-        let grid = side / stride;
+        let grid = side / out_stride;
         let (pad_r, pad_c) = ((side - sr) / 2, (side - sc) / 2);
         let mut input = Vec::with_capacity(rotations);
         let mut back = Vec::with_capacity(rotations);
@@ -121,7 +135,7 @@ impl RotationTables {
         }
         // Bilinear ×(stride/scale) upsampling (align_corners = False), then the crop that
         // puts heightmap pixel (r, c) at (r + crop_r, c + crop_c) of the upsampled map.
-        let factor = stride as f64 / scale;
+        let factor = out_stride as f64 / scale;
         let (crop_r, crop_c) = (pad_r as f64 / scale, pad_c as f64 / scale);
         let axis = |u: f64| -> (usize, usize, f32) {
             let src = ((u + 0.5) / factor - 0.5).max(0.0);
@@ -211,6 +225,10 @@ mod tests {
         let c = RotationTables::new(224, 224, 0.5, 8, 16);
         assert_eq!(c.side, 160);
         assert_eq!(c.grid, 20);
+        // The fine head: the trunk still fixes the side, the head's stride the grid.
+        let f = RotationTables::with_output_stride(224, 224, 0.5, 8, 2, 16);
+        assert_eq!(f.side, 160);
+        assert_eq!(f.grid, 80);
     }
 
     /// A bright cell at distance d along (cos θ, sin θ) from the centre appears to the

@@ -6,6 +6,7 @@ pub mod env;
 pub mod oracle;
 pub mod primitives;
 pub mod scenario;
+pub mod structured;
 
 pub use env::{EnvError, Outcome, PgAction, PushGraspEnv};
 pub use scenario::{PlacedObject, Scenario, ScenarioError};

@@ -50,6 +50,13 @@ pub struct PlacedObject {
 pub enum Scenario {
     /// `count` blocks dropped at random (docs/reference.md §3). `novel` uses the novel shapes.
     Random { count: usize, novel: bool },
+    /// Training scenes: with probability `structured_fraction` a generated structured
+    /// group ([`super::structured`]) with the other of the `count` blocks dropped at
+    /// random, otherwise `count` blocks dropped at random.
+    Training {
+        count: usize,
+        structured_fraction: f64,
+    },
     /// A fixed arrangement.
     Fixed {
         name: String,
@@ -253,30 +260,49 @@ impl Scenario {
                     .collect();
                 scene.drop_objects(&shapes, &mut rng);
             }
-            Scenario::Fixed { objects, .. } => {
-                for o in objects {
-                    let rot = Rotation::from_rotation_z(o.world_turn as f32)
-                        * Rotation::from_rotation_x(o.euler[0] as f32)
-                        * Rotation::from_rotation_y(o.euler[1] as f32)
-                        * Rotation::from_rotation_z(o.euler[2] as f32);
-                    let mut pos = Vector::new(
-                        o.position[0] as f32,
-                        o.position[1] as f32,
-                        o.position[2] as f32,
-                    );
-                    if o.lower_to_table {
-                        // Put the lowest point of the rotated shape at the given height.
-                        let aabb = o.shape.shape().compute_aabb(&Pose::from_rotation(rot));
-                        pos.z = o.position[2] as f32 - aabb.mins.z + 1e-4;
-                    }
-                    scene.add_object(o.shape, o.colour, Pose::from_parts(pos, rot));
+            Scenario::Training {
+                count,
+                structured_fraction,
+            } => {
+                let set = &BlockShape::TRAINING;
+                let mut placed = 0;
+                if rng.random_bool(structured_fraction.clamp(0.0, 1.0)) {
+                    let group = super::structured::generate(cfg, set, *count, &mut rng);
+                    placed = group.len();
+                    place_objects(&mut scene, &group);
                 }
-                scene.settle();
+                let shapes: Vec<BlockShape> = (placed..*count)
+                    .map(|_| set[rng.random_range(0..set.len())])
+                    .collect();
+                scene.drop_objects(&shapes, &mut rng);
             }
+            Scenario::Fixed { objects, .. } => place_objects(&mut scene, objects),
         }
         scene.update_queries();
         scene
     }
+}
+
+/// Places `objects` as given and lets them settle.
+fn place_objects(scene: &mut Scene, objects: &[PlacedObject]) {
+    for o in objects {
+        let rot = Rotation::from_rotation_z(o.world_turn as f32)
+            * Rotation::from_rotation_x(o.euler[0] as f32)
+            * Rotation::from_rotation_y(o.euler[1] as f32)
+            * Rotation::from_rotation_z(o.euler[2] as f32);
+        let mut pos = Vector::new(
+            o.position[0] as f32,
+            o.position[1] as f32,
+            o.position[2] as f32,
+        );
+        if o.lower_to_table {
+            // Put the lowest point of the rotated shape at the given height.
+            let aabb = o.shape.shape().compute_aabb(&Pose::from_rotation(rot));
+            pos.z = o.position[2] as f32 - aabb.mins.z + 1e-4;
+        }
+        scene.add_object(o.shape, o.colour, Pose::from_parts(pos, rot));
+    }
+    scene.settle();
 }
 
 #[cfg(test)]

@@ -37,13 +37,24 @@ pub enum NetPreset {
     Tiny,
 }
 
-/// Whether the primitives share their trunks.
+/// A yes/no choice whose default is the network preset's.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
-pub enum Sharing {
+pub enum Toggle {
     Preset,
     Yes,
     No,
+}
+
+impl Toggle {
+    /// The choice, with `preset` standing for `Preset`.
+    pub fn or_preset(self, preset: bool) -> bool {
+        match self {
+            Toggle::Preset => preset,
+            Toggle::Yes => true,
+            Toggle::No => false,
+        }
+    }
 }
 
 /// The push-grasp Q-networks.
@@ -56,7 +67,13 @@ pub struct PushGraspNetConfig {
     pub input_scale: f64,
     /// One colour and one depth trunk for both primitives: "preset" (reference no,
     /// compact yes), "yes" or "no".
-    pub share_trunk: Sharing,
+    pub share_trunk: Toggle,
+    /// Q maps at stride 2 (8 mm cells on the compact network's 4 mm pixels) from a
+    /// top-down decoder over the trunks' stem, first-block and final features, instead
+    /// of at the trunk's stride (32 mm): "preset" (reference no, compact yes), "yes" or
+    /// "no". Not in docs/reference.md, whose 1 mm input gives 32 mm cells at stride 32
+    /// upsampled 16× without such a decoder.
+    pub fine_head: Toggle,
     /// always-train (docs/reference.md §6: BatchNorm never leaves train mode) |
     /// eval-when-acting (running statistics for acting and targets).
     pub batchnorm: BatchNormMode,
@@ -69,7 +86,8 @@ impl Default for PushGraspNetConfig {
         Self {
             preset: NetPreset::Compact,
             input_scale: 0.0,
-            share_trunk: Sharing::Preset,
+            share_trunk: Toggle::Preset,
+            fine_head: Toggle::Preset,
             batchnorm: BatchNormMode::AlwaysTrain,
             inference_batch: 0,
         }
@@ -295,7 +313,7 @@ impl Default for PushGraspActorConfig {
             epsilon_schedule: EpsilonSchedule::Linear,
             epsilon_start: 0.5,
             epsilon_decay: 0.9998,
-            epsilon_decay_actions: 4000,
+            epsilon_decay_actions: 10000,
             epsilon_min: 0.05,
             explore: Exploration::Masked,
             initial_weights_wait_s: 10.0,
@@ -360,7 +378,7 @@ impl Default for TrainConfig {
     fn default() -> Self {
         Self {
             actors: 1,
-            max_actions: 5000,
+            max_actions: 15000,
             progress_every: 10,
             success_window: 200,
             max_env_steps: 40_000,

@@ -14,7 +14,7 @@ pub use action_mask::{ActionMaskParams, FingerCheck};
 pub use eval::{EvalConfig, PushGraspEvalConfig};
 pub use learning::{
     ActorConfig, BatchNormMode, DqnConfig, EpsilonSchedule, Exploration, LearnerConfig, NetConfig,
-    NetPreset, PushGraspActorConfig, PushGraspNetConfig, Sharing, TrainConfig,
+    NetPreset, PushGraspActorConfig, PushGraspNetConfig, Toggle, TrainConfig,
 };
 pub use pick_place::{
     ExtractorKind, ObjectSource, PickPlaceMode, PickPlaceSimConfig, SacConfig, SacNetConfig,
@@ -99,6 +99,11 @@ pub struct PushGraspSimConfig {
     pub depth_noise_std: f64,
     /// Objects dropped per scene (docs/reference.md §3: `--num_obj` 10).
     pub num_objects: usize,
+    /// Share of training scenes that start from a generated structured arrangement (a
+    /// row, grid, tight cluster or pairs of touching blocks, the rest of the blocks
+    /// dropped at random around it) instead of a random drop. Not in
+    /// docs/reference.md, which trains on random drops only. Training actors only.
+    pub structured_scene_fraction: f64,
     /// Drop height and the margin kept from the workspace edges (docs/reference.md §3: 0.15, 0.1).
     pub drop_height: f64,
     pub drop_margin: f64,
@@ -206,6 +211,7 @@ impl Default for PushGraspSimConfig {
             camera_target: [-0.5, 0.0, 0.0],
             depth_noise_std: 0.0,
             num_objects: 10,
+            structured_scene_fraction: 0.5,
             drop_height: 0.15,
             drop_margin: 0.1,
             object_density: 700.0,
@@ -349,6 +355,9 @@ impl PushGraspSimConfig {
         }
         if self.num_objects > 100 {
             return Err(bad("num_objects", "at most 100"));
+        }
+        if !(0.0..=1.0).contains(&self.structured_scene_fraction) {
+            return Err(bad("structured_scene_fraction", "must be in [0, 1]"));
         }
         if !(self.physics_dt > 0.0 && self.physics_dt <= 0.05) {
             return Err(bad("physics_dt", "must be in (0, 0.05] s"));
@@ -535,7 +544,7 @@ impl TableConfig {
             importance_exponent: 0.4,
             importance_anneal_samples: 10_000,
             min_size_to_sample: 4,
-            samples_per_insert: 2.0,
+            samples_per_insert: 1.0,
             error_buffer: 200.0,
             priority_epsilon: 1e-3,
         }
