@@ -22,7 +22,6 @@ fn main() {
         Command::Train(a) => commands::train::run(&cli.common, a),
         Command::Learner(a) => commands::learner::run(&cli.common, a),
         Command::Actor(a) => commands::actor::run(&cli.common, a),
-        Command::Eval(a) if a.suite => commands::eval_suite::run(&cli.common, a),
         Command::Eval(a) => commands::eval::run(&cli.common, a),
         Command::Report(a) => commands::report::run(&cli.common, a),
         Command::Replay(a) => commands::replay::run(&cli.common, a),

@@ -336,9 +336,9 @@ impl ActorTask for PushGraspActor<'_> {
         if acfg.heuristic_bootstrap && self.no_change[slot(c.primitive)] >= acfg.bootstrap_after {
             let h = self.env.observe();
             let rotations = self.cfg.sim.push_grasp.num_rotations as usize;
-            if let Some(hc) = self
-                .heuristic
-                .choose(c.primitive, &h.height, h.rows, h.cols, rotations)
+            if let Some(hc) =
+                self.heuristic
+                    .choose(c.primitive, &h.height, h.rows, h.cols, rotations)
             {
                 // Keep the network's Q of that pixel as the prediction (priority).
                 let q = scored.as_ref().map_or(0.0, |s| {

@@ -36,8 +36,6 @@ pub struct InProcessRun {
 
 /// What a finished run reports.
 pub struct Finished {
-    /// Steps (actions) of all actors in this session.
-    pub steps: u64,
     pub learner: anyhow::Result<LearnerSummary>,
     /// An actor that failed.
     pub failure: Option<anyhow::Error>,
@@ -150,10 +148,10 @@ impl InProcessRun {
     /// Stops the actors, the learner (final checkpoint) and the replay.
     pub fn finish(self) -> Finished {
         self.stop.store(true, Ordering::Relaxed);
-        let (mut steps, mut failure) = (0, None);
+        let mut failure = None;
         for a in self.actors {
             match a.join() {
-                Ok(Ok(n)) => steps += n,
+                Ok(Ok(_)) => {}
                 Ok(Err(e)) => failure = Some(anyhow::anyhow!("actor failed: {e}")),
                 Err(_) => failure = Some(anyhow::anyhow!("an actor thread panicked")),
             }
@@ -161,7 +159,6 @@ impl InProcessRun {
         let learner = self.learner.stop().context("learner failed");
         self.replay.shutdown();
         Finished {
-            steps,
             learner,
             failure,
             interrupted: self.interrupted.load(Ordering::Relaxed),

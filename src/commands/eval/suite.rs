@@ -3,13 +3,14 @@
 //! table (`report.md`, `metrics.json`) with each evaluation's own report beside it
 //! (`<out>/<policy>/<set>/`).
 
-use super::eval::{
+use super::push_grasp::{
     build_policy, completion_cell, evaluate, evaluate_arrangements, raw_grasp_cell, test_config,
 };
+use super::{Evaluated, write_report};
 use crate::cli::{CommonArgs, EvalArgs, EvalPolicy};
 use anyhow::{Context, bail};
 use armada_actor::tasks::push_grasp::Scenario;
-use armada_core::Task;
+use armada_core::config::Config;
 use clap::ValueEnum;
 
 fn policy_name(p: EvalPolicy) -> String {
@@ -37,11 +38,8 @@ fn arrangement_files(args: &EvalArgs) -> anyhow::Result<Vec<std::path::PathBuf>>
     Ok(files)
 }
 
-pub fn run(common: &CommonArgs, args: &EvalArgs) -> anyhow::Result<()> {
-    if common.task.unwrap_or(Task::PushGrasp) != Task::PushGrasp {
-        bail!("--suite evaluates push-grasp policies (drop --task pick-place)");
-    }
-    let cfg = test_config(common.load_config()?, args);
+pub fn run(cfg: Config, common: &CommonArgs, args: &EvalArgs) -> anyhow::Result<Evaluated> {
+    let cfg = test_config(cfg, args);
     let files = arrangement_files(args)?;
     let policies = if args.suite_policies.is_empty() {
         let mut p = vec![];
@@ -109,19 +107,9 @@ pub fn run(common: &CommonArgs, args: &EvalArgs) -> anyhow::Result<()> {
         "seed": common.seed.unwrap_or(cfg.run.seed),
         "policies": rows,
     });
-    std::fs::create_dir_all(&args.out)?;
-    std::fs::write(
-        args.out.join("metrics.json"),
-        serde_json::to_string_pretty(&json)?,
-    )?;
     let md = suite_table(&json, args);
-    std::fs::write(args.out.join("report.md"), &md)?;
-    if args.json {
-        println!("{}", serde_json::to_string(&json)?);
-    } else {
-        println!("{md}");
-    }
-    Ok(())
+    write_report(&args.out, &json, &md)?;
+    Ok(Evaluated { json, summary: md })
 }
 
 /// The suite's table: a row per policy, per set completion, raw grasp success and

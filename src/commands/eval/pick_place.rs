@@ -4,6 +4,7 @@
 //! in hybrid or pure mode, with the panels of seed 001's Fig. 10 as PNG, `report.md`,
 //! `metrics.json` and `episodes.jsonl`.
 
+use super::{Evaluated, write_report};
 use crate::cli::{CommonArgs, EvalArgs, EvalPolicy, ModeArg};
 use crate::plots::{Series, bar_chart, line_chart, point_chart};
 use anyhow::{Context, bail};
@@ -66,7 +67,7 @@ fn load_policy(cfg: &mut Config, dir: &Path) -> anyhow::Result<SacPolicy> {
     Ok(policy)
 }
 
-pub fn run(mut cfg: Config, common: &CommonArgs, args: &EvalArgs) -> anyhow::Result<()> {
+pub fn run(mut cfg: Config, common: &CommonArgs, args: &EvalArgs) -> anyhow::Result<Evaluated> {
     if let Some(k) = args.objects {
         cfg.sim.pick_place.num_objects = k;
     }
@@ -139,31 +140,22 @@ pub fn run(mut cfg: Config, common: &CommonArgs, args: &EvalArgs) -> anyhow::Res
         "checkpoint": args.checkpoint.as_ref().map(|p| p.display().to_string()),
         "metrics": m,
     });
-    std::fs::write(
-        args.out.join("metrics.json"),
-        serde_json::to_string_pretty(&json)?,
-    )?;
     let pictures = if args.no_pictures {
         vec![]
     } else {
         draw_panels(&args.out, &outcomes, &m, sim.lift_height)?
     };
-    std::fs::write(
-        args.out.join("report.md"),
-        report(&m, name, mode, &json, &pictures),
-    )?;
-    if args.json {
-        println!("{}", serde_json::to_string(&json["metrics"])?);
-    } else {
-        eprintln!(
+    write_report(&args.out, &json, &report(&m, name, mode, &json, &pictures))?;
+    Ok(Evaluated {
+        json: json["metrics"].clone(),
+        summary: format!(
             "success {:.1}%, grasp {:.1}%, stages {:?}; report in {}",
             m.success_rate,
             m.grasp_success,
             m.max_stage_counts,
             args.out.join("report.md").display()
-        );
-    }
-    Ok(())
+        ),
+    })
 }
 
 fn opt(v: Option<f64>, digits: usize) -> String {

@@ -3,6 +3,7 @@
 //! policy (the checkpoint's network, or a baseline), and writes `report.md`,
 //! `metrics.json`, `steps.jsonl` and the Q-map pictures.
 
+use super::{Evaluated, write_report};
 use crate::cli::{CommonArgs, EvalArgs, EvalPolicy};
 use anyhow::{Context, bail};
 use armada_actor::eval::{
@@ -36,22 +37,16 @@ const PUBLISHED: &[(&str, &str)] = &[
     ),
 ];
 
-pub fn run(common: &CommonArgs, args: &EvalArgs) -> anyhow::Result<()> {
-    let cfg = common.load_config()?;
-    if common.task.unwrap_or(Task::PushGrasp) == Task::PickPlace {
-        return super::eval_pick_place::run(cfg, common, args);
-    }
+pub fn run(cfg: Config, common: &CommonArgs, args: &EvalArgs) -> anyhow::Result<Evaluated> {
     let cfg = test_config(cfg, args);
     let mut policy = build_policy(&cfg, args, args.policy)?;
     if args.scenario.len() > 1 {
         let files = args.scenario.clone();
         let json = evaluate_arrangements(&cfg, common, args, policy.as_mut(), &files, &args.out)?;
-        if args.json {
-            println!("{}", serde_json::to_string(&json)?);
-        } else {
-            eprintln!("{}", args.out.join("report.md").display());
-        }
-        return Ok(());
+        return Ok(Evaluated {
+            json,
+            summary: args.out.join("report.md").display().to_string(),
+        });
     }
     let scenario = match (args.scenario.first(), args.random, args.novel) {
         (Some(path), None, None) => Scenario::load(path, &cfg.sim.push_grasp)?,
@@ -71,22 +66,21 @@ pub fn run(common: &CommonArgs, args: &EvalArgs) -> anyhow::Result<()> {
     };
     let json = evaluate(&cfg, common, args, policy.as_mut(), scenario, &args.out)?;
     let m = &json["metrics"];
-    if args.json {
-        println!("{}", serde_json::to_string(m)?);
-    } else {
-        let f = |k: &str| m[k].as_f64().map_or("–".into(), |x| format!("{x:.1}"));
-        eprintln!(
-            "completion {}% ({} of {} runs), grasp success {}% (raw, all runs: {}%), action efficiency {}% — {}",
-            f("completion"),
-            m["completed"],
-            m["runs"],
-            f("grasp_success"),
-            f("raw_grasp_success"),
-            f("action_efficiency"),
-            args.out.join("report.md").display()
-        );
-    }
-    Ok(())
+    let f = |k: &str| m[k].as_f64().map_or("–".into(), |x| format!("{x:.1}"));
+    let summary = format!(
+        "completion {}% ({} of {} runs), grasp success {}% (raw, all runs: {}%), action efficiency {}% — {}",
+        f("completion"),
+        m["completed"],
+        m["runs"],
+        f("grasp_success"),
+        f("raw_grasp_success"),
+        f("action_efficiency"),
+        args.out.join("report.md").display()
+    );
+    Ok(Evaluated {
+        json: m.clone(),
+        summary,
+    })
 }
 
 /// The configuration of test runs: the clear-workspace test of `--clear-cells`
@@ -396,11 +390,7 @@ pub fn evaluate(
         "metrics": m,
         "runs": runs,
     });
-    std::fs::write(
-        out.join("metrics.json"),
-        serde_json::to_string_pretty(&json)?,
-    )?;
-    std::fs::write(out.join("report.md"), report(&json, &m, args))?;
+    write_report(out, &json, &report(&json, &m, args))?;
     Ok(json)
 }
 
@@ -575,11 +565,6 @@ pub fn evaluate_arrangements(
     );
     let scenarios: serde_json::Map<String, serde_json::Value> = rows.into_iter().collect();
     let json = serde_json::json!({ "scenarios": scenarios, "mean": mean });
-    std::fs::create_dir_all(out)?;
-    std::fs::write(
-        out.join("metrics.json"),
-        serde_json::to_string_pretty(&json)?,
-    )?;
-    std::fs::write(out.join("report.md"), md)?;
+    write_report(out, &json, &md)?;
     Ok(json)
 }
