@@ -16,7 +16,7 @@ use crate::error::LearnerError;
 use armada_core::config::SacConfig;
 use armada_nets::NetworkId;
 use armada_nets::adam::{Adam, AdamParams};
-use armada_nets::checkpoint;
+use armada_nets::checkpoint::{self, SacLayout};
 use armada_nets::sac::{SacNets, SacSpec, named_vars, prepare_images, snapshot};
 use candle_core::{D, DType, Device, Result, Tensor, Var};
 use rand::{Rng, SeedableRng};
@@ -191,13 +191,11 @@ impl Sac {
     pub fn optimizer_state(&self) -> Result<std::collections::BTreeMap<String, Tensor>> {
         let mut out = std::collections::BTreeMap::new();
         for (prefix, opt) in [
-            ("actor/", &self.actor_opt),
-            ("critic/", &self.critic_opt),
-            ("alpha/", &self.alpha_opt),
+            (SacLayout::ACTOR, &self.actor_opt),
+            (SacLayout::CRITIC, &self.critic_opt),
+            (SacLayout::ALPHA, &self.alpha_opt),
         ] {
-            for (k, v) in opt.state()? {
-                out.insert(format!("{prefix}{k}"), v);
-            }
+            checkpoint::insert_part(&mut out, prefix, opt.state()?);
         }
         Ok(out)
     }
@@ -209,15 +207,11 @@ impl Sac {
         state: &std::collections::BTreeMap<String, Tensor>,
     ) -> std::result::Result<(), String> {
         for (prefix, opt) in [
-            ("actor/", &mut self.actor_opt),
-            ("critic/", &mut self.critic_opt),
-            ("alpha/", &mut self.alpha_opt),
+            (SacLayout::ACTOR, &mut self.actor_opt),
+            (SacLayout::CRITIC, &mut self.critic_opt),
+            (SacLayout::ALPHA, &mut self.alpha_opt),
         ] {
-            let part = state
-                .iter()
-                .filter_map(|(k, v)| k.strip_prefix(prefix).map(|k| (k.to_string(), v.clone())))
-                .collect();
-            opt.load_state(&part)
+            opt.load_state(&checkpoint::part(state, prefix))
                 .map_err(|e| format!("{prefix}: {e}"))?;
         }
         Ok(())
@@ -446,17 +440,13 @@ impl Algorithm for Sac {
     fn state(&self) -> std::result::Result<(Tensors, Tensors), LearnerError> {
         let mut model = Tensors::new();
         for (prefix, m) in [
-            ("actor/", &self.nets.actor_vars),
-            ("critic/", &self.nets.critic_vars),
-            ("target/", &self.nets.target_vars),
+            (SacLayout::ACTOR, &self.nets.actor_vars),
+            (SacLayout::CRITIC, &self.nets.critic_vars),
+            (SacLayout::TARGET, &self.nets.target_vars),
         ] {
-            for (k, v) in snapshot(m)? {
-                model.insert(format!("{prefix}{k}"), v);
-            }
+            checkpoint::insert_part(&mut model, prefix, snapshot(m)?);
         }
-        for (k, v) in self.temperature()? {
-            model.insert(format!("temperature/{k}"), v);
-        }
+        checkpoint::insert_part(&mut model, SacLayout::TEMPERATURE, self.temperature()?);
         Ok((model, self.optimizer_state()?))
     }
 
@@ -467,24 +457,23 @@ impl Algorithm for Sac {
         updates: u64,
         origin: &str,
     ) -> std::result::Result<(), LearnerError> {
-        let pick = |prefix: &str| -> Tensors {
-            model
-                .iter()
-                .filter_map(|(k, v)| k.strip_prefix(prefix).map(|k| (k.to_string(), v.clone())))
-                .collect()
-        };
-        checkpoint::assign(&named_vars(&self.nets.actor_vars), &pick("actor/"), origin)?;
+        let pick = |prefix: &str| -> Tensors { checkpoint::part(model, prefix) };
+        checkpoint::assign(
+            &named_vars(&self.nets.actor_vars),
+            &pick(SacLayout::ACTOR),
+            origin,
+        )?;
         checkpoint::assign(
             &named_vars(&self.nets.critic_vars),
-            &pick("critic/"),
+            &pick(SacLayout::CRITIC),
             origin,
         )?;
         checkpoint::assign(
             &named_vars(&self.nets.target_vars),
-            &pick("target/"),
+            &pick(SacLayout::TARGET),
             origin,
         )?;
-        self.restore_temperature(&pick("temperature/"))
+        self.restore_temperature(&pick(SacLayout::TEMPERATURE))
             .map_err(|e| LearnerError::Io(format!("{origin}: {e}")))?;
         if optimizer.is_empty() {
             // Checkpoints written before Adam's moments were stored hold none.

@@ -188,6 +188,39 @@ fn write_file(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
     f.sync_all().map_err(io(path))
 }
 
+/// Where each part of a pick-place SAC checkpoint lives, defined once for the learner
+/// that writes and restores it and for `armada eval`, which loads the actor: model
+/// tensors under `actor/`, `critic/`, `target/` and `temperature/`; the optimizers'
+/// moments under `actor/`, `critic/` and `alpha/`.
+pub struct SacLayout;
+
+impl SacLayout {
+    pub const ACTOR: &'static str = "actor/";
+    pub const CRITIC: &'static str = "critic/";
+    pub const TARGET: &'static str = "target/";
+    pub const TEMPERATURE: &'static str = "temperature/";
+    /// The temperature's optimizer (in the optimizer file).
+    pub const ALPHA: &'static str = "alpha/";
+}
+
+/// Adds `tensors` to `out` under `prefix` (a [`SacLayout`] part).
+pub fn insert_part(
+    out: &mut BTreeMap<String, Tensor>,
+    prefix: &str,
+    tensors: impl IntoIterator<Item = (String, Tensor)>,
+) {
+    for (k, v) in tensors {
+        out.insert(format!("{prefix}{k}"), v);
+    }
+}
+
+/// The tensors of `all` under `prefix`, with the prefix taken off their names.
+pub fn part(all: &BTreeMap<String, Tensor>, prefix: &str) -> BTreeMap<String, Tensor> {
+    all.iter()
+        .filter_map(|(k, v)| k.strip_prefix(prefix).map(|k| (k.to_string(), v.clone())))
+        .collect()
+}
+
 impl Checkpoint {
     /// Writes `<root>/<updates>/` atomically and points `<root>/latest` at it; keeps the
     /// newest `keep` checkpoints.

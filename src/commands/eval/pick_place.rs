@@ -17,7 +17,6 @@ use armada_nets::{Checkpoint, NetworkId, checkpoint, default_device};
 use plotters::style::RGBColor;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::Path;
 
@@ -25,7 +24,7 @@ use std::path::Path;
 const PUBLISHED: &str =
     "| seed 001, hybrid RL/manual (2025) | 100.0 | 100.0 | ≈ 275 | ≈ 6 | < 5 (9.6 in its log) |\n";
 
-/// Loads the actor of a pick-place SAC checkpoint (`actor/…` tensors).
+/// Loads the actor of a pick-place SAC checkpoint ([`checkpoint::SacLayout::ACTOR`]).
 fn load_policy(cfg: &mut Config, dir: &Path) -> anyhow::Result<SacPolicy> {
     let found =
         Checkpoint::find(dir)?.with_context(|| format!("no checkpoint in {}", dir.display()))?;
@@ -48,11 +47,7 @@ fn load_policy(cfg: &mut Config, dir: &Path) -> anyhow::Result<SacPolicy> {
     let spec =
         armada_nets::SacSpec::from_config(&cfg.net.pick_place, cfg.sim.pick_place.image_size);
     let policy = SacPolicy::new(&spec, cfg.run.seed, &default_device())?;
-    let actor: BTreeMap<_, _> = c
-        .model
-        .into_iter()
-        .filter_map(|(k, v)| k.strip_prefix("actor/").map(|k| (k.to_string(), v)))
-        .collect();
+    let actor = checkpoint::part(&c.model, checkpoint::SacLayout::ACTOR);
     checkpoint::assign(
         &named_vars(&policy.vars),
         &actor,
