@@ -4,14 +4,20 @@
 #
 #   deploy/local.sh [start] [--task push-grasp|pick-place] [--actors N] [--run-dir DIR] [--run-id ID]
 #                   [--port P] [--metrics-port P] [--prometheus-port P]
-#                   [-- extra armada flags, e.g. --set k=v]
+#                   [--max-restarts N] [-- extra armada flags, e.g. --set k=v]
 #   deploy/local.sh stop   [--run-dir DIR] [--run-id ID]   # stops what `start` started
-#   deploy/local.sh status [--run-dir DIR] [--run-id ID]   # processes + bus liveliness
+#   deploy/local.sh status [--run-dir DIR] [--run-id ID]   # processes, restarts, bus liveliness
 #
 # `start` stays in the foreground and prints progress; Ctrl-C stops every process it
 # started (actors, then the learner, which writes a checkpoint, then the replay, which
-# syncs its log). Logs: <run>/logs/<name>.log; pids: <run>/pids. When a `prometheus`
-# binary is on PATH it is started too, scraping every /metrics (deploy/prometheus.yml).
+# syncs its log). Each role runs under a supervisor: a role that exits abnormally (a
+# crash, a signal such as SIGKILL) is restarted after 1 s, then 2, 4, … up to 30 s;
+# after --max-restarts restarts (default 5; 0: never restart) its supervisor gives up
+# and says so on stderr and in the role's log. A clean exit (code 0) is not restarted.
+# Logs: <run>/logs/<name>.log (appended across restarts); supervisor pids: <run>/pids;
+# each role's live process and restart count: <run>/roles/<name>.pid, .restarts. When a
+# `prometheus` binary is on PATH it is started too, scraping every /metrics
+# (deploy/prometheus.yml).
 # ARMADA=path/to/armada overrides the binary (default: target/release/armada, built
 # with `cargo build --release` when missing).
 set -euo pipefail
@@ -21,7 +27,7 @@ root=$(cd "$here/.." && pwd)
 cmd=start
 case "${1:-}" in start|stop|status) cmd=$1; shift ;; esac
 
-task=push-grasp actors=2 run_dir=runs run_id=local port=7447 metrics_port=9464 prom_port=9090 extra=()
+task=push-grasp actors=2 run_dir=runs run_id=local port=7447 metrics_port=9464 prom_port=9090 max_restarts=5 extra=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --task) task=$2; shift 2 ;;
@@ -31,14 +37,17 @@ while [ $# -gt 0 ]; do
     --port) port=$2; shift 2 ;;
     --metrics-port) metrics_port=$2; shift 2 ;;
     --prometheus-port) prom_port=$2; shift 2 ;;
+    --max-restarts) max_restarts=$2; shift 2 ;;
     --) shift; extra=("$@"); break ;;
-    -h|--help) sed -n '2,18p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,24p' "$0"; exit 0 ;;
     *) echo "local.sh: unknown argument $1 (see --help)" >&2; exit 2 ;;
   esac
 done
 case "$actors" in ''|*[!0-9]*) echo "local.sh: --actors needs a number" >&2; exit 2 ;; esac
+case "$max_restarts" in ''|*[!0-9]*) echo "local.sh: --max-restarts needs a number" >&2; exit 2 ;; esac
 run="$run_dir/$run_id"
 pids="$run/pids"
+roles="$run/roles"
 
 armada=${ARMADA:-$root/target/release/armada}
 if [ "$cmd" = start ] && [ ! -x "$armada" ]; then
@@ -59,18 +68,26 @@ stop_all() {
     while read -r name pid; do
       case "$name" in "$role"*) ;; *) continue ;; esac
       for _ in $(seq 1 300); do alive "$pid" || break; sleep 0.1; done
-      if alive "$pid"; then echo "$name ($pid) did not stop; killing" >&2; kill -KILL "$pid" 2>/dev/null || true; fi
+      if alive "$pid"; then
+        echo "$name ($pid) did not stop; killing" >&2
+        kill -KILL "$pid" 2>/dev/null || true
+        [ -f "$roles/$name.pid" ] && kill -KILL "$(cat "$roles/$name.pid")" 2>/dev/null || true
+      fi
       echo "stopped $name"
     done < "$pids"
   done
-  rm -f "$pids"
+  rm -f "$pids" "$roles"/*.pid
 }
 
 status() {
   [ -f "$pids" ] || { echo "no local run in $run"; return 1; }
   while read -r name pid; do
-    if alive "$pid"; then s=running; else s=exited; fi
-    printf '%-12s pid %-8s %s\n' "$name" "$pid" "$s"
+    child=$pid
+    [ -f "$roles/$name.pid" ] && child=$(cat "$roles/$name.pid")
+    if alive "$child"; then s=running; elif alive "$pid"; then s=restarting; else s=exited; fi
+    pid=$child
+    restarts=$(cat "$roles/$name.restarts" 2>/dev/null || echo 0)
+    printf '%-12s pid %-8s %-8s restarts %s\n' "$name" "$pid" "$s" "$restarts"
   done < "$pids"
   "$armada" --run-id "$run_id" --metrics-addr "" --bus-mode client --connect "tcp/127.0.0.1:$port" status || true
 }
@@ -85,17 +102,46 @@ if [ -f "$pids" ]; then
     if alive "$pid"; then echo "local.sh: a run is already active in $run (deploy/local.sh stop first)" >&2; exit 1; fi
   done < "$pids"
 fi
-mkdir -p "$run/logs"
+mkdir -p "$run/logs" "$roles"
 : > "$pids"
+rm -f "$roles"/*
 common=(--task "$task" --run-id "$run_id" --run-dir "$run_dir")
 targets=()
+
+# Runs one role until it exits cleanly, restarting it after an abnormal exit with a
+# doubling delay, at most $max_restarts times. TERM stops the role (TERM to it, then
+# wait: the learner writes its checkpoint) and the supervisor.
+supervise() { # name args...
+  local name=$1; shift
+  local log="$run/logs/$name.log" restarts=0 delay=1 child rc
+  trap 'kill -TERM "$child" 2>/dev/null; wait "$child" 2>/dev/null; exit 0' TERM
+  while true; do
+    "$armada" "$@" >> "$log" 2>&1 &
+    child=$!
+    echo "$child" > "$roles/$name.pid"
+    rc=0
+    wait "$child" || rc=$?
+    [ "$rc" = 0 ] && exit 0
+    if [ "$restarts" -ge "$max_restarts" ]; then
+      echo "local.sh: $name exited with status $rc after $restarts restart(s); giving up (--max-restarts $max_restarts)" | tee -a "$log" >&2
+      exit 1
+    fi
+    restarts=$((restarts + 1))
+    echo "$restarts" > "$roles/$name.restarts"
+    echo "local.sh: $name exited with status $rc; restart $restarts of $max_restarts in ${delay} s" | tee -a "$log" >&2
+    sleep "$delay"
+    delay=$((delay * 2 > 30 ? 30 : delay * 2))
+  done
+}
+
 start() { # name metrics-port args...
   local name=$1 mport=$2; shift 2
-  "$armada" "${common[@]}" --metrics-addr "127.0.0.1:$mport" "$@" "${extra[@]}" \
-    > "$run/logs/$name.log" 2>&1 &
+  : > "$run/logs/$name.log"
+  supervise "$name" "${common[@]}" --metrics-addr "127.0.0.1:$mport" "$@" "${extra[@]}" &
   echo "$name $!" >> "$pids"
   targets+=("127.0.0.1:$mport")
-  printf '%-10s pid %-7s log %s  metrics http://127.0.0.1:%s/metrics\n' "$name" "$!" "$run/logs/$name.log" "$mport"
+  for _ in $(seq 1 50); do [ -f "$roles/$name.pid" ] && break; sleep 0.1; done
+  printf '%-10s pid %-7s log %s  metrics http://127.0.0.1:%s/metrics\n' "$name" "$(cat "$roles/$name.pid" 2>/dev/null)" "$run/logs/$name.log" "$mport"
 }
 trap 'echo; echo "stopping ..."; stop_all; exit 0' INT TERM
 
@@ -126,6 +172,8 @@ echo "run folder $run; stop with Ctrl-C or deploy/local.sh stop --run-dir $run_d
 # 10 s) and each actor's until Ctrl-C or every armada process has exited.
 while true; do
   sleep 10
+  # `deploy/local.sh stop` from another shell removed the pids file.
+  [ -f "$pids" ] || { echo "stopped by deploy/local.sh stop"; exit 0; }
   any=0
   while read -r name pid; do
     case "$name" in prometheus) continue ;; esac

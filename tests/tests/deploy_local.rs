@@ -1,11 +1,12 @@
 //! `deploy/local.sh` with real processes on loopback (a tiny network so that it is
 //! quick): weights cross processes, Prometheus scrapes an Armada metric (when the
-//! `prometheus` binary is installed), and the run survives faults:
-//! 1. SIGKILL of one of two actors: the other actor and the learner go on; a restarted
-//!    actor rejoins and liveliness shows it;
+//! `prometheus` binary is installed), and the run survives faults, restarted by the
+//! script's supervisors without help:
+//! 1. SIGKILL of one of two actors: the other actor and the learner go on; the actor
+//!    comes back by itself (restart count 1), rejoins and liveliness shows it;
 //! 2. SIGKILL of the learner: the actors go on acting on their last weights; the
-//!    restarted learner resumes from its checkpoint (updates and weights version go
-//!    on, not from zero).
+//!    learner comes back by itself and resumes from its checkpoint (updates and
+//!    weights version go on, not from zero).
 
 use armada_tests::{Proc, free_port, http_get, wait_for};
 use std::path::{Path, PathBuf};
@@ -21,15 +22,25 @@ fn lines(p: &Path) -> Vec<serde_json::Value> {
         .collect()
 }
 
+/// The live process of a role (its supervisor writes it on every start).
 fn pid_of(run: &Path, name: &str) -> i32 {
-    std::fs::read_to_string(run.join("pids"))
-        .unwrap_or_default()
-        .lines()
-        .find_map(|l| {
-            let (n, p) = l.split_once(' ')?;
-            (n == name).then(|| p.trim().parse().ok())?
-        })
-        .unwrap_or_else(|| panic!("{name} not in the pids file"))
+    std::fs::read_to_string(run.join("roles").join(format!("{name}.pid")))
+        .ok()
+        .and_then(|p| p.trim().parse().ok())
+        .unwrap_or_else(|| panic!("no pid file of {name}"))
+}
+
+/// How often a role's supervisor restarted it.
+fn restarts_of(run: &Path, name: &str) -> u32 {
+    std::fs::read_to_string(run.join("roles").join(format!("{name}.restarts")))
+        .ok()
+        .and_then(|p| p.trim().parse().ok())
+        .unwrap_or(0)
+}
+
+fn running(pid: i32) -> bool {
+    // SAFETY: signal 0 only checks that the process exists.
+    unsafe { libc::kill(pid, 0) == 0 }
 }
 
 fn kill9(pid: i32) {
@@ -61,22 +72,6 @@ fn status(port: u16, run_dir: &Path) -> String {
         .output()
         .expect("armada status");
     String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn role_args(run_dir: &Path, port: u16) -> Vec<String> {
-    let mut a: Vec<String> = ["--run-id", "t", "--run-dir", run_dir.to_str().unwrap()]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
-    a.extend(["--metrics-addr".into(), "127.0.0.1:0".into()]);
-    a.extend([
-        "--bus-mode".into(),
-        "client".into(),
-        "--connect".into(),
-        format!("tcp/127.0.0.1:{port}"),
-    ]);
-    a.extend(settings());
-    a
 }
 
 fn settings() -> Vec<String> {
@@ -209,8 +204,9 @@ fn local_run_scrapes_and_survives_actor_and_learner_kills() {
         );
     }
 
-    // 1. SIGKILL actor-1: actor-0 and the learner go on.
-    kill9(pid_of(&run, "actor-1"));
+    // 1. SIGKILL actor-1: actor-0 and the learner go on; actor-1 comes back by itself.
+    let old = pid_of(&run, "actor-1");
+    kill9(old);
     let (n0, u0) = (
         lines(&a0).len(),
         metric(&learner_metrics, "armada_learner_updates_total"),
@@ -219,18 +215,14 @@ fn local_run_scrapes_and_survives_actor_and_learner_kills() {
         lines(&a0).len() >= n0 + 2 && metric(&learner_metrics, "armada_learner_updates_total") > u0
     });
     assert!(ok, "training stopped after an actor died");
-    let mut actor1 = Proc::spawn(
-        Path::new(BIN),
-        &[
-            role_args(&run_dir, port),
-            vec!["actor".into(), "--index".into(), "1".into()],
-        ]
-        .concat(),
-        &run_dir.join("actor-1b.log"),
-        "actor-1 (restarted)",
-    );
     let ok = wait_for(Duration::from_secs(60), || {
-        status(port, &run_dir).contains("actor-1")
+        restarts_of(&run, "actor-1") == 1 && pid_of(&run, "actor-1") != old
+    });
+    assert!(ok, "actor-1 was not restarted:\n{}", local.log_text());
+    assert!(running(pid_of(&run, "actor-1")), "the restarted actor-1 is not running");
+    let n1 = lines(&a1).len();
+    let ok = wait_for(Duration::from_secs(90), || {
+        status(port, &run_dir).contains("actor-1") && lines(&a1).len() > n1
     });
     assert!(
         ok,
@@ -245,6 +237,8 @@ fn local_run_scrapes_and_survives_actor_and_learner_kills() {
         "no checkpoint"
     );
     std::thread::sleep(Duration::from_millis(1500));
+    let learner_log = run.join("logs").join("learner.log");
+    let log_before = std::fs::read_to_string(&learner_log).unwrap_or_default().len();
     kill9(pid_of(&run, "learner"));
     let ckpt = std::fs::read_to_string(&latest).unwrap();
     let meta: serde_json::Value = serde_json::from_str(
@@ -262,17 +256,16 @@ fn local_run_scrapes_and_survives_actor_and_learner_kills() {
         wait_for(Duration::from_secs(60), || lines(&a0).len() >= n0 + 2),
         "actors stopped acting without a learner"
     );
-    let mut learner = Proc::spawn(
-        Path::new(BIN),
-        &[role_args(&run_dir, port), vec!["learner".into()]].concat(),
-        &run_dir.join("learner-b.log"),
-        "learner (restarted)",
-    );
+    let since_kill = || {
+        let all = std::fs::read_to_string(&learner_log).unwrap_or_default();
+        all.get(log_before..).unwrap_or_default().to_string()
+    };
     let ok = wait_for(Duration::from_secs(60), || {
-        learner.log_text().contains("learner resumed from")
+        since_kill().contains("learner resumed from")
     });
-    assert!(ok, "{}", learner.log_text());
-    let text = learner.log_text();
+    assert!(ok, "the learner did not come back: {}", since_kill());
+    assert_eq!(restarts_of(&run, "learner"), 1);
+    let text = since_kill();
     let resumed_at: u64 = text
         .split("(update ")
         .nth(1)
@@ -287,7 +280,11 @@ fn local_run_scrapes_and_survives_actor_and_learner_kills() {
     let ok = wait_for(Duration::from_secs(90), || versions(&a0) > version);
     assert!(ok, "no weights after the restart above version {version}");
 
-    // Clean stop of everything local.sh started; then the restarted ones.
+    // Clean stop of everything local.sh started, the restarted roles included.
+    let live: Vec<(&str, i32)> = ["replay", "learner", "actor-0", "actor-1"]
+        .into_iter()
+        .map(|n| (n, pid_of(&run, n)))
+        .collect();
     let stop = std::process::Command::new("bash")
         .args([
             script,
@@ -304,13 +301,9 @@ fn local_run_scrapes_and_survives_actor_and_learner_kills() {
         "{}",
         String::from_utf8_lossy(&stop.stderr)
     );
-    assert_eq!(
-        learner.terminate(Duration::from_secs(30)),
-        Some(0),
-        "{}",
-        learner.log_text()
-    );
-    actor1.terminate(Duration::from_secs(30));
+    for (name, pid) in live {
+        assert!(!running(pid), "{name} still runs after stop");
+    }
     local.terminate(Duration::from_secs(10));
 }
 

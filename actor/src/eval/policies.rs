@@ -123,14 +123,7 @@ impl TestPolicy for Greedy {
 
 fn no_network(primitive: Primitive, rotation: usize, row: usize, col: usize) -> Decision {
     Decision {
-        choice: Choice {
-            primitive,
-            rotation,
-            row,
-            col,
-            q: 0.0,
-            explored: true,
-        },
+        choice: Choice::without_q(primitive, rotation, row, col),
         maps: None,
     }
 }

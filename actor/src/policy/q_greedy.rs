@@ -24,6 +24,18 @@ pub struct Choice {
 }
 
 impl Choice {
+    /// A decision made without Q maps (`q` 0: unknown), counted as explored.
+    pub fn without_q(primitive: Primitive, rotation: usize, row: usize, col: usize) -> Self {
+        Self {
+            primitive,
+            rotation,
+            row,
+            col,
+            q: 0.0,
+            explored: true,
+        }
+    }
+
     /// The environment action of this decision.
     pub fn action(&self) -> crate::tasks::push_grasp::PgAction {
         crate::tasks::push_grasp::PgAction {
@@ -60,14 +72,7 @@ impl QGreedy {
             Primitive::Grasp
         };
         let (rotation, row, col) = mask.sample(primitive == Primitive::Grasp, rng)?;
-        Some(Choice {
-            primitive,
-            rotation,
-            row,
-            col,
-            q: 0.0,
-            explored: true,
-        })
+        Some(Choice::without_q(primitive, rotation, row, col))
     }
 
     /// The greedy action (ε = 0), or with probability ε an explored one.

@@ -678,6 +678,51 @@ mod tests {
         }
     }
 
+    /// The fine head: Q maps on stride-2 cells, pixel queries that agree with them,
+    /// and gradients that reach every level's projection.
+    #[test]
+    fn the_fine_head_maps_agree_with_pixel_values_and_train_every_level() {
+        let (rows, cols) = (32, 40);
+        let mut spec = PushGraspNetSpec::tiny(4);
+        spec.fine_head = true;
+        let net = PushGraspNet::new(&spec, rows, cols, 0, &Device::Cpu).unwrap();
+        assert_eq!(net.tables().grid, net.tables().side / 2);
+        let (c, d) = scene(rows, cols);
+        let inp = net.prepare(&c, &d);
+        let maps = net.q_maps(&inp).unwrap();
+        let picks = [(false, 1usize, 12usize, 22usize), (true, 3, 14, 23)];
+        let queries: Vec<_> = picks
+            .iter()
+            .map(|&(grasp, rotation, row, col)| PixelQuery {
+                input: &inp,
+                grasp,
+                rotation,
+                row,
+                col,
+            })
+            .collect();
+        let q = net.q_at(&queries).unwrap();
+        let v = q.to_vec1::<f32>().unwrap();
+        for (i, &(grasp, k, r, c)) in picks.iter().enumerate() {
+            let m = if grasp { &maps.grasp } else { &maps.push };
+            let want = m[(k * rows + r) * cols + c];
+            assert!((v[i] - want).abs() < 1e-4, "{i}: {} vs {want}", v[i]);
+        }
+        let grads = net.backward(&q.sum_all().unwrap()).unwrap();
+        for level in ["top", "mid", "low", "out_conv0", "out_conv1"] {
+            let name = format!("grasp.head.{level}.weight");
+            let (_, var) = net
+                .parameters()
+                .into_iter()
+                .find(|(n, _)| *n == name)
+                .unwrap_or_else(|| panic!("no {name}"));
+            let g = grads.get(&var).expect(&name);
+            let norm = g.sqr().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap();
+            assert!(norm > 0.0, "{name}: zero gradient");
+        }
+        assert_eq!(spec.output_stride(), 2);
+    }
+
     #[test]
     fn gradients_reach_every_trainable_parameter_of_the_branch() {
         let (rows, cols) = (32, 32);
