@@ -172,10 +172,12 @@ impl Dqn {
 
     /// The label y of one transition (docs/reference.md §5).
     fn target(&self, e: &Expanded) -> Result<f32, DqnError> {
+        // Without push rewards a push keeps only its penalties (objects pushed out of
+        // the workspace); its value is what it leads to, γ·max Q(s′).
         let reward = if e.grasp || self.cfg.push_rewards {
             e.reward
         } else {
-            0.0
+            e.reward.min(0.0)
         };
         let bootstrap = !e.done && (!self.cfg.future_only_on_change || e.change || e.success);
         if !bootstrap {

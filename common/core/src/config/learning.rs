@@ -145,6 +145,11 @@ pub struct DqnConfig {
     /// Train grasps at rotations k and k + n/2 (docs/reference.md §7).
     pub grasp_symmetry: bool,
     /// Add the push reward to push targets (docs/reference.md §5: `--push_rewards`).
+    /// Off by default (not the reference's setting): with it a push that moves the last
+    /// block is worth 0.5 + γ·Q(s′) ≈ 1, as much as the grasp that ends the run, and the
+    /// greedy policy pushes isolated blocks around until they leave the workspace.
+    /// Without it a push is worth γ·max Q(s′), what the grasp it enables is worth; the
+    /// workspace-exit penalty applies either way.
     pub push_rewards: bool,
     /// Drop the future term when a step neither changed the scene nor grasped
     /// (docs/reference.md §5).
@@ -172,7 +177,7 @@ impl Default for DqnConfig {
             weight_decay: 2e-5,
             huber_delta: 1.0,
             grasp_symmetry: true,
-            push_rewards: true,
+            push_rewards: false,
             future_only_on_change: true,
             target_network: false,
             target_update_every: 100,
