@@ -219,7 +219,10 @@ fn local_run_scrapes_and_survives_actor_and_learner_kills() {
         restarts_of(&run, "actor-1") == 1 && pid_of(&run, "actor-1") != old
     });
     assert!(ok, "actor-1 was not restarted:\n{}", local.log_text());
-    assert!(running(pid_of(&run, "actor-1")), "the restarted actor-1 is not running");
+    assert!(
+        running(pid_of(&run, "actor-1")),
+        "the restarted actor-1 is not running"
+    );
     let n1 = lines(&a1).len();
     let ok = wait_for(Duration::from_secs(90), || {
         status(port, &run_dir).contains("actor-1") && lines(&a1).len() > n1
@@ -238,7 +241,9 @@ fn local_run_scrapes_and_survives_actor_and_learner_kills() {
     );
     std::thread::sleep(Duration::from_millis(1500));
     let learner_log = run.join("logs").join("learner.log");
-    let log_before = std::fs::read_to_string(&learner_log).unwrap_or_default().len();
+    let log_before = std::fs::read_to_string(&learner_log)
+        .unwrap_or_default()
+        .len();
     kill9(pid_of(&run, "learner"));
     let ckpt = std::fs::read_to_string(&latest).unwrap();
     let meta: serde_json::Value = serde_json::from_str(

@@ -717,7 +717,13 @@ mod tests {
                 .find(|(n, _)| *n == name)
                 .unwrap_or_else(|| panic!("no {name}"));
             let g = grads.get(&var).expect(&name);
-            let norm = g.sqr().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap();
+            let norm = g
+                .sqr()
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap();
             assert!(norm > 0.0, "{name}: zero gradient");
         }
         assert_eq!(spec.output_stride(), 2);
