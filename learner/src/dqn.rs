@@ -527,16 +527,32 @@ mod tests {
         assert_eq!(a.td_errors, b.td_errors);
     }
 
-    /// Terminal targets are the reward; bootstrapped ones add γ·max Q(s′).
+    /// Terminal targets are the reward; bootstrapped ones add γ·max Q(s′). A push's
+    /// reward counts with the reference's push rewards only; a push penalty always.
     #[test]
     fn targets_follow_reference_formula() {
-        let dqn = tiny();
+        let mut dqn = tiny();
         let e = dqn.expand(&item(1, true, 1.0, true)).unwrap();
         assert_eq!(dqn.target(&e).unwrap(), 1.0);
         let e = dqn.expand(&item(2, false, 0.5, false)).unwrap();
-        let maps = dqn.net.q_maps(&e.next).unwrap();
-        let want = 0.5 + 0.5 * maps.best_value(e.next_mask.as_ref());
-        assert!((dqn.target(&e).unwrap() - want).abs() < 1e-5);
+        let future = 0.5
+            * dqn
+                .net
+                .q_maps(&e.next)
+                .unwrap()
+                .best_value(e.next_mask.as_ref());
+        dqn.cfg.push_rewards = true;
+        assert!((dqn.target(&e).unwrap() - (0.5 + future)).abs() < 1e-5);
+        dqn.cfg.push_rewards = false;
+        assert!((dqn.target(&e).unwrap() - future).abs() < 1e-5);
+        let e = dqn.expand(&item(3, false, -0.5, false)).unwrap();
+        let future = 0.5
+            * dqn
+                .net
+                .q_maps(&e.next)
+                .unwrap()
+                .best_value(e.next_mask.as_ref());
+        assert!((dqn.target(&e).unwrap() - (-0.5 + future)).abs() < 1e-5);
     }
 
     /// With augmented copies an update still lowers the loss on a fixed batch, and the

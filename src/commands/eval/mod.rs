@@ -5,18 +5,11 @@
 
 mod pick_place;
 mod push_grasp;
+mod report;
 mod suite;
 
 use crate::cli::{CommonArgs, EvalArgs};
-use anyhow::Context;
 use armada_core::Task;
-use std::path::Path;
-
-/// A finished evaluation: the object `--json` prints and the summary printed otherwise.
-pub struct Evaluated {
-    pub json: serde_json::Value,
-    pub summary: String,
-}
 
 pub fn run(common: &CommonArgs, args: &EvalArgs) -> anyhow::Result<()> {
     let cfg = common.load_config()?;
@@ -34,15 +27,4 @@ pub fn run(common: &CommonArgs, args: &EvalArgs) -> anyhow::Result<()> {
         eprintln!("{}", done.summary);
     }
     Ok(())
-}
-
-/// Writes one evaluation's `metrics.json` (pretty JSON) and `report.md` into `out`.
-pub fn write_report(out: &Path, json: &serde_json::Value, md: &str) -> anyhow::Result<()> {
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    let write = |name: &str, text: &str| {
-        std::fs::write(out.join(name), text)
-            .with_context(|| format!("cannot write {}", out.join(name).display()))
-    };
-    write("metrics.json", &serde_json::to_string_pretty(json)?)?;
-    write("report.md", md)
 }

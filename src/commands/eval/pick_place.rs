@@ -4,7 +4,7 @@
 //! in hybrid or pure mode, with the panels of seed 001's Fig. 10 as PNG, `report.md`,
 //! `metrics.json` and `episodes.jsonl`.
 
-use super::{Evaluated, write_report};
+use super::report::{Evaluated, write_report};
 use crate::cli::{CommonArgs, EvalArgs, EvalPolicy, ModeArg};
 use crate::plots::{Series, bar_chart, line_chart, point_chart};
 use anyhow::{Context, bail};

@@ -3,7 +3,7 @@
 //! policy (the checkpoint's network, or a baseline), and writes `report.md`,
 //! `metrics.json`, `steps.jsonl` and the Q-map pictures.
 
-use super::{Evaluated, write_report};
+use super::report::{Evaluated, write_report};
 use crate::cli::{CommonArgs, EvalArgs, EvalPolicy};
 use anyhow::{Context, bail};
 use armada_actor::eval::{

@@ -6,7 +6,7 @@
 use super::push_grasp::{
     build_policy, completion_cell, evaluate, evaluate_arrangements, raw_grasp_cell, test_config,
 };
-use super::{Evaluated, write_report};
+use super::report::{Evaluated, write_report};
 use crate::cli::{CommonArgs, EvalArgs, EvalPolicy};
 use anyhow::{Context, bail};
 use armada_actor::tasks::push_grasp::Scenario;

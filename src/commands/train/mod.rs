@@ -5,33 +5,15 @@
 
 mod pick_place;
 mod push_grasp;
+mod run_log;
 
 use super::in_process::InProcessRun;
 use crate::cli::{CommonArgs, TrainArgs};
 use armada_core::Task;
+use run_log::{LearnerProgress, RunLog};
 use std::sync::atomic::Ordering;
 use std::sync::mpsc::Receiver;
 use std::time::Instant;
-
-/// The learner's figures a progress line shows.
-pub struct LearnerProgress {
-    pub updates: u64,
-    pub updates_per_s: f64,
-    pub loss: f64,
-}
-
-/// A task's record log during `armada train`.
-pub trait RunLog {
-    type Record;
-    /// Appends one actor record; true when the run has reached its target.
-    fn record(&mut self, r: Self::Record) -> anyhow::Result<bool>;
-    /// Whether the run had reached its target before this session started.
-    fn already_done(&self) -> Option<String>;
-    /// The progress line due after the last record, if one is.
-    fn progress(&self, learner: &LearnerProgress) -> Option<String>;
-    /// Draws the run's curves; returns the closing line.
-    fn finish(&self, session_records: u64, minutes: f64) -> String;
-}
 
 pub fn run(common: &CommonArgs, args: &TrainArgs) -> anyhow::Result<()> {
     let mut cfg = common.load_config()?;

@@ -2,7 +2,7 @@
 //! the episode log (`<run>/episodes.jsonl`, progress line, learning curves in
 //! `<run>/plots/`).
 
-use super::{LearnerProgress, RunLog};
+use super::run_log::{LearnerProgress, RunLog};
 use crate::cli::{ModeArg, TrainArgs};
 use crate::commands::in_process::InProcessRun;
 use crate::episode_log::Curves;

@@ -1,7 +1,7 @@
 //! Push-grasp's side of `armada train`: its flags, its actors and the per-action log
 //! (`<run>/actions.jsonl`, progress line, learning curve).
 
-use super::{LearnerProgress, RunLog};
+use super::run_log::{LearnerProgress, RunLog};
 use crate::action_log::ActionLog;
 use crate::cli::TrainArgs;
 use crate::commands::in_process::InProcessRun;
