@@ -653,48 +653,27 @@ mod tests {
             PushGraspNet::new(&PushGraspNetSpec::tiny(8), rows, cols, 0, &Device::Cpu).unwrap();
         let (c, d) = scene(rows, cols);
         let inp = net.prepare(&c, &d);
-        let maps = net.q_maps(&inp).unwrap();
-        assert_eq!(maps.push.len(), 8 * rows * cols);
-        let picks = [
-            (false, 3usize, 12usize, 22usize),
-            (true, 5, 0, 39),
-            (true, 0, 31, 0),
-        ];
-        let queries: Vec<_> = picks
-            .iter()
-            .map(|&(grasp, rotation, row, col)| PixelQuery {
-                input: &inp,
-                grasp,
-                rotation,
-                row,
-                col,
-            })
-            .collect();
-        let v = net.q_at(&queries).unwrap().to_vec1::<f32>().unwrap();
-        for (i, &(grasp, k, r, c)) in picks.iter().enumerate() {
-            let m = if grasp { &maps.grasp } else { &maps.push };
-            let want = m[(k * rows + r) * cols + c];
-            assert!((v[i] - want).abs() < 1e-4, "{i}: {} vs {want}", v[i]);
-        }
+        assert_eq!(net.q_maps(&inp).unwrap().push.len(), 8 * rows * cols);
+        pixels_agree_with_maps(
+            &net,
+            &inp,
+            &[(false, 3, 12, 22), (true, 5, 0, 39), (true, 0, 31, 0)],
+        );
     }
 
-    /// The fine head: Q maps on stride-2 cells, pixel queries that agree with them,
-    /// and gradients that reach every level's projection.
-    #[test]
-    fn the_fine_head_maps_agree_with_pixel_values_and_train_every_level() {
-        let (rows, cols) = (32, 40);
-        let mut spec = PushGraspNetSpec::tiny(4);
-        spec.fine_head = true;
-        let net = PushGraspNet::new(&spec, rows, cols, 0, &Device::Cpu).unwrap();
-        assert_eq!(net.tables().grid, net.tables().side / 2);
-        let (c, d) = scene(rows, cols);
-        let inp = net.prepare(&c, &d);
-        let maps = net.q_maps(&inp).unwrap();
-        let picks = [(false, 1usize, 12usize, 22usize), (true, 3, 14, 23)];
+    /// Queries (grasp, rotation, row, col) with gradients, checks each against the
+    /// full maps, and returns the queried values.
+    fn pixels_agree_with_maps(
+        net: &PushGraspNet,
+        inp: &PreparedInput,
+        picks: &[(bool, usize, usize, usize)],
+    ) -> Tensor {
+        let (rows, cols) = (net.tables().rows, net.tables().cols);
+        let maps = net.q_maps(inp).unwrap();
         let queries: Vec<_> = picks
             .iter()
             .map(|&(grasp, rotation, row, col)| PixelQuery {
-                input: &inp,
+                input: inp,
                 grasp,
                 rotation,
                 row,
@@ -708,6 +687,21 @@ mod tests {
             let want = m[(k * rows + r) * cols + c];
             assert!((v[i] - want).abs() < 1e-4, "{i}: {} vs {want}", v[i]);
         }
+        q
+    }
+
+    /// The fine head: Q maps on stride-2 cells, pixel queries that agree with them,
+    /// and gradients that reach every level's projection.
+    #[test]
+    fn the_fine_head_maps_agree_with_pixel_values_and_train_every_level() {
+        let (rows, cols) = (32, 40);
+        let mut spec = PushGraspNetSpec::tiny(4);
+        spec.fine_head = true;
+        let net = PushGraspNet::new(&spec, rows, cols, 0, &Device::Cpu).unwrap();
+        assert_eq!(net.tables().grid, net.tables().side / 2);
+        let (c, d) = scene(rows, cols);
+        let inp = net.prepare(&c, &d);
+        let q = pixels_agree_with_maps(&net, &inp, &[(false, 1, 12, 22), (true, 3, 14, 23)]);
         let grads = net.backward(&q.sum_all().unwrap()).unwrap();
         for level in ["top", "mid", "low", "out_conv0", "out_conv1"] {
             let name = format!("grasp.head.{level}.weight");
