@@ -124,6 +124,11 @@ fn local_run_scrapes_and_survives_actor_and_learner_kills() {
         &run_dir.join("local.log"),
         "local.sh",
     );
+    // Whatever happens below, the roles and their supervisors stop with the test.
+    let _stop = StopOnDrop {
+        script,
+        run_dir: run_dir.clone(),
+    };
     let a0 = run.join("actions-actor-0.jsonl");
     let a1 = run.join("actions-actor-1.jsonl");
     let versions = |p: &Path| {
@@ -310,6 +315,24 @@ fn local_run_scrapes_and_survives_actor_and_learner_kills() {
         assert!(!running(pid), "{name} still runs after stop");
     }
     local.terminate(Duration::from_secs(10));
+}
+
+/// Runs `deploy/local.sh stop` when dropped, also when the test panics: killing the
+/// script alone would leave its supervisors restarting the roles.
+struct StopOnDrop {
+    script: &'static str,
+    run_dir: PathBuf,
+}
+
+impl Drop for StopOnDrop {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("bash")
+            .arg(self.script)
+            .args(["stop", "--run-dir"])
+            .arg(&self.run_dir)
+            .args(["--run-id", "t"])
+            .output();
+    }
 }
 
 fn which(bin: &str) -> bool {
