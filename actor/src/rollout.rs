@@ -211,6 +211,14 @@ fn mask_of(o: &Observation, p: &ActionMaskParams) -> Result<ActionMask, RolloutE
 /// of a full reward, so that the learner soon samples it and sets its own.
 const UNSCORED_PRIORITY: f32 = 1.0;
 
+impl PushGraspActor<'_> {
+    /// Whether an action that `explores` is drawn inside the action mask without Q
+    /// maps (masked exploration with a mask).
+    fn skips_network(&self, explores: bool) -> bool {
+        explores && self.cfg.actor.push_grasp.explore == Exploration::Masked && self.mask.is_some()
+    }
+}
+
 /// The push-grasp side of an actor ([`ActorTask`]).
 struct PushGraspActor<'a> {
     cfg: &'a Config,
@@ -306,30 +314,30 @@ impl ActorTask for PushGraspActor<'_> {
             Some(e) => e,
             None => self.rng.random::<f64>() < epsilon,
         };
-        // An explored action drawn inside the mask needs no Q maps.
-        let unscored = match (explores, acfg.explore, &self.mask, &self.scored) {
-            (true, Exploration::Masked, Some(p), None) => {
+        // An explored action drawn inside the mask needs no Q maps (unless they are
+        // already there).
+        let drawn = match (&self.mask, &self.scored) {
+            (Some(p), None) if self.skips_network(explores) => {
                 QGreedy::explore_in_mask(&mask_of(&self.obs, p)?, &mut self.rng)
             }
             _ => None,
         };
-        let scored = match unscored {
-            Some(_) => None,
-            None => Some(match self.scored.take() {
-                Some(s) => s,
-                None => score(&self.net, &self.obs, self.mask)?,
-            }),
-        };
-        let mut c = match (unscored, &scored) {
-            (Some(c), _) => c,
-            (None, Some(s)) => QGreedy::choose(
-                &s.maps,
-                s.mask.as_ref(),
-                if explores { 1.0 } else { 0.0 },
-                acfg.explore,
-                &mut self.rng,
-            ),
-            (None, None) => unreachable!("scored when not drawn without maps"),
+        let (mut c, scored) = match drawn {
+            Some(c) => (c, None),
+            None => {
+                let s = match self.scored.take() {
+                    Some(s) => s,
+                    None => score(&self.net, &self.obs, self.mask)?,
+                };
+                let c = QGreedy::choose(
+                    &s.maps,
+                    s.mask.as_ref(),
+                    if explores { 1.0 } else { 0.0 },
+                    acfg.explore,
+                    &mut self.rng,
+                );
+                (c, Some(s))
+            }
         };
         let slot = |p: Primitive| if p == Primitive::Push { 0 } else { 1 };
         let mut used_heuristic = false;
@@ -372,8 +380,7 @@ impl ActorTask for PushGraspActor<'_> {
         // maps are needed for the next action anyway, unless it explores.
         let next_explores = self.rng.random::<f64>() < acfg.epsilon(self.t);
         self.next_explores = Some(next_explores);
-        let skip_next = next_explores && acfg.explore == Exploration::Masked && self.mask.is_some();
-        let next_scored = if out.needs_reset || skip_next {
+        let next_scored = if out.needs_reset || self.skips_network(next_explores) {
             None
         } else {
             Some(score(&self.net, &next, self.mask)?)
