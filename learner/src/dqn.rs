@@ -3,9 +3,11 @@
 //!
 //! 1. expand each sampled transition's heightmaps;
 //! 2. target y = r + γ · max(max Q_push(s′), max Q_grasp(s′)) over the pixels the action
-//!    mask allows in s′, recomputed now with the current (or target) weights — the reference stored stale labels; the future term
+//!    mask allows in s′ (pushes only where it is push-only), recomputed now with the
+//!    current (or target) weights — the reference stored stale labels; the future term
 //!    is dropped for terminal steps and, as the reference, for steps that neither
-//!    changed the scene nor grasped;
+//!    changed the scene nor grasped. A push's r is its workspace-exit penalty, plus the
+//!    room reward when it made room for a grasp (or the reference's push reward);
 //! 3. Q(s, a) at the executed pixel and rotation, with gradients; grasps also at the
 //!    symmetric rotation k + n/2 (docs/reference.md §7);
 //!    optionally also at augmented copies of s (mirrored and shifted, [`Augment`]) with
@@ -64,6 +66,8 @@ struct Expanded {
     obs: PreparedInput,
     next: PreparedInput,
     next_mask: Option<ActionMask>,
+    /// The action mask of s was push-only (only computed for pushes with room rewards).
+    push_only: bool,
     grasp: bool,
     rotation: usize,
     row: usize,
@@ -154,11 +158,18 @@ impl Dqn {
                 "action ({rotation}, {row}, {col}) outside the action space"
             ));
         }
+        let grasp = primitive == Primitive::Grasp;
+        let push_only = !grasp
+            && self.cfg.room_reward > 0.0
+            && self
+                .mask
+                .is_some_and(|p| ActionMask::new(&d, rows, cols, &p).push_only());
         Ok(Expanded {
             obs: self.net.prepare(&c, &d),
             next: self.net.prepare(&nc, &nd),
             next_mask: self.mask.map(|p| ActionMask::new(&nd, rows, cols, &p)),
-            grasp: primitive == Primitive::Grasp,
+            push_only,
+            grasp,
             rotation,
             row,
             col,
@@ -178,6 +189,14 @@ impl Dqn {
             e.reward
         } else {
             e.reward.min(0.0)
+        };
+        // A push that made room for a grasp (and pushed nothing out) earns the room reward.
+        let made_room =
+            e.push_only && e.reward >= 0.0 && e.next_mask.as_ref().is_some_and(|m| !m.push_only());
+        let reward = if made_room && !self.cfg.push_rewards {
+            reward + self.cfg.room_reward
+        } else {
+            reward
         };
         let bootstrap = !e.done && (!self.cfg.future_only_on_change || e.change || e.success);
         if !bootstrap {
@@ -477,6 +496,7 @@ mod tests {
             push_radius_cells: 3,
             rotations: 8,
             fingers: None,
+            blocked: armada_core::config::BlockedGrasps::Objects,
         };
         Dqn::new(&net, &cfg, Some(mask), (32, 32), 8, 0, &Device::Cpu).unwrap()
     }
@@ -553,6 +573,77 @@ mod tests {
                 .unwrap()
                 .best_value(e.next_mask.as_ref());
         assert!((dqn.target(&e).unwrap() - (-0.5 + future)).abs() < 1e-5);
+    }
+
+    /// A push from packed blocks (push-only mask) to a scene where a grasp has room
+    /// earns the room reward; one that leaves the scene packed, or pushed something out,
+    /// does not.
+    #[test]
+    fn pushes_that_make_room_for_a_grasp_earn_the_room_reward() {
+        use armada_core::config::{BlockedGrasps, FingerCheck};
+        let mut dqn = tiny();
+        // Grasps 2 cells inside an object: none at the map's corners, where a diagonal
+        // grasp's fingers would both land off the map.
+        dqn.mask = Some(ActionMaskParams {
+            grasp_min_height_m: 0.01,
+            grasp_inset_cells: 2,
+            push_radius_cells: 3,
+            rotations: 8,
+            fingers: Some(FingerCheck {
+                along_cells: [4.0, 6.0],
+                half_width_cells: 1.5,
+                depth_m: 0.04,
+                min_tip_m: 0.005,
+                clearance_m: 0.01,
+            }),
+            blocked: BlockedGrasps::Push,
+        });
+        let packed = Arc::new(Observation::PushGrasp(HeightmapObs::pack(
+            32,
+            32,
+            &vec![100u8; 32 * 32 * 3],
+            &vec![0.04f32; 32 * 32],
+            true,
+        )));
+        let future = |dqn: &Dqn, e: &Expanded| {
+            0.5 * dqn
+                .net
+                .q_maps(&e.next)
+                .unwrap()
+                .best_value(e.next_mask.as_ref())
+        };
+        let mut it = item(1, false, 0.0, false);
+        it.transition.obs = packed.clone();
+        it.transition.next_obs = obs(32, 32, Some((10, 12)));
+        let e = dqn.expand(&it).unwrap();
+        let next = e.next_mask.as_ref().unwrap();
+        assert!(
+            e.push_only && !next.push_only(),
+            "before push-only {}, after {} ({} grasps)",
+            e.push_only,
+            next.push_only(),
+            next.grasp_cells()
+        );
+        let y = dqn.target(&e).unwrap();
+        assert!((y - (0.5 + future(&dqn, &e))).abs() < 1e-5, "{y}");
+        // Still packed after the push: no room reward.
+        it.transition.next_obs = packed;
+        let e = dqn.expand(&it).unwrap();
+        assert!(e.next_mask.as_ref().unwrap().push_only());
+        assert!((dqn.target(&e).unwrap() - future(&dqn, &e)).abs() < 1e-5);
+        // Made room but pushed an object out: the penalty only.
+        let mut out = item(2, false, -0.5, false);
+        out.transition.obs = it.transition.obs.clone();
+        out.transition.next_obs = obs(32, 32, Some((10, 12)));
+        let e = dqn.expand(&out).unwrap();
+        assert!((dqn.target(&e).unwrap() - (-0.5 + future(&dqn, &e))).abs() < 1e-5);
+        // Off: no room reward.
+        dqn.cfg.room_reward = 0.0;
+        let mut it = item(3, false, 0.0, false);
+        it.transition.obs = out.transition.obs.clone();
+        it.transition.next_obs = obs(32, 32, Some((10, 12)));
+        let e = dqn.expand(&it).unwrap();
+        assert!((dqn.target(&e).unwrap() - future(&dqn, &e)).abs() < 1e-5);
     }
 
     /// With augmented copies an update still lowers the loss on a fixed batch, and the

@@ -7,7 +7,7 @@ use super::error::EvalError;
 use crate::policy::{Choice, FailedActions, Heuristic, QGreedy};
 use crate::sim::Heightmap;
 use crate::tasks::push_grasp::Outcome;
-use armada_core::config::Exploration;
+use armada_core::config::{BlockedGrasps, Exploration};
 use armada_core::wire::{HeightmapObs, Primitive};
 use armada_nets::{ActionMask, ActionMaskParams, PushGraspNet, QMaps};
 use rand::Rng;
@@ -62,8 +62,13 @@ pub fn greedy_decision(
     let depth = o.depth_m().map_err(EvalError::Observation)?;
     let colour = o.colour().map_err(EvalError::Observation)?;
     let mut maps = net.q_maps(&net.prepare(&colour, &depth))?;
+    let mut mask = mask;
     if grasp_only {
         maps.push.iter_mut().for_each(|v| *v = f32::NEG_INFINITY);
+        // A policy that never pushes grasps on the objects when no grasp has room.
+        if let Some(p) = mask.as_mut() {
+            p.blocked = BlockedGrasps::Objects;
+        }
     }
     if let Some(f) = failed {
         f.suppress(&mut maps);

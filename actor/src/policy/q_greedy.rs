@@ -3,7 +3,8 @@
 //! and rotation are always the argmax of the chosen primitive's map — among the pixels
 //! the action mask allows, when there is one (`sim.push-grasp.action_mask`). With
 //! [`Exploration::Masked`] an explored action also draws its pixel and rotation,
-//! uniformly among those the mask allows.
+//! uniformly among those the mask allows. When the mask is push-only (no grasp leaves
+//! room for the fingers, [`ActionMask::push_only`]) every action is a push.
 
 use armada_core::config::Exploration;
 use armada_core::wire::Primitive;
@@ -66,7 +67,7 @@ impl QGreedy {
     /// rotation uniformly among those the mask allows (`q` is 0: unknown). None when
     /// the mask allows no action of the drawn primitive.
     pub fn explore_in_mask(mask: &ActionMask, rng: &mut impl Rng) -> Option<Choice> {
-        let primitive = if rng.random::<bool>() {
+        let primitive = if rng.random::<bool>() || mask.push_only() {
             Primitive::Push
         } else {
             Primitive::Grasp
@@ -84,13 +85,14 @@ impl QGreedy {
         rng: &mut impl Rng,
     ) -> Choice {
         let explored = rng.random::<f64>() < epsilon;
+        let push_only = mask.is_some_and(ActionMask::push_only);
         let primitive = if explored {
-            if rng.random::<bool>() {
+            if rng.random::<bool>() || push_only {
                 Primitive::Push
             } else {
                 Primitive::Grasp
             }
-        } else if maps.best(false, mask).0 > maps.best(true, mask).0 {
+        } else if push_only || maps.best(false, mask).0 > maps.best(true, mask).0 {
             Primitive::Push
         } else {
             Primitive::Grasp
@@ -184,6 +186,7 @@ mod tests {
             push_radius_cells: 2,
             rotations,
             fingers: None,
+            blocked: armada_core::config::BlockedGrasps::Objects,
         };
         let mask = ActionMask::new(&depth, rows, cols, &p);
         let maps = QMaps {
@@ -204,5 +207,49 @@ mod tests {
             }
         }
         assert!(seen.len() > 20, "{} distinct grasp cells", seen.len());
+    }
+
+    /// Packed blocks with no room for a finger: greedy and explored actions push, even
+    /// where the grasp map is larger.
+    #[test]
+    fn a_push_only_mask_makes_every_action_a_push() {
+        use armada_core::config::{BlockedGrasps, FingerCheck};
+        use armada_nets::ActionMaskParams;
+        let (rows, cols, rotations) = (12, 12, 4);
+        let p = ActionMaskParams {
+            grasp_min_height_m: 0.01,
+            grasp_inset_cells: 0,
+            push_radius_cells: 2,
+            rotations,
+            fingers: Some(FingerCheck {
+                along_cells: [4.0, 6.0],
+                half_width_cells: 1.5,
+                depth_m: 0.04,
+                min_tip_m: 0.005,
+                clearance_m: 0.01,
+            }),
+            blocked: BlockedGrasps::Push,
+        };
+        let mask = ActionMask::new(&vec![0.03f32; rows * cols], rows, cols, &p);
+        assert!(mask.push_only());
+        let n = rotations * rows * cols;
+        let maps = QMaps {
+            rotations,
+            rows,
+            cols,
+            push: vec![0.1; n],
+            grasp: vec![0.9; n],
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for epsilon in [0.0, 1.0] {
+            for _ in 0..50 {
+                let c = QGreedy::choose(&maps, Some(&mask), epsilon, Exploration::Masked, &mut rng);
+                assert_eq!(c.primitive, Primitive::Push, "ε {epsilon}");
+            }
+        }
+        for _ in 0..50 {
+            let c = QGreedy::explore_in_mask(&mask, &mut rng).expect("a push");
+            assert_eq!(c.primitive, Primitive::Push);
+        }
     }
 }

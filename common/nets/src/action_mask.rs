@@ -16,13 +16,15 @@
 //! the empty table, where the label is always 0 and nothing is learned about objects.
 //! The same mask is used for acting (the actor's argmax) and for the target's
 //! max Q(s′) (the learner), so the bootstrap never reads Q values of pixels the policy
-//! cannot choose. When no grasp leaves room for the fingers the mask falls back to
-//! every cell on an object; a primitive with no valid pixel at all falls back to the
-//! whole map.
+//! cannot choose. When no grasp leaves room for the fingers the grasp mask falls back
+//! to every cell on an object, and with [`BlockedGrasps::Push`] (the default) the mask
+//! is *push-only*: the policy pushes, and the learner's max Q(s′) is the best push,
+//! until a push makes room for a grasp. A primitive with no valid pixel at all falls
+//! back to the whole map.
 
 use super::QMaps;
 
-pub use armada_core::config::{ActionMaskParams, FingerCheck};
+pub use armada_core::config::{ActionMaskParams, BlockedGrasps, FingerCheck};
 
 /// Valid pixels of each primitive: grasps per rotation (`rotations × rows × cols`),
 /// pushes the same for every rotation (`rows × cols`).
@@ -35,6 +37,7 @@ pub struct ActionMask {
     push: Vec<bool>,
     any_grasp: bool,
     any_push: bool,
+    push_only: bool,
 }
 
 /// Sample offsets (along, across) of one finger's footprint, at most 2 cells apart.
@@ -107,6 +110,7 @@ impl ActionMask {
             (0..n).map(|i| on_object[i] && counts[i] > full).collect()
         };
         let mut grasp = Vec::with_capacity(rotations * n);
+        let mut blocked = false;
         match &p.fingers {
             None => (0..rotations).for_each(|_| grasp.extend_from_slice(&inside)),
             Some(f) => {
@@ -139,6 +143,7 @@ impl ActionMask {
                 }
                 if !grasp.iter().any(|&g| g) {
                     // Tight clutter: no grasp leaves room, fall back to the objects.
+                    blocked = true;
                     grasp.clear();
                     (0..rotations).for_each(|_| grasp.extend_from_slice(&on_object));
                 }
@@ -146,12 +151,14 @@ impl ActionMask {
         }
         let near = box_sum(&occupied, rows, cols, 2 * p.push_radius_cells + 1);
         let push: Vec<bool> = near.iter().map(|&n| n > 0.5).collect();
+        let any_push = push.iter().any(|&g| g);
         Self {
             rotations,
             rows,
             cols,
             any_grasp: grasp.iter().any(|&g| g),
-            any_push: push.iter().any(|&g| g),
+            any_push,
+            push_only: blocked && any_push && p.blocked == BlockedGrasps::Push,
             grasp,
             push,
         }
@@ -197,6 +204,14 @@ impl ActionMask {
         }
     }
 
+    /// No grasp leaves room for the fingers and the policy should push
+    /// ([`BlockedGrasps::Push`]): greedy and explored actions are pushes, and the
+    /// target's max Q(s′) is the best push. The grasp mask still holds every cell on an
+    /// object, for policies that only grasp.
+    pub fn push_only(&self) -> bool {
+        self.push_only
+    }
+
     /// Valid grasp actions, summed over rotations (for pictures and tests).
     pub fn grasp_cells(&self) -> usize {
         self.grasp.iter().filter(|&&g| g).count()
@@ -232,9 +247,14 @@ impl QMaps {
         (bv, bi / n, (bi / self.cols) % self.rows, bi % self.cols)
     }
 
-    /// max over both primitives of the allowed Q values: the max Q(s′) of the target.
+    /// max over the primitives the mask lets the policy choose of the allowed Q values:
+    /// the max Q(s′) of the target.
     pub fn best_value(&self, mask: Option<&ActionMask>) -> f32 {
-        self.best(false, mask).0.max(self.best(true, mask).0)
+        let push = self.best(false, mask).0;
+        if mask.is_some_and(ActionMask::push_only) {
+            return push;
+        }
+        push.max(self.best(true, mask).0)
     }
 }
 
@@ -248,6 +268,7 @@ mod tests {
         push_radius_cells: 2,
         rotations: 2,
         fingers: None,
+        blocked: BlockedGrasps::Objects,
     };
 
     /// Fingers 2 cells thick, 3 cells wide, landing 4–6 cells from the grasp point.
@@ -346,6 +367,44 @@ mod tests {
         };
         let m = ActionMask::new(&d, rows, cols, &p);
         assert_eq!(m.grasp_cells(), 4 * rows * cols);
+        assert!(!m.push_only());
+    }
+
+    /// With `BlockedGrasps::Push` the same scene is push-only: the grasp cells stay
+    /// (for grasp-only policies) but the target's max Q(s′) ignores them. A scene with
+    /// one grasp that has room is not push-only.
+    #[test]
+    fn tight_clutter_is_push_only_when_blocked_grasps_push() {
+        let (rows, cols) = (12, 12);
+        let p = ActionMaskParams {
+            rotations: 4,
+            fingers: Some(F),
+            blocked: BlockedGrasps::Push,
+            ..P
+        };
+        let m = ActionMask::new(&vec![0.03f32; rows * cols], rows, cols, &p);
+        assert!(m.push_only());
+        assert_eq!(m.grasp_cells(), 4 * rows * cols);
+        let n = 4 * rows * cols;
+        let mut maps = QMaps {
+            rotations: 4,
+            rows,
+            cols,
+            push: vec![0.2; n],
+            grasp: vec![0.9; n],
+        };
+        assert_eq!(maps.best_value(Some(&m)), 0.2);
+        maps.push[5] = 0.4;
+        assert_eq!(maps.best_value(Some(&m)), 0.4);
+        // The 2 × 2 block alone, with fingers 4–6 cells out: room on the table.
+        let (h, w) = (16, 16);
+        let mut d = vec![0f32; h * w];
+        for r in 7..9 {
+            for c in 7..9 {
+                d[r * w + c] = 0.03;
+            }
+        }
+        assert!(!ActionMask::new(&d, h, w, &p).push_only());
     }
 
     #[test]

@@ -175,6 +175,7 @@ pub fn build_policy(
                 push_radius_cells: 0,
                 rotations,
                 fingers: None,
+                blocked: armada_core::config::BlockedGrasps::Objects,
             }),
         }),
     })

@@ -32,4 +32,20 @@ pub struct ActionMaskParams {
     pub rotations: usize,
     /// Room for the fingers (None: every cell on an object, at every rotation).
     pub fingers: Option<FingerCheck>,
+    /// What the mask allows when no grasp leaves room for the fingers.
+    pub blocked: BlockedGrasps,
+}
+
+/// What the action mask allows when the finger check leaves no grasp at all (tight
+/// clutter: every block has a neighbour where a finger would land).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BlockedGrasps {
+    /// Push: the policy may only push until a push makes room for a grasp; grasps keep
+    /// every cell on an object for policies that never push (`grasp-only`,
+    /// `masked-grasp`). Not in docs/reference.md.
+    #[default]
+    Push,
+    /// Grasps anywhere on an object, pushes as usual: the network decides.
+    Objects,
 }

@@ -151,6 +151,12 @@ pub struct DqnConfig {
     /// Without it a push is worth γ·max Q(s′), what the grasp it enables is worth; the
     /// workspace-exit penalty applies either way.
     pub push_rewards: bool,
+    /// Reward of a push that makes room for a grasp: the action mask of s is push-only
+    /// (no grasp leaves room for the fingers) and that of s′ is not, and no object left
+    /// the workspace. Not in REFERENCE (0.5 is its push reward's value; 0: off): it pays
+    /// the pushes that grasps need and no others, where without it a push's label is
+    /// only γ·max Q(s′) of a grasp network that may not have learned yet.
+    pub room_reward: f32,
     /// Drop the future term when a step neither changed the scene nor grasped
     /// (docs/reference.md §5).
     pub future_only_on_change: bool,
@@ -178,6 +184,7 @@ impl Default for DqnConfig {
             huber_delta: 1.0,
             grasp_symmetry: true,
             push_rewards: false,
+            room_reward: 0.5,
             future_only_on_change: true,
             target_network: false,
             target_update_every: 100,
@@ -223,6 +230,9 @@ impl LearnerConfig {
                 "push-grasp.momentum",
                 "momentum in [0, 1), weight decay ≥ 0",
             ));
+        }
+        if !(0.0..=10.0).contains(&d.room_reward) {
+            return Err(bad("push-grasp.room_reward", "must be in [0, 10]"));
         }
         if d.huber_delta <= 0.0 {
             return Err(bad("push-grasp.huber_delta", "must be > 0"));

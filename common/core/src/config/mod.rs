@@ -10,7 +10,7 @@ mod eval;
 mod learning;
 mod pick_place;
 
-pub use action_mask::{ActionMaskParams, FingerCheck};
+pub use action_mask::{ActionMaskParams, BlockedGrasps, FingerCheck};
 pub use eval::{EvalConfig, PushGraspEvalConfig};
 pub use learning::{
     ActorConfig, BatchNormMode, DqnConfig, EpsilonSchedule, Exploration, LearnerConfig, NetConfig,
@@ -192,6 +192,12 @@ pub struct PushGraspSimConfig {
     /// The footprint grows by this on every side (m).
     pub mask_finger_margin: f64,
     pub mask_finger_clearance: f64,
+    /// When the finger check leaves no grasp: `"push"` (the policy pushes until a push
+    /// makes room; its explored actions are pushes and the learner's max Q(s′) is over
+    /// pushes) or `"objects"` (grasps anywhere on an object; the network decides). Not
+    /// in REFERENCE: without it the trained network kept grasping between packed
+    /// blocks, where a finger lands on the neighbour, instead of pushing them apart.
+    pub mask_blocked_grasps: BlockedGrasps,
 }
 
 impl Default for PushGraspSimConfig {
@@ -254,6 +260,7 @@ impl Default for PushGraspSimConfig {
             mask_finger_size: [0.01, 0.02],
             mask_finger_margin: 0.008,
             mask_finger_clearance: 0.01,
+            mask_blocked_grasps: BlockedGrasps::Push,
         }
     }
 }
@@ -289,6 +296,7 @@ impl PushGraspSimConfig {
                     clearance_m: self.mask_finger_clearance as f32,
                 }
             }),
+            blocked: self.mask_blocked_grasps,
         })
     }
 
