@@ -497,6 +497,7 @@ mod tests {
             rotations: 8,
             fingers: None,
             blocked: armada_core::config::BlockedGrasps::Objects,
+            push_edge: None,
         };
         Dqn::new(&net, &cfg, Some(mask), (32, 32), 8, 0, &Device::Cpu).unwrap()
     }
@@ -597,6 +598,7 @@ mod tests {
                 clearance_m: 0.01,
             }),
             blocked: BlockedGrasps::Push,
+            push_edge: None,
         });
         let packed = Arc::new(Observation::PushGrasp(HeightmapObs::pack(
             32,

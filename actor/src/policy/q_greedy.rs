@@ -187,6 +187,7 @@ mod tests {
             rotations,
             fingers: None,
             blocked: armada_core::config::BlockedGrasps::Objects,
+            push_edge: None,
         };
         let mask = ActionMask::new(&depth, rows, cols, &p);
         let maps = QMaps {
@@ -229,6 +230,7 @@ mod tests {
                 clearance_m: 0.01,
             }),
             blocked: BlockedGrasps::Push,
+            push_edge: None,
         };
         let mask = ActionMask::new(&vec![0.03f32; rows * cols], rows, cols, &p);
         assert!(mask.push_only());

@@ -10,7 +10,9 @@
 //!   minimum fingertip height; docs/reference.md §4). A finger that would land on a block is
 //!   the most common failed grasp without this check;
 //! - a **push** pixel lies within `push_radius_cells` (Chebyshev distance) of a cell
-//!   on an object, so a 10 cm push from it can reach one (the same for every rotation).
+//!   on an object, so a 10 cm push from it can reach one; with a [`PushEdge`] the push
+//!   must also end `margin_cells` inside the map (the workspace), so that the block it
+//!   moves stays inside (then the push mask is per rotation).
 //!
 //! Without the mask a network trained from scratch spends most of its early grasps on
 //! the empty table, where the label is always 0 and nothing is learned about objects.
@@ -24,10 +26,11 @@
 
 use super::QMaps;
 
-pub use armada_core::config::{ActionMaskParams, BlockedGrasps, FingerCheck};
+pub use armada_core::config::{ActionMaskParams, BlockedGrasps, FingerCheck, PushEdge};
 
 /// Valid pixels of each primitive: grasps per rotation (`rotations × rows × cols`),
-/// pushes the same for every rotation (`rows × cols`).
+/// pushes per rotation with a push edge, else the same for every rotation
+/// (`rows × cols`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ActionMask {
     rotations: usize,
@@ -150,7 +153,27 @@ impl ActionMask {
             }
         }
         let near = box_sum(&occupied, rows, cols, 2 * p.push_radius_cells + 1);
-        let push: Vec<bool> = near.iter().map(|&n| n > 0.5).collect();
+        let near: Vec<bool> = near.iter().map(|&n| n > 0.5).collect();
+        let push = match &p.push_edge {
+            None => near,
+            Some(edge) => {
+                // Per rotation: the push's end stays `margin` inside the map.
+                let mut push = vec![false; rotations * n];
+                let (lo_r, hi_r) = (edge.margin_cells, rows as f32 - 1.0 - edge.margin_cells);
+                let (lo_c, hi_c) = (edge.margin_cells, cols as f32 - 1.0 - edge.margin_cells);
+                for k in 0..rotations {
+                    let th = k as f32 * std::f32::consts::TAU / rotations as f32;
+                    let (s, c) = th.sin_cos();
+                    let (dr, dc) = (edge.length_cells * s, edge.length_cells * c);
+                    for (i, _) in near.iter().enumerate().filter(|(_, v)| **v) {
+                        let (r, col) = ((i / cols) as f32 + dr, (i % cols) as f32 + dc);
+                        push[k * n + i] =
+                            (lo_r..=hi_r).contains(&r) && (lo_c..=hi_c).contains(&col);
+                    }
+                }
+                push
+            }
+        };
         let any_push = push.iter().any(|&g| g);
         Self {
             rotations,
@@ -168,11 +191,11 @@ impl ActionMask {
     /// true for a primitive without any valid pixel.
     pub fn allows(&self, grasp: bool, rotation: usize, row: usize, col: usize) -> bool {
         let (valid, any) = self.of(grasp);
-        let cell = row * self.cols + col;
-        !any || if grasp {
-            valid[(rotation % self.rotations) * self.rows * self.cols + cell]
-        } else {
+        let (n, cell) = (self.rows * self.cols, row * self.cols + col);
+        !any || if valid.len() == n {
             valid[cell]
+        } else {
+            valid[(rotation % self.rotations) * n + cell]
         }
     }
 
@@ -217,7 +240,8 @@ impl ActionMask {
         self.grasp.iter().filter(|&&g| g).count()
     }
 
-    /// Valid push pixels (for pictures and tests).
+    /// Valid push pixels, summed over rotations if pushes are per rotation (for pictures
+    /// and tests).
     pub fn push_cells(&self) -> usize {
         self.push.iter().filter(|&&g| g).count()
     }
@@ -269,6 +293,7 @@ mod tests {
         rotations: 2,
         fingers: None,
         blocked: BlockedGrasps::Objects,
+        push_edge: None,
     };
 
     /// Fingers 2 cells thick, 3 cells wide, landing 4–6 cells from the grasp point.
@@ -301,6 +326,36 @@ mod tests {
         assert!(m.allows(true, 0, 4, 6) && m.allows(true, 1, 4, 6) && !m.allows(true, 0, 3, 6));
         assert!(m.allows(false, 0, 2, 4) && m.allows(false, 1, 7, 9));
         assert!(!m.allows(false, 0, 1, 6) && !m.allows(false, 1, 4, 10));
+    }
+
+    /// With a push edge a push must end inside the map: from a pixel near the left
+    /// border pushes towards −x (θ = π) are out, towards +x in.
+    #[test]
+    fn pushes_must_end_inside_the_map_with_a_push_edge() {
+        let p = ActionMaskParams {
+            rotations: 4,
+            push_edge: Some(PushEdge {
+                length_cells: 3.0,
+                margin_cells: 1.0,
+            }),
+            ..P
+        };
+        let m = ActionMask::new(&block(), 10, 12, &p);
+        // (row 4, col 4): +x ends at col 7, −x at col 1 (inside by 1), +y at row 7,
+        // −y at row 1.
+        assert!(m.allows(false, 0, 4, 4) && m.allows(false, 2, 4, 4));
+        // (row 4, col 9): +x ends at col 12, off the map; −x at col 6.
+        assert!(!m.allows(false, 0, 4, 9) && m.allows(false, 2, 4, 9));
+        // (row 2, col 6): −y ends at row −1, +y at row 5.
+        assert!(!m.allows(false, 3, 2, 6) && m.allows(false, 1, 2, 6));
+        // Off the block's neighbourhood nothing is allowed at any rotation.
+        assert!((0..4).all(|k| !m.allows(false, k, 9, 0)));
+        use rand::SeedableRng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        for _ in 0..100 {
+            let (k, r, c) = m.sample(false, &mut rng).unwrap();
+            assert!(m.allows(false, k, r, c));
+        }
     }
 
     #[test]
@@ -380,6 +435,7 @@ mod tests {
             rotations: 4,
             fingers: Some(F),
             blocked: BlockedGrasps::Push,
+            push_edge: None,
             ..P
         };
         let m = ActionMask::new(&vec![0.03f32; rows * cols], rows, cols, &p);

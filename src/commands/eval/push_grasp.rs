@@ -176,6 +176,7 @@ pub fn build_policy(
                 rotations,
                 fingers: None,
                 blocked: armada_core::config::BlockedGrasps::Objects,
+                push_edge: None,
             }),
         }),
     })

@@ -34,6 +34,17 @@ pub struct ActionMaskParams {
     pub fingers: Option<FingerCheck>,
     /// What the mask allows when no grasp leaves room for the fingers.
     pub blocked: BlockedGrasps,
+    /// Pushes must end inside the workspace (None: any push near an object).
+    pub push_edge: Option<PushEdge>,
+}
+
+/// Where a push may end, in heightmap units: the push runs `length_cells` along
+/// (cos θ, sin θ) from its pixel and must end at least `margin_cells` inside the
+/// heightmap (the workspace), so that the block it moves stays inside.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PushEdge {
+    pub length_cells: f32,
+    pub margin_cells: f32,
 }
 
 /// What the action mask allows when the finger check leaves no grasp at all (tight

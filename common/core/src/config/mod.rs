@@ -10,7 +10,7 @@ mod eval;
 mod learning;
 mod pick_place;
 
-pub use action_mask::{ActionMaskParams, BlockedGrasps, FingerCheck};
+pub use action_mask::{ActionMaskParams, BlockedGrasps, FingerCheck, PushEdge};
 pub use eval::{EvalConfig, PushGraspEvalConfig};
 pub use learning::{
     ActorConfig, BatchNormMode, DqnConfig, EpsilonSchedule, Exploration, LearnerConfig, NetConfig,
@@ -198,6 +198,10 @@ pub struct PushGraspSimConfig {
     /// in REFERENCE: without it the trained network kept grasping between packed
     /// blocks, where a finger lands on the neighbour, instead of pushing them apart.
     pub mask_blocked_grasps: BlockedGrasps,
+    /// A push must end (`push_length` along its direction) at least this far inside the
+    /// workspace (m; 0: off), so that the block it moves is not pushed out. Not in
+    /// REFERENCE: the trained network's failed runs ended with blocks pushed out.
+    pub mask_push_edge_margin: f64,
 }
 
 impl Default for PushGraspSimConfig {
@@ -261,6 +265,7 @@ impl Default for PushGraspSimConfig {
             mask_finger_margin: 0.008,
             mask_finger_clearance: 0.01,
             mask_blocked_grasps: BlockedGrasps::Push,
+            mask_push_edge_margin: 0.05,
         }
     }
 }
@@ -297,6 +302,10 @@ impl PushGraspSimConfig {
                 }
             }),
             blocked: self.mask_blocked_grasps,
+            push_edge: (self.mask_push_edge_margin > 0.0).then(|| PushEdge {
+                length_cells: (self.push_length / self.heightmap_resolution) as f32,
+                margin_cells: (self.mask_push_edge_margin / self.heightmap_resolution) as f32,
+            }),
         })
     }
 
@@ -351,6 +360,9 @@ impl PushGraspSimConfig {
         }
         if !(self.mask_finger_margin >= 0.0 && self.mask_finger_margin <= 0.05) {
             return Err(bad("mask_finger_margin", "must be in [0, 0.05] m"));
+        }
+        if !(self.mask_push_edge_margin >= 0.0 && self.mask_push_edge_margin <= 0.2) {
+            return Err(bad("mask_push_edge_margin", "must be in [0, 0.2] m"));
         }
         if !(self.mask_finger_clearance >= 0.0 && self.mask_finger_clearance <= 0.3) {
             return Err(bad("mask_finger_clearance", "must be in [0, 0.3] m"));
