@@ -167,3 +167,115 @@ pub fn logged_metrics_addr(p: &Proc, timeout: Duration) -> Option<String> {
     });
     found
 }
+
+/// A TCP relay that forwards every connection from `listen` to `target` and holds each
+/// chunk `delay` before writing it on, in both directions (latency where the kernel has
+/// no `tc netem`). `cut` closes the relayed connections and stops accepting; `heal`
+/// accepts again.
+pub struct DelayRelay {
+    open: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    conns: std::sync::Arc<std::sync::Mutex<Vec<std::net::TcpStream>>>,
+    listen: std::net::SocketAddr,
+    target: std::net::SocketAddr,
+    delay: Duration,
+}
+
+impl DelayRelay {
+    pub fn start(
+        listen: std::net::SocketAddr,
+        target: std::net::SocketAddr,
+        delay: Duration,
+    ) -> DelayRelay {
+        let r = DelayRelay {
+            open: Default::default(),
+            conns: Default::default(),
+            listen,
+            target,
+            delay,
+        };
+        r.heal();
+        r
+    }
+
+    /// Accepts connections again (after `cut`).
+    pub fn heal(&self) {
+        use std::sync::atomic::Ordering;
+        self.open.store(true, Ordering::Relaxed);
+        let (open, conns) = (self.open.clone(), self.conns.clone());
+        let (target, delay) = (self.target, self.delay);
+        let listener = std::net::TcpListener::bind(self.listen)
+            .unwrap_or_else(|e| panic!("relay bind {}: {e}", self.listen));
+        listener
+            .set_nonblocking(true)
+            .expect("nonblocking listener");
+        std::thread::spawn(move || {
+            while open.load(Ordering::Relaxed) {
+                let Ok((client, _)) = listener.accept() else {
+                    std::thread::sleep(Duration::from_millis(20));
+                    continue;
+                };
+                let _ = client.set_nonblocking(false);
+                let Ok(server) =
+                    std::net::TcpStream::connect_timeout(&target, Duration::from_secs(2))
+                else {
+                    continue;
+                };
+                let _ = (client.set_nodelay(true), server.set_nodelay(true));
+                let (Ok(c2), Ok(s2)) = (client.try_clone(), server.try_clone()) else {
+                    continue;
+                };
+                if let Ok(mut c) = conns.lock() {
+                    c.extend([c2.try_clone(), s2.try_clone()].into_iter().flatten());
+                }
+                for (from, to) in [(client, s2), (server, c2)] {
+                    Self::pipe(from, to, delay);
+                }
+            }
+        });
+    }
+
+    /// One direction: a reader that stamps each chunk, a writer that sends it on once
+    /// `delay` has passed (order kept).
+    fn pipe(mut from: std::net::TcpStream, mut to: std::net::TcpStream, delay: Duration) {
+        let (tx, rx) = std::sync::mpsc::channel::<(Instant, Vec<u8>)>();
+        std::thread::spawn(move || {
+            let mut buf = vec![0u8; 65536];
+            while let Ok(n) = from.read(&mut buf) {
+                if n == 0
+                    || tx
+                        .send((Instant::now() + delay, buf[..n].to_vec()))
+                        .is_err()
+                {
+                    break;
+                }
+            }
+        });
+        std::thread::spawn(move || {
+            for (due, bytes) in rx {
+                std::thread::sleep(due.saturating_duration_since(Instant::now()));
+                if to.write_all(&bytes).is_err() {
+                    break;
+                }
+            }
+            let _ = to.shutdown(std::net::Shutdown::Both);
+        });
+    }
+
+    /// Closes every relayed connection and stops accepting.
+    pub fn cut(&self) {
+        self.open.store(false, std::sync::atomic::Ordering::Relaxed);
+        if let Ok(mut c) = self.conns.lock() {
+            for s in c.drain(..) {
+                let _ = s.shutdown(std::net::Shutdown::Both);
+            }
+        }
+        // The accept loop notices within 20 ms and drops the listener.
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+impl Drop for DelayRelay {
+    fn drop(&mut self) {
+        self.cut();
+    }
+}

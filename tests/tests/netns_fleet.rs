@@ -1,0 +1,459 @@
+//! A fleet across four hosts on real network stacks (`deploy/netns/hosts.sh`): Linux
+//! network namespaces joined by veth pairs through a bridge, every link capped at
+//! 100 Mbit/s each way (`tc tbf`) and 20 ms each way of latency added by a delaying TCP
+//! relay on the bridge (this kernel has no `tc netem`).
+//!
+//! - host a: the replay, the Zenoh router, on mutual TLS with the access-control rules
+//!   of `deploy/secure/`;
+//! - host b: the learner; hosts c and d: two actors each. They are Zenoh clients of the
+//!   replay, as a site with a handful of processes per host would run them: one router
+//!   (the replay) holds the run's state, and a router per host would only add a hop.
+//!
+//! The run trains for a bounded time and the test checks that weights reach every
+//! actor, that every process serves its metrics to a scraper outside its host (policy
+//! lag and weights age among them), that host c's actors resume after its link is cut
+//! for 30 s, that a learner killed with SIGKILL restarts from its checkpoint (update and
+//! weights version), and that every transition the actors made is stored exactly once.
+//! Namespaces, links and processes are removed at the end, also when the test fails.
+//! Needs root; where a kernel feature is missing the test fails and says which.
+
+use armada_tests::{DelayRelay, Proc, http_get, wait_for};
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Duration;
+
+const BIN: &str = env!("CARGO_BIN_EXE_armada");
+const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+const RUN: &str = "fleet";
+const REPLAY_PORT: u16 = 7447;
+/// Latency each way between a host and the replay's host.
+const DELAY: Duration = Duration::from_millis(20);
+
+fn hosts_sh(args: &[&str]) -> String {
+    let out = Command::new("bash")
+        .arg(format!("{ROOT}/deploy/netns/hosts.sh"))
+        .args(args)
+        .output()
+        .expect("run deploy/netns/hosts.sh");
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success(), "hosts.sh {args:?} failed:\n{text}");
+    text
+}
+
+/// The four namespaces; removed when dropped (also on a failed assertion).
+struct Hosts {
+    tag: String,
+    net: String,
+}
+
+impl Hosts {
+    fn up() -> Hosts {
+        let pid = std::process::id();
+        let h = Hosts {
+            tag: format!("af{}", pid % 100_000),
+            net: format!("10.211.{}", 20 + pid % 200),
+        };
+        // A namespace left by a killed earlier run with the same tag goes first.
+        hosts_sh(&["down", &h.tag]);
+        eprintln!("{}", hosts_sh(&["up", &h.tag, &h.net]));
+        h
+    }
+
+    fn ip(&self, host: char) -> String {
+        let i = 10 + (host as u8 - b'a');
+        format!("{}.{i}", self.net)
+    }
+
+    fn bridge(&self) -> String {
+        format!("{}.1", self.net)
+    }
+
+    fn ns(&self, host: char) -> String {
+        format!("{}-{host}", self.tag)
+    }
+}
+
+impl Drop for Hosts {
+    fn drop(&mut self) {
+        let _ = Command::new("bash")
+            .arg(format!("{ROOT}/deploy/netns/hosts.sh"))
+            .args(["down", &self.tag])
+            .status();
+    }
+}
+
+fn settings() -> Vec<String> {
+    [
+        "net.push-grasp.preset=tiny",
+        "sim.push-grasp.num_objects=3",
+        "learner.checkpoint_interval_s=2",
+        "learner.broadcast_every=1",
+        "replay.push-grasp.min_size_to_sample=4",
+        "train.progress_every=1",
+        "bus.max_message_bytes=1048576",
+        "bus.chunk_bytes=65536",
+    ]
+    .iter()
+    .flat_map(|s| ["--set".to_string(), s.to_string()])
+    .collect()
+}
+
+/// One armada role on a host.
+struct Role {
+    host: char,
+    name: String,
+    args: Vec<String>,
+    metrics: String,
+}
+
+impl Role {
+    fn spawn(&self, hosts: &Hosts, logs: &Path) -> Proc {
+        let mut args = vec![
+            "netns".to_string(),
+            "exec".into(),
+            hosts.ns(self.host),
+            BIN.into(),
+        ];
+        args.extend(self.args.iter().cloned());
+        Proc::spawn(
+            Path::new("ip"),
+            &args,
+            &logs.join(format!("{}.log", self.name)),
+            &self.name,
+        )
+    }
+}
+
+fn quoted(p: PathBuf) -> String {
+    format!("\"{}\"", p.display())
+}
+
+fn records(p: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(p)
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect()
+}
+
+/// The sum of every sample of `name` (all label sets) in a Prometheus text page; None
+/// when the page has none.
+fn metric(page: &str, name: &str) -> Option<f64> {
+    let values: Vec<f64> = page
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .filter(|l| l.starts_with(name) && l[name.len()..].starts_with([' ', '{']))
+        .filter_map(|l| l.rsplit(' ').next()?.parse().ok())
+        .collect();
+    (!values.is_empty()).then(|| values.iter().sum())
+}
+
+fn scrape(addr: &str) -> String {
+    http_get(addr, "/metrics")
+}
+
+#[test]
+fn a_fleet_across_four_network_namespaces_survives_a_cut_link_and_a_killed_learner() {
+    assert!(
+        is_root(),
+        "this test builds network namespaces and needs root (the CI machine runs it as root)"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let certs = dir.path().join("certs");
+    let hosts = Hosts::up();
+    let out = Command::new("bash")
+        .arg(format!("{ROOT}/deploy/secure/make-certs.sh"))
+        .arg(&certs)
+        .arg(hosts.bridge())
+        .output()
+        .expect("run make-certs.sh");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let logs = dir.path().join("logs");
+    std::fs::create_dir_all(&logs).unwrap();
+
+    // Relays on the bridge: each host reaches the replay through its own, 20 ms each way.
+    let replay_addr: SocketAddr = format!("{}:{REPLAY_PORT}", hosts.ip('a')).parse().unwrap();
+    let relay = |host: char| -> (DelayRelay, String) {
+        let port = 7500 + (host as u16 - 'a' as u16);
+        let at: SocketAddr = format!("{}:{port}", hosts.bridge()).parse().unwrap();
+        (
+            DelayRelay::start(at, replay_addr, DELAY),
+            format!("tls/{at}"),
+        )
+    };
+    let (relay_b, via_b) = relay('b');
+    let (relay_c, via_c) = relay('c');
+    let (relay_d, via_d) = relay('d');
+
+    let run_dir = |host: char| dir.path().join(format!("host-{host}"));
+    let common = |host: char, metrics: &str| -> Vec<String> {
+        let mut a = vec![
+            "--run-id".to_string(),
+            RUN.into(),
+            "--run-dir".into(),
+            run_dir(host).display().to_string(),
+            "--metrics-addr".into(),
+            metrics.into(),
+        ];
+        a.extend(settings());
+        a
+    };
+    let replay_metrics = format!("{}:9464", hosts.ip('a'));
+    let mut replay_args = vec![
+        "--config".to_string(),
+        format!("{ROOT}/deploy/secure/replay.toml"),
+        "--listen".into(),
+        format!("tls/{replay_addr}"),
+    ];
+    replay_args.extend(common('a', &replay_metrics));
+    for (k, file) in [
+        ("root_ca_certificate", "ca.pem"),
+        ("listen_certificate", "replay.pem"),
+        ("listen_private_key", "replay.key"),
+    ] {
+        replay_args.push("--zenoh".into());
+        replay_args.push(format!(
+            "transport/link/tls/{k}={}",
+            quoted(certs.join(file))
+        ));
+    }
+    replay_args.extend([
+        "replay".into(),
+        "--data-dir".into(),
+        run_dir('a').join("data").display().to_string(),
+    ]);
+    let replay = Role {
+        host: 'a',
+        name: "replay".into(),
+        args: replay_args,
+        metrics: replay_metrics,
+    };
+
+    let client = |host: char, name: &str, cert: &str, via: &str, port: u16, tail: &[&str]| {
+        let metrics = format!("{}:{port}", hosts.ip(host));
+        let mut a = vec![
+            "--config".to_string(),
+            format!("{ROOT}/deploy/secure/client.toml"),
+            "--connect".into(),
+            via.into(),
+        ];
+        a.extend(common(host, &metrics));
+        for (k, file) in [
+            ("root_ca_certificate", "ca.pem".to_string()),
+            ("connect_certificate", format!("{cert}.pem")),
+            ("connect_private_key", format!("{cert}.key")),
+        ] {
+            a.push("--zenoh".into());
+            a.push(format!(
+                "transport/link/tls/{k}={}",
+                quoted(certs.join(file))
+            ));
+        }
+        a.extend(tail.iter().map(|s| s.to_string()));
+        Role {
+            host,
+            name: name.into(),
+            args: a,
+            metrics,
+        }
+    };
+    let learner = client('b', "learner", "learner", &via_b, 9464, &["learner"]);
+    let actors: Vec<Role> = (0..4)
+        .map(|i| {
+            let (host, via) = if i < 2 { ('c', &via_c) } else { ('d', &via_d) };
+            let index = i.to_string();
+            client(
+                host,
+                &format!("actor-{i}"),
+                &format!("actor-{i}"),
+                via,
+                9465 + i as u16,
+                &["actor", "--index", &index],
+            )
+        })
+        .collect();
+
+    let mut replay_p = replay.spawn(&hosts, &logs);
+    std::thread::sleep(Duration::from_millis(800));
+    let mut learner_p = learner.spawn(&hosts, &logs);
+    let mut actor_ps: Vec<Proc> = actors.iter().map(|a| a.spawn(&hosts, &logs)).collect();
+    let all_logs = |procs: &[&Proc]| {
+        procs
+            .iter()
+            .map(|p| format!("--- {}:\n{}", p.name, p.log_text()))
+            .collect::<Vec<_>>()
+            .join("\n")
+    };
+
+    let actions = |i: usize| {
+        run_dir(actors[i].host)
+            .join(RUN)
+            .join(format!("actions-actor-{i}.jsonl"))
+    };
+    let version = |i: usize| {
+        records(&actions(i))
+            .iter()
+            .filter_map(|v| v["policy_version"].as_u64())
+            .max()
+            .unwrap_or(0)
+    };
+
+    // 1. Weights reach every actor across the hosts.
+    let ok = wait_for(Duration::from_secs(240), || (0..4).all(|i| version(i) >= 2));
+    assert!(
+        ok,
+        "weights did not reach every actor (versions {:?}):\n{}",
+        (0..4).map(version).collect::<Vec<_>>(),
+        all_logs(&[&replay_p, &learner_p, &actor_ps[0], &actor_ps[2]])
+    );
+
+    // 2. Every process serves its metrics to a scraper outside its host.
+    let page = scrape(&replay.metrics);
+    assert!(
+        metric(&page, "armada_replay_inserts_total").is_some_and(|v| v > 0.0),
+        "{page}"
+    );
+    let page = scrape(&learner.metrics);
+    assert!(
+        metric(&page, "armada_learner_policy_lag_count").is_some_and(|v| v > 0.0),
+        "{page}"
+    );
+    assert!(
+        metric(&page, "armada_learner_updates_total").is_some_and(|v| v > 0.0),
+        "{page}"
+    );
+    for a in &actors {
+        let page = scrape(&a.metrics);
+        assert!(
+            metric(&page, "armada_actor_weights_age_seconds").is_some(),
+            "{}: {page}",
+            a.name
+        );
+        assert!(
+            metric(&page, "armada_actor_weights_version").is_some_and(|v| v >= 2.0),
+            "{}: {page}",
+            a.name
+        );
+    }
+
+    // 3. Host c's link goes down for 30 s: host d's actors go on receiving weights, c's
+    // get none; afterwards c's actors receive newer ones again.
+    hosts_sh(&["cut", &hosts.tag, "c"]);
+    std::thread::sleep(Duration::from_secs(5));
+    let at_cut: Vec<u64> = (0..4).map(version).collect();
+    std::thread::sleep(Duration::from_secs(25));
+    let before_heal: Vec<u64> = (0..4).map(version).collect();
+    assert_eq!(
+        &before_heal[..2],
+        &at_cut[..2],
+        "weights reached host c through a link that was down"
+    );
+    hosts_sh(&["heal", &hosts.tag, "c"]);
+    eprintln!("weights versions at the cut {at_cut:?}, 25 s later {before_heal:?}");
+    let ok = wait_for(Duration::from_secs(150), || {
+        (0..2).all(|i| version(i) > before_heal[i])
+    });
+    assert!(
+        ok,
+        "host c's actors did not resume (versions {:?} before the heal, {:?} now):\n{}",
+        before_heal,
+        (0..4).map(version).collect::<Vec<_>>(),
+        all_logs(&[&actor_ps[0], &replay_p])
+    );
+
+    // 4. SIGKILL the learner and start it again: it resumes from its checkpoint.
+    let learner_log = |p: &Proc| p.log_text();
+    learner_p.kill9();
+    let killed_at: u64 = (0..4).map(version).max().unwrap_or(0);
+    std::fs::rename(&learner_p.log, logs.join("learner-killed.log")).unwrap();
+    learner_p = learner.spawn(&hosts, &logs);
+    let mut resumed = None;
+    wait_for(Duration::from_secs(60), || {
+        resumed = learner_log(&learner_p)
+            .lines()
+            .find(|l| l.contains("learner resumed from"))
+            .map(str::to_string);
+        resumed.is_some()
+    });
+    let resumed = resumed.unwrap_or_else(|| {
+        panic!(
+            "the restarted learner did not resume:\n{}",
+            learner_p.log_text()
+        )
+    });
+    let number_after = |l: &str, key: &str| -> u64 {
+        l.split(key)
+            .nth(1)
+            .and_then(|r| r.trim_start().split(|c: char| !c.is_ascii_digit()).next())
+            .and_then(|n| n.parse().ok())
+            .unwrap_or(0)
+    };
+    let (update, weights) = (
+        number_after(&resumed, "(update"),
+        number_after(&resumed, "weights version"),
+    );
+    assert!(update > 0 && weights > 0, "resumed from nothing: {resumed}");
+    eprintln!("killed at weights version {killed_at}; {resumed}");
+    let ok = wait_for(Duration::from_secs(150), || {
+        (0..4).all(|i| version(i) > killed_at.max(weights))
+    });
+    assert!(
+        ok,
+        "no newer weights after the learner's restart ({resumed}; versions {:?}):\n{}",
+        (0..4).map(version).collect::<Vec<_>>(),
+        learner_p.log_text()
+    );
+
+    // 5. Stop the actors (each flushes its outbox): every transition they made is stored
+    // exactly once — as many inserts as actions, none missing.
+    for p in actor_ps.iter_mut() {
+        assert!(!p.exited(), "{} died:\n{}", p.name, p.log_text());
+        p.terminate(Duration::from_secs(30));
+    }
+    let made: usize = (0..4).map(|i| records(&actions(i)).len()).sum();
+    let inserts =
+        || metric(&scrape(&replay.metrics), "armada_replay_inserts_total").unwrap_or(-1.0);
+    let ok = wait_for(Duration::from_secs(20), || inserts() as usize == made);
+    let page = scrape(&replay.metrics);
+    assert!(
+        ok,
+        "the actors made {made} transitions, the replay inserted {} (duplicates dropped: {:?}, lost sequences {:?}):\n{}",
+        inserts(),
+        metric(&page, "armada_replay_duplicates_total"),
+        metric(&page, "armada_replay_lost_sequences_total"),
+        all_logs(&[&actor_ps[0], &actor_ps[1], &actor_ps[2], &actor_ps[3]])
+    );
+    assert_eq!(
+        metric(&page, "armada_replay_lost_sequences_total").unwrap_or(0.0),
+        0.0
+    );
+    eprintln!(
+        "{made} transitions made, {} stored, {} resent duplicates dropped",
+        inserts(),
+        metric(&page, "armada_replay_duplicates_total").unwrap_or(0.0)
+    );
+    assert!(
+        !replay_p.exited(),
+        "the replay died:\n{}",
+        replay_p.log_text()
+    );
+    learner_p.terminate(Duration::from_secs(20));
+    replay_p.terminate(Duration::from_secs(20));
+    drop((relay_b, relay_c, relay_d));
+}
+
+fn is_root() -> bool {
+    Command::new("id")
+        .arg("-u")
+        .output()
+        .is_ok_and(|o| String::from_utf8_lossy(&o.stdout).trim() == "0")
+}
