@@ -9,7 +9,9 @@
 //!   replay, as a site with a handful of processes per host would run them: one router
 //!   (the replay) holds the run's state, and a router per host would only add a hop.
 //!
-//! The run trains for a bounded time and the test checks that weights reach every
+//! The test first measures the links from host c (round trip through a relay, bulk
+//! rate) and checks that the latency and the cap are in force. The run then trains
+//! for a bounded time and the test checks that weights reach every
 //! actor, that every process serves its metrics to a scraper outside its host (policy
 //! lag and weights age among them), that host c's actors resume after its link is cut
 //! for 30 s, that a learner killed with SIGKILL restarts from its checkpoint (update and
@@ -191,6 +193,18 @@ fn a_fleet_across_four_network_namespaces_survives_a_cut_link_and_a_killed_learn
         )
     };
     let (relay_b, via_b) = relay('b');
+    let (rtt_ms, mbit_s) = measure_link(&hosts);
+    eprintln!(
+        "host c → the bridge: round trip through a relay {rtt_ms:.1} ms, bulk {mbit_s:.1} Mbit/s"
+    );
+    assert!(
+        rtt_ms >= 2.0 * DELAY.as_secs_f64() * 1e3,
+        "the relay's latency is not in force: round trip {rtt_ms:.1} ms"
+    );
+    assert!(
+        mbit_s <= 100.0 * 1.15,
+        "the 100 Mbit/s cap is not in force: {mbit_s:.1} Mbit/s"
+    );
     let (relay_c, via_c) = relay('c');
     let (relay_d, via_d) = relay('d');
 
@@ -456,4 +470,83 @@ fn is_root() -> bool {
         .arg("-u")
         .output()
         .is_ok_and(|o| String::from_utf8_lossy(&o.stdout).trim() == "0")
+}
+
+/// Shell `script` inside host `host`'s namespace; its stdout.
+fn in_host(hosts: &Hosts, host: char, script: &str) -> String {
+    let out = Command::new("ip")
+        .args(["netns", "exec", &hosts.ns(host), "bash", "-c", script])
+        .output()
+        .expect("ip netns exec");
+    assert!(
+        out.status.success(),
+        "{script}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// What the links do, measured from host c: the round trip of one line through a
+/// delaying relay to an echo server on the bridge (ms, the median of 5), and the rate
+/// of an 8 MB bulk transfer to a sink on the bridge (Mbit/s).
+fn measure_link(hosts: &Hosts) -> (f64, f64) {
+    use std::io::{BufRead, BufReader, Read, Write};
+    use std::net::TcpListener;
+    let bridge = hosts.bridge();
+    let echo = TcpListener::bind((bridge.as_str(), 7600)).expect("echo bind");
+    std::thread::spawn(move || {
+        for s in echo.incoming().flatten() {
+            std::thread::spawn(move || {
+                let mut w = s.try_clone().expect("clone");
+                for line in BufReader::new(s).lines().map_while(Result::ok) {
+                    if writeln!(w, "{line}").is_err() {
+                        break;
+                    }
+                }
+            });
+        }
+    });
+    let _relay = DelayRelay::start(
+        format!("{bridge}:7601").parse().unwrap(),
+        format!("{bridge}:7600").parse().unwrap(),
+        DELAY,
+    );
+    let mut rtts: Vec<f64> = (0..5)
+        .map(|_| {
+            let us = in_host(
+                hosts,
+                'c',
+                &format!(
+                    "exec 3<>/dev/tcp/{bridge}/7601; echo warm >&3; read -r l <&3; \
+                     s=$(date +%s%N); echo ping >&3; read -r l <&3; e=$(date +%s%N); \
+                     echo $(( (e - s) / 1000 ))"
+                ),
+            );
+            us.trim().parse::<f64>().expect("round trip µs") / 1e3
+        })
+        .collect();
+    rtts.sort_by(f64::total_cmp);
+    let sink = TcpListener::bind((bridge.as_str(), 7602)).expect("sink bind");
+    let counted = std::thread::spawn(move || {
+        let (mut s, _) = sink.accept().expect("sink accept");
+        let mut buf = vec![0u8; 1 << 16];
+        let (mut n, mut first) = (0usize, None);
+        while let Ok(k) = s.read(&mut buf) {
+            if k == 0 {
+                break;
+            }
+            first.get_or_insert_with(std::time::Instant::now);
+            n += k;
+        }
+        (n, first.map(|t| t.elapsed()).unwrap_or_default())
+    });
+    let bytes = 8_000_000;
+    in_host(
+        hosts,
+        'c',
+        &format!("head -c {bytes} /dev/zero > /dev/tcp/{bridge}/7602"),
+    );
+    let (n, took) = counted.join().expect("sink");
+    assert_eq!(n, bytes, "bulk transfer incomplete");
+    (rtts[2], n as f64 * 8.0 / took.as_secs_f64() / 1e6)
 }
