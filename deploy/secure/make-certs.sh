@@ -27,7 +27,8 @@ issue() { # name ext
 }
 issue replay "$san
 extendedKeyUsage=serverAuth,clientAuth"
-for role in learner actor-0 actor-1 actor-2 actor-3; do
+# "actor": one certificate that every actor of a fleet may share (deploy/k8s/).
+for role in learner actor actor-0 actor-1 actor-2 actor-3; do
   issue "$role" "extendedKeyUsage=clientAuth"
 done
-echo "certificates in $out: ca.pem, replay.{pem,key}, learner.{pem,key}, actor-N.{pem,key}"
+echo "certificates in $out: ca.pem, replay.{pem,key}, learner.{pem,key}, actor.{pem,key}, actor-N.{pem,key}"
