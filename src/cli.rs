@@ -322,6 +322,16 @@ pub struct BenchArgs {
     /// candle's ops instead of as one fused op each (same results; for comparing).
     #[arg(long)]
     pub unfused: bool,
+    /// `bench fleet`: the fleet sizes, comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = [1usize, 4, 16, 64, 256])]
+    pub fleet_sizes: Vec<usize>,
+    /// `bench fleet`: seconds of load per fleet size.
+    #[arg(long, default_value_t = 10.0)]
+    pub fleet_seconds: f64,
+    /// `bench fleet`: transitions per second of each synthetic actor (default:
+    /// push-grasp 5, pick-place 50).
+    #[arg(long)]
+    pub fleet_rate: Option<f64>,
 }
 
 #[derive(Args, Debug)]
@@ -363,6 +373,10 @@ pub enum BenchWhat {
     Net,
     /// Pick-place SAC: update at batch 256 and 64, NatureCNN update, one action.
     Sac,
+    /// A replay process and N synthetic actors (real-sized stored transitions at a set
+    /// rate, no physics) with a learner-shaped load: inserts, ack and sample latency,
+    /// priority updates, weights fan-out, replay RSS and CPU, per fleet size.
+    Fleet,
     /// Generated inputs for every reader of outside bytes (wire decoders, reassembler,
     /// log, snapshot, checkpoint, scenario): inputs, panics (must be 0), peak RSS.
     Fuzz,

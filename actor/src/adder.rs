@@ -20,6 +20,12 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
+/// Buckets of `armada_actor_ack_seconds`: 0.5 ms to 10 s.
+pub const ACK_BUCKETS: [f64; 16] = [
+    0.0005, 0.001, 0.002, 0.003, 0.005, 0.0075, 0.01, 0.015, 0.02, 0.03, 0.05, 0.1, 0.25, 1.0, 3.0,
+    10.0,
+];
+
 /// One environment step after the observation it started from.
 #[derive(Debug, Clone)]
 pub struct Step {
@@ -39,6 +45,8 @@ pub struct Step {
 struct Pending {
     seq: u64,
     policy_version: u64,
+    /// First sent (for the ack latency); `sent_at` is the last (re)send.
+    first_sent: Instant,
     sent_at: Instant,
     transition: Transition,
 }
@@ -97,15 +105,27 @@ impl Adder {
             stop: AtomicBool::new(false),
         });
         let s = shared.clone();
+        let ack_seconds = bus
+            .metrics()
+            .histogram_vec(
+                "armada_actor_ack_seconds",
+                "Seconds from a transition's first send to its acknowledgement.",
+                &["task"],
+                ACK_BUCKETS.to_vec(),
+            )
+            .with_label_values(&[task.as_str()]);
         let ack_sub = bus.subscribe::<Ack, _>(&bus.keys().acks(bus.sender_id()), move |env| {
             if env.body.task != task {
                 return;
             }
+            let now = Instant::now();
             let mut o = s.lock();
             o.acked = o.acked.max(env.body.highest_seq);
             let acked = o.acked;
             while o.items.front().is_some_and(|p| p.seq <= acked) {
-                o.items.pop_front();
+                if let Some(p) = o.items.pop_front() {
+                    ack_seconds.observe(now.duration_since(p.first_sent).as_secs_f64());
+                }
             }
             drop(o);
             s.changed.notify_all();
@@ -212,10 +232,12 @@ impl Adder {
         let bytes = wire_codec::encode(self.bus.sender_id(), seq, s.policy_version, &t);
         {
             let mut o = self.shared.lock();
+            let now = Instant::now();
             o.items.push_back(Pending {
                 seq,
                 policy_version: s.policy_version,
-                sent_at: Instant::now(),
+                first_sent: now,
+                sent_at: now,
                 transition: t,
             });
             o.sent += 1;

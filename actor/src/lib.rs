@@ -23,6 +23,6 @@ pub mod rollout_pick_place;
 pub mod sim;
 pub mod tasks;
 
-pub use adder::{Adder, AdderStats, Step};
+pub use adder::{ACK_BUCKETS, Adder, AdderStats, Step};
 pub use rollout::{ActionRecord, RolloutError, RolloutOptions, run_push_grasp};
 pub use rollout_pick_place::{EpisodeRecord, PickPlaceRolloutOptions, run_pick_place};

@@ -58,6 +58,9 @@ pub fn run(common: &CommonArgs, args: &BenchArgs) -> anyhow::Result<()> {
             crate::commands::bench_fuzz::bench(common, scale, &|n, v, u| r.emit(n, v, u))
         }
         BenchWhat::Sim => crate::commands::sim::bench(common, scale, &|n, v, u| r.emit(n, v, u)),
+        BenchWhat::Fleet => {
+            crate::commands::bench_fleet::bench(common, args, &|n, v, u| r.emit(n, v, u))
+        }
     }
 }
 
@@ -65,14 +68,14 @@ fn scaled(n: f64, scale: f64) -> usize {
     ((n * scale).round() as usize).max(1)
 }
 
-fn free_port() -> anyhow::Result<u16> {
+pub(crate) fn free_port() -> anyhow::Result<u16> {
     Ok(std::net::TcpListener::bind("127.0.0.1:0")?
         .local_addr()?
         .port())
 }
 
 /// A child `armada` process, killed when dropped.
-struct ChildProc(Child);
+pub(crate) struct ChildProc(pub(crate) Child);
 
 impl Drop for ChildProc {
     fn drop(&mut self) {
@@ -81,7 +84,7 @@ impl Drop for ChildProc {
     }
 }
 
-fn spawn_self(args: &[String], log: &std::path::Path) -> anyhow::Result<ChildProc> {
+pub(crate) fn spawn_self(args: &[String], log: &std::path::Path) -> anyhow::Result<ChildProc> {
     let exe = std::env::current_exe().context("locating the armada binary")?;
     let out = std::fs::File::create(log)?;
     let child = Command::new(exe)
@@ -94,7 +97,7 @@ fn spawn_self(args: &[String], log: &std::path::Path) -> anyhow::Result<ChildPro
     Ok(ChildProc(child))
 }
 
-fn wait_alive(bus: &Bus, role: &str, timeout: Duration) -> anyhow::Result<()> {
+pub(crate) fn wait_alive(bus: &Bus, role: &str, timeout: Duration) -> anyhow::Result<()> {
     let deadline = Instant::now() + timeout;
     while Instant::now() < deadline {
         if bus

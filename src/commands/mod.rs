@@ -3,6 +3,7 @@
 pub mod actor;
 pub mod bench;
 pub mod bench_data;
+pub mod bench_fleet;
 pub mod bench_fuzz;
 pub mod bench_net;
 pub mod bench_sac;
