@@ -414,15 +414,30 @@ pub fn bench(
         bail!("--fleet-rate must be in (0, 10000] transitions/s per actor");
     }
     let t = task.as_str().replace('-', "_");
-    for &n in &args.fleet_sizes {
+    // A smoke run (`ARMADA_SMOKE_SECONDS`, the README test): two small fleets, briefly.
+    let smoke = crate::smoke::seconds().is_some();
+    let (sizes, seconds): (Vec<usize>, f64) = if smoke {
+        (
+            args.fleet_sizes
+                .iter()
+                .copied()
+                .filter(|&n| n <= 4)
+                .take(2)
+                .collect(),
+            args.fleet_seconds.min(3.0),
+        )
+    } else {
+        (args.fleet_sizes.clone(), args.fleet_seconds)
+    };
+    if !(seconds > 0.0 && seconds <= 3600.0) {
+        bail!("--fleet-seconds must be in (0, 3600]");
+    }
+    for &n in &sizes {
         if n == 0 || n > 1024 {
             bail!("fleet sizes must be in 1..=1024 (got {n})");
         }
-        tracing::info!(
-            "fleet of {n} {task} actors at {rate}/s each for {} s",
-            args.fleet_seconds
-        );
-        let f = one_fleet(common, task, n, rate, args.fleet_seconds, &obs)
+        tracing::info!("fleet of {n} {task} actors at {rate}/s each for {seconds} s");
+        let f = one_fleet(common, task, n, rate, seconds, &obs)
             .with_context(|| format!("fleet of {n}"))?;
         let name = |what: &str| format!("fleet_{t}_{n}_{what}");
         emit(&name("offered_per_s"), n as f64 * rate, "transitions/s");
