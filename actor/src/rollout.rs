@@ -246,8 +246,6 @@ struct PushGraspActor<'a> {
     /// Consecutive no-change outcomes per primitive [push, grasp] (docs/reference.md §8:
     /// the training counters start at the threshold, so the first of each is heuristic).
     no_change: [u32; 2],
-    /// Pushes that changed nothing (`mask_push_only_patience`).
-    stuck_pushes: crate::policy::StuckPushes,
     swapped_at: Instant,
 }
 
@@ -288,7 +286,6 @@ impl ActorTask for PushGraspActor<'_> {
         if self.ended {
             self.env.reset(self.rng.random())?;
             self.no_change = [0, 0];
-            self.stuck_pushes.clear();
             self.episode += 1;
             self.ended = false;
             self.scored = None;
@@ -317,30 +314,21 @@ impl ActorTask for PushGraspActor<'_> {
             Some(e) => e,
             None => self.rng.random::<f64>() < epsilon,
         };
-        // Pushes under a push-only mask that keep changing nothing: grasps again.
-        let release = self.stuck_pushes.release();
-        let released = |mut m: ActionMask| {
-            if release {
-                m.release_push_only();
-            }
-            m
-        };
         // An explored action drawn inside the mask needs no Q maps (unless they are
         // already there).
         let drawn = match (&self.mask, &self.scored) {
             (Some(p), None) if self.skips_network(explores) => {
-                QGreedy::explore_in_mask(&released(mask_of(&self.obs, p)?), &mut self.rng)
+                QGreedy::explore_in_mask(&mask_of(&self.obs, p)?, &mut self.rng)
             }
             _ => None,
         };
         let (mut c, scored) = match drawn {
             Some(c) => (c, None),
             None => {
-                let mut s = match self.scored.take() {
+                let s = match self.scored.take() {
                     Some(s) => s,
                     None => score(&self.net, &self.obs, self.mask)?,
                 };
-                s.mask = s.mask.map(released);
                 let c = QGreedy::choose(
                     &s.maps,
                     s.mask.as_ref(),
@@ -386,7 +374,6 @@ impl ActorTask for PushGraspActor<'_> {
         self.t += 1;
         let s = slot(c.primitive);
         self.no_change[s] = if out.change { 0 } else { self.no_change[s] + 1 };
-        self.stuck_pushes.record(c.primitive, out.change);
         let next = to_obs(&self.env);
         let cleared = out.objects_left == 0;
         // Ape-X: the actor's own |TD| estimate as the initial priority; the next state's
@@ -520,7 +507,6 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
         episode_return: 0.0,
         after_push: false,
         no_change: [cfg.actor.push_grasp.bootstrap_after; 2],
-        stuck_pushes: crate::policy::StuckPushes::new(cfg.sim.push_grasp.mask_push_only_patience),
         swapped_at: Instant::now(),
     };
     actor.metrics.version.set(0);

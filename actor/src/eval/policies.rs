@@ -4,7 +4,7 @@
 //! and a random action.
 
 use super::error::EvalError;
-use crate::policy::{Choice, FailedActions, Heuristic, QGreedy, StuckPushes};
+use crate::policy::{Choice, FailedActions, Heuristic, QGreedy};
 use crate::sim::Heightmap;
 use crate::tasks::push_grasp::Outcome;
 use armada_core::config::{BlockedGrasps, Exploration};
@@ -56,7 +56,6 @@ pub fn greedy_decision(
     mask: Option<ActionMaskParams>,
     grasp_only: bool,
     failed: Option<&FailedActions>,
-    release_push_only: bool,
     rng: &mut ChaCha8Rng,
 ) -> Result<Decision, EvalError> {
     let o = packed(h);
@@ -74,13 +73,7 @@ pub fn greedy_decision(
     if let Some(f) = failed {
         f.suppress(&mut maps);
     }
-    let mask = mask.map(|p| {
-        let mut m = ActionMask::new(&depth, h.rows, h.cols, &p);
-        if release_push_only {
-            m.release_push_only();
-        }
-        m
-    });
+    let mask = mask.map(|p| ActionMask::new(&depth, h.rows, h.cols, &p));
     let choice = QGreedy::choose(&maps, mask.as_ref(), 0.0, Exploration::Primitive, rng);
     Ok(Decision {
         choice,
@@ -95,8 +88,6 @@ pub struct Greedy {
     pub grasp_only: bool,
     /// `--avoid-repeats`: a memory of failed actions (a departure from the protocol).
     pub failed: Option<FailedActions>,
-    /// Pushes that changed nothing in this run (`sim.push-grasp.mask_push_only_patience`).
-    pub stuck_pushes: StuckPushes,
 }
 
 impl TestPolicy for Greedy {
@@ -113,7 +104,6 @@ impl TestPolicy for Greedy {
         if let Some(f) = self.failed.as_mut() {
             f.clear();
         }
-        self.stuck_pushes.clear();
         Ok(())
     }
 
@@ -124,7 +114,6 @@ impl TestPolicy for Greedy {
             self.mask,
             self.grasp_only,
             self.failed.as_ref(),
-            self.stuck_pushes.release(),
             rng,
         )
     }
@@ -133,8 +122,6 @@ impl TestPolicy for Greedy {
         if let Some(f) = self.failed.as_mut() {
             f.record(step.choice, step.outcome.change);
         }
-        self.stuck_pushes
-            .record(step.choice.primitive, step.outcome.change);
         Ok(())
     }
 }

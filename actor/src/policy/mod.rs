@@ -1,14 +1,11 @@
 //! Policies that choose actions: ε-greedy over the Q maps of the push-grasp networks,
 //! the reference's depth heuristics (heuristic bootstrap), and a memory of failed
-//! actions for greedy test runs, and the count of pushes that stopped working under a
-//! push-only mask.
+//! actions for greedy test runs.
 
 pub mod failed_actions;
 pub mod heuristic;
 pub mod q_greedy;
-pub mod stuck_pushes;
 
 pub use failed_actions::FailedActions;
 pub use heuristic::Heuristic;
 pub use q_greedy::{Choice, QGreedy};
-pub use stuck_pushes::StuckPushes;

@@ -235,12 +235,6 @@ impl ActionMask {
         self.push_only
     }
 
-    /// Lifts push-only: grasps anywhere on an object are allowed again (a policy whose
-    /// pushes stopped changing the scene, `sim.push-grasp.mask_push_only_patience`).
-    pub fn release_push_only(&mut self) {
-        self.push_only = false;
-    }
-
     /// Valid grasp actions, summed over rotations (for pictures and tests).
     pub fn grasp_cells(&self) -> usize {
         self.grasp.iter().filter(|&&g| g).count()

@@ -10,7 +10,7 @@ use armada_actor::eval::{
     self, Decision, EvalError, Executed, Greedy, HeuristicPolicy, MaskedGrasp, RandomAction,
     RunCounts, TestEvent, TestMetrics, TestPolicy, TestSpec, greedy_decision, packed,
 };
-use armada_actor::policy::{FailedActions, StuckPushes};
+use armada_actor::policy::FailedActions;
 use armada_actor::sim::Heightmap;
 use armada_actor::tasks::push_grasp::Scenario;
 use armada_core::Task;
@@ -148,7 +148,6 @@ pub fn build_policy(
                     origin,
                     dqn: None,
                     failed: args.avoid_repeats.map(FailedActions::new),
-                    stuck_pushes: StuckPushes::new(sim.mask_push_only_patience),
                 })
             } else {
                 let net = PushGraspNet::new(
@@ -164,7 +163,6 @@ pub fn build_policy(
                     mask: sim.action_mask_params(),
                     grasp_only: which == EvalPolicy::GraspOnly,
                     failed: args.avoid_repeats.map(FailedActions::new),
-                    stuck_pushes: StuckPushes::new(sim.mask_push_only_patience),
                 })
             }
         }
@@ -194,7 +192,6 @@ struct Adapting {
     origin: String,
     dqn: Option<Dqn>,
     failed: Option<FailedActions>,
-    stuck_pushes: StuckPushes,
 }
 
 impl TestPolicy for Adapting {
@@ -221,7 +218,6 @@ impl TestPolicy for Adapting {
         if let Some(f) = self.failed.as_mut() {
             f.clear();
         }
-        self.stuck_pushes.clear();
         Ok(())
     }
 
@@ -231,16 +227,13 @@ impl TestPolicy for Adapting {
             .as_ref()
             .ok_or(EvalError::Policy("no run begun".into()))?;
         let mask = self.cfg.sim.push_grasp.action_mask_params();
-        let release = self.stuck_pushes.release();
-        greedy_decision(&dqn.net, h, mask, false, self.failed.as_ref(), release, rng)
+        greedy_decision(&dqn.net, h, mask, false, self.failed.as_ref(), rng)
     }
 
     fn after_step(&mut self, s: &Executed<'_>) -> Result<(), EvalError> {
         if let Some(f) = self.failed.as_mut() {
             f.record(s.choice, s.outcome.change);
         }
-        self.stuck_pushes
-            .record(s.choice.primitive, s.outcome.change);
         let dqn = self
             .dqn
             .as_mut()

@@ -198,11 +198,6 @@ pub struct PushGraspSimConfig {
     /// in REFERENCE: without it the trained network kept grasping between packed
     /// blocks, where a finger lands on the neighbour, instead of pushing them apart.
     pub mask_blocked_grasps: BlockedGrasps,
-    /// After this many pushes in a row under a push-only mask that changed nothing, the
-    /// policy may grasp on the objects again until the scene changes (0: never): an
-    /// object that no push makes graspable by the finger check (a wide or tall novel
-    /// shape) is still tried. The learner's max Q(s′) keeps the push-only rule.
-    pub mask_push_only_patience: u32,
     /// A push must end (`push_length` along its direction) at least this far inside the
     /// workspace (m; 0: off), so that the block it moves is not pushed out. Not in
     /// REFERENCE: the trained network's failed runs ended with blocks pushed out.
@@ -270,7 +265,6 @@ impl Default for PushGraspSimConfig {
             mask_finger_margin: 0.008,
             mask_finger_clearance: 0.01,
             mask_blocked_grasps: BlockedGrasps::Push,
-            mask_push_only_patience: 2,
             mask_push_edge_margin: 0.05,
         }
     }
