@@ -97,6 +97,36 @@ pub(crate) fn spawn_self(args: &[String], log: &std::path::Path) -> anyhow::Resu
     Ok(ChildProc(child))
 }
 
+/// A replay process of run `run_id` listening on loopback `port`, its run and data
+/// folders and its log (`replay.log`) in `dir`, with `--set` overrides `sets`.
+pub(crate) fn spawn_replay(
+    dir: &std::path::Path,
+    run_id: &str,
+    port: u16,
+    sets: &[&str],
+) -> anyhow::Result<ChildProc> {
+    let mut args: Vec<String> = [
+        "replay",
+        "--run-id",
+        run_id,
+        "--run-dir",
+        &dir.join("runs").display().to_string(),
+        "--listen",
+        &format!("tcp/127.0.0.1:{port}"),
+        "--data-dir",
+        &dir.join("replay").display().to_string(),
+        "--metrics-addr",
+        "",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    for s in sets {
+        args.extend(["--set".to_string(), s.to_string()]);
+    }
+    spawn_self(&args, &dir.join("replay.log"))
+}
+
 pub(crate) fn wait_alive(bus: &Bus, role: &str, timeout: Duration) -> anyhow::Result<()> {
     let deadline = Instant::now() + timeout;
     while Instant::now() < deadline {
@@ -218,30 +248,17 @@ fn bench_replay(common: &CommonArgs, scale: f64, r: &Reporter) -> anyhow::Result
     let tmp = tempfile::tempdir()?;
     let port = free_port()?;
     let run_id = format!("bench-{}", std::process::id());
-    let child_args: Vec<String> = [
-        "replay",
-        "--run-id",
-        &run_id,
-        "--run-dir",
-        &tmp.path().join("runs").display().to_string(),
-        "--listen",
-        &format!("tcp/127.0.0.1:{port}"),
-        "--data-dir",
-        &tmp.path().join("replay").display().to_string(),
-        "--metrics-addr",
-        "",
-        "--set",
-        "replay.push-grasp.capacity=300000",
-        "--set",
-        "replay.push-grasp.min_size_to_sample=1",
-        "--set",
-        "replay.push-grasp.error_buffer=1e15",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
     let log = tmp.path().join("replay.log");
-    let _child = spawn_self(&child_args, &log)?;
+    let _child = spawn_replay(
+        tmp.path(),
+        &run_id,
+        port,
+        &[
+            "replay.push-grasp.capacity=300000",
+            "replay.push-grasp.min_size_to_sample=1",
+            "replay.push-grasp.error_buffer=1e15",
+        ],
+    )?;
     let mut cfg = Config::loopback_peer(&run_id, port);
     cfg.adder.outbox_capacity = 1 << 16;
     cfg.adder.resend_after_ms = 30_000;

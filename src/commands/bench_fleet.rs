@@ -11,7 +11,7 @@
 //! priority updates/s, weights fan-out (publish → the last actor has them), replay RSS
 //! and the CPU of the replay and of this process (actors and learner load), in cores.
 
-use super::bench::{ChildProc, free_port, spawn_self, wait_alive};
+use super::bench::{ChildProc, free_port, spawn_replay, wait_alive};
 use crate::cli::{BenchArgs, CommonArgs};
 use anyhow::{Context, bail};
 use armada_actor::sim::{Camera, Heightmap};
@@ -199,32 +199,15 @@ fn one_fleet(
     let port = free_port()?;
     let run_id = format!("fleet-{}-{n}", std::process::id());
     let table = task.as_str();
-    let child_args: Vec<String> = [
-        "replay",
-        "--run-id",
-        &run_id,
-        "--run-dir",
-        &tmp.path().join("runs").display().to_string(),
-        "--listen",
-        &format!("tcp/127.0.0.1:{port}"),
-        "--data-dir",
-        &tmp.path().join("replay").display().to_string(),
-        "--metrics-addr",
-        "",
-        "--set",
-        &format!("replay.{table}.capacity=20000"),
-        "--set",
-        &format!("replay.{table}.min_size_to_sample=256"),
-        "--set",
-        &format!("replay.{table}.error_buffer=1e15"),
-        "--set",
-        "replay.max_senders=1024",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
     let log = tmp.path().join("replay.log");
-    let child: ChildProc = spawn_self(&child_args, &log)?;
+    let sets = [
+        format!("replay.{table}.capacity=20000"),
+        format!("replay.{table}.min_size_to_sample=256"),
+        format!("replay.{table}.error_buffer=1e15"),
+        "replay.max_senders=1024".to_string(),
+    ];
+    let sets: Vec<&str> = sets.iter().map(String::as_str).collect();
+    let child: ChildProc = spawn_replay(tmp.path(), &run_id, port, &sets)?;
     let replay_pid = child.0.id();
     // Every session is a client of the replay, the router (as across hosts).
     let mut cfg = Config::loopback_peer(&run_id, port);

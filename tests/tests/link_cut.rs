@@ -4,7 +4,7 @@
 //! every proxied connection and stops listening, restoring listens again on the same
 //! port.
 
-use armada_tests::{Proc, free_port, loopback_args, wait_for};
+use armada_tests::{Proc, free_port, loopback_args, records, wait_for};
 use std::io::{Read, Write};
 use std::net::{Shutdown, TcpListener, TcpStream};
 use std::path::Path;
@@ -80,14 +80,6 @@ impl Proxy {
         self.open.store(true, Ordering::Relaxed);
         self.serve(listen, target);
     }
-}
-
-fn records(p: &Path) -> Vec<serde_json::Value> {
-    std::fs::read_to_string(p)
-        .unwrap_or_default()
-        .lines()
-        .filter_map(|l| serde_json::from_str(l).ok())
-        .collect()
 }
 
 fn settings() -> Vec<String> {

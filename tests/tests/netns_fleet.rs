@@ -19,7 +19,7 @@
 //! Namespaces, links and processes are removed at the end, also when the test fails.
 //! Needs root; where a kernel feature is missing the test fails and says which.
 
-use armada_tests::{DelayRelay, Proc, http_get, wait_for};
+use armada_tests::{DelayRelay, Proc, http_get, records, wait_for};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -133,14 +133,6 @@ impl Role {
 
 fn quoted(p: PathBuf) -> String {
     format!("\"{}\"", p.display())
-}
-
-fn records(p: &Path) -> Vec<serde_json::Value> {
-    std::fs::read_to_string(p)
-        .unwrap_or_default()
-        .lines()
-        .filter_map(|l| serde_json::from_str(l).ok())
-        .collect()
 }
 
 /// The sum of every sample of `name` (all label sets) in a Prometheus text page; None

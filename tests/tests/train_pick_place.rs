@@ -4,7 +4,7 @@
 //! Then the same roles as separate processes (`replay`, `learner --task pick-place`,
 //! `actor --task pick-place`) over loopback: the actor acts with broadcast weights.
 
-use armada_tests::{Proc, free_port, http_get, logged_metrics_addr, wait_for};
+use armada_tests::{Proc, free_port, http_get, logged_metrics_addr, records, wait_for};
 use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
@@ -49,14 +49,6 @@ fn train(run_dir: &Path, extra: &[&str]) -> (bool, String) {
         out.status.success(),
         String::from_utf8_lossy(&out.stderr).into_owned(),
     )
-}
-
-fn records(p: &Path) -> Vec<serde_json::Value> {
-    std::fs::read_to_string(p)
-        .unwrap_or_default()
-        .lines()
-        .filter_map(|l| serde_json::from_str(l).ok())
-        .collect()
 }
 
 fn last_update(run: &Path) -> u64 {
