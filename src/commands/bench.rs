@@ -152,16 +152,7 @@ fn random_obs(rng: &mut ChaCha8Rng, h: u16, w: u16) -> Observation {
 
 fn step(obs: &Observation, i: usize, episode_len: usize) -> Step {
     Step {
-        action: Action::PushGrasp {
-            primitive: if i.is_multiple_of(2) {
-                Primitive::Push
-            } else {
-                Primitive::Grasp
-            },
-            rotation: (i % 16) as u8,
-            row: (i % 224) as u16,
-            col: (i * 7 % 224) as u16,
-        },
+        action: push_grasp_action(i),
         reward: (i % 3) as f32 * 0.5,
         next_obs: obs.clone(),
         done: (i + 1).is_multiple_of(episode_len),
@@ -313,7 +304,9 @@ fn bench_replay(common: &CommonArgs, scale: f64, r: &Reporter) -> anyhow::Result
 
 /// Message sizes of one push-grasp transition with the simulator's own 224×224
 /// heightmaps of a 10-block random scene: (raw, lz4, lz4 with s_0).
-fn push_grasp_transition_bytes(cfg: &Config) -> (usize, usize, usize) {
+/// The heightmaps of a random scene of `sim.push-grasp.num_objects` blocks, as the
+/// simulator renders them (seeded by `run.seed`).
+pub(crate) fn rendered_heightmap(cfg: &Config) -> Heightmap {
     let sim = &cfg.sim.push_grasp;
     let scene = Scenario::Random {
         count: sim.num_objects,
@@ -322,7 +315,25 @@ fn push_grasp_transition_bytes(cfg: &Config) -> (usize, usize, usize) {
     .build(sim, cfg.run.seed);
     let cam = Camera::from_config(sim);
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.run.seed);
-    let hm = Heightmap::from_camera(&cam.render(&scene, 0.0, &mut rng), &cam, sim);
+    Heightmap::from_camera(&cam.render(&scene, 0.0, &mut rng), &cam, sim)
+}
+
+/// A push-grasp action that cycles through primitives, rotations and pixels.
+pub(crate) fn push_grasp_action(i: usize) -> Action {
+    Action::PushGrasp {
+        primitive: if i.is_multiple_of(2) {
+            Primitive::Push
+        } else {
+            Primitive::Grasp
+        },
+        rotation: (i % 16) as u8,
+        row: (i % 224) as u16,
+        col: (i * 7 % 224) as u16,
+    }
+}
+
+fn push_grasp_transition_bytes(cfg: &Config) -> (usize, usize, usize) {
+    let hm = rendered_heightmap(cfg);
     let obs = |compress| Observation::PushGrasp(hm.to_obs(compress));
     (
         message_bytes(&obs(false), false),

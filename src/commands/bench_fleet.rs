@@ -11,19 +11,17 @@
 //! priority updates/s, weights fan-out (publish → the last actor has them), replay RSS
 //! and the CPU of the replay and of this process (actors and learner load), in cores.
 
-use super::bench::{ChildProc, free_port, spawn_replay, wait_alive};
+use super::bench::{
+    ChildProc, free_port, push_grasp_action, rendered_heightmap, spawn_replay, wait_alive,
+};
 use crate::cli::{BenchArgs, CommonArgs};
 use anyhow::{Context, bail};
-use armada_actor::sim::{Camera, Heightmap};
 use armada_actor::tasks::pick_place::PickPlaceEnv;
-use armada_actor::tasks::push_grasp::Scenario;
 use armada_actor::{Adder, Step};
 use armada_core::weights::{WeightsPublisher, WeightsReceiver};
-use armada_core::wire::{Action, ImageStateObs, KeyPriority, Observation, Primitive};
+use armada_core::wire::{Action, ImageStateObs, KeyPriority, Observation};
 use armada_core::{Bus, Config, Metrics, Task};
 use armada_learner::ReplayClient;
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -41,18 +39,7 @@ fn weights_bytes(task: Task) -> usize {
 fn stored_obs(cfg: &Config, task: Task) -> Observation {
     let seed = cfg.run.seed;
     match task {
-        Task::PushGrasp => {
-            let sim = &cfg.sim.push_grasp;
-            let scene = Scenario::Random {
-                count: sim.num_objects,
-                novel: false,
-            }
-            .build(sim, seed);
-            let cam = Camera::from_config(sim);
-            let mut rng = ChaCha8Rng::seed_from_u64(seed);
-            let hm = Heightmap::from_camera(&cam.render(&scene, 0.0, &mut rng), &cam, sim);
-            Observation::PushGrasp(hm.to_obs(true))
-        }
+        Task::PushGrasp => Observation::PushGrasp(rendered_heightmap(cfg).to_obs(true)),
         Task::PickPlace => {
             let sim = &cfg.sim.pick_place;
             let mut env = PickPlaceEnv::new(sim, seed);
@@ -66,16 +53,7 @@ fn stored_obs(cfg: &Config, task: Task) -> Observation {
 
 fn step(task: Task, obs: &Observation, i: u64) -> Step {
     let action = match task {
-        Task::PushGrasp => Action::PushGrasp {
-            primitive: if i.is_multiple_of(2) {
-                Primitive::Push
-            } else {
-                Primitive::Grasp
-            },
-            rotation: (i % 16) as u8,
-            row: (i % 224) as u16,
-            col: (i * 7 % 224) as u16,
-        },
+        Task::PushGrasp => push_grasp_action(i as usize),
         Task::PickPlace => Action::PickPlace {
             action: [0.1, -0.2, 0.3, 0.0, 0.0, 1.0, -1.0],
         },
