@@ -298,6 +298,63 @@ mod tests {
         assert!(hm.colour == env.observe().colour, "colours differ");
     }
 
+    /// A push moves the block ahead of the finger past the push's end: half its size
+    /// plus what it slides (5 cm for a cube, 7.5 cm for an arch pushed lengthwise). The
+    /// push edge margin must cover that, or a push that ends inside the margin still
+    /// puts the block's centre over the workspace's edge (and out of the scene).
+    #[test]
+    fn a_pushed_block_stays_inside_the_push_edge_margin() {
+        let cfg = PushGraspSimConfig::default();
+        // Half sizes along x and y on the table.
+        for (shape, half) in [
+            (BlockShape::Cube, [0.025, 0.025]),
+            (BlockShape::Arch, [0.05, 0.025]),
+            (BlockShape::Cylinder, [0.0224, 0.0224]),
+        ] {
+            for rotation in [0u32, 2, 4] {
+                let scenario = Scenario::Fixed {
+                    name: "one block".into(),
+                    objects: vec![PlacedObject {
+                        shape,
+                        colour: PALETTE[0],
+                        position: [-0.5, 0.0, 0.0],
+                        euler: [0.0; 3],
+                        world_turn: 0.0,
+                        lower_to_table: true,
+                    }],
+                };
+                let mut env = PushGraspEnv::new(&cfg, scenario, 1).unwrap();
+                let h = env.observe();
+                let th = rotation as f64 * std::f64::consts::TAU / cfg.num_rotations as f64;
+                // Start 3 cm behind the block (its centre is the map's centre).
+                let along = half[0] * th.cos().abs() + half[1] * th.sin().abs();
+                let back = (along + 0.03) / h.resolution;
+                let row = (h.rows as f64 / 2.0 - back * th.sin()).round() as usize;
+                let col = (h.cols as f64 / 2.0 - back * th.cos()).round() as usize;
+                let start = super::super::primitives::cell_point(h, &cfg, row, col);
+                let dir = nalgebra::Vector3::new(th.cos(), th.sin(), 0.0);
+                let end = start + cfg.push_length * dir;
+                let out = env
+                    .step(&PgAction {
+                        primitive: Primitive::Push,
+                        rotation,
+                        row,
+                        col,
+                    })
+                    .unwrap();
+                assert!(out.change, "{shape:?} at rotation {rotation}: {}", out.note);
+                let o = &env.scene.objects[0];
+                let p = env.scene.world.bodies[o.body].translation();
+                // How far the block's centre came to rest past the push's end.
+                let past = (nalgebra::Vector3::new(p.x as f64, p.y as f64, 0.0) - end).dot(&dir);
+                assert!(
+                    past > 0.0 && past < cfg.mask_push_edge_margin,
+                    "{shape:?} at rotation {rotation}: centre {past:.3} m past the push's end"
+                );
+            }
+        }
+    }
+
     fn run(seed: u64) -> (Vec<Outcome>, Heightmap) {
         let cfg = PushGraspSimConfig::default();
         let mut env = PushGraspEnv::new(

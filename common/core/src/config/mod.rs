@@ -200,7 +200,11 @@ pub struct PushGraspSimConfig {
     pub mask_blocked_grasps: BlockedGrasps,
     /// A push must end (`push_length` along its direction) at least this far inside the
     /// workspace (m; 0: off), so that the block it moves is not pushed out. Not in
-    /// REFERENCE: the trained network's failed runs ended with blocks pushed out.
+    /// REFERENCE: the trained network's failed runs ended with blocks pushed out. A
+    /// pushed 5 cm block's centre comes to rest about 5 cm past the finger's end (half
+    /// its size plus 2–3 cm of sliding at `arm_speed`; test
+    /// `a_pushed_block_stays_inside_the_push_edge_margin`), so the margin covers that
+    /// and the block's own half size.
     pub mask_push_edge_margin: f64,
 }
 
@@ -265,7 +269,7 @@ impl Default for PushGraspSimConfig {
             mask_finger_margin: 0.008,
             mask_finger_clearance: 0.01,
             mask_blocked_grasps: BlockedGrasps::Push,
-            mask_push_edge_margin: 0.05,
+            mask_push_edge_margin: 0.10,
         }
     }
 }
