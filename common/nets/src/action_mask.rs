@@ -18,8 +18,11 @@
 //! the empty table, where the label is always 0 and nothing is learned about objects.
 //! The same mask is used for acting (the actor's argmax) and for the target's
 //! max Q(s′) (the learner), so the bootstrap never reads Q values of pixels the policy
-//! cannot choose. When no grasp leaves room for the fingers the grasp mask falls back
-//! to every cell on an object, and with [`BlockedGrasps::Push`] (the default) the mask
+//! cannot choose. When no grasp *on* an object leaves room for the fingers, grasps that
+//! enclose an object between the open fingers are allowed (a ring, cup or frame grasped
+//! across its middle, where the pixel itself is a hole: the closing span crosses an
+//! object above the fingertips' target and both footprints have room). When none of
+//! those has room either the grasp mask falls back to every cell on an object, and with [`BlockedGrasps::Push`] (the default) the mask
 //! is *push-only*: the policy pushes, and the learner's max Q(s′) is the best push,
 //! until a push makes room for a grasp. A primitive with no valid pixel at all falls
 //! back to the whole map.
@@ -86,6 +89,112 @@ pub fn box_sum(values: &[f32], rows: usize, cols: usize, k: usize) -> Vec<f32> {
     out
 }
 
+/// The finger check's cell offsets per rotation.
+struct FingerRoom {
+    /// Per rotation: both fingers' footprint samples, (row, col) offsets.
+    fingers: Vec<Vec<(i64, i64)>>,
+    /// Per rotation: samples of the closing span between the fingertips' inner edges.
+    between: Vec<Vec<(i64, i64)>>,
+    /// The span's half length (cells, rounded up).
+    span: usize,
+    depth_m: f32,
+    min_tip_m: f32,
+    clearance_m: f32,
+}
+
+impl FingerRoom {
+    fn new(f: &FingerCheck, rotations: usize) -> Self {
+        let points = footprint(f);
+        let inner = f.along_cells[0];
+        let steps = (inner.ceil() as i64).max(1);
+        let mut fingers = Vec::with_capacity(rotations);
+        let mut between = Vec::with_capacity(rotations);
+        for k in 0..rotations {
+            let th = k as f32 * std::f32::consts::TAU / rotations as f32;
+            let (s, c) = th.sin_cos();
+            // (along, across) → (row, col) = (y, x) cell offsets.
+            let cell = |a: f32, w: f32| {
+                (
+                    (a * s + w * c).round() as i64,
+                    (a * c - w * s).round() as i64,
+                )
+            };
+            // Both fingers: ±along.
+            fingers.push(
+                points
+                    .iter()
+                    .flat_map(|&(a, w)| [cell(a, w), cell(-a, w)])
+                    .collect(),
+            );
+            between.push(
+                (-steps..=steps)
+                    .map(|i| cell(inner * i as f32 / steps as f32, 0.0))
+                    .collect(),
+            );
+        }
+        Self {
+            fingers,
+            between,
+            span: inner.ceil() as usize,
+            depth_m: f.depth_m,
+            min_tip_m: f.min_tip_m,
+            clearance_m: f.clearance_m,
+        }
+    }
+
+    /// The fingertips' target height for a grasp at a cell of this height.
+    fn tip(&self, h: f32) -> f32 {
+        (h - self.depth_m).max(self.min_tip_m)
+    }
+
+    /// Per rotation and cell (`rotations × rows × cols`): `candidate(k, cell)` and no
+    /// footprint cell higher than the clearance above the fingertips' target.
+    fn grasps(
+        &self,
+        height: &impl Fn(i64, i64) -> f32,
+        rows: usize,
+        cols: usize,
+        candidate: impl Fn(usize, usize) -> bool,
+    ) -> Vec<bool> {
+        let n = rows * cols;
+        let mut out = vec![false; self.fingers.len() * n];
+        for (k, offsets) in self.fingers.iter().enumerate() {
+            for i in (0..n).filter(|&i| candidate(k, i)) {
+                let (r, c) = ((i / cols) as i64, (i % cols) as i64);
+                let limit = self.tip(height(r, c)) + self.clearance_m;
+                out[k * n + i] = offsets
+                    .iter()
+                    .all(|&(dr, dc)| height(r + dr, c + dc) <= limit);
+            }
+        }
+        out
+    }
+
+    /// Does the closing span of a grasp at rotation k and this cell cross an object that
+    /// stands above the fingertips' target, so that the closing fingers would pinch it?
+    fn encloses(
+        &self,
+        k: usize,
+        i: usize,
+        rows: usize,
+        cols: usize,
+        on_object: &[bool],
+        height: &impl Fn(i64, i64) -> f32,
+    ) -> bool {
+        let (r, c) = ((i / cols) as i64, (i % cols) as i64);
+        let tip = self.tip(height(r, c));
+        self.between[k].iter().any(|&(dr, dc)| {
+            let (rr, cc) = (r + dr, c + dc);
+            rr >= 0
+                && cc >= 0
+                && (rr as usize) < rows
+                && (cc as usize) < cols
+                && on_object[rr as usize * cols + cc as usize]
+                && height(rr, cc) > tip + self.clearance_m
+        })
+    }
+}
+
 impl ActionMask {
     /// The mask of a depth heightmap (metres, `rows × cols`; non-finite = empty).
     pub fn new(depth: &[f32], rows: usize, cols: usize, p: &ActionMaskParams) -> Self {
@@ -117,32 +226,16 @@ impl ActionMask {
         match &p.fingers {
             None => (0..rotations).for_each(|_| grasp.extend_from_slice(&inside)),
             Some(f) => {
-                let points = footprint(f);
-                grasp.resize(rotations * n, false);
-                for k in 0..rotations {
-                    let th = k as f32 * std::f32::consts::TAU / rotations as f32;
-                    let (s, c) = th.sin_cos();
-                    // Both fingers: ±along, in (row, col) = (y, x) cell offsets.
-                    let offsets: Vec<(i64, i64)> = points
-                        .iter()
-                        .flat_map(|&(a, w)| {
-                            [1.0f32, -1.0].map(|side| {
-                                let a = side * a;
-                                (
-                                    (a * s + w * c).round() as i64,
-                                    (a * c - w * s).round() as i64,
-                                )
-                            })
-                        })
-                        .collect();
-                    for (i, _) in inside.iter().enumerate().filter(|(_, o)| **o) {
-                        let (r, col) = ((i / cols) as i64, (i % cols) as i64);
-                        let tip = (depth[i] - f.depth_m).max(f.min_tip_m);
-                        let limit = tip + f.clearance_m;
-                        grasp[k * n + i] = offsets
-                            .iter()
-                            .all(|&(dr, dc)| height(r + dr, col + dc) <= limit);
-                    }
+                let room = FingerRoom::new(f, rotations);
+                grasp = room.grasps(&height, rows, cols, |_, i| inside[i]);
+                if !grasp.iter().any(|&g| g) {
+                    // Nothing to grasp *on* with room for the fingers: try grasps that
+                    // enclose an object between the open fingers (a ring, a cup or a
+                    // frame grasped across its middle, where the pixel itself is a hole).
+                    let near = box_sum(&occupied, rows, cols, 2 * room.span + 1);
+                    grasp = room.grasps(&height, rows, cols, |k, i| {
+                        near[i] > 0.5 && room.encloses(k, i, rows, cols, &on_object, &height)
+                    });
                 }
                 if !grasp.iter().any(|&g| g) {
                     // Tight clutter: no grasp leaves room, fall back to the objects.
@@ -461,6 +554,51 @@ mod tests {
             }
         }
         assert!(!ActionMask::new(&d, h, w, &p).push_only());
+    }
+
+    /// A thin square ring (walls one cell wide, too thin for a grasp pixel inside an
+    /// object): no grasp *on* it has room, but a grasp at its hollow centre encloses
+    /// it between the open fingers, which land on the table outside. That grasp is
+    /// allowed and the scene is not push-only; across a wall, where one finger would
+    /// land on the far wall, it is not.
+    #[test]
+    fn a_hollow_object_is_grasped_across_its_middle() {
+        let (rows, cols) = (20, 20);
+        let mut d = vec![0f32; rows * cols];
+        for r in 5..12 {
+            for c in 5..12 {
+                if r == 5 || r == 11 || c == 5 || c == 11 {
+                    d[r * cols + c] = 0.03;
+                }
+            }
+        }
+        let p = ActionMaskParams {
+            rotations: 4,
+            grasp_inset_cells: 1,
+            fingers: Some(F),
+            blocked: BlockedGrasps::Push,
+            ..P
+        };
+        let m = ActionMask::new(&d, rows, cols, &p);
+        assert!(!m.push_only());
+        // The centre (8, 8), jaws along x (rotation 0) and along y (rotation 1).
+        assert!(m.allows(true, 0, 8, 8) && m.allows(true, 1, 8, 8));
+        // On the left wall, jaws across it: the inner finger lands on the right wall.
+        assert!(!m.allows(true, 0, 8, 5));
+        // Far from the ring nothing encloses it.
+        assert!(!m.allows(true, 0, 18, 18));
+        // A solid 11 × 11 block, wider than the fingers open: nothing has room and the
+        // scene is push-only.
+        let solid: Vec<f32> = (0..rows * cols)
+            .map(|i| {
+                if (4..15).contains(&(i / cols)) && (4..15).contains(&(i % cols)) {
+                    0.03
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        assert!(ActionMask::new(&solid, rows, cols, &p).push_only());
     }
 
     #[test]

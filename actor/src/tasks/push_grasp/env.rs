@@ -355,6 +355,58 @@ mod tests {
         }
     }
 
+    /// Isolated blocks of each novel and two training shapes at random poses: the
+    /// action mask leaves a grasp with room for the fingers on every one (none is
+    /// push-only), and a grasp drawn from the mask succeeds this often. The figures
+    /// for the notes: `cargo test -p armada-actor --release
+    /// masked_grasps_of_isolated_novel_shapes -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn masked_grasps_of_isolated_novel_shapes() {
+        use rand::Rng;
+        let cfg = PushGraspSimConfig::default();
+        let params = cfg.action_mask_params().unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let trials = 20;
+        for shape in BlockShape::NOVEL
+            .into_iter()
+            .chain([BlockShape::Cube, BlockShape::Arch])
+        {
+            let (mut push_only, mut ok) = (0, 0);
+            for t in 0..trials {
+                let scenario = Scenario::Fixed {
+                    name: "one block".into(),
+                    objects: vec![PlacedObject {
+                        shape,
+                        colour: PALETTE[0],
+                        position: [
+                            rng.random_range(-0.55..-0.45),
+                            rng.random_range(-0.05..0.05),
+                            0.0,
+                        ],
+                        euler: [0.0; 3],
+                        world_turn: rng.random_range(0.0..std::f64::consts::TAU),
+                        lower_to_table: true,
+                    }],
+                };
+                let mut env = PushGraspEnv::new(&cfg, scenario, t).unwrap();
+                let h = env.observe();
+                let mask = ActionMask::new(&h.height, h.rows, h.cols, &params);
+                push_only += mask.push_only() as u32;
+                let (k, row, col) = mask.sample(true, &mut rng).expect("a grasp");
+                let a = PgAction {
+                    primitive: Primitive::Grasp,
+                    rotation: k as u32,
+                    row,
+                    col,
+                };
+                ok += env.step(&a).unwrap().grasp_success as u32;
+            }
+            eprintln!("{shape:?}: push-only {push_only}/{trials}, masked grasps {ok}/{trials}");
+            assert_eq!(push_only, 0, "{shape:?}: push-only scenes");
+        }
+    }
+
     fn run(seed: u64) -> (Vec<Outcome>, Heightmap) {
         let cfg = PushGraspSimConfig::default();
         let mut env = PushGraspEnv::new(
