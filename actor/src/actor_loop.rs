@@ -2,8 +2,7 @@
 //! weights (checked against the acting network, swapped in between steps), the adder,
 //! the pacer that holds the update-to-data ratio, and the stop flag. The task — its
 //! environment, policy, metrics and records — is an [`ActorTask`] that makes one step
-//! at a time: [`crate::rollout`] for push-grasp, [`crate::rollout_pick_place`] for
-//! pick-place.
+//! at a time: [`crate::rollout::push_grasp`] and [`crate::rollout::pick_place`].
 
 use crate::adder::{Adder, Step};
 use crate::error::RolloutError;

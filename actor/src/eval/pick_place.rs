@@ -5,6 +5,7 @@
 //! smoothness, return).
 
 use super::error::EvalError;
+use super::evaluator::{NoEvent, TestRuns};
 use super::pick_place_metrics::{EpisodeOutcome, rms_jerk};
 use crate::tasks::pick_place::{ACTION_DIM, PickPlaceEnv};
 use armada_core::config::PickPlaceSimConfig;
@@ -55,34 +56,51 @@ pub struct EpisodeSpec {
     pub seed: u64,
 }
 
-/// What sees each finished episode, and every one so far.
-pub type OnEpisode<'a, E> = dyn FnMut(&EpisodeOutcome, &[EpisodeOutcome]) -> Result<(), E> + 'a;
+/// The test episodes of one policy, played by [`super::evaluate`].
+pub struct PickPlaceTest<'p> {
+    spec: EpisodeSpec,
+    policy: &'p mut EpisodePolicy,
+    env: PickPlaceEnv,
+}
 
-/// Runs the episodes with `policy`; `on_episode` sees each outcome (and all so far),
-/// `stop` ends the test after the current episode.
-pub fn run_episodes<E: From<EvalError>>(
-    spec: &EpisodeSpec,
-    policy: &mut EpisodePolicy,
-    on_episode: &mut OnEpisode<'_, E>,
-    stop: &dyn Fn() -> bool,
-) -> Result<Vec<EpisodeOutcome>, E> {
-    let mut env = PickPlaceEnv::new(&spec.sim, spec.seed);
-    env.render_image = matches!(policy, EpisodePolicy::Learned(_));
-    env.record_hand_trace(true);
-    let dt = 1.0 / spec.sim.control_hz;
-    let mut outcomes = vec![];
-    for episode in 0..spec.episodes {
-        if episode > 0 && stop() {
-            break;
+impl<'p> PickPlaceTest<'p> {
+    pub fn new(spec: &EpisodeSpec, policy: &'p mut EpisodePolicy) -> Self {
+        let mut env = PickPlaceEnv::new(&spec.sim, spec.seed);
+        env.render_image = matches!(policy, EpisodePolicy::Learned(_));
+        env.record_hand_trace(true);
+        Self {
+            spec: spec.clone(),
+            policy,
+            env,
         }
-        let ep_seed = spec
+    }
+}
+
+impl TestRuns for PickPlaceTest<'_> {
+    type Run = EpisodeOutcome;
+    type Event<'a> = NoEvent;
+
+    fn runs(&self) -> usize {
+        self.spec.episodes
+    }
+
+    fn play<E: From<EvalError>>(
+        &mut self,
+        episode: usize,
+        _on_event: &mut impl FnMut(NoEvent) -> Result<(), E>,
+        _stop: &dyn Fn() -> bool,
+    ) -> Result<EpisodeOutcome, E> {
+        let dt = 1.0 / self.spec.sim.control_hz;
+        let ep_seed = self
+            .spec
             .seed
             .wrapping_mul(1_000_003)
             .wrapping_add(episode as u64);
+        let env = &mut self.env;
         let mut obs = env.reset(ep_seed);
         let mut ret = 0.0;
         let last = loop {
-            let a = policy.act(&mut env, &obs.image, &obs.state)?;
+            let a = self.policy.act(env, &obs.image, &obs.state)?;
             let out = env.step(&a);
             ret += out.reward;
             if out.done {
@@ -91,7 +109,7 @@ pub fn run_episodes<E: From<EvalError>>(
             obs = out.observation;
         };
         let i = last.info;
-        outcomes.push(EpisodeOutcome {
+        Ok(EpisodeOutcome {
             episode,
             seed: ep_seed,
             success: i.success,
@@ -106,17 +124,14 @@ pub fn run_episodes<E: From<EvalError>>(
             episode_return: ret,
             objects_delivered: i.delivered,
             objects_lost: i.lost,
-        });
-        if let Some(o) = outcomes.last() {
-            on_episode(o, &outcomes)?;
-        }
+        })
     }
-    Ok(outcomes)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::eval::evaluate;
     use rand::SeedableRng;
 
     /// The same seed gives the same episodes; random actions do not succeed.
@@ -128,7 +143,9 @@ mod tests {
             seed: 3,
         };
         let run = |p: &mut EpisodePolicy| {
-            run_episodes::<EvalError>(&spec, p, &mut |_, _| Ok(()), &|| false).unwrap()
+            let mut test = PickPlaceTest::new(&spec, p);
+            evaluate::<_, EvalError>(&mut test, &mut |_| Ok(()), &mut |_, _| Ok(()), &|| false)
+                .unwrap()
         };
         let a = run(&mut EpisodePolicy::Expert);
         assert_eq!(a, run(&mut EpisodePolicy::Expert));

@@ -4,6 +4,7 @@
 //! perturbed by [`super::perturbed`]).
 
 use super::error::EvalError;
+use super::evaluator::TestRuns;
 use super::metrics::RunCounts;
 use super::perturb::{perturbed, test_sim};
 use super::policies::{Decision, Executed, TestPolicy};
@@ -28,46 +29,61 @@ pub struct TestSpec {
     pub seed: u64,
 }
 
-/// What a test reports as it goes.
-pub enum TestEvent<'a> {
-    /// An executed action; `heightmap` is what the policy saw.
-    Step {
-        run: usize,
-        counts: &'a RunCounts,
-        heightmap: &'a Heightmap,
-        decision: &'a Decision,
-        outcome: &'a Outcome,
-    },
-    /// A finished run.
-    RunEnd { run: usize, counts: &'a RunCounts },
+/// An executed action of a test run, as it happens; `heightmap` is what the policy saw.
+pub struct TestStep<'a> {
+    pub run: usize,
+    pub counts: &'a RunCounts,
+    pub heightmap: &'a Heightmap,
+    pub decision: &'a Decision,
+    pub outcome: &'a Outcome,
 }
 
-/// Runs the test with `policy`; `on_event` sees every action and run, `stop` ends the
-/// test after the current run. Returns each run's counts.
-pub fn run_test<E: From<EvalError>>(
-    spec: &TestSpec,
-    policy: &mut dyn TestPolicy,
-    on_event: &mut dyn FnMut(TestEvent<'_>) -> Result<(), E>,
-    stop: &dyn Fn() -> bool,
-) -> Result<Vec<RunCounts>, E> {
-    let mut rng = ChaCha8Rng::seed_from_u64(spec.seed ^ 0xe7a1);
-    let sim = test_sim(&spec.sim, &spec.perturbation, &spec.scenario);
-    let mut runs = vec![];
-    for run in 0..spec.runs {
-        if run > 0 && stop() {
-            break;
+/// The protocol's runs of one policy, played by [`super::evaluate`].
+pub struct PushGraspTest<'p> {
+    spec: TestSpec,
+    /// The scene settings of test runs ([`test_sim`]).
+    sim: PushGraspSimConfig,
+    policy: &'p mut dyn TestPolicy,
+    rng: ChaCha8Rng,
+}
+
+impl<'p> PushGraspTest<'p> {
+    pub fn new(spec: &TestSpec, policy: &'p mut dyn TestPolicy) -> Self {
+        Self {
+            sim: test_sim(&spec.sim, &spec.perturbation, &spec.scenario),
+            rng: ChaCha8Rng::seed_from_u64(spec.seed ^ 0xe7a1),
+            spec: spec.clone(),
+            policy,
         }
+    }
+}
+
+impl TestRuns for PushGraspTest<'_> {
+    type Run = RunCounts;
+    type Event<'a> = TestStep<'a>;
+
+    fn runs(&self) -> usize {
+        self.spec.runs
+    }
+
+    fn play<E: From<EvalError>>(
+        &mut self,
+        run: usize,
+        on_event: &mut impl FnMut(TestStep<'_>) -> Result<(), E>,
+        stop: &dyn Fn() -> bool,
+    ) -> Result<RunCounts, E> {
+        let spec = &self.spec;
         let seed = spec.seed.wrapping_add(run as u64);
-        let scenario = perturbed(&spec.scenario, &spec.perturbation, &sim, seed);
-        let mut env = PushGraspEnv::new(&sim, scenario, seed).map_err(EvalError::from)?;
+        let scenario = perturbed(&spec.scenario, &spec.perturbation, &self.sim, seed);
+        let mut env = PushGraspEnv::new(&self.sim, scenario, seed).map_err(EvalError::from)?;
         let mut counts = RunCounts {
             objects: env.scene().objects.len(),
             ..Default::default()
         };
-        policy.begin_run()?;
+        self.policy.begin_run()?;
         loop {
             let before = env.observe().clone();
-            let decision = policy.decide(&before, &mut rng)?;
+            let decision = self.policy.decide(&before, &mut self.rng)?;
             let outcome = env
                 .step(&decision.choice.action())
                 .map_err(EvalError::from)?;
@@ -77,13 +93,13 @@ pub fn run_test<E: From<EvalError>>(
                 counts.successes += outcome.grasp_success as usize;
             }
             counts.sim_restarted |= outcome.restarted;
-            policy.after_step(&Executed {
+            self.policy.after_step(&Executed {
                 before: &before,
                 after: env.observe(),
                 choice: &decision.choice,
                 outcome: &outcome,
             })?;
-            on_event(TestEvent::Step {
+            on_event(TestStep {
                 run,
                 counts: &counts,
                 heightmap: &before,
@@ -96,21 +112,16 @@ pub fn run_test<E: From<EvalError>>(
                 || counts.actions >= spec.max_actions
                 || stop()
             {
-                break;
+                return Ok(counts);
             }
         }
-        on_event(TestEvent::RunEnd {
-            run,
-            counts: &counts,
-        })?;
-        runs.push(counts);
     }
-    Ok(runs)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::eval::evaluate;
     use crate::eval::policies::HeuristicPolicy;
     use crate::sim::shapes::BlockShape;
     use crate::tasks::push_grasp::PlacedObject;
@@ -154,26 +165,17 @@ mod tests {
     fn first_views(spec: &TestSpec) -> Views {
         let (mut firsts, mut actions) = (vec![], vec![vec![]; spec.runs]);
         let mut policy = HeuristicPolicy { rotations: 16 };
-        let runs = run_test::<EvalError>(
-            spec,
-            &mut policy,
+        let runs = evaluate::<_, EvalError>(
+            &mut PushGraspTest::new(spec, &mut policy),
             &mut |e| {
-                if let TestEvent::Step {
-                    run,
-                    counts,
-                    heightmap,
-                    decision,
-                    ..
-                } = e
-                {
-                    if counts.actions == 1 {
-                        firsts.push(heightmap.height.clone());
-                    }
-                    let c = &decision.choice;
-                    actions[run].push((c.rotation, c.row, c.col));
+                if e.counts.actions == 1 {
+                    firsts.push(e.heightmap.height.clone());
                 }
+                let c = &e.decision.choice;
+                actions[e.run].push((c.rotation, c.row, c.col));
                 Ok(())
             },
+            &mut |_, _| Ok(()),
             &|| false,
         )
         .unwrap();

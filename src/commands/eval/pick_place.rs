@@ -8,8 +8,9 @@ use super::report::{Evaluated, write_report};
 use crate::cli::{CommonArgs, EvalArgs, EvalPolicy, ModeArg};
 use crate::plots::{Series, bar_chart, line_chart, point_chart};
 use anyhow::{Context, bail};
-use armada_actor::eval::pick_place::{EpisodePolicy, EpisodeSpec, run_episodes};
+use armada_actor::eval::pick_place::{EpisodePolicy, EpisodeSpec};
 use armada_actor::eval::pick_place_metrics::{EpisodeOutcome, PickPlaceMetrics, summarise};
+use armada_actor::eval::{PickPlaceTest, evaluate};
 use armada_core::Task;
 use armada_core::config::{Config, PickPlaceMode};
 use armada_nets::sac::{SacPolicy, named_vars};
@@ -123,7 +124,12 @@ pub fn run(mut cfg: Config, common: &CommonArgs, args: &EvalArgs) -> anyhow::Res
         }
         Ok(())
     };
-    let outcomes = run_episodes(&spec, &mut policy, &mut on_episode, &crate::smoke::expired)?;
+    let outcomes = evaluate(
+        &mut PickPlaceTest::new(&spec, &mut policy),
+        &mut |_| Ok(()),
+        &mut on_episode,
+        &crate::smoke::expired,
+    )?;
     let m = summarise(&outcomes);
     let json = serde_json::json!({
         "task": "pick-place",

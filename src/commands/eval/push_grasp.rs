@@ -7,8 +7,8 @@ use super::report::{Evaluated, write_report};
 use crate::cli::{CommonArgs, EvalArgs, EvalPolicy};
 use anyhow::{Context, bail};
 use armada_actor::eval::{
-    self, Decision, EvalError, Executed, Greedy, HeuristicPolicy, MaskedGrasp, RandomAction,
-    RunCounts, TestEvent, TestMetrics, TestPolicy, TestSpec, greedy_decision, packed,
+    self, Decision, EvalError, Executed, Greedy, HeuristicPolicy, MaskedGrasp, PushGraspTest,
+    RandomAction, RunCounts, TestMetrics, TestPolicy, TestSpec, TestStep, greedy_decision, packed,
 };
 use armada_actor::policy::FailedActions;
 use armada_actor::sim::Heightmap;
@@ -310,75 +310,77 @@ pub fn evaluate(
     let pictures = out.join("steps");
     let policy_name = policy.name();
     let res = sim.heightmap_resolution;
-    let mut on_event = |e: TestEvent<'_>| -> anyhow::Result<()> {
-        match e {
-            TestEvent::Step {
-                run,
-                counts,
-                heightmap: h,
-                decision,
-                outcome,
-            } => {
-                let c = &decision.choice;
-                let primitive = if c.primitive == Primitive::Grasp {
-                    "grasp"
-                } else {
-                    "push"
-                };
-                if let (Some(maps), false) = (&decision.maps, args.no_pictures) {
-                    if counts.actions == 1 {
-                        std::fs::create_dir_all(&pictures)?;
-                    }
-                    let png = pictures.join(format!("run{run:03}_step{:03}.png", counts.actions));
-                    crate::qmap_picture::draw(
-                        &png,
-                        &h.colour,
-                        h.rows,
-                        h.cols,
-                        maps,
-                        &crate::qmap_picture::Decision {
-                            choice: c,
-                            push_px: sim.push_length / res,
-                            jaw_px: sim.gripper_max_opening / res,
-                            caption: format!(
-                                "run {run}, action {}: {primitive} at ({}, {}), rotation {}, Q {:.3}",
-                                counts.actions, c.row, c.col, c.rotation, c.q
-                            ),
-                        },
-                    )?;
-                }
-                let line = serde_json::json!({
-                    "run": run, "action": counts.actions, "primitive": primitive,
-                    "rotation": c.rotation, "row": c.row, "col": c.col, "q": c.q,
-                    "grasp_success": outcome.grasp_success, "change": outcome.change,
-                    "objects_left": outcome.objects_left, "outcome": outcome.note,
-                    "sim_restarted": outcome.restarted,
-                });
-                writeln!(steps, "{line}")?;
+    let mut on_event = |e: TestStep<'_>| -> anyhow::Result<()> {
+        let TestStep {
+            run,
+            counts,
+            heightmap: h,
+            decision,
+            outcome,
+        } = e;
+        let c = &decision.choice;
+        let primitive = if c.primitive == Primitive::Grasp {
+            "grasp"
+        } else {
+            "push"
+        };
+        if let (Some(maps), false) = (&decision.maps, args.no_pictures) {
+            if counts.actions == 1 {
+                std::fs::create_dir_all(&pictures)?;
             }
-            TestEvent::RunEnd { run, counts } => {
-                eprintln!(
-                    "{policy_name} on {name}: run {}/{}: {} objects, {} actions, {} grasps, {} successful{}",
-                    run + 1,
-                    args.runs,
-                    counts.objects,
-                    counts.actions,
-                    counts.grasps,
-                    counts.successes,
-                    if counts.completed() {
-                        " — completed"
-                    } else if counts.sim_restarted {
-                        " — simulator unstable, restarted"
-                    } else {
-                        ""
-                    }
-                );
-            }
+            let png = pictures.join(format!("run{run:03}_step{:03}.png", counts.actions));
+            crate::qmap_picture::draw(
+                &png,
+                &h.colour,
+                h.rows,
+                h.cols,
+                maps,
+                &crate::qmap_picture::Decision {
+                    choice: c,
+                    push_px: sim.push_length / res,
+                    jaw_px: sim.gripper_max_opening / res,
+                    caption: format!(
+                        "run {run}, action {}: {primitive} at ({}, {}), rotation {}, Q {:.3}",
+                        counts.actions, c.row, c.col, c.rotation, c.q
+                    ),
+                },
+            )?;
         }
+        let line = serde_json::json!({
+            "run": run, "action": counts.actions, "primitive": primitive,
+            "rotation": c.rotation, "row": c.row, "col": c.col, "q": c.q,
+            "grasp_success": outcome.grasp_success, "change": outcome.change,
+            "objects_left": outcome.objects_left, "outcome": outcome.note,
+            "sim_restarted": outcome.restarted,
+        });
+        writeln!(steps, "{line}")?;
         Ok(())
     };
-    let runs: Vec<RunCounts> =
-        eval::run_test(&spec, policy, &mut on_event, &crate::smoke::expired)?;
+    let mut on_run = |counts: &RunCounts, all: &[RunCounts]| -> anyhow::Result<()> {
+        eprintln!(
+            "{policy_name} on {name}: run {}/{}: {} objects, {} actions, {} grasps, {} successful{}",
+            all.len(),
+            args.runs,
+            counts.objects,
+            counts.actions,
+            counts.grasps,
+            counts.successes,
+            if counts.completed() {
+                " — completed"
+            } else if counts.sim_restarted {
+                " — simulator unstable, restarted"
+            } else {
+                ""
+            }
+        );
+        Ok(())
+    };
+    let runs: Vec<RunCounts> = eval::evaluate(
+        &mut PushGraspTest::new(&spec, policy),
+        &mut on_event,
+        &mut on_run,
+        &crate::smoke::expired,
+    )?;
     let m = eval::metrics(&runs);
     let perturbed = spec.perturbation.perturb && matches!(spec.scenario, Scenario::Fixed { .. });
     let json = serde_json::json!({
