@@ -228,6 +228,7 @@ mod tests {
                 depth_m: 0.04,
                 min_tip_m: 0.005,
                 clearance_m: 0.01,
+                margin_cells: 0.0,
             }),
             blocked: BlockedGrasps::Push,
             push_edge: None,

@@ -21,7 +21,8 @@
 //! cannot choose. When no grasp *on* an object leaves room for the fingers, grasps that
 //! enclose an object between the open fingers are allowed (a ring, cup or frame grasped
 //! across its middle, where the pixel itself is a hole: the closing span crosses an
-//! object above the fingertips' target and both footprints have room). When none of
+//! object above the fingertips' target and both footprints, without their margin, have
+//! room: the fingers land beside the object, not on it). When none of
 //! those has room either the grasp mask falls back to every cell on an object, and with [`BlockedGrasps::Push`] (the default) the mask
 //! is *push-only*: the policy pushes, and the learner's max Q(s′) is the best push,
 //! until a push makes room for a grasp. A primitive with no valid pixel at all falls
@@ -232,6 +233,8 @@ impl ActionMask {
                     // Nothing to grasp *on* with room for the fingers: try grasps that
                     // enclose an object between the open fingers (a ring, a cup or a
                     // frame grasped across its middle, where the pixel itself is a hole).
+                    // The fingers land beside the object, not on it: no margin.
+                    let room = FingerRoom::new(&f.without_margin(), rotations);
                     let near = box_sum(&occupied, rows, cols, 2 * room.span + 1);
                     grasp = room.grasps(&height, rows, cols, |k, i| {
                         near[i] > 0.5 && room.encloses(k, i, rows, cols, &on_object, &height)
@@ -396,6 +399,7 @@ mod tests {
         depth_m: 0.04,
         min_tip_m: 0.005,
         clearance_m: 0.01,
+        margin_cells: 0.0,
     };
 
     /// A 2 × 2 block at rows 4–5, cols 6–7 of a 10 × 12 map.

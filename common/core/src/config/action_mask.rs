@@ -16,6 +16,23 @@ pub struct FingerCheck {
     pub min_tip_m: f32,
     /// A footprint cell may be this much higher than the target (metres).
     pub clearance_m: f32,
+    /// The margin included in `along_cells` and `half_width_cells` (cells); grasps that
+    /// enclose a hollow object, the last resort before a push-only scene, check the
+    /// footprints without it.
+    pub margin_cells: f32,
+}
+
+impl FingerCheck {
+    /// The same footprint without its margin.
+    pub fn without_margin(&self) -> Self {
+        let m = self.margin_cells;
+        Self {
+            along_cells: [self.along_cells[0] + m, self.along_cells[1] - m],
+            half_width_cells: (self.half_width_cells - m).max(0.0),
+            margin_cells: 0.0,
+            ..*self
+        }
+    }
 }
 
 /// Mask parameters in heightmap units.

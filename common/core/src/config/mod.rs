@@ -303,6 +303,7 @@ impl PushGraspSimConfig {
                     depth_m: self.grasp_depth as f32,
                     min_tip_m: self.grasp_min_height as f32,
                     clearance_m: self.mask_finger_clearance as f32,
+                    margin_cells: (m / res) as f32,
                 }
             }),
             blocked: self.mask_blocked_grasps,
