@@ -94,8 +94,9 @@ pub fn box_sum(values: &[f32], rows: usize, cols: usize, k: usize) -> Vec<f32> {
 struct FingerRoom {
     /// Per rotation: both fingers' footprint samples, (row, col) offsets.
     fingers: Vec<Vec<(i64, i64)>>,
-    /// Per rotation: samples of the closing span between the fingertips' inner edges.
-    between: Vec<Vec<(i64, i64)>>,
+    /// Per rotation: samples of the closing span between the fingertips' inner edges,
+    /// on either side of the grasp point.
+    between: Vec<[Vec<(i64, i64)>; 2]>,
     /// The span's half length (cells, rounded up).
     span: usize,
     depth_m: f32,
@@ -127,11 +128,12 @@ impl FingerRoom {
                     .flat_map(|&(a, w)| [cell(a, w), cell(-a, w)])
                     .collect(),
             );
-            between.push(
-                (-steps..=steps)
-                    .map(|i| cell(inner * i as f32 / steps as f32, 0.0))
-                    .collect(),
-            );
+            let side = |sign: f32| -> Vec<(i64, i64)> {
+                (1..=steps)
+                    .map(|i| cell(sign * inner * i as f32 / steps as f32, 0.0))
+                    .collect()
+            };
+            between.push([side(1.0), side(-1.0)]);
         }
         Self {
             fingers,
@@ -171,8 +173,10 @@ impl FingerRoom {
         out
     }
 
-    /// Does the closing span of a grasp at rotation k and this cell cross an object that
-    /// stands above the fingertips' target, so that the closing fingers would pinch it?
+    /// Does a grasp at rotation k and this cell enclose an object: does the closing
+    /// span cross an object that stands above the fingertips' target on *both* sides of
+    /// the grasp point (the walls of a ring or cup around a hollow pixel), so that both
+    /// closing fingers would meet it? A span that grazes one block's corner does not.
     fn encloses(
         &self,
         k: usize,
@@ -184,7 +188,7 @@ impl FingerRoom {
     ) -> bool {
         let (r, c) = ((i / cols) as i64, (i % cols) as i64);
         let tip = self.tip(height(r, c));
-        self.between[k].iter().any(|&(dr, dc)| {
+        let meets = |&(dr, dc): &(i64, i64)| {
             let (rr, cc) = (r + dr, c + dc);
             rr >= 0
                 && cc >= 0
@@ -192,7 +196,8 @@ impl FingerRoom {
                 && (cc as usize) < cols
                 && on_object[rr as usize * cols + cc as usize]
                 && height(rr, cc) > tip + self.clearance_m
-        })
+        };
+        self.between[k].iter().all(|side| side.iter().any(meets))
     }
 }
 
@@ -589,8 +594,10 @@ mod tests {
         assert!(m.allows(true, 0, 8, 8) && m.allows(true, 1, 8, 8));
         // On the left wall, jaws across it: the inner finger lands on the right wall.
         assert!(!m.allows(true, 0, 8, 5));
-        // Far from the ring nothing encloses it.
+        // Far from the ring nothing encloses it; right of it, where the span meets
+        // the right wall on one side of the grasp point only, nothing does either.
         assert!(!m.allows(true, 0, 18, 18));
+        assert!(!m.allows(true, 0, 8, 14));
         // A solid 11 × 11 block, wider than the fingers open: nothing has room and the
         // scene is push-only.
         let solid: Vec<f32> = (0..rows * cols)
