@@ -18,9 +18,9 @@
 //! the empty table, where the label is always 0 and nothing is learned about objects.
 //! The same mask is used for acting (the actor's argmax) and for the target's
 //! max Q(s′) (the learner), so the bootstrap never reads Q values of pixels the policy
-//! cannot choose. When no grasp *on* an object leaves room for the fingers, grasps that
-//! enclose an object between the open fingers are allowed (a ring, cup or frame grasped
-//! across its middle, where the pixel itself is a hole: the closing span crosses an
+//! cannot choose. When no grasp *on* an object leaves room for the fingers, grasps at
+//! pixels off the objects that enclose one between the open fingers are allowed (a
+//! ring, cup or frame grasped across its middle, the pixel in its hole: the closing span crosses an
 //! object above the fingertips' target and both footprints, without their margin, have
 //! room: the fingers land beside the object, not on it). When none of
 //! those has room either the grasp mask falls back to every cell on an object, and with [`BlockedGrasps::Push`] (the default) the mask
@@ -235,14 +235,17 @@ impl ActionMask {
                 let room = FingerRoom::new(f, rotations);
                 grasp = room.grasps(&height, rows, cols, |_, i| inside[i]);
                 if !grasp.iter().any(|&g| g) {
-                    // Nothing to grasp *on* with room for the fingers: try grasps that
-                    // enclose an object between the open fingers (a ring, a cup or a
-                    // frame grasped across its middle, where the pixel itself is a hole).
+                    // Nothing to grasp *on* with room for the fingers: try grasps at a
+                    // pixel off the objects that enclose one between the open fingers (a
+                    // ring, a cup or a frame grasped across its middle, the pixel in its
+                    // hole).
                     // The fingers land beside the object, not on it: no margin.
                     let room = FingerRoom::new(&f.without_margin(), rotations);
                     let near = box_sum(&occupied, rows, cols, 2 * room.span + 1);
                     grasp = room.grasps(&height, rows, cols, |k, i| {
-                        near[i] > 0.5 && room.encloses(k, i, rows, cols, &on_object, &height)
+                        near[i] > 0.5
+                            && !on_object[i]
+                            && room.encloses(k, i, rows, cols, &on_object, &height)
                     });
                 }
                 if !grasp.iter().any(|&g| g) {
@@ -610,6 +613,20 @@ mod tests {
             })
             .collect();
         assert!(ActionMask::new(&solid, rows, cols, &p).push_only());
+        // Two long blocks side by side, one cell apart: the gap has a block on both
+        // sides, but the fingers would land on them; still push-only.
+        let pair: Vec<f32> = (0..rows * cols)
+            .map(|i| {
+                let (r, c) = (i / cols, i % cols);
+                let block = (4..9).contains(&c) || (10..15).contains(&c);
+                if (2..18).contains(&r) && block {
+                    0.03
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        assert!(ActionMask::new(&pair, rows, cols, &p).push_only());
     }
 
     #[test]
