@@ -498,6 +498,7 @@ mod tests {
             fingers: None,
             blocked: armada_core::config::BlockedGrasps::Objects,
             push_edge: None,
+            enclosing: true,
         };
         Dqn::new(&net, &cfg, Some(mask), (32, 32), 8, 0, &Device::Cpu).unwrap()
     }
@@ -600,6 +601,7 @@ mod tests {
             }),
             blocked: BlockedGrasps::Push,
             push_edge: None,
+            enclosing: true,
         });
         let packed = Arc::new(Observation::PushGrasp(HeightmapObs::pack(
             32,

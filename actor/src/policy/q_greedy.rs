@@ -188,6 +188,7 @@ mod tests {
             fingers: None,
             blocked: armada_core::config::BlockedGrasps::Objects,
             push_edge: None,
+            enclosing: true,
         };
         let mask = ActionMask::new(&depth, rows, cols, &p);
         let maps = QMaps {
@@ -232,6 +233,7 @@ mod tests {
             }),
             blocked: BlockedGrasps::Push,
             push_edge: None,
+            enclosing: true,
         };
         let mask = ActionMask::new(&vec![0.03f32; rows * cols], rows, cols, &p);
         assert!(mask.push_only());

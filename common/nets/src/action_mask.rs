@@ -234,7 +234,7 @@ impl ActionMask {
             Some(f) => {
                 let room = FingerRoom::new(f, rotations);
                 grasp = room.grasps(&height, rows, cols, |_, i| inside[i]);
-                if !grasp.iter().any(|&g| g) {
+                if p.enclosing && !grasp.iter().any(|&g| g) {
                     // Nothing to grasp *on* with room for the fingers: try grasps at a
                     // pixel off the objects that enclose one between the open fingers (a
                     // ring, a cup or a frame grasped across its middle, the pixel in its
@@ -398,6 +398,7 @@ mod tests {
         fingers: None,
         blocked: BlockedGrasps::Objects,
         push_edge: None,
+        enclosing: true,
     };
 
     /// Fingers 2 cells thick, 3 cells wide, landing 4–6 cells from the grasp point.
@@ -541,6 +542,7 @@ mod tests {
             fingers: Some(F),
             blocked: BlockedGrasps::Push,
             push_edge: None,
+            enclosing: true,
             ..P
         };
         let m = ActionMask::new(&vec![0.03f32; rows * cols], rows, cols, &p);
@@ -593,6 +595,11 @@ mod tests {
         };
         let m = ActionMask::new(&d, rows, cols, &p);
         assert!(!m.push_only());
+        let off = ActionMaskParams {
+            enclosing: false,
+            ..p
+        };
+        assert!(ActionMask::new(&d, rows, cols, &off).push_only());
         // The centre (8, 8), jaws along x (rotation 0) and along y (rotation 1).
         assert!(m.allows(true, 0, 8, 8) && m.allows(true, 1, 8, 8));
         // On the left wall, jaws across it: the inner finger lands on the right wall.

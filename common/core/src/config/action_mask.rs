@@ -53,6 +53,9 @@ pub struct ActionMaskParams {
     pub blocked: BlockedGrasps,
     /// Pushes must end inside the workspace (None: any push near an object).
     pub push_edge: Option<PushEdge>,
+    /// When no grasp on an object has room, allow grasps at pixels off the objects that
+    /// enclose one between the open fingers (a ring or cup grasped across its hole).
+    pub enclosing: bool,
 }
 
 /// Where a push may end, in heightmap units: the push runs `length_cells` along

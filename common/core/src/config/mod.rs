@@ -206,6 +206,12 @@ pub struct PushGraspSimConfig {
     /// `a_pushed_block_stays_inside_the_push_edge_margin`), so the margin covers that
     /// and the block's own half size.
     pub mask_push_edge_margin: f64,
+    /// When no grasp on an object has room for the fingers, allow grasps at pixels off
+    /// the objects whose closing span meets an object on both sides of the pixel and
+    /// whose fingers (without the margin) land free: a ring, cup or cross grasped
+    /// across its hole. Not in REFERENCE: without it isolated rings, cups and crosses
+    /// made the scene push-only, and the policy pushed them out of the workspace.
+    pub mask_enclosing_grasps: bool,
 }
 
 impl Default for PushGraspSimConfig {
@@ -270,6 +276,7 @@ impl Default for PushGraspSimConfig {
             mask_finger_clearance: 0.01,
             mask_blocked_grasps: BlockedGrasps::Push,
             mask_push_edge_margin: 0.10,
+            mask_enclosing_grasps: true,
         }
     }
 }
@@ -307,6 +314,7 @@ impl PushGraspSimConfig {
                 }
             }),
             blocked: self.mask_blocked_grasps,
+            enclosing: self.mask_enclosing_grasps,
             push_edge: (self.mask_push_edge_margin > 0.0).then(|| PushEdge {
                 length_cells: (self.push_length / self.heightmap_resolution) as f32,
                 margin_cells: (self.mask_push_edge_margin / self.heightmap_resolution) as f32,
