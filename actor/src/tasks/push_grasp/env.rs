@@ -355,8 +355,8 @@ mod tests {
         }
     }
 
-    /// Isolated blocks of each novel and two training shapes at random poses: the
-    /// action mask leaves a grasp with room for the fingers on (almost) every one
+    /// Isolated blocks of each novel and two training shapes at random poses: with
+    /// the enclosing grasps (`mask_enclosing_grasps`) the action mask leaves a grasp with room for the fingers on (almost) every one
     /// (push-only in at most 2 of 20), and a grasp drawn from the mask succeeds this
     /// often. The figures
     /// for the notes: `cargo test -p armada-actor --release
@@ -365,7 +365,10 @@ mod tests {
     #[ignore]
     fn masked_grasps_of_isolated_novel_shapes() {
         use rand::Rng;
-        let cfg = PushGraspSimConfig::default();
+        let cfg = PushGraspSimConfig {
+            mask_enclosing_grasps: true,
+            ..Default::default()
+        };
         let params = cfg.action_mask_params().unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let trials = 20;

@@ -209,8 +209,10 @@ pub struct PushGraspSimConfig {
     /// When no grasp on an object has room for the fingers, allow grasps at pixels off
     /// the objects whose closing span meets an object on both sides of the pixel and
     /// whose fingers (without the margin) land free: a ring, cup or cross grasped
-    /// across its hole. Not in REFERENCE: without it isolated rings, cups and crosses
-    /// made the scene push-only, and the policy pushed them out of the workspace.
+    /// across its hole. Not in REFERENCE; off by default: isolated rings, cups and
+    /// crosses make the scene push-only without it, but with it the learned policy and
+    /// the masked random grasp also grasp far more often in packed arrangements and
+    /// fail (docs/results/push-grasp.md: arrangements' raw grasp success 65.9% → 37.0%).
     pub mask_enclosing_grasps: bool,
 }
 
@@ -276,7 +278,7 @@ impl Default for PushGraspSimConfig {
             mask_finger_clearance: 0.01,
             mask_blocked_grasps: BlockedGrasps::Push,
             mask_push_edge_margin: 0.10,
-            mask_enclosing_grasps: true,
+            mask_enclosing_grasps: false,
         }
     }
 }
