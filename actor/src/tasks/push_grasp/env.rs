@@ -232,6 +232,30 @@ mod tests {
     use crate::tasks::push_grasp::scenario::PlacedObject;
     use armada_nets::ActionMask;
 
+    /// An environment with one block of `shape` at (x, y) on the table, turned by
+    /// `turn` (rad).
+    fn one_block(
+        cfg: &PushGraspSimConfig,
+        shape: BlockShape,
+        x: f64,
+        y: f64,
+        turn: f64,
+        seed: u64,
+    ) -> PushGraspEnv {
+        let scenario = Scenario::Fixed {
+            name: "one block".into(),
+            objects: vec![PlacedObject {
+                shape,
+                colour: PALETTE[0],
+                position: [x, y, 0.0],
+                euler: [0.0; 3],
+                world_turn: turn,
+                lower_to_table: true,
+            }],
+        };
+        PushGraspEnv::new(cfg, scenario, seed).unwrap()
+    }
+
     /// The action mask's finger check and the simulated gripper agree on the jaw axis:
     /// on a 10 × 5 cm slab lying along x, jaws closing along x (rotation 0) would land
     /// on the slab itself and are masked out; jaws closing along y (rotation 4 of 16)
@@ -245,18 +269,7 @@ mod tests {
             [finger[0], finger[1]],
             "the mask's footprint is the simulated finger"
         );
-        let scenario = Scenario::Fixed {
-            name: "slab".into(),
-            objects: vec![PlacedObject {
-                shape: BlockShape::Slab,
-                colour: PALETTE[0],
-                position: [-0.5, 0.0, 0.0],
-                euler: [0.0; 3],
-                world_turn: 0.0,
-                lower_to_table: true,
-            }],
-        };
-        let mut env = PushGraspEnv::new(&cfg, scenario, 1).unwrap();
+        let mut env = one_block(&cfg, BlockShape::Slab, -0.5, 0.0, 0.0, 1);
         let h = env.observe();
         let (rows, cols) = (h.rows, h.cols);
         let mask = ActionMask::new(&h.height, rows, cols, &cfg.action_mask_params().unwrap());
@@ -312,18 +325,7 @@ mod tests {
             (BlockShape::Cylinder, [0.0224, 0.0224]),
         ] {
             for rotation in [0u32, 2, 4] {
-                let scenario = Scenario::Fixed {
-                    name: "one block".into(),
-                    objects: vec![PlacedObject {
-                        shape,
-                        colour: PALETTE[0],
-                        position: [-0.5, 0.0, 0.0],
-                        euler: [0.0; 3],
-                        world_turn: 0.0,
-                        lower_to_table: true,
-                    }],
-                };
-                let mut env = PushGraspEnv::new(&cfg, scenario, 1).unwrap();
+                let mut env = one_block(&cfg, shape, -0.5, 0.0, 0.0, 1);
                 let h = env.observe();
                 let th = rotation as f64 * std::f64::consts::TAU / cfg.num_rotations as f64;
                 // Start 3 cm behind the block (its centre is the map's centre).
@@ -378,22 +380,12 @@ mod tests {
         {
             let (mut push_only, mut ok) = (0, 0);
             for t in 0..trials {
-                let scenario = Scenario::Fixed {
-                    name: "one block".into(),
-                    objects: vec![PlacedObject {
-                        shape,
-                        colour: PALETTE[0],
-                        position: [
-                            rng.random_range(-0.55..-0.45),
-                            rng.random_range(-0.05..0.05),
-                            0.0,
-                        ],
-                        euler: [0.0; 3],
-                        world_turn: rng.random_range(0.0..std::f64::consts::TAU),
-                        lower_to_table: true,
-                    }],
-                };
-                let mut env = PushGraspEnv::new(&cfg, scenario, t).unwrap();
+                let (x, y) = (
+                    rng.random_range(-0.55..-0.45),
+                    rng.random_range(-0.05..0.05),
+                );
+                let turn = rng.random_range(0.0..std::f64::consts::TAU);
+                let mut env = one_block(&cfg, shape, x, y, turn, t);
                 let h = env.observe();
                 let mask = ActionMask::new(&h.height, h.rows, h.cols, &params);
                 push_only += mask.push_only() as u32;
