@@ -18,13 +18,13 @@
 //! the empty table, where the label is always 0 and nothing is learned about objects.
 //! The same mask is used for acting (the actor's argmax) and for the target's
 //! max Q(s′) (the learner), so the bootstrap never reads Q values of pixels the policy
-//! cannot choose. When no grasp *on* an object leaves room for the fingers, grasps at
-//! pixels off the objects that enclose one between the open fingers are allowed (a
-//! ring, cup or frame grasped across its middle, the pixel in its hole: the closing span crosses an
-//! object above the fingertips' target and both footprints, without their margin, have
-//! room: the fingers land beside the object, not on it). When none of
-//! those has room either the grasp mask falls back to every cell on an object, and with [`BlockedGrasps::Push`] (the default) the mask
-//! is *push-only*: the policy pushes, and the learner's max Q(s′) is the best push,
+//! cannot choose. With `enclosing` (off in the default configuration), when no grasp
+//! *on* an object leaves room for the fingers, grasps at pixels off the objects that
+//! enclose one between the open fingers are allowed: a ring, cup or frame grasped
+//! across its hole, where the closing span meets an object on both sides of the pixel
+//! and both footprints, without their margin, have room. When no grasp has room the
+//! grasp mask falls back to every cell on an object, and with [`BlockedGrasps::Push`]
+//! (the default) the mask is *push-only*: the policy pushes, and the learner's max Q(s′) is the best push,
 //! until a push makes room for a grasp. A primitive with no valid pixel at all falls
 //! back to the whole map.
 
@@ -227,19 +227,17 @@ impl ActionMask {
             let counts = box_sum(&occupied, rows, cols, k);
             (0..n).map(|i| on_object[i] && counts[i] > full).collect()
         };
-        let mut grasp = Vec::with_capacity(rotations * n);
         let mut blocked = false;
-        match &p.fingers {
-            None => (0..rotations).for_each(|_| grasp.extend_from_slice(&inside)),
+        let grasp = match &p.fingers {
+            None => inside.repeat(rotations),
             Some(f) => {
                 let room = FingerRoom::new(f, rotations);
-                grasp = room.grasps(&height, rows, cols, |_, i| inside[i]);
+                let mut grasp = room.grasps(&height, rows, cols, |_, i| inside[i]);
                 if p.enclosing && !grasp.iter().any(|&g| g) {
-                    // Nothing to grasp *on* with room for the fingers: try grasps at a
-                    // pixel off the objects that enclose one between the open fingers (a
-                    // ring, a cup or a frame grasped across its middle, the pixel in its
-                    // hole).
-                    // The fingers land beside the object, not on it: no margin.
+                    // Nothing to grasp *on* with room for the fingers: grasps at a pixel
+                    // off the objects that enclose one between the open fingers (a ring
+                    // or cup across its hole). The fingers land beside the object, not
+                    // on it: no margin.
                     let room = FingerRoom::new(&f.without_margin(), rotations);
                     let near = box_sum(&occupied, rows, cols, 2 * room.span + 1);
                     grasp = room.grasps(&height, rows, cols, |k, i| {
@@ -251,11 +249,11 @@ impl ActionMask {
                 if !grasp.iter().any(|&g| g) {
                     // Tight clutter: no grasp leaves room, fall back to the objects.
                     blocked = true;
-                    grasp.clear();
-                    (0..rotations).for_each(|_| grasp.extend_from_slice(&on_object));
+                    grasp = on_object.repeat(rotations);
                 }
+                grasp
             }
-        }
+        };
         let near = box_sum(&occupied, rows, cols, 2 * p.push_radius_cells + 1);
         let near: Vec<bool> = near.iter().map(|&n| n > 0.5).collect();
         let push = match &p.push_edge {
