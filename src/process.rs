@@ -2,7 +2,8 @@
 //! bus, and waiting for Ctrl-C / SIGTERM.
 
 use anyhow::Context;
-use armada_core::{Bus, Config, Metrics};
+use armada_bus::Bus;
+use armada_core::{Config, Metrics};
 use std::net::SocketAddr;
 
 /// Armada's own crates log at `info`; dependencies (zenoh above all) only their

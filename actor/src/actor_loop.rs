@@ -7,9 +7,10 @@
 use crate::adder::{Adder, Step};
 use crate::error::RolloutError;
 use crate::pacing::{Pacer, PacingPlan};
-use armada_core::weights::{WeightsCheck, WeightsReceiver};
+use armada_bus::Bus;
+use armada_bus::weights::{WeightsCheck, WeightsReceiver};
 use armada_core::wire::Observation;
-use armada_core::{Bus, Config, Task};
+use armada_core::{Config, Task};
 use armada_nets::checkpoint;
 use candle_core::Var;
 use rand::SeedableRng;

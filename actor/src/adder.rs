@@ -10,11 +10,12 @@
 //! replay's callback runs inside `put`, and its acknowledgement comes back through our
 //! own ack callback.
 
-use armada_core::bus::Publisher;
+use armada_bus::Publisher;
+use armada_bus::{Bus, BusError, Subscription};
+use armada_core::Task;
 use armada_core::config::AdderConfig;
 use armada_core::wire::{self as wire_codec, MessageKind};
 use armada_core::wire::{Ack, Action, Observation, Transition};
-use armada_core::{Bus, BusError, Subscription, Task};
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};

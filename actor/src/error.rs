@@ -1,7 +1,7 @@
 //! The actor's errors.
 
 use crate::tasks::push_grasp::EnvError;
-use armada_core::BusError;
+use armada_bus::BusError;
 use thiserror::Error;
 
 #[derive(Debug, Error)]

@@ -1,7 +1,8 @@
 //! The actor role: steps environments and sends what happened to the replay.
 //!
 //! - [`adder`]: sequence numbers, shared observations, bounded outbox, resend;
-//! - [`sim`], [`robot`], [`tasks`]: the physics scenes and environments;
+//! - [`sim`], [`robot`], [`tasks`]: the physics scenes and environments (crate
+//!   `armada-envs`, re-exported);
 //! - [`policy`]: ε-greedy over Q maps;
 //! - [`eval`]: one evaluator for both tasks' tests, their metrics and test policies;
 //! - [`pacing`]: holds an actor to the learner's updates per environment step;
@@ -17,10 +18,9 @@ pub mod error;
 pub mod eval;
 pub mod pacing;
 pub mod policy;
-pub mod robot;
 pub mod rollout;
-pub mod sim;
-pub mod tasks;
+
+pub use armada_envs::{robot, sim, tasks};
 
 pub use adder::{ACK_BUCKETS, Adder, AdderStats, Step};
 pub use rollout::{

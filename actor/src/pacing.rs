@@ -25,9 +25,9 @@
 //! `never_deadlocks_for_any_settings` replays this argument in a model of the three
 //! roles.
 
+use armada_bus::weights::WeightsReceiver;
 use armada_core::Config;
 use armada_core::config::TableConfig;
-use armada_core::weights::WeightsReceiver;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 

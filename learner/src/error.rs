@@ -1,6 +1,6 @@
 //! The learner's errors: of an update (DQN's) and of the driver around it.
 
-use armada_core::BusError;
+use armada_bus::BusError;
 use armada_nets::checkpoint::CheckpointError;
 use thiserror::Error;
 

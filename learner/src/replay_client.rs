@@ -1,9 +1,10 @@
 //! The learner's side of the replay: sample batches, send priorities back, read stats.
 
+use armada_bus::{Bus, BusError};
+use armada_core::Task;
 use armada_core::wire::{
     KeyPriority, PriorityUpdate, SampleReply, SampleRequest, SampleStatus, StatsReply, StatsRequest,
 };
-use armada_core::{Bus, BusError, Task};
 use std::time::{Duration, Instant};
 use thiserror::Error;
 

@@ -29,7 +29,7 @@ pub enum ReplayError {
     #[error(transparent)]
     Log(#[from] log::LogError),
     #[error(transparent)]
-    Bus(#[from] armada_core::BusError),
+    Bus(#[from] armada_bus::BusError),
     #[error("cannot create the replay data folder {path}: {source}")]
     DataDir {
         path: PathBuf,

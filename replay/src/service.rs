@@ -4,8 +4,9 @@
 use crate::ReplayError;
 use crate::metrics::TableMetrics;
 use crate::worker::{Command, Worker};
+use armada_bus::{Bus, Subscription};
 use armada_core::wire::{PriorityUpdate, SampleRequest, StatsRequest, Transition};
-use armada_core::{Bus, Config, Subscription, Task};
+use armada_core::{Config, Task};
 use std::sync::mpsc::{self, SyncSender};
 use std::thread::JoinHandle;
 

@@ -8,12 +8,13 @@ use crate::metrics::TableMetrics;
 use crate::record::LogRecord;
 use crate::snapshot::{SenderState, Snapshot};
 use crate::table::Table;
+use armada_bus::{Bus, Responder};
+use armada_core::Task;
 use armada_core::config::{FsyncPolicy, ReplayConfig};
 use armada_core::wire::{
     self, Ack, Envelope, Observation, PriorityUpdate, SampleReply, SampleRequest, SampleStatus,
     SenderStats, StatsReply, StoredTransition, Transition,
 };
-use armada_core::{Bus, Responder, Task};
 use serde_bytes::ByteBuf;
 use std::collections::{BTreeSet, HashMap, VecDeque};
 use std::path::{Path, PathBuf};

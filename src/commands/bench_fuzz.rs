@@ -9,8 +9,9 @@
 
 use crate::cli::CommonArgs;
 use armada_actor::tasks::push_grasp::Scenario;
+use armada_bus::Reassembler;
+use armada_core::Task;
 use armada_core::wire::{self, *};
-use armada_core::{Reassembler, Task};
 use armada_nets::checkpoint::{self, Layout};
 use armada_replay::log::SegmentLog;
 use armada_replay::record::LogRecord;
@@ -226,9 +227,9 @@ pub fn bench(
         panics: 0,
         first_panic: None,
     };
-    let mut reassembler = Reassembler::new(armada_core::bus::Limits {
+    let mut reassembler = Reassembler::new(armada_bus::Limits {
         timeout: Duration::from_secs(1),
-        ..armada_core::bus::Limits::of(&cfg.bus)
+        ..armada_bus::Limits::of(&cfg.bus)
     });
     let start = Instant::now();
     let mut last_progress = Instant::now();

@@ -5,8 +5,9 @@
 
 use crate::process;
 use anyhow::{Context, bail};
+use armada_bus::Bus;
 use armada_core::config::BusMode;
-use armada_core::{Bus, Config, Metrics, Task};
+use armada_core::{Config, Metrics, Task};
 use armada_learner::metrics::LearnerMetrics;
 use armada_learner::{LearnerHandle, LearnerSummary};
 use armada_nets::Checkpoint;

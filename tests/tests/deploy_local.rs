@@ -341,8 +341,9 @@ fn which(bin: &str) -> bool {
 }
 
 fn bad_input(port: u16, run_dir: &Path, mport: u16) {
+    use armada_bus::Bus;
     use armada_core::wire::{self, Ack, KeyPriority, PriorityUpdate, StatsRequest};
-    use armada_core::{Bus, Config, Metrics, Task};
+    use armada_core::{Config, Metrics, Task};
     let mut cfg = Config::default();
     cfg.run.id = "t".into();
     cfg.run.dir = run_dir.into();

@@ -17,12 +17,13 @@
 //! attack, the forged messages are counted in `armada_messages_rejected_total{reason}`
 //! (and as duplicates), and the replay's log re-reads clean after a restart.
 
+use armada_bus::Bus;
 use armada_core::config::BusMode;
 use armada_core::wire::{
     self, Blob, Chunk, Codec, HeightmapObs, Observation, SampleReply, SampleRequest, Transition,
     WeightsAnnounce,
 };
-use armada_core::{Bus, Config, Metrics, Task};
+use armada_core::{Config, Metrics, Task};
 use armada_tests::{Proc, free_port, http_get, logged_metrics_addr, loopback_args, wait_for};
 use std::path::Path;
 use std::sync::{Arc, Mutex};

@@ -3,8 +3,9 @@
 //! weight broadcasts reach the actor, whose weights version advances.
 
 use armada_actor::{RolloutOptions, run_push_grasp};
+use armada_bus::Bus;
 use armada_core::config::{BusMode, NetPreset};
-use armada_core::{Bus, Config, Metrics};
+use armada_core::{Config, Metrics};
 use armada_replay::ReplayService;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};

@@ -3,8 +3,9 @@
 //! sent is stored exactly once (counted by sender and sequence).
 
 use armada_actor::{Adder, Step};
+use armada_bus::Bus;
 use armada_core::wire::{Action, HeightmapObs, Observation, Primitive};
-use armada_core::{Bus, Metrics, Task};
+use armada_core::{Metrics, Task};
 use armada_learner::ReplayClient;
 use armada_tests::{Proc, free_port, peer_config, wait_for};
 use std::path::Path;

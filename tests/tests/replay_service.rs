@@ -3,11 +3,12 @@
 //! sampling, priorities, the rate limiter, restart from the data folder, bad input.
 
 use armada_actor::{Adder, Step};
+use armada_bus::Bus;
 use armada_core::config::BusMode;
 use armada_core::wire::{
     self, Action, HeightmapObs, KeyPriority, Observation, Primitive, SampleStatus, Transition,
 };
-use armada_core::{Bus, Config, Metrics, Task};
+use armada_core::{Config, Metrics, Task};
 use armada_learner::ReplayClient;
 use armada_replay::ReplayService;
 use std::time::Duration;

@@ -6,10 +6,11 @@
 //! while the learner's weights do reach the actors.
 
 use armada_actor::{Adder, Step};
+use armada_bus::Bus;
+use armada_bus::weights::{WeightsPublisher, WeightsReceiver};
 use armada_core::config::BusMode;
-use armada_core::weights::{WeightsPublisher, WeightsReceiver};
 use armada_core::wire::{Action, HeightmapObs, Observation, Primitive};
-use armada_core::{Bus, Config, Metrics, Task};
+use armada_core::{Config, Metrics, Task};
 use armada_learner::ReplayClient;
 use armada_tests::{Proc, free_port, wait_for};
 use std::path::Path;
@@ -43,7 +44,7 @@ fn try_client(
     port: u16,
     role: &str,
     zenoh: &[(&str, &str)],
-) -> Result<Bus, armada_core::BusError> {
+) -> Result<Bus, armada_bus::BusError> {
     let text = std::fs::read_to_string(format!("{ROOT}/deploy/secure/client.toml")).unwrap();
     let mut cfg = Config::from_toml_str(&text, "client.toml").unwrap();
     cfg.run.id = "sec".into();
@@ -198,7 +199,7 @@ fn only_certified_roles_publish_what_they_may() {
 
     // Weights: an actor may not publish them; the learner's reach the actors.
     let other = client(&good, &good, "actor-2", port, "actor");
-    let any_bytes: armada_core::weights::WeightsCheck = std::sync::Arc::new(|_| Ok(()));
+    let any_bytes: armada_bus::weights::WeightsCheck = std::sync::Arc::new(|_| Ok(()));
     let rx = WeightsReceiver::new(&other, Task::PushGrasp, "compact", any_bytes).unwrap();
     // Through the actor's TLS session but under the learner's bus id, so that only the
     // router's access control (not the receiver's sender rule) can stop it.

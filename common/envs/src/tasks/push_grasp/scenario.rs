@@ -365,7 +365,7 @@ mod tests {
     #[test]
     fn shipped_arrangements_load_and_stay_in_the_workspace() {
         let cfg = PushGraspSimConfig::default();
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/push-grasp");
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/push-grasp");
         let mut n = 0;
         for entry in std::fs::read_dir(&dir).unwrap() {
             let path = entry.unwrap().path();

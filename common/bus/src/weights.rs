@@ -24,8 +24,9 @@
 //! ahead. `deploy/secure/` (mutual TLS + access control: only the learner may publish
 //! weights) closes that.
 
-use crate::wire::{Envelope, WeightsAnnounce, WeightsRequest};
-use crate::{Bus, BusError, Metrics, Subscription, Task};
+use crate::{Bus, BusError, Subscription};
+use armada_core::wire::{Envelope, WeightsAnnounce, WeightsRequest};
+use armada_core::{Metrics, Task};
 use serde_bytes::ByteBuf;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
@@ -252,8 +253,8 @@ impl WeightsReceiver {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::BusMode;
-    use crate::wire;
+    use armada_core::config::BusMode;
+    use armada_core::wire;
 
     fn announce(version: u64, weights: &[u8]) -> WeightsAnnounce {
         WeightsAnnounce {
@@ -267,7 +268,7 @@ mod tests {
 
     #[test]
     fn forged_announcements_change_nothing_and_genuine_ones_still_arrive() {
-        let mut cfg = crate::Config::default();
+        let mut cfg = armada_core::Config::default();
         cfg.run.id = "weights-test".into();
         cfg.bus.mode = BusMode::InProcess;
         let metrics = Metrics::new();

@@ -11,10 +11,10 @@
 //! it directly; callbacks run on Zenoh's threads and must hand work off quickly.
 //! In-process mode is the same code with a session that has no network endpoints.
 
-use crate::config::{BusConfig, BusMode, Config};
-use crate::keys::KeySpace;
-use crate::metrics::Metrics;
-use crate::wire::{self, Chunk, DecodeError, Envelope, Message, MessageKind};
+use armada_core::config::{BusConfig, BusMode, Config};
+use armada_core::keys::KeySpace;
+use armada_core::metrics::Metrics;
+use armada_core::wire::{self, Chunk, DecodeError, Envelope, Message, MessageKind};
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -183,8 +183,8 @@ impl Responder {
 impl Bus {
     /// Opens a session for `role`/`id` with the run's key space, and announces it.
     pub fn open(cfg: &Config, role: &str, id: &str, metrics: &Metrics) -> Result<Self, BusError> {
-        crate::keys::validate_chunk(role, "role").map_err(BusError::Open)?;
-        crate::keys::validate_chunk(id, "process id").map_err(BusError::Open)?;
+        armada_core::keys::validate_chunk(role, "role").map_err(BusError::Open)?;
+        armada_core::keys::validate_chunk(id, "process id").map_err(BusError::Open)?;
         let session = zenoh::open(zenoh_config(&cfg.bus)?)
             .wait()
             .map_err(|e| BusError::Open(e.to_string()))?;
@@ -731,8 +731,8 @@ impl Reassembly {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::task::Task;
-    use crate::wire::{Ack, StatsReply, StatsRequest};
+    use armada_core::task::Task;
+    use armada_core::wire::{Ack, StatsReply, StatsRequest};
     use std::sync::mpsc;
 
     fn in_process(run: &str) -> Config {
@@ -815,10 +815,12 @@ mod tests {
         let (tx, rx) = mpsc::channel();
         let key = a.keys().weights(Task::PushGrasp);
         let _s = a
-            .subscribe::<crate::wire::WeightsAnnounce, _>(&key, move |env| tx.send(env).unwrap())
+            .subscribe::<armada_core::wire::WeightsAnnounce, _>(&key, move |env| {
+                tx.send(env).unwrap()
+            })
             .unwrap();
         let weights: Vec<u8> = (0..10_000u32).map(|i| (i % 251) as u8).collect();
-        let msg = crate::wire::WeightsAnnounce {
+        let msg = armada_core::wire::WeightsAnnounce {
             task: Task::PushGrasp,
             version: 2,
             updates: 9,

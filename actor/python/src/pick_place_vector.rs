@@ -1,0 +1,204 @@
+//! N pick-place scenes stepped together, one Rust thread per scene, the GIL released.
+
+use crate::config;
+use crate::pick_place::{info_dict, truncated_by_limit};
+use armada_core::config::PickPlaceSimConfig;
+use armada_envs::tasks::pick_place::{ACTION_DIM, PickPlaceEnv, PpStep, STATE_DIM};
+use numpy::{
+    IntoPyArray, PyArray1, PyArray2, PyArray4, PyArrayMethods, PyReadonlyArray2,
+    PyUntypedArrayMethods,
+};
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use std::sync::Mutex;
+
+/// Images (n, side, side, 3), states (n, 26), rewards, terminated, truncated, infos.
+type Batch<'py> = (
+    Bound<'py, PyArray4<u8>>,
+    Bound<'py, PyArray2<f32>>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<bool>>,
+    Bound<'py, PyArray1<bool>>,
+    Vec<Bound<'py, PyDict>>,
+);
+
+/// `n` pick-place scenes (`armada.vector.PickPlaceVectorEnv` wraps it). A scene whose
+/// episode ended is reset by the next `step`, which returns its first observation
+/// (reward 0, neither terminated nor truncated): Gymnasium's next-step autoreset.
+#[pyclass(module = "armada._native")]
+pub struct PickPlaceVecCore {
+    envs: Vec<Mutex<PickPlaceEnv>>,
+    cfg: PickPlaceSimConfig,
+    /// Scenes whose last step ended their episode.
+    ended: Vec<bool>,
+    /// Seed of each scene's next reset.
+    next_seed: Vec<u64>,
+}
+
+fn lock(env: &Mutex<PickPlaceEnv>) -> PyResult<std::sync::MutexGuard<'_, PickPlaceEnv>> {
+    env.lock()
+        .map_err(|_| PyRuntimeError::new_err("an environment panicked in an earlier call"))
+}
+
+#[pymethods]
+impl PickPlaceVecCore {
+    #[new]
+    #[pyo3(signature = (n, overrides = vec![], config_file = None))]
+    fn new(n: usize, overrides: Vec<String>, config_file: Option<&str>) -> PyResult<Self> {
+        if !(1..=1024).contains(&n) {
+            return Err(PyValueError::new_err(format!(
+                "n must be 1..=1024, not {n}"
+            )));
+        }
+        let cfg = config::load(config_file, &overrides)?.sim.pick_place;
+        let envs = (0..n)
+            .map(|i| Mutex::new(PickPlaceEnv::new(&cfg, i as u64)))
+            .collect();
+        Ok(Self {
+            envs,
+            cfg,
+            ended: vec![false; n],
+            next_seed: vec![0; n],
+        })
+    }
+
+    #[getter]
+    fn num_envs(&self) -> usize {
+        self.envs.len()
+    }
+
+    #[getter]
+    fn image_size(&self) -> usize {
+        self.cfg.image_size as usize
+    }
+
+    /// Resets every scene, scene i with `seeds[i]`; returns (images, states).
+    fn reset<'py>(
+        &mut self,
+        py: Python<'py>,
+        seeds: Vec<u64>,
+    ) -> PyResult<(Bound<'py, PyArray4<u8>>, Bound<'py, PyArray2<f32>>)> {
+        if seeds.len() != self.envs.len() {
+            return Err(PyValueError::new_err(format!(
+                "{} seeds for {} environments",
+                seeds.len(),
+                self.envs.len()
+            )));
+        }
+        let mut guards = self.envs.iter().map(lock).collect::<PyResult<Vec<_>>>()?;
+        let mut envs: Vec<&mut PickPlaceEnv> = guards.iter_mut().map(|g| &mut **g).collect();
+        let obs = py.detach(|| {
+            std::thread::scope(|s| {
+                let handles: Vec<_> = envs
+                    .iter_mut()
+                    .zip(&seeds)
+                    .map(|(env, &seed)| s.spawn(move || env.reset(seed)))
+                    .collect();
+                handles
+                    .into_iter()
+                    .map(|h| h.join().map_err(|_| "an environment panicked"))
+                    .collect::<Result<Vec<_>, _>>()
+            })
+        });
+        let obs = obs.map_err(PyRuntimeError::new_err)?;
+        self.ended.iter_mut().for_each(|e| *e = false);
+        // Later autoresets continue each scene's own seed sequence.
+        self.next_seed = seeds.iter().map(|s| s.wrapping_add(1_000_003)).collect();
+        let n = obs.len();
+        let side = self.cfg.image_size as usize;
+        let mut images = Vec::with_capacity(n * side * side * 3);
+        let mut states = Vec::with_capacity(n * STATE_DIM);
+        for o in obs {
+            images.extend_from_slice(&o.image);
+            states.extend_from_slice(&o.state);
+        }
+        Ok((
+            images.into_pyarray(py).reshape([n, side, side, 3])?,
+            states.into_pyarray(py).reshape([n, STATE_DIM])?,
+        ))
+    }
+
+    /// One step of every scene with `actions` (n × 7).
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        actions: PyReadonlyArray2<'py, f32>,
+    ) -> PyResult<Batch<'py>> {
+        let n = self.envs.len();
+        let shape = actions.shape();
+        if shape != [n, ACTION_DIM] {
+            return Err(PyValueError::new_err(format!(
+                "actions must be {n} x {ACTION_DIM}, not {shape:?}"
+            )));
+        }
+        let flat = actions.as_slice()?;
+        if flat.iter().any(|x| !x.is_finite()) {
+            return Err(PyValueError::new_err("the actions hold NaN or infinity"));
+        }
+        let acts: Vec<[f32; ACTION_DIM]> = flat
+            .chunks_exact(ACTION_DIM)
+            .map(|c| std::array::from_fn(|j| c[j].clamp(-1.0, 1.0)))
+            .collect();
+        let resets: Vec<Option<u64>> = self
+            .ended
+            .iter()
+            .zip(&self.next_seed)
+            .map(|(&e, &s)| e.then_some(s))
+            .collect();
+        let mut guards = self.envs.iter().map(lock).collect::<PyResult<Vec<_>>>()?;
+        let mut envs: Vec<&mut PickPlaceEnv> = guards.iter_mut().map(|g| &mut **g).collect();
+        let steps = py.detach(|| {
+            std::thread::scope(|s| {
+                let handles: Vec<_> = envs
+                    .iter_mut()
+                    .zip(&acts)
+                    .zip(&resets)
+                    .map(|((env, a), reset)| {
+                        s.spawn(move || match reset {
+                            Some(seed) => PpStep {
+                                observation: env.reset(*seed),
+                                reward: 0.0,
+                                done: false,
+                                info: env.info(),
+                            },
+                            None => env.step(a),
+                        })
+                    })
+                    .collect();
+                handles
+                    .into_iter()
+                    .map(|h| h.join().map_err(|_| "an environment panicked"))
+                    .collect::<Result<Vec<_>, _>>()
+            })
+        });
+        drop(guards);
+        let steps = steps.map_err(PyRuntimeError::new_err)?;
+        let side = self.cfg.image_size as usize;
+        let mut images = Vec::with_capacity(n * side * side * 3);
+        let mut states = Vec::with_capacity(n * STATE_DIM);
+        let (mut rewards, mut terminated, mut truncated, mut infos) =
+            (vec![], vec![], vec![], vec![]);
+        for (i, st) in steps.into_iter().enumerate() {
+            images.extend_from_slice(&st.observation.image);
+            states.extend_from_slice(&st.observation.state);
+            let cut = st.done && truncated_by_limit(&self.cfg, &st.info);
+            rewards.push(st.reward);
+            terminated.push(st.done && !cut);
+            truncated.push(cut);
+            if resets[i].is_some() {
+                self.next_seed[i] = self.next_seed[i].wrapping_add(1);
+            }
+            self.ended[i] = st.done;
+            infos.push(info_dict(py, &st.info)?);
+        }
+        Ok((
+            images.into_pyarray(py).reshape([n, side, side, 3])?,
+            states.into_pyarray(py).reshape([n, STATE_DIM])?,
+            rewards.into_pyarray(py),
+            terminated.into_pyarray(py),
+            truncated.into_pyarray(py),
+            infos,
+        ))
+    }
+}
