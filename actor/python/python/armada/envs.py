@@ -37,6 +37,12 @@ def _overrides(config: Mapping[str, Any] | None, **keys: Any) -> list[str]:
     return [f"{k}={_toml_value(v)}" for k, v in items.items()]
 
 
+def _render_mode(mode: str | None) -> str | None:
+    if mode not in (None, "rgb_array"):
+        raise ValueError(f"render_mode must be None or 'rgb_array', not {mode!r}")
+    return mode
+
+
 def _seed_from(rng: np.random.Generator) -> int:
     return int(rng.integers(0, 2**63 - 1))
 
@@ -70,9 +76,7 @@ class PushGraspEnv(gymnasium.Env):
         config_file: str | None = None,
         render_mode: str | None = None,
     ):
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be None or 'rgb_array', not {render_mode!r}")
-        self.render_mode = render_mode
+        self.render_mode = _render_mode(render_mode)
         self._core = _native.PushGraspCore(
             overrides=_overrides(config),
             config_file=config_file,
@@ -139,9 +143,7 @@ class PickPlaceEnv(gymnasium.Env):
         config_file: str | None = None,
         render_mode: str | None = None,
     ):
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be None or 'rgb_array', not {render_mode!r}")
-        self.render_mode = render_mode
+        self.render_mode = _render_mode(render_mode)
         self._core = _native.PickPlaceCore(
             overrides=_overrides(
                 config, **{"sim.pick-place.mode": mode, "sim.pick-place.num_objects": objects}
