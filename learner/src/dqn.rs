@@ -4,7 +4,8 @@
 //! 1. expand each sampled transition's heightmaps;
 //! 2. target y = r + γ · max(max Q_push(s′), max Q_grasp(s′)) over the pixels the action
 //!    mask allows in s′ (pushes only where it is push-only), recomputed now with the
-//!    current (or target) weights — the reference stored stale labels; the future term
+//!    current (or target) weights — the reference stored stale labels; with double DQN
+//!    the current weights pick the action and the target network values it; the future term
 //!    is dropped for terminal steps and, as the reference, for steps that neither
 //!    changed the scene nor grasped. A push's r is its workspace-exit penalty, plus the
 //!    room reward when it made room for a grasp (or the reference's push reward);
@@ -202,9 +203,15 @@ impl Dqn {
         if !bootstrap {
             return Ok(reward);
         }
-        let net = self.target.as_ref().unwrap_or(&self.net);
-        let maps = net.q_maps(&e.next)?;
-        let future = maps.best_value(e.next_mask.as_ref());
+        let mask = e.next_mask.as_ref();
+        let future = match &self.target {
+            // Double DQN: the current weights choose, the target network values.
+            Some(t) if self.cfg.double_dqn => t
+                .q_maps(&e.next)?
+                .value_of_choice(&self.net.q_maps(&e.next)?, mask),
+            Some(t) => t.q_maps(&e.next)?.best_value(mask),
+            None => self.net.q_maps(&e.next)?.best_value(mask),
+        };
         Ok(reward + (self.cfg.discount as f32) * future)
     }
 
@@ -575,6 +582,42 @@ mod tests {
                 .unwrap()
                 .best_value(e.next_mask.as_ref());
         assert!((dqn.target(&e).unwrap() - (-0.5 + future)).abs() < 1e-5);
+    }
+
+    /// With a target network the future term is the target's max; with double DQN it
+    /// is the target's value at the current weights' best allowed action.
+    #[test]
+    fn double_dqn_values_the_current_weights_choice_with_the_target_network() {
+        let net_cfg = PushGraspNetConfig {
+            preset: NetPreset::Tiny,
+            ..Default::default()
+        };
+        let cfg = DqnConfig {
+            learning_rate: 0.05,
+            target_network: true,
+            target_update_every: 1_000,
+            ..Default::default()
+        };
+        let mask = tiny().mask;
+        let mut dqn = Dqn::new(&net_cfg, &cfg, mask, (32, 32), 8, 0, &Device::Cpu).unwrap();
+        // Train the current weights away from the target copy.
+        let batch = vec![item(1, true, 1.0, true), item(2, false, 0.0, true)];
+        for _ in 0..5 {
+            dqn.update(&batch).unwrap();
+        }
+        let e = dqn.expand(&item(3, false, 0.0, false)).unwrap();
+        let m = e.next_mask.as_ref();
+        let online = dqn.net.q_maps(&e.next).unwrap();
+        let target = dqn.target.as_ref().unwrap().q_maps(&e.next).unwrap();
+        assert_ne!(online.best_value(m), target.best_value(m));
+        let y = dqn.target(&e).unwrap();
+        assert!((y - 0.5 * target.best_value(m)).abs() < 1e-5, "{y}");
+        dqn.cfg.double_dqn = true;
+        let y = dqn.target(&e).unwrap();
+        let chosen = target.value_of_choice(&online, m);
+        assert!((y - 0.5 * chosen).abs() < 1e-5, "{y} vs {chosen}");
+        // The target's value at the chosen action is at most the target's own max.
+        assert!(chosen <= target.best_value(m) + 1e-6);
     }
 
     /// A push from packed blocks (push-only mask) to a scene where a grasp has room

@@ -382,6 +382,21 @@ impl QMaps {
         }
         push.max(self.best(true, mask).0)
     }
+
+    /// This map's value at the action `chooser` takes (its best allowed primitive,
+    /// rotation and pixel): double DQN's future term, with `chooser` the current
+    /// weights' maps and `self` the target network's. Both maps must have one shape.
+    pub fn value_of_choice(&self, chooser: &QMaps, mask: Option<&ActionMask>) -> f32 {
+        let (push, pk, pr, pc) = chooser.best(false, mask);
+        let grasp = chooser.best(true, mask);
+        let use_grasp = !mask.is_some_and(ActionMask::push_only) && grasp.0 > push;
+        let (map, (k, r, c)) = if use_grasp {
+            (&self.grasp, (grasp.1, grasp.2, grasp.3))
+        } else {
+            (&self.push, (pk, pr, pc))
+        };
+        map[(k * self.rows + r) * self.cols + c]
+    }
 }
 
 #[cfg(test)]

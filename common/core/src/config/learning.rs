@@ -164,6 +164,11 @@ pub struct DqnConfig {
     /// updates instead of the current weights (REFERENCE: no target network).
     pub target_network: bool,
     pub target_update_every: u64,
+    /// Double DQN (van Hasselt et al. 2016; not in REFERENCE): with `target_network`,
+    /// the future action is the current weights' best allowed action in s′ and its
+    /// value the target network's, instead of the target network's own max (one more
+    /// Q-map pass of s′ per transition).
+    pub double_dqn: bool,
     /// Augmented copies of each sampled transition trained beside it, each mirrored
     /// (if `augment_mirror`, with probability ½) and shifted by up to
     /// `augment_max_shift` heightmap cells each way, with the same label (not in
@@ -188,6 +193,7 @@ impl Default for DqnConfig {
             future_only_on_change: true,
             target_network: false,
             target_update_every: 100,
+            double_dqn: false,
             augment_copies: 2,
             augment_mirror: true,
             augment_max_shift: 8,
@@ -221,6 +227,12 @@ impl LearnerConfig {
         }
         if !(0.0..1.0).contains(&d.discount) {
             return Err(bad("push-grasp.discount", "must be in [0, 1)"));
+        }
+        if d.double_dqn && !d.target_network {
+            return Err(bad(
+                "push-grasp.double_dqn",
+                "needs learner.push-grasp.target_network = true",
+            ));
         }
         if !(d.learning_rate > 0.0 && d.learning_rate.is_finite()) {
             return Err(bad("push-grasp.learning_rate", "must be > 0"));
