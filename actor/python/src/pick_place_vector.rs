@@ -13,6 +13,9 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::sync::Mutex;
 
+/// Images (n, side, side, 3) and states (n, 26).
+type Observations<'py> = (Bound<'py, PyArray4<u8>>, Bound<'py, PyArray2<f32>>);
+
 /// Images (n, side, side, 3), states (n, 26), rewards, terminated, truncated, infos.
 type Batch<'py> = (
     Bound<'py, PyArray4<u8>>,
@@ -74,11 +77,7 @@ impl PickPlaceVecCore {
     }
 
     /// Resets every scene, scene i with `seeds[i]`; returns (images, states).
-    fn reset<'py>(
-        &mut self,
-        py: Python<'py>,
-        seeds: Vec<u64>,
-    ) -> PyResult<(Bound<'py, PyArray4<u8>>, Bound<'py, PyArray2<f32>>)> {
+    fn reset<'py>(&mut self, py: Python<'py>, seeds: Vec<u64>) -> PyResult<Observations<'py>> {
         if seeds.len() != self.envs.len() {
             return Err(PyValueError::new_err(format!(
                 "{} seeds for {} environments",

@@ -52,6 +52,8 @@ impl PushGraspCore {
 
 #[pymethods]
 impl PushGraspCore {
+    // The arguments are the Python constructor's keywords.
+    #[allow(clippy::too_many_arguments)]
     #[new]
     #[pyo3(signature = (overrides = vec![], config_file = None, scenario = None, objects = None, novel = false, training = false, seed = 0))]
     fn new(
