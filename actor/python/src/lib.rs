@@ -20,7 +20,20 @@ mod pick_place;
 mod pick_place_vector;
 mod push_grasp;
 
+use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
+use std::sync::{Mutex, MutexGuard};
+
+/// A failure inside the environment, as Python's `RuntimeError`.
+fn runtime(e: impl std::fmt::Display) -> PyErr {
+    PyRuntimeError::new_err(e.to_string())
+}
+
+/// The environment behind a core's lock; poisoned only if an earlier call panicked.
+fn lock<T>(env: &Mutex<T>) -> PyResult<MutexGuard<'_, T>> {
+    env.lock()
+        .map_err(|_| runtime("the environment panicked in an earlier call"))
+}
 
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {

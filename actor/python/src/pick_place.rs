@@ -1,17 +1,17 @@
 //! The pick-place environment for Python.
 
-use crate::config;
+use crate::{config, lock};
 use armada_core::config::{PickPlaceMode, PickPlaceSimConfig};
 use armada_envs::sim::Camera;
 use armada_envs::tasks::pick_place::env::stereo_cameras;
 use armada_envs::tasks::pick_place::{ACTION_DIM, PickPlaceEnv, PpObservation, StepInfo};
 use numpy::{IntoPyArray, PyArray1, PyArray3, PyArrayMethods, PyReadonlyArray1};
-use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use std::sync::{Mutex, MutexGuard};
+use std::sync::Mutex;
 
 /// The policy image (side × side × 3, uint8) and the state (26, float32).
 type Views<'py> = (Bound<'py, PyArray3<u8>>, Bound<'py, PyArray1<f32>>);
@@ -25,17 +25,7 @@ pub struct PickPlaceCore {
     view: Camera,
 }
 
-fn runtime(e: impl std::fmt::Display) -> PyErr {
-    PyRuntimeError::new_err(e.to_string())
-}
-
 impl PickPlaceCore {
-    fn env(&self) -> PyResult<MutexGuard<'_, PickPlaceEnv>> {
-        self.env
-            .lock()
-            .map_err(|_| runtime("the environment panicked in an earlier call"))
-    }
-
     fn views<'py>(&self, py: Python<'py>, obs: PpObservation) -> PyResult<Views<'py>> {
         let side = self.cfg.image_size as usize;
         let image = obs.image.into_pyarray(py).reshape([side, side, 3])?;
@@ -89,7 +79,7 @@ impl PickPlaceCore {
     /// A new episode from `seed`; returns (image, state).
     fn reset<'py>(&mut self, py: Python<'py>, seed: u64) -> PyResult<Views<'py>> {
         let obs = {
-            let mut guard = self.env()?;
+            let mut guard = lock(&self.env)?;
             let env = &mut *guard;
             py.detach(|| env.reset(seed))
         };
@@ -115,11 +105,11 @@ impl PickPlaceCore {
         }
         let a = a.map(|x| x.clamp(-1.0, 1.0));
         let step = {
-            let mut guard = self.env()?;
+            let mut guard = lock(&self.env)?;
             let env = &mut *guard;
             py.detach(|| env.step(&a))
         };
-        let truncated = step.done && truncated_by_limit(&self.cfg, &step.info);
+        let truncated = step.truncated();
         let terminated = step.done && !truncated;
         let info = info_dict(py, &step.info)?;
         let views = self.views(py, step.observation)?;
@@ -129,7 +119,7 @@ impl PickPlaceCore {
     /// The scripted expert's action now (the demonstrations of `armada train`).
     fn expert_action<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f32>>> {
         let a = {
-            let mut guard = self.env()?;
+            let mut guard = lock(&self.env)?;
             let env = &mut *guard;
             py.detach(|| env.expert_action())
         };
@@ -139,7 +129,7 @@ impl PickPlaceCore {
     /// An RGB picture of the scene from the first stereo camera (height × width × 3).
     fn render<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray3<u8>>> {
         let frame = {
-            let guard = self.env()?;
+            let guard = lock(&self.env)?;
             let (scene, view) = (&guard.scene, &self.view);
             let mut rng = ChaCha8Rng::seed_from_u64(0);
             py.detach(|| view.render(scene, 0.0, &mut rng))
@@ -147,17 +137,6 @@ impl PickPlaceCore {
         let (h, w) = (frame.height as usize, frame.width as usize);
         frame.colour.into_pyarray(py).reshape([h, w, 3])
     }
-}
-
-/// Whether an ended episode was cut by a step limit rather than ended by the task
-/// (success, an object lost, an unstable simulation).
-pub fn truncated_by_limit(c: &PickPlaceSimConfig, i: &StepInfo) -> bool {
-    let n = c.num_objects;
-    !i.success
-        && !i.unstable
-        && (i.steps >= c.max_steps_per_object * n
-            || (c.mode == PickPlaceMode::Hybrid
-                && i.steps - i.scripted_steps >= c.hybrid_policy_steps * n))
 }
 
 /// A step's info as a dict (`is_success`: Gymnasium's name for success).

@@ -1,9 +1,9 @@
 //! N pick-place scenes stepped together, one Rust thread per scene, the GIL released.
 
-use crate::config;
-use crate::pick_place::{info_dict, truncated_by_limit};
+use crate::pick_place::info_dict;
+use crate::{config, lock};
 use armada_core::config::PickPlaceSimConfig;
-use armada_envs::tasks::pick_place::{ACTION_DIM, PickPlaceEnv, PpStep, STATE_DIM};
+use armada_envs::tasks::pick_place::{ACTION_DIM, PickPlaceEnv, PpObservation, PpStep, STATE_DIM};
 use numpy::{
     IntoPyArray, PyArray1, PyArray2, PyArray4, PyArrayMethods, PyReadonlyArray2,
     PyUntypedArrayMethods,
@@ -39,9 +39,50 @@ pub struct PickPlaceVecCore {
     next_seed: Vec<u64>,
 }
 
-fn lock(env: &Mutex<PickPlaceEnv>) -> PyResult<std::sync::MutexGuard<'_, PickPlaceEnv>> {
-    env.lock()
-        .map_err(|_| PyRuntimeError::new_err("an environment panicked in an earlier call"))
+impl PickPlaceVecCore {
+    /// `f(i, scene i)` for every scene at once, one scoped thread each, the GIL released.
+    fn on_threads<R: Send>(
+        &self,
+        py: Python<'_>,
+        f: impl Fn(usize, &mut PickPlaceEnv) -> R + Sync,
+    ) -> PyResult<Vec<R>> {
+        let mut guards = self.envs.iter().map(lock).collect::<PyResult<Vec<_>>>()?;
+        let mut envs: Vec<&mut PickPlaceEnv> = guards.iter_mut().map(|g| &mut **g).collect();
+        let f = &f;
+        py.detach(|| {
+            std::thread::scope(|s| {
+                let handles: Vec<_> = envs
+                    .iter_mut()
+                    .enumerate()
+                    .map(|(i, env)| s.spawn(move || f(i, env)))
+                    .collect();
+                handles
+                    .into_iter()
+                    .map(|h| h.join().map_err(|_| "an environment panicked"))
+                    .collect::<Result<Vec<_>, _>>()
+            })
+        })
+        .map_err(PyRuntimeError::new_err)
+    }
+
+    /// The scenes' observations as one image array and one state array.
+    fn stack<'a, 'py>(
+        &self,
+        py: Python<'py>,
+        obs: impl ExactSizeIterator<Item = &'a PpObservation>,
+    ) -> PyResult<Observations<'py>> {
+        let (n, side) = (obs.len(), self.cfg.image_size as usize);
+        let mut images = Vec::with_capacity(n * side * side * 3);
+        let mut states = Vec::with_capacity(n * STATE_DIM);
+        for o in obs {
+            images.extend_from_slice(&o.image);
+            states.extend_from_slice(&o.state);
+        }
+        Ok((
+            images.into_pyarray(py).reshape([n, side, side, 3])?,
+            states.into_pyarray(py).reshape([n, STATE_DIM])?,
+        ))
+    }
 }
 
 #[pymethods]
@@ -85,37 +126,11 @@ impl PickPlaceVecCore {
                 self.envs.len()
             )));
         }
-        let mut guards = self.envs.iter().map(lock).collect::<PyResult<Vec<_>>>()?;
-        let mut envs: Vec<&mut PickPlaceEnv> = guards.iter_mut().map(|g| &mut **g).collect();
-        let obs = py.detach(|| {
-            std::thread::scope(|s| {
-                let handles: Vec<_> = envs
-                    .iter_mut()
-                    .zip(&seeds)
-                    .map(|(env, &seed)| s.spawn(move || env.reset(seed)))
-                    .collect();
-                handles
-                    .into_iter()
-                    .map(|h| h.join().map_err(|_| "an environment panicked"))
-                    .collect::<Result<Vec<_>, _>>()
-            })
-        });
-        let obs = obs.map_err(PyRuntimeError::new_err)?;
+        let obs = self.on_threads(py, |i, env| env.reset(seeds[i]))?;
         self.ended.iter_mut().for_each(|e| *e = false);
         // Later autoresets continue each scene's own seed sequence.
         self.next_seed = seeds.iter().map(|s| s.wrapping_add(1_000_003)).collect();
-        let n = obs.len();
-        let side = self.cfg.image_size as usize;
-        let mut images = Vec::with_capacity(n * side * side * 3);
-        let mut states = Vec::with_capacity(n * STATE_DIM);
-        for o in obs {
-            images.extend_from_slice(&o.image);
-            states.extend_from_slice(&o.state);
-        }
-        Ok((
-            images.into_pyarray(py).reshape([n, side, side, 3])?,
-            states.into_pyarray(py).reshape([n, STATE_DIM])?,
-        ))
+        self.stack(py, obs.iter())
     }
 
     /// One step of every scene with `actions` (n × 7).
@@ -145,55 +160,31 @@ impl PickPlaceVecCore {
             .zip(&self.next_seed)
             .map(|(&e, &s)| e.then_some(s))
             .collect();
-        let mut guards = self.envs.iter().map(lock).collect::<PyResult<Vec<_>>>()?;
-        let mut envs: Vec<&mut PickPlaceEnv> = guards.iter_mut().map(|g| &mut **g).collect();
-        let steps = py.detach(|| {
-            std::thread::scope(|s| {
-                let handles: Vec<_> = envs
-                    .iter_mut()
-                    .zip(&acts)
-                    .zip(&resets)
-                    .map(|((env, a), reset)| {
-                        s.spawn(move || match reset {
-                            Some(seed) => PpStep {
-                                observation: env.reset(*seed),
-                                reward: 0.0,
-                                done: false,
-                                info: env.info(),
-                            },
-                            None => env.step(a),
-                        })
-                    })
-                    .collect();
-                handles
-                    .into_iter()
-                    .map(|h| h.join().map_err(|_| "an environment panicked"))
-                    .collect::<Result<Vec<_>, _>>()
-            })
-        });
-        drop(guards);
-        let steps = steps.map_err(PyRuntimeError::new_err)?;
-        let side = self.cfg.image_size as usize;
-        let mut images = Vec::with_capacity(n * side * side * 3);
-        let mut states = Vec::with_capacity(n * STATE_DIM);
+        let steps = self.on_threads(py, |i, env| match resets[i] {
+            Some(seed) => PpStep {
+                observation: env.reset(seed),
+                reward: 0.0,
+                done: false,
+                info: env.info(),
+            },
+            None => env.step(&acts[i]),
+        })?;
         let (mut rewards, mut terminated, mut truncated, mut infos) =
             (vec![], vec![], vec![], vec![]);
-        for (i, st) in steps.into_iter().enumerate() {
-            images.extend_from_slice(&st.observation.image);
-            states.extend_from_slice(&st.observation.state);
-            let cut = st.done && truncated_by_limit(&self.cfg, &st.info);
+        for (i, st) in steps.iter().enumerate() {
             rewards.push(st.reward);
-            terminated.push(st.done && !cut);
-            truncated.push(cut);
+            terminated.push(st.done && !st.truncated());
+            truncated.push(st.truncated());
             if resets[i].is_some() {
                 self.next_seed[i] = self.next_seed[i].wrapping_add(1);
             }
             self.ended[i] = st.done;
             infos.push(info_dict(py, &st.info)?);
         }
+        let (images, states) = self.stack(py, steps.iter().map(|s| &s.observation))?;
         Ok((
-            images.into_pyarray(py).reshape([n, side, side, 3])?,
-            states.into_pyarray(py).reshape([n, STATE_DIM])?,
+            images,
+            states,
             rewards.into_pyarray(py),
             terminated.into_pyarray(py),
             truncated.into_pyarray(py),

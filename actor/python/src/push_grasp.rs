@@ -1,15 +1,15 @@
 //! The push-grasp environment for Python.
 
-use crate::config;
+use crate::{config, lock, runtime};
 use armada_core::config::PushGraspSimConfig;
 use armada_core::wire::Primitive;
 use armada_envs::tasks::push_grasp::{Outcome, PgAction, PushGraspEnv, Scenario};
 use numpy::{IntoPyArray, PyArray2, PyArray3, PyArrayMethods};
-use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::path::Path;
-use std::sync::{Mutex, MutexGuard};
+use std::sync::Mutex;
 
 /// The colour (rows × cols × 3, uint8) and depth (rows × cols, float32, metres above the
 /// table; 0 where the camera saw nothing) heightmaps.
@@ -22,24 +22,12 @@ type Views<'py> = (Bound<'py, PyArray3<u8>>, Bound<'py, PyArray2<f32>>);
 pub struct PushGraspCore {
     env: Mutex<PushGraspEnv>,
     cfg: PushGraspSimConfig,
-    /// Whether the last step cleared the workspace (for `terminated`).
-    cleared: bool,
-}
-
-fn runtime(e: impl std::fmt::Display) -> PyErr {
-    PyRuntimeError::new_err(e.to_string())
 }
 
 impl PushGraspCore {
-    fn env(&self) -> PyResult<MutexGuard<'_, PushGraspEnv>> {
-        self.env
-            .lock()
-            .map_err(|_| runtime("the environment panicked in an earlier call"))
-    }
-
     fn views<'py>(&self, py: Python<'py>) -> PyResult<Views<'py>> {
         let (colour, depth, rows, cols) = {
-            let env = self.env()?;
+            let env = lock(&self.env)?;
             let h = env.observe();
             // Cells the camera did not see are 0, as in the heightmaps actors send.
             (h.colour.clone(), h.valid_heights(), h.rows, h.cols)
@@ -90,7 +78,6 @@ impl PushGraspCore {
         Ok(Self {
             env: Mutex::new(env),
             cfg,
-            cleared: false,
         })
     }
 
@@ -106,20 +93,13 @@ impl PushGraspCore {
         self.cfg.num_rotations as usize
     }
 
-    /// The effective scene settings as TOML (`[sim.push-grasp]` keys).
-    #[getter]
-    fn config_toml(&self) -> String {
-        toml_of(&self.cfg)
-    }
-
     /// A new scene from the scenario with `seed`; returns the heightmaps.
     fn reset<'py>(&mut self, py: Python<'py>, seed: u64) -> PyResult<Views<'py>> {
         {
-            let mut guard = self.env()?;
+            let mut guard = lock(&self.env)?;
             let env = &mut *guard;
             py.detach(|| env.reset(seed)).map_err(runtime)?;
         }
-        self.cleared = false;
         self.views(py)
     }
 
@@ -129,8 +109,8 @@ impl PushGraspCore {
     }
 
     /// Executes one primitive (0 push, 1 grasp) at `rotation`, `row`, `col`. Returns the
-    /// heightmaps, the reward, whether the run ended (workspace clear, or too many
-    /// actions without change: docs/reference.md §10), and an info dict.
+    /// heightmaps, the reward, terminated (no block left), truncated (too many actions
+    /// without change: docs/reference.md §10) and an info dict.
     fn step<'py>(
         &mut self,
         py: Python<'py>,
@@ -138,7 +118,7 @@ impl PushGraspCore {
         rotation: u32,
         row: usize,
         col: usize,
-    ) -> PyResult<(Views<'py>, f32, bool, Bound<'py, PyDict>)> {
+    ) -> PyResult<(Views<'py>, f32, bool, bool, Bound<'py, PyDict>)> {
         let primitive = match primitive {
             0 => Primitive::Push,
             1 => Primitive::Grasp,
@@ -155,18 +135,11 @@ impl PushGraspCore {
             col,
         };
         let outcome: Outcome = {
-            let mut guard = self.env()?;
+            let mut guard = lock(&self.env)?;
             let env = &mut *guard;
             py.detach(|| env.step(&action))
                 .map_err(|e| PyValueError::new_err(e.to_string()))?
         };
-        self.cleared = outcome.objects_left == 0
-            || (outcome.needs_reset
-                && self
-                    .env()?
-                    .observe()
-                    .cells_above(self.cfg.reset_height_m as f32)
-                    < self.cfg.reset_min_cells);
         let info = PyDict::new(py);
         info.set_item("grasp_success", outcome.grasp_success)?;
         info.set_item("change", outcome.change)?;
@@ -174,14 +147,8 @@ impl PushGraspCore {
         info.set_item("left_workspace", outcome.left_workspace.len())?;
         info.set_item("restarted", outcome.restarted)?;
         info.set_item("note", outcome.note)?;
-        info.set_item("cleared", self.cleared)?;
         let views = self.views(py)?;
-        Ok((views, outcome.reward, outcome.needs_reset, info))
+        let (terminated, truncated) = (outcome.terminal(), outcome.truncated());
+        Ok((views, outcome.reward, terminated, truncated, info))
     }
-}
-
-fn toml_of(cfg: &PushGraspSimConfig) -> String {
-    let mut c = armada_core::config::Config::default();
-    c.sim.push_grasp = cfg.clone();
-    c.to_toml()
 }

@@ -202,7 +202,7 @@ impl ActorTask for PickPlaceActor<'_> {
         self.env_steps += 1;
         self.metrics.steps.inc();
         self.episode_return += out.reward;
-        let truncated = out.done && !out.info.success && out.info.lost == 0 && !out.info.unstable;
+        let truncated = out.truncated();
         let step = Step {
             action: Action::PickPlace { action },
             reward: out.reward as f32,

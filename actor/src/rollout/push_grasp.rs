@@ -376,7 +376,6 @@ impl ActorTask for PushGraspActor<'_> {
         let s = slot(c.primitive);
         self.no_change[s] = if out.change { 0 } else { self.no_change[s] + 1 };
         let next = to_obs(&self.env);
-        let cleared = out.objects_left == 0;
         // Ape-X: the actor's own |TD| estimate as the initial priority; the next state's
         // maps are needed for the next action anyway, unless it explores.
         let next_explores = self.rng.random::<f64>() < acfg.epsilon(self.t);
@@ -399,8 +398,8 @@ impl ActorTask for PushGraspActor<'_> {
             action: c.wire_action(),
             reward: out.reward,
             next_obs: next.clone(),
-            done: out.needs_reset && cleared,
-            truncated: out.needs_reset && !cleared,
+            done: out.terminal(),
+            truncated: out.truncated(),
             change: out.change,
             success: out.grasp_success,
             priority,
@@ -447,7 +446,7 @@ impl ActorTask for PushGraspActor<'_> {
                 outcome: out.note,
                 height,
                 reset: out.needs_reset,
-                cleared,
+                cleared: out.terminal(),
                 policy_version: version,
                 seconds: started.elapsed().as_secs_f64(),
             });

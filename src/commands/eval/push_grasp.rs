@@ -239,7 +239,6 @@ impl TestPolicy for Adapting {
             .dqn
             .as_mut()
             .ok_or(EvalError::Policy("no run begun".into()))?;
-        let cleared = s.outcome.objects_left == 0;
         let item = SampledItem {
             key: 0,
             probability: 1.0,
@@ -250,8 +249,8 @@ impl TestPolicy for Adapting {
                 action: s.choice.wire_action(),
                 reward: s.outcome.reward,
                 next_obs: Arc::new(Observation::PushGrasp(packed(s.after))),
-                done: s.outcome.needs_reset && cleared,
-                truncated: s.outcome.needs_reset && !cleared,
+                done: s.outcome.terminal(),
+                truncated: s.outcome.truncated(),
                 change: s.outcome.change,
                 success: s.outcome.grasp_success,
             },

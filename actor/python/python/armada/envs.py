@@ -56,8 +56,8 @@ class PushGraspEnv(gymnasium.Env):
     rotation k (angle k * 360 / rotations degrees), and the heightmap pixel.
     Reward: the reference's (1 for a grasp that lifts a block, 0.5 for a push that
     changed the scene, minus a penalty per block pushed out of the workspace).
-    ``terminated``: the workspace is clear; ``truncated``: too many actions in a row
-    changed nothing (the reference's reset rule).
+    ``terminated``: no block is left; ``truncated``: too many actions in a row changed
+    nothing, with blocks left (the reference's reset rule).
 
     Scenes: ``objects`` blocks dropped at random (``novel=True``: the novel shapes;
     ``training=True``: with the generated structured arrangements of training), or a
@@ -106,10 +106,8 @@ class PushGraspEnv(gymnasium.Env):
 
     def step(self, action):
         primitive, rotation, row, col = (int(a) for a in np.asarray(action).reshape(4))
-        views, reward, ended, info = self._core.step(primitive, rotation, row, col)
-        terminated = bool(info["cleared"])
-        truncated = bool(ended) and not terminated
-        return self._obs(views), float(reward), terminated, truncated, info
+        views, reward, terminated, truncated, info = self._core.step(primitive, rotation, row, col)
+        return self._obs(views), float(reward), bool(terminated), bool(truncated), info
 
     def render(self):
         if self.render_mode != "rgb_array":

@@ -69,6 +69,14 @@ pub struct PpStep {
     pub info: StepInfo,
 }
 
+impl PpStep {
+    /// The episode was cut by a step limit rather than ended by the task (success, an
+    /// object lost, an unstable simulation): truncated, not terminal.
+    pub fn truncated(&self) -> bool {
+        self.done && !self.info.success && self.info.lost == 0 && !self.info.unstable
+    }
+}
+
 /// Per-object bookkeeping.
 #[derive(Debug, Clone, Copy)]
 struct Target {

@@ -56,6 +56,19 @@ pub struct Outcome {
     pub note: &'static str,
 }
 
+impl Outcome {
+    /// The run ended with no block left: a terminal step.
+    pub fn terminal(&self) -> bool {
+        self.needs_reset && self.objects_left == 0
+    }
+
+    /// The run was cut with blocks left (too many actions without change): a
+    /// truncated step, whose future still counts.
+    pub fn truncated(&self) -> bool {
+        self.needs_reset && self.objects_left > 0
+    }
+}
+
 /// Height above the highest block top that the rendered region still covers, metres.
 const REGION_MARGIN_M: f64 = 0.01;
 
