@@ -85,21 +85,29 @@ impl QGreedy {
         rng: &mut impl Rng,
     ) -> Choice {
         let explored = rng.random::<f64>() < epsilon;
-        let push_only = mask.is_some_and(ActionMask::push_only);
-        let primitive = if explored {
-            if rng.random::<bool>() || push_only {
-                Primitive::Push
-            } else {
-                Primitive::Grasp
-            }
-        } else if push_only || maps.best(false, mask).0 > maps.best(true, mask).0 {
-            Primitive::Push
-        } else {
+        if !explored {
+            let (grasp, (q, rotation, row, col)) = maps.best_action(mask);
+            return Choice {
+                primitive: if grasp {
+                    Primitive::Grasp
+                } else {
+                    Primitive::Push
+                },
+                rotation,
+                row,
+                col,
+                q,
+                explored,
+            };
+        }
+        let grasp = !(rng.random::<bool>() || mask.is_some_and(ActionMask::push_only));
+        let primitive = if grasp {
             Primitive::Grasp
+        } else {
+            Primitive::Push
         };
-        let grasp = primitive == Primitive::Grasp;
-        let drawn = match (explored, explore, mask) {
-            (true, Exploration::Masked, Some(m)) => m.sample(grasp, rng),
+        let drawn = match (explore, mask) {
+            (Exploration::Masked, Some(m)) => m.sample(grasp, rng),
             _ => None,
         };
         let (q, rotation, row, col) = match drawn {

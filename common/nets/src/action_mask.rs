@@ -373,28 +373,32 @@ impl QMaps {
         (bv, bi / n, (bi / self.cols) % self.rows, bi % self.cols)
     }
 
-    /// max over the primitives the mask lets the policy choose of the allowed Q values:
-    /// the max Q(s′) of the target.
-    pub fn best_value(&self, mask: Option<&ActionMask>) -> f32 {
-        let push = self.best(false, mask).0;
+    /// The greedy action: push where the mask is push-only or the best push beats the
+    /// best grasp, else grasp; with its (value, rotation, row, col) among the allowed.
+    pub fn best_action(&self, mask: Option<&ActionMask>) -> (bool, (f32, usize, usize, usize)) {
+        let push = self.best(false, mask);
         if mask.is_some_and(ActionMask::push_only) {
-            return push;
+            return (false, push);
         }
-        push.max(self.best(true, mask).0)
+        let grasp = self.best(true, mask);
+        if push.0 > grasp.0 {
+            (false, push)
+        } else {
+            (true, grasp)
+        }
     }
 
-    /// This map's value at the action `chooser` takes (its best allowed primitive,
-    /// rotation and pixel): double DQN's future term, with `chooser` the current
-    /// weights' maps and `self` the target network's. Both maps must have one shape.
+    /// The value of the greedy action: the max Q(s′) of the target.
+    pub fn best_value(&self, mask: Option<&ActionMask>) -> f32 {
+        self.best_action(mask).1.0
+    }
+
+    /// This map's value at the greedy action of `chooser`: double DQN's future term,
+    /// with `chooser` the current weights' maps and `self` the target network's. Both
+    /// maps must have one shape.
     pub fn value_of_choice(&self, chooser: &QMaps, mask: Option<&ActionMask>) -> f32 {
-        let (push, pk, pr, pc) = chooser.best(false, mask);
-        let grasp = chooser.best(true, mask);
-        let use_grasp = !mask.is_some_and(ActionMask::push_only) && grasp.0 > push;
-        let (map, (k, r, c)) = if use_grasp {
-            (&self.grasp, (grasp.1, grasp.2, grasp.3))
-        } else {
-            (&self.push, (pk, pr, pc))
-        };
+        let (grasp, (_, k, r, c)) = chooser.best_action(mask);
+        let map = if grasp { &self.grasp } else { &self.push };
         map[(k * self.rows + r) * self.cols + c]
     }
 }
