@@ -1,6 +1,7 @@
 //! The Python package (`actor/python`): its pytest suite against the installed module —
 //! Gymnasium's `check_env` on both environments, same seed → same trajectory, the
-//! vectorised pick-place env, configuration keys and errors.
+//! vectorised pick-place env, configuration keys and errors, and a short
+//! stable-baselines3 SAC run on pick-place hybrid.
 //!
 //! `.ci/run` installs the package (`pip install ./actor/python`) into `target/ci-venv`;
 //! elsewhere, install it into that environment or put a Python with `armada` on `PATH`
@@ -22,13 +23,13 @@ fn python() -> PathBuf {
 fn the_python_package_passes_its_tests() {
     let py = python();
     let import = Command::new(&py)
-        .args(["-c", "import armada, gymnasium, pytest"])
+        .args(["-c", "import armada, gymnasium, pytest, stable_baselines3"])
         .output();
     match import {
         Ok(o) if o.status.success() => {}
         other => panic!(
-            "{} cannot import armada, gymnasium and pytest ({other:?}): run .ci/run, or \
-             `target/ci-venv/bin/pip install pytest ./actor/python`",
+            "{} cannot import armada, gymnasium, pytest and stable_baselines3 ({other:?}): run \
+             .ci/run, or `target/ci-venv/bin/pip install pytest stable-baselines3 ./actor/python`",
             py.display()
         ),
     }

@@ -7,9 +7,13 @@ Rust, one JSON line per figure ({"bench", "value", "unit"}):
   included (Rust: pp_steps_image_per_s);
 - py_pp_vector_steps_per_s_N: the same over PickPlaceVectorEnv(N), scene steps/s;
 - py_pg_actions_per_s: push-grasp actions/s on 10 blocks, alternating push and grasp
-  at the highest cell, one renderer thread (Rust: pg_actions_per_s).
+  at the highest cell, one renderer thread (Rust: pg_actions_per_s);
+- with --panda, in the same minute: panda_pp_steps_per_s, panda-gym's
+  PandaPickAndPlace-v3 steps/s with random actions (pybullet DIRECT, no images, resets
+  included), and py_pp_vs_panda_ratio = py_pp_steps_per_s / panda_pp_steps_per_s
+  (needs `pip install panda-gym`).
 
-    RAYON_NUM_THREADS=1 python actor/python/bench/bench_envs.py [--scale S]
+    RAYON_NUM_THREADS=1 python actor/python/bench/bench_envs.py [--scale S] [--panda]
 """
 
 import argparse
@@ -55,6 +59,25 @@ def pick_place_vector(n, steps):
     return rounds * n / (time.perf_counter() - t0)
 
 
+def panda_pick_and_place(steps):
+    try:
+        import gymnasium as gym
+        import panda_gym  # noqa: F401  (registers the envs)
+    except ImportError as e:
+        raise SystemExit(f"--panda needs panda-gym (pip install panda-gym): {e}")
+    env = gym.make("PandaPickAndPlace-v3")
+    env.action_space.seed(1)
+    env.reset(seed=1)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        if terminated or truncated:
+            env.reset()
+    rate = steps / (time.perf_counter() - t0)
+    env.close()
+    return rate
+
+
 def push_grasp(actions):
     env = armada.PushGraspEnv(objects=10)
     obs, _ = env.reset(seed=1)
@@ -70,9 +93,16 @@ def push_grasp(actions):
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--scale", type=float, default=1.0, help="scale the number of steps")
+    p.add_argument("--panda", action="store_true",
+                   help="also time panda-gym's PandaPickAndPlace-v3 (needs panda-gym)")
     args = p.parse_args()
     n = max(10, round(400 * args.scale))
-    emit("py_pp_steps_per_s", pick_place(n), "steps/s")
+    ours = pick_place(n)
+    emit("py_pp_steps_per_s", ours, "steps/s")
+    if args.panda:
+        panda = panda_pick_and_place(max(50, round(3000 * args.scale)))
+        emit("panda_pp_steps_per_s", panda, "steps/s")
+        emit("py_pp_vs_panda_ratio", ours / panda, "x")
     for envs in (2, 4):
         emit(f"py_pp_vector_steps_per_s_{envs}", pick_place_vector(envs, n), "steps/s")
     emit("py_pg_actions_per_s", push_grasp(max(2, round(20 * args.scale))), "actions/s")

@@ -40,7 +40,9 @@ pub struct PickPlaceVecCore {
 }
 
 impl PickPlaceVecCore {
-    /// `f(i, scene i)` for every scene at once, one scoped thread each, the GIL released.
+    /// `f(i, scene i)` for every scene, the GIL released: the scenes split into one
+    /// contiguous share per core (`std::thread::available_parallelism`), each share
+    /// stepped on its own scoped thread (no more threads than cores compete).
     fn on_threads<R: Send>(
         &self,
         py: Python<'_>,
@@ -48,18 +50,29 @@ impl PickPlaceVecCore {
     ) -> PyResult<Vec<R>> {
         let mut guards = self.envs.iter().map(lock).collect::<PyResult<Vec<_>>>()?;
         let mut envs: Vec<&mut PickPlaceEnv> = guards.iter_mut().map(|g| &mut **g).collect();
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let share = envs.len().div_ceil(cores.clamp(1, envs.len().max(1)));
         let f = &f;
         py.detach(|| {
             std::thread::scope(|s| {
                 let handles: Vec<_> = envs
-                    .iter_mut()
+                    .chunks_mut(share.max(1))
                     .enumerate()
-                    .map(|(i, env)| s.spawn(move || f(i, env)))
+                    .map(|(c, chunk)| {
+                        s.spawn(move || {
+                            chunk
+                                .iter_mut()
+                                .enumerate()
+                                .map(|(j, env)| f(c * share + j, env))
+                                .collect::<Vec<R>>()
+                        })
+                    })
                     .collect();
-                handles
-                    .into_iter()
-                    .map(|h| h.join().map_err(|_| "an environment panicked"))
-                    .collect::<Result<Vec<_>, _>>()
+                let mut out = Vec::with_capacity(handles.len() * share);
+                for h in handles {
+                    out.extend(h.join().map_err(|_| "an environment panicked")?);
+                }
+                Ok::<_, &str>(out)
             })
         })
         .map_err(PyRuntimeError::new_err)

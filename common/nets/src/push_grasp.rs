@@ -529,6 +529,31 @@ impl PushGraspNet {
         }
     }
 
+    /// The network's own input for `input` turned to `rotation`: the normalised colour
+    /// (1×3×S×S) and depth (1×1×S×S) canvases that [`PushGraspNet::canvas_q`] reads
+    /// (what another framework needs to reproduce the network, e.g. `armada.torch`).
+    pub fn canvas(&self, input: &PreparedInput, rotation: usize) -> Result<(Tensor, Tensor)> {
+        if rotation >= self.spec.rotations {
+            candle_core::bail!("rotation {rotation} of {}", self.spec.rotations);
+        }
+        self.batch_inputs(&[(input, rotation)])
+    }
+
+    /// The push and grasp Q grids (N×1×G×G, in the canvas frame) of canvases as
+    /// [`PushGraspNet::canvas`] makes them, as acting computes them (no gradients, no
+    /// update of the running statistics).
+    pub fn canvas_q(&self, colour: &Tensor, depth: &Tensor) -> Result<(Tensor, Tensor)> {
+        let s = self.acting_stats();
+        let f = self.features(false, colour, depth, s, false)?;
+        let push = self.head(false, &f, s, false)?.detach();
+        let grasp = if self.spec.share_trunk {
+            self.head(true, &f, s, false)?
+        } else {
+            self.branch(true, colour, depth, s, false)?
+        };
+        Ok((push, grasp.detach()))
+    }
+
     /// Q maps of both primitives at every rotation (acting, and targets), no update of
     /// the running statistics.
     pub fn q_maps(&self, input: &PreparedInput) -> Result<QMaps> {
