@@ -8,7 +8,7 @@
 //! tests/tests/python_package.rs (`.ci/run` installs torch there). Without torch the
 //! test fails: it never skips.
 
-use armada_core::config::{Config, NetPreset, PushGraspNetConfig};
+use armada_core::config::{Config, NetPreset, PushGraspNetConfig, Toggle};
 use armada_nets::checkpoint::{Checkpoint, CheckpointMeta, SacLayout, to_bytes};
 use armada_nets::sac::{SacPolicy, SacSpec, prepare_images};
 use armada_nets::{PushGraspNet, push_grasp::PushGraspNetSpec};
@@ -115,20 +115,22 @@ fn scene(rows: usize, cols: usize, rng: &mut ChaCha8Rng) -> (Vec<u8>, Vec<f32>) 
     (colour, depth)
 }
 
-fn push_grasp_fixture(dir: &Path) {
+/// One push-grasp checkpoint (`name`) and its inputs and outputs (`name-io.safetensors`).
+fn push_grasp_fixture(dir: &Path, name: &str, fine_push_head: Toggle) {
     let cfg = Config::default();
     let sim = &cfg.sim.push_grasp;
     let (rows, cols) = sim.heightmap_shape();
     let rotations = sim.num_rotations as usize;
     let ncfg = PushGraspNetConfig {
         preset: NetPreset::Compact,
+        fine_push_head,
         ..cfg.net.push_grasp.clone()
     };
     let spec = PushGraspNetSpec::from_config(&ncfg, rotations);
     let net = PushGraspNet::new(&spec, rows, cols, 5, &Device::Cpu).unwrap();
     scramble(&net.variables(), 6);
     save(
-        &dir.join("push-grasp"),
+        &dir.join(name),
         "push-grasp",
         &spec.name,
         snapshot(&net.variables(), ""),
@@ -207,7 +209,9 @@ fn checkpoints_give_the_same_outputs_in_pytorch() {
         ),
     }
     let dir = tempfile::tempdir().unwrap();
-    push_grasp_fixture(dir.path());
+    push_grasp_fixture(dir.path(), "push-grasp", Toggle::Preset);
+    // A coarse push head beside the fine grasp head (`fine_push_head = "no"`).
+    push_grasp_fixture(dir.path(), "push-grasp-coarse-push", Toggle::No);
     sac_fixture(dir.path());
     let out = Command::new(&py)
         .args([

@@ -30,10 +30,11 @@ def close(ours, theirs, what):
     assert err <= RTOL * scale, f"{what}: max |Δ| {err:.3g} against max |out| {scale:.3g}"
 
 
-def test_push_grasp_q_grids_match():
+@pytest.mark.parametrize("name", ["push-grasp", "push-grasp-coarse-push"])
+def test_push_grasp_q_grids_match(name):
     d = fixture_dir()
-    net = PushGraspNet.load(os.path.join(d, "push-grasp"))
-    io = load_file(os.path.join(d, "push-grasp-io.safetensors"))
+    net = PushGraspNet.load(os.path.join(d, name))
+    io = load_file(os.path.join(d, f"{name}-io.safetensors"))
     rotations = sorted({int(k.split(".")[1]) for k in io})
     assert rotations, "no rotations in the fixture"
     with torch.no_grad():

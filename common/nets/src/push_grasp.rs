@@ -42,6 +42,13 @@ pub struct PushGraspNetSpec {
     /// [`Head`] (not in docs/reference.md).
     #[serde(default)]
     pub fine_head: bool,
+    /// With `fine_head`, the push head is fine too; otherwise pushes use the coarse
+    /// [`Head`] at the trunk's stride.
+    #[serde(default)]
+    pub fine_push_head: bool,
+    /// Grasp maps at the first half of the rotations, reused for k + n/2.
+    #[serde(default)]
+    pub symmetric_grasp_maps: bool,
     pub batchnorm: BatchNormMode,
     /// Rotations per forward pass when computing all Q maps.
     pub inference_batch: usize,
@@ -58,6 +65,8 @@ impl PushGraspNetSpec {
             rotations,
             share_trunk: false,
             fine_head: false,
+            fine_push_head: false,
+            symmetric_grasp_maps: false,
             batchnorm: BatchNormMode::AlwaysTrain,
             inference_batch: 1,
         }
@@ -75,6 +84,8 @@ impl PushGraspNetSpec {
             rotations,
             share_trunk: true,
             fine_head: true,
+            fine_push_head: true,
+            symmetric_grasp_maps: false,
             batchnorm: BatchNormMode::AlwaysTrain,
             inference_batch: 8,
         }
@@ -96,6 +107,8 @@ impl PushGraspNetSpec {
             rotations,
             share_trunk: true,
             fine_head: false,
+            fine_push_head: false,
+            symmetric_grasp_maps: false,
             batchnorm: BatchNormMode::AlwaysTrain,
             inference_batch: 4,
         }
@@ -103,9 +116,19 @@ impl PushGraspNetSpec {
 }
 
 impl PushGraspNetSpec {
-    /// Stride of the Q grid in network input pixels.
+    /// Stride of the grasp Q grid in network input pixels.
     pub fn output_stride(&self) -> usize {
-        if self.fine_head {
+        self.output_stride_of(true)
+    }
+
+    /// Whether one primitive's head is the fine one.
+    pub fn head_is_fine(&self, grasp: bool) -> bool {
+        self.fine_head && (grasp || self.fine_push_head)
+    }
+
+    /// Stride of one primitive's Q grid in network input pixels.
+    pub fn output_stride_of(&self, grasp: bool) -> usize {
+        if self.head_is_fine(grasp) {
             FineHead::STRIDE
         } else {
             self.trunk.stride()
@@ -127,6 +150,8 @@ impl PushGraspNetSpec {
         }
         s.share_trunk = cfg.share_trunk.or_preset(s.share_trunk);
         s.fine_head = cfg.fine_head.or_preset(s.fine_head);
+        s.fine_push_head = cfg.fine_push_head.or_preset(s.fine_push_head);
+        s.symmetric_grasp_maps = cfg.symmetric_grasp_maps.or_preset(s.symmetric_grasp_maps);
         s.batchnorm = cfg.batchnorm;
         s
     }
@@ -291,7 +316,10 @@ pub struct PixelQuery<'a> {
 /// The two Q-networks, their variables and rotation tables.
 pub struct PushGraspNet {
     spec: PushGraspNetSpec,
+    /// Input rotation and the grasp grid's (and the push grid's, unless `push_tables`).
     tables: RotationTables,
+    /// The push grid's tables when its stride differs from the grasp grid's.
+    push_tables: Option<RotationTables>,
     varmap: VarMap,
     device: Device,
     /// Colour and depth trunks: [push_colour, push_depth, grasp_colour, grasp_depth],
@@ -330,9 +358,9 @@ impl PushGraspNet {
             .iter()
             .map(|n| DenseNet::new(&spec.trunk, vb.pp(*n)))
             .collect::<Result<Vec<_>>>()?;
-        let head = |name: &str| -> Result<QHead> {
+        let head = |name: &str, fine: bool| -> Result<QHead> {
             let vb = vb.pp(name);
-            Ok(if spec.fine_head {
+            Ok(if fine {
                 let levels: Vec<usize> = trunks[0].level_channels().iter().map(|c| 2 * c).collect();
                 QHead::Fine(FineHead::new(
                     &levels,
@@ -348,19 +376,25 @@ impl PushGraspNet {
                 )?)
             })
         };
-        let push_head = head("push.head")?;
-        let grasp_head = head("grasp.head")?;
-        let tables = RotationTables::with_output_stride(
-            rows,
-            cols,
-            spec.input_scale,
-            spec.trunk.stride(),
-            spec.output_stride(),
-            spec.rotations,
-        );
+        let push_head = head("push.head", spec.head_is_fine(false))?;
+        let grasp_head = head("grasp.head", spec.head_is_fine(true))?;
+        let tables_at = |stride: usize| {
+            RotationTables::with_output_stride(
+                rows,
+                cols,
+                spec.input_scale,
+                spec.trunk.stride(),
+                stride,
+                spec.rotations,
+            )
+        };
+        let tables = tables_at(spec.output_stride_of(true));
+        let push_tables = (spec.output_stride_of(false) != spec.output_stride_of(true))
+            .then(|| tables_at(spec.output_stride_of(false)));
         Ok(Self {
             spec: spec.clone(),
             tables,
+            push_tables,
             varmap,
             device: device.clone(),
             trunks,
@@ -375,6 +409,15 @@ impl PushGraspNet {
 
     pub fn tables(&self) -> &RotationTables {
         &self.tables
+    }
+
+    /// The tables of one primitive's Q grid (the push grid differs from the grasp
+    /// grid when only the grasp head is fine).
+    pub fn tables_of(&self, grasp: bool) -> &RotationTables {
+        match (&self.push_tables, grasp) {
+            (Some(t), false) => t,
+            _ => &self.tables,
+        }
     }
 
     /// Every variable by name (trainable parameters and BatchNorm running statistics).
@@ -562,7 +605,12 @@ impl PushGraspNet {
         let mut push = Vec::with_capacity(r * rows * cols);
         let mut grasp = Vec::with_capacity(r * rows * cols);
         let stats = self.acting_stats();
-        let g2 = self.tables.grid * self.tables.grid;
+        // With symmetric grasp maps the grasp head runs at rotations 0..r/2 only.
+        let grasp_rotations = if self.spec.symmetric_grasp_maps && r.is_multiple_of(2) {
+            r / 2
+        } else {
+            r
+        };
         let mut k0 = 0;
         while k0 < r {
             let ks: Vec<usize> = (k0..(k0 + self.spec.inference_batch).min(r)).collect();
@@ -575,18 +623,44 @@ impl PushGraspNet {
                 None
             };
             for (is_grasp, out) in [(false, &mut push), (true, &mut grasp)] {
+                // The batch's rotations this head computes (a prefix of `ks`).
+                let n = if is_grasp {
+                    ks.iter().filter(|&&k| k < grasp_rotations).count()
+                } else {
+                    ks.len()
+                };
+                if n == 0 {
+                    continue;
+                }
+                let (c, d) = if n < ks.len() {
+                    (c.narrow(0, 0, n)?, d.narrow(0, 0, n)?)
+                } else {
+                    (c.clone(), d.clone())
+                };
                 let h = match &shared {
+                    Some(f) if n < ks.len() => {
+                        let f = f
+                            .iter()
+                            .map(|t| t.narrow(0, 0, n))
+                            .collect::<Result<Vec<_>>>()?;
+                        self.head(is_grasp, &f, stats, false)?
+                    }
                     Some(f) => self.head(is_grasp, f, stats, false)?,
                     None => self.branch(is_grasp, &c, &d, stats, false)?,
                 }
                 .detach();
                 let flat = h.flatten_all()?.to_vec1::<f32>()?;
-                for (i, &k) in ks.iter().enumerate() {
-                    self.tables
-                        .output_to_heightmap(&flat[i * g2..(i + 1) * g2], k, out);
+                let tables = self.tables_of(is_grasp);
+                let g2 = tables.grid * tables.grid;
+                for (i, &k) in ks[..n].iter().enumerate() {
+                    tables.output_to_heightmap(&flat[i * g2..(i + 1) * g2], k, out);
                 }
             }
             k0 += ks.len();
+        }
+        // Rotation k + r/2 is the grasp of rotation k turned half a turn.
+        if grasp_rotations < r {
+            grasp.extend_from_within(..);
         }
         Ok(QMaps {
             rotations: r,
@@ -600,9 +674,10 @@ impl PushGraspNet {
     /// Q values of the given pixels, with gradients (learner updates; BatchNorm with
     /// per-image statistics, running statistics updated). Returns a tensor of `len`.
     pub fn q_at(&self, queries: &[PixelQuery]) -> Result<Tensor> {
-        let g2 = self.tables.grid * self.tables.grid;
         let mut parts: Vec<(Vec<usize>, Tensor)> = vec![];
         for grasp in [false, true] {
+            let tables = self.tables_of(grasp);
+            let g2 = tables.grid * tables.grid;
             let idx: Vec<usize> = (0..queries.len())
                 .filter(|&i| queries[i].grasp == grasp)
                 .collect();
@@ -628,7 +703,7 @@ impl PushGraspNet {
             let mut gw = Vec::with_capacity(n * 4);
             for &i in &idx {
                 let q = &queries[i];
-                for (cell, w) in self.tables.taps(q.rotation, q.row, q.col) {
+                for (cell, w) in tables.taps(q.rotation, q.row, q.col) {
                     gi.push(cell.unwrap_or(g2 as u32));
                     gw.push(w);
                 }
@@ -722,6 +797,7 @@ mod tests {
         let (rows, cols) = (32, 40);
         let mut spec = PushGraspNetSpec::tiny(4);
         spec.fine_head = true;
+        spec.fine_push_head = true;
         let net = PushGraspNet::new(&spec, rows, cols, 0, &Device::Cpu).unwrap();
         assert_eq!(net.tables().grid, net.tables().side / 2);
         let (c, d) = scene(rows, cols);
@@ -746,6 +822,74 @@ mod tests {
             assert!(norm > 0.0, "{name}: zero gradient");
         }
         assert_eq!(spec.output_stride(), 2);
+    }
+
+    /// A coarse push head beside a fine grasp head: each primitive's maps on its own
+    /// grid (the trunk's stride for pushes, stride 2 for grasps), with pixel queries
+    /// that agree with them.
+    #[test]
+    fn a_coarse_push_head_beside_a_fine_grasp_head_maps_each_on_its_grid() {
+        let (rows, cols) = (32, 40);
+        let mut spec = PushGraspNetSpec::tiny(4);
+        spec.fine_head = true;
+        spec.fine_push_head = false;
+        let net = PushGraspNet::new(&spec, rows, cols, 0, &Device::Cpu).unwrap();
+        let side = net.tables().side;
+        assert_eq!(net.tables_of(true).grid, side / 2);
+        assert_eq!(net.tables_of(false).grid, side / spec.trunk.stride());
+        assert!(
+            net.parameters()
+                .iter()
+                .any(|(n, _)| n == "push.head.conv0.weight")
+        );
+        assert!(
+            net.parameters()
+                .iter()
+                .any(|(n, _)| n == "grasp.head.top.weight")
+        );
+        let (c, d) = scene(rows, cols);
+        let inp = net.prepare(&c, &d);
+        pixels_agree_with_maps(
+            &net,
+            &inp,
+            &[
+                (false, 1, 12, 22),
+                (false, 3, 31, 0),
+                (true, 3, 14, 23),
+                (true, 0, 0, 39),
+            ],
+        );
+        let (push, grasp) = net
+            .canvas_q(
+                &net.canvas(&inp, 1).unwrap().0,
+                &net.canvas(&inp, 1).unwrap().1,
+            )
+            .unwrap();
+        assert_eq!(push.dims4().unwrap().2, side / spec.trunk.stride());
+        assert_eq!(grasp.dims4().unwrap().2, side / 2);
+    }
+
+    /// Symmetric grasp maps: rotations k and k + n/2 share the grasp head's output at
+    /// k, which is the full computation's; push maps are untouched.
+    #[test]
+    fn symmetric_grasp_maps_reuse_the_first_half_turn() {
+        let (rows, cols) = (32, 40);
+        let (c, d) = scene(rows, cols);
+        for batch in [4, 3] {
+            let mut spec = PushGraspNetSpec::tiny(8);
+            spec.inference_batch = batch;
+            let full = PushGraspNet::new(&spec, rows, cols, 0, &Device::Cpu).unwrap();
+            spec.symmetric_grasp_maps = true;
+            let half = PushGraspNet::new(&spec, rows, cols, 0, &Device::Cpu).unwrap();
+            let inp = full.prepare(&c, &d);
+            let (a, b) = (full.q_maps(&inp).unwrap(), half.q_maps(&inp).unwrap());
+            assert_eq!(a.push, b.push, "batch {batch}");
+            let n = rows * cols;
+            assert_eq!(b.grasp.len(), 8 * n);
+            assert_eq!(a.grasp[..4 * n], b.grasp[..4 * n], "batch {batch}");
+            assert_eq!(b.grasp[..4 * n], b.grasp[4 * n..], "batch {batch}");
+            assert_ne!(a.grasp[4 * n..], b.grasp[4 * n..], "batch {batch}");
+        }
     }
 
     #[test]

@@ -6,7 +6,8 @@ Pure Python (PyTorch and safetensors; the native module is not needed):
   depth, a coarse or fine head per primitive) read on the network's own input, the
   rotated canvas. ``PushGraspNet.load(CHECKPOINT)`` infers the shape (blocks, growth,
   widths, shared or separate trunks, coarse or fine head) from the tensors, so it loads
-  the ``compact`` and ``tiny`` presets and any ``--set net.push-grasp.*`` variant whose
+  the ``compact`` and ``tiny`` presets and any ``--set net.push-grasp.*`` variant (a coarse
+  push head beside a fine grasp head included) whose
   BatchNorm statistics are per image (``batchnorm = "always-train"``, the default).
 - :class:`SacActor` — the pick-place SAC policy with the ``compact`` image extractor:
   ``SacActor.load(CHECKPOINT).mean_action(images, states)`` is the deterministic action
@@ -209,7 +210,8 @@ class PushGraspNet(nn.Module):
     — and returns the push and grasp Q grids (N×1×G×G, canvas frame).
     """
 
-    def __init__(self, trunk: dict, shared: bool, fine: bool, head_hidden: int):
+    def __init__(self, trunk: dict, shared: bool, fine: bool, head_hidden: int,
+                 fine_push: bool = None):
         super().__init__()
         self.shared = shared
         names = ["shared"] if shared else ["push", "grasp"]
@@ -218,10 +220,14 @@ class PushGraspNet(nn.Module):
         })
         widths = self._level_widths(trunk)
         stride = 4 << (len(trunk["blocks"]) - 1)
-        make = (lambda: _FineHead([2 * w for w in widths], stride, head_hidden)) if fine \
-            else (lambda: _CoarseHead(2 * widths[-1], head_hidden))
-        self.push_head = make()
-        self.grasp_head = make()
+        def make(is_fine):
+            if is_fine:
+                return _FineHead([2 * w for w in widths], stride, head_hidden)
+            return _CoarseHead(2 * widths[-1], head_hidden)
+
+        # The push head may be coarse beside a fine grasp head (fine_push_head = "no").
+        self.push_head = make(fine if fine_push is None else fine_push)
+        self.grasp_head = make(fine)
 
     @staticmethod
     def _level_widths(t: dict):
@@ -270,9 +276,10 @@ class PushGraspNet(nn.Module):
         growth = tensors[first + "denseblock1.denselayer1.conv2.weight"].shape[0]
         trunk = dict(blocks=blocks, growth=growth, bn_size=conv1.shape[0] // growth,
                      init_features=conv0.shape[0], stem_kernel=conv0.shape[2])
-        fine = "push.head.top.weight" in tensors
-        hidden = tensors["push.head.top.weight" if fine else "push.head.conv0.weight"].shape[0]
-        net = cls(trunk, shared, fine, hidden)
+        fine = "grasp.head.top.weight" in tensors
+        fine_push = "push.head.top.weight" in tensors
+        hidden = tensors["grasp.head.top.weight" if fine else "grasp.head.conv0.weight"].shape[0]
+        net = cls(trunk, shared, fine, hidden, fine_push=fine_push)
         for name in (["shared"] if shared else ["push", "grasp"]):
             for kind in ("colour", "depth"):
                 net.trunks[f"{name}_{kind}"].load_named(tensors, f"{name}.{kind}.")

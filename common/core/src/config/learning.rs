@@ -74,6 +74,16 @@ pub struct PushGraspNetConfig {
     /// "no". Not in docs/reference.md, whose 1 mm input gives 32 mm cells at stride 32
     /// upsampled 16× without such a decoder.
     pub fine_head: Toggle,
+    /// With the fine head: the push head is fine too ("preset": compact yes, reference
+    /// no), or "no": push Q maps from the coarse head at the trunk's stride (32 mm
+    /// cells, the reference's push grid) while grasps keep the fine 8 mm cells, which
+    /// halves the fine head's cost per decision (not in docs/reference.md).
+    pub fine_push_head: Toggle,
+    /// Grasp Q maps computed at the first half of the rotations only and reused for
+    /// rotation k + n/2, the same parallel-jaw grasp turned half a turn (what
+    /// `learner.push-grasp.grasp_symmetry` trains towards): "preset" (no for both
+    /// presets), "yes" or "no". Not in docs/reference.md, which computes all 16.
+    pub symmetric_grasp_maps: Toggle,
     /// always-train (docs/reference.md §6: BatchNorm never leaves train mode) |
     /// eval-when-acting (running statistics for acting and targets).
     pub batchnorm: BatchNormMode,
@@ -88,6 +98,8 @@ impl Default for PushGraspNetConfig {
             input_scale: 0.0,
             share_trunk: Toggle::Preset,
             fine_head: Toggle::Preset,
+            fine_push_head: Toggle::Preset,
+            symmetric_grasp_maps: Toggle::Preset,
             batchnorm: BatchNormMode::AlwaysTrain,
             inference_batch: 0,
         }
