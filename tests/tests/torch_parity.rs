@@ -148,7 +148,7 @@ fn push_grasp_fixture(dir: &Path, name: &str, fine_push_head: Toggle) {
         io.insert(format!("grasp.{k}"), grasp);
     }
     std::fs::write(
-        dir.join("push-grasp-io.safetensors"),
+        dir.join(format!("{name}-io.safetensors")),
         to_bytes(&io).unwrap(),
     )
     .unwrap();
