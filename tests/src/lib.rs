@@ -289,3 +289,44 @@ impl Drop for DelayRelay {
         self.cut();
     }
 }
+
+/// The Python of the package tests: `ARMADA_PYTHON`, else `.ci/run`'s `target/ci-venv`.
+pub fn python() -> PathBuf {
+    if let Some(p) = std::env::var_os("ARMADA_PYTHON") {
+        return p.into();
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/ci-venv/bin/python")
+}
+
+/// Checks that `python` imports `modules` (else panics with `install`, the way to get
+/// them), then runs pytest on `dir` (relative to the repository root) with `envs` and
+/// asserts that it passed and ran tests; returns its output.
+pub fn pytest(modules: &str, install: &str, dir: &str, envs: &[(&str, &Path)]) -> String {
+    let py = python();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let import = Command::new(&py)
+        .args(["-c", &format!("import {modules}")])
+        .output();
+    match import {
+        Ok(o) if o.status.success() => {}
+        other => panic!(
+            "{} cannot import {modules} ({other:?}): run .ci/run, or `{install}`",
+            py.display()
+        ),
+    }
+    let mut cmd = Command::new(&py);
+    cmd.args(["-m", "pytest", "-q", "-p", "no:cacheprovider", dir])
+        .current_dir(&root);
+    for (k, v) in envs {
+        cmd.env(k, v);
+    }
+    let out = cmd.output().expect("run pytest");
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success(), "pytest failed:\n{text}");
+    assert!(text.contains(" passed"), "pytest ran no tests:\n{text}");
+    text
+}

@@ -16,17 +16,7 @@ use candle_core::{DType, Device, Tensor, Var};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
-use std::process::Command;
-
-const ROOT: &str = env!("CARGO_MANIFEST_DIR");
-
-fn python() -> PathBuf {
-    if let Some(p) = std::env::var_os("ARMADA_PYTHON") {
-        return PathBuf::from(p);
-    }
-    Path::new(ROOT).join("target/ci-venv/bin/python")
-}
+use std::path::Path;
 
 fn normal(rng: &mut ChaCha8Rng) -> f32 {
     // Box–Muller.
@@ -196,41 +186,15 @@ fn sac_fixture(dir: &Path) {
 
 #[test]
 fn checkpoints_give_the_same_outputs_in_pytorch() {
-    let py = python();
-    let import = Command::new(&py)
-        .args(["-c", "import armada, torch, safetensors, pytest"])
-        .output();
-    match import {
-        Ok(o) if o.status.success() => {}
-        other => panic!(
-            "{} cannot import armada, torch, safetensors and pytest ({other:?}): run .ci/run, \
-             or `target/ci-venv/bin/pip install torch safetensors pytest ./actor/python`",
-            py.display()
-        ),
-    }
     let dir = tempfile::tempdir().unwrap();
     push_grasp_fixture(dir.path(), "push-grasp", Toggle::Preset);
     // A coarse push head beside the fine grasp head (`fine_push_head = "no"`).
     push_grasp_fixture(dir.path(), "push-grasp-coarse-push", Toggle::No);
     sac_fixture(dir.path());
-    let out = Command::new(&py)
-        .args([
-            "-m",
-            "pytest",
-            "-q",
-            "-p",
-            "no:cacheprovider",
-            "actor/python/torch_tests",
-        ])
-        .env("ARMADA_PARITY_DIR", dir.path())
-        .current_dir(ROOT)
-        .output()
-        .expect("run pytest");
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
+    armada_tests::pytest(
+        "armada, torch, safetensors, pytest",
+        "target/ci-venv/bin/pip install torch safetensors pytest ./actor/python",
+        "actor/python/torch_tests",
+        &[("ARMADA_PARITY_DIR", dir.path())],
     );
-    assert!(out.status.success(), "pytest failed:\n{text}");
-    assert!(text.contains(" passed"), "pytest ran no tests:\n{text}");
 }
