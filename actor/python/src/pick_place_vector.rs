@@ -1,4 +1,4 @@
-//! N pick-place scenes stepped together, one Rust thread per scene, the GIL released.
+//! N pick-place scenes stepped together, one Rust thread per core, the GIL released.
 
 use crate::pick_place::info_dict;
 use crate::{config, lock};
@@ -51,12 +51,12 @@ impl PickPlaceVecCore {
         let mut guards = self.envs.iter().map(lock).collect::<PyResult<Vec<_>>>()?;
         let mut envs: Vec<&mut PickPlaceEnv> = guards.iter_mut().map(|g| &mut **g).collect();
         let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-        let share = envs.len().div_ceil(cores.clamp(1, envs.len().max(1)));
+        let share = envs.len().div_ceil(cores).max(1);
         let f = &f;
         py.detach(|| {
             std::thread::scope(|s| {
                 let handles: Vec<_> = envs
-                    .chunks_mut(share.max(1))
+                    .chunks_mut(share)
                     .enumerate()
                     .map(|(c, chunk)| {
                         s.spawn(move || {

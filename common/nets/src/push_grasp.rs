@@ -587,14 +587,41 @@ impl PushGraspNet {
     /// update of the running statistics).
     pub fn canvas_q(&self, colour: &Tensor, depth: &Tensor) -> Result<(Tensor, Tensor)> {
         let s = self.acting_stats();
-        let f = self.features(false, colour, depth, s, false)?;
-        let push = self.head(false, &f, s, false)?.detach();
-        let grasp = if self.spec.share_trunk {
-            self.head(true, &f, s, false)?
-        } else {
-            self.branch(true, colour, depth, s, false)?
-        };
-        Ok((push, grasp.detach()))
+        let shared = self.shared_features(colour, depth, s)?;
+        Ok((
+            self.acting_head(false, colour, depth, shared.as_deref(), s)?,
+            self.acting_head(true, colour, depth, shared.as_deref(), s)?,
+        ))
+    }
+
+    /// The shared trunks' features (once for both heads), or None for separate trunks.
+    fn shared_features(
+        &self,
+        colour: &Tensor,
+        depth: &Tensor,
+        s: NormStats,
+    ) -> Result<Option<Vec<Tensor>>> {
+        self.spec
+            .share_trunk
+            .then(|| self.features(false, colour, depth, s, false))
+            .transpose()
+    }
+
+    /// One primitive's head output while acting (detached), from the shared features
+    /// when there are any, otherwise through its own branch.
+    fn acting_head(
+        &self,
+        grasp: bool,
+        colour: &Tensor,
+        depth: &Tensor,
+        shared: Option<&[Tensor]>,
+        s: NormStats,
+    ) -> Result<Tensor> {
+        Ok(match shared {
+            Some(f) => self.head(grasp, f, s, false)?,
+            None => self.branch(grasp, colour, depth, s, false)?,
+        }
+        .detach())
     }
 
     /// Q maps of both primitives at every rotation (acting, and targets), no update of
@@ -616,12 +643,7 @@ impl PushGraspNet {
             let ks: Vec<usize> = (k0..(k0 + self.spec.inference_batch).min(r)).collect();
             let items: Vec<_> = ks.iter().map(|&k| (input, k)).collect();
             let (c, d) = self.batch_inputs(&items)?;
-            // Shared trunks run once for both heads.
-            let shared = if self.spec.share_trunk {
-                Some(self.features(false, &c, &d, stats, false)?)
-            } else {
-                None
-            };
+            let shared = self.shared_features(&c, &d, stats)?;
             for (is_grasp, out) in [(false, &mut push), (true, &mut grasp)] {
                 // The batch's rotations this head computes (a prefix of `ks`).
                 let n = if is_grasp {
@@ -632,23 +654,19 @@ impl PushGraspNet {
                 if n == 0 {
                     continue;
                 }
-                let (c, d) = if n < ks.len() {
-                    (c.narrow(0, 0, n)?, d.narrow(0, 0, n)?)
-                } else {
-                    (c.clone(), d.clone())
-                };
-                let h = match &shared {
-                    Some(f) if n < ks.len() => {
-                        let f = f
-                            .iter()
-                            .map(|t| t.narrow(0, 0, n))
-                            .collect::<Result<Vec<_>>>()?;
-                        self.head(is_grasp, &f, stats, false)?
+                let first = |t: &Tensor| {
+                    if n < ks.len() {
+                        t.narrow(0, 0, n)
+                    } else {
+                        Ok(t.clone())
                     }
-                    Some(f) => self.head(is_grasp, f, stats, false)?,
-                    None => self.branch(is_grasp, &c, &d, stats, false)?,
-                }
-                .detach();
+                };
+                let f = match &shared {
+                    Some(f) => Some(f.iter().map(first).collect::<Result<Vec<_>>>()?),
+                    None => None,
+                };
+                let h =
+                    self.acting_head(is_grasp, &first(&c)?, &first(&d)?, f.as_deref(), stats)?;
                 let flat = h.flatten_all()?.to_vec1::<f32>()?;
                 let tables = self.tables_of(is_grasp);
                 let g2 = tables.grid * tables.grid;
