@@ -17,10 +17,16 @@ pub struct ActionLog {
     pub stats: TrainStats,
     /// Actions read back from an earlier session of this run.
     pub resumed_actions: u64,
+    /// Of those, the prior actors'.
+    pub resumed_prior_actions: u64,
     started: Instant,
 }
 
-fn summary(v: &serde_json::Value) -> Option<(String, bool, bool, bool, bool, f64)> {
+/// One logged action's figures: actor, grasp, success, reset, cleared, ε, prior (logs
+/// written before prior actors existed have no `prior`).
+type Summary = (String, bool, bool, bool, bool, f64, bool);
+
+fn summary(v: &serde_json::Value) -> Option<Summary> {
     Some((
         v.get("actor")?.as_str()?.to_string(),
         v.get("primitive")?.as_str()? == "grasp",
@@ -28,6 +34,7 @@ fn summary(v: &serde_json::Value) -> Option<(String, bool, bool, bool, bool, f64
         v.get("reset")?.as_bool()?,
         v.get("cleared")?.as_bool()?,
         v.get("epsilon")?.as_f64()?,
+        v.get("prior").and_then(|p| p.as_bool()).unwrap_or(false),
     ))
 }
 
@@ -38,7 +45,7 @@ pub fn read(path: &Path, window: usize) -> anyhow::Result<TrainStats> {
     let f = std::fs::File::open(path).with_context(|| format!("cannot read {}", path.display()))?;
     for line in std::io::BufReader::new(f).lines() {
         let Ok(line) = line else { break };
-        let Some((actor, grasp, success, reset, cleared, epsilon)) =
+        let Some((actor, grasp, success, reset, cleared, epsilon, prior)) =
             serde_json::from_str::<serde_json::Value>(&line)
                 .ok()
                 .as_ref()
@@ -53,6 +60,7 @@ pub fn read(path: &Path, window: usize) -> anyhow::Result<TrainStats> {
             reset,
             cleared,
             epsilon,
+            prior,
         });
     }
     Ok(stats)
@@ -97,10 +105,11 @@ impl ActionLog {
     /// (unreadable lines, e.g. a torn last line, are skipped).
     pub fn open(path: &Path, window: usize, resume: bool) -> anyhow::Result<Self> {
         let mut stats = TrainStats::new(window);
-        let mut resumed = 0;
+        let (mut resumed, mut resumed_prior) = (0, 0);
         if resume && path.exists() {
             stats = read(path, window)?;
             resumed = stats.actions;
+            resumed_prior = stats.prior_actions;
         } else if path.exists() {
             std::fs::remove_file(path)
                 .with_context(|| format!("cannot replace {}", path.display()))?;
@@ -115,6 +124,7 @@ impl ActionLog {
             file,
             stats,
             resumed_actions: resumed,
+            resumed_prior_actions: resumed_prior,
             started: Instant::now(),
         })
     }
@@ -130,6 +140,7 @@ impl ActionLog {
             reset: r.reset,
             cleared: r.cleared,
             epsilon: r.epsilon,
+            prior: r.prior,
         });
         Ok(())
     }
@@ -152,8 +163,13 @@ impl ActionLog {
         let learner = learner.map_or(String::new(), |(updates, per_s, loss)| {
             format!("  {updates} updates ({per_s:.2}/s)  loss {loss:.4}")
         });
+        let prior = if s.prior_actions > 0 {
+            format!(" ({} by prior actors)", s.prior_actions)
+        } else {
+            String::new()
+        };
         format!(
-            "[{}{of}] grasp {:5.1}% (last {} grasps)  push→grasp {:5.1}%  ε {:.3}  episodes {} (cleared {})  {:.2} actions/s{learner}",
+            "[{}{of}]{prior} grasp {:5.1}% (last {} grasps)  push→grasp {:5.1}%  ε {:.3}  episodes {} (cleared {})  {:.2} actions/s{learner}",
             s.actions,
             100.0 * s.grasp_success(),
             s.grasps_in_window(),

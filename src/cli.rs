@@ -279,13 +279,19 @@ pub struct ActorArgs {
     /// Index of this actor: its seed derives from the run seed and this.
     #[arg(long, default_value_t = 0)]
     pub index: u64,
-    /// Bus id (default: actor-<index>).
+    /// Bus id (default: actor-<index>, prior-<index> with --prior).
     #[arg(long)]
     pub id: Option<String>,
     /// Stop after this many actions (pick-place: environment steps) in this session (0:
     /// until Ctrl-C).
     #[arg(long, default_value_t = 0)]
     pub max_actions: u64,
+    /// Push-grasp: act with the priors alone, without the network (every action drawn
+    /// inside the action mask, the depth heuristic after repeated no-change outcomes),
+    /// paced by actor.push-grasp.prior_actions_per_update over train.prior_actors such
+    /// actors.
+    #[arg(long)]
+    pub prior: bool,
 }
 
 #[derive(Args, Debug)]

@@ -18,6 +18,8 @@ pub struct CurvePoint {
 pub struct TrainStats {
     window: usize,
     pub actions: u64,
+    /// Actions of prior actors (counted in `actions`, in nothing else).
+    pub prior_actions: u64,
     pub grasps: u64,
     pub grasp_successes: u64,
     pub pushes: u64,
@@ -38,6 +40,9 @@ pub struct ActionSummary<'a> {
     pub reset: bool,
     pub cleared: bool,
     pub epsilon: f64,
+    /// Taken by a prior actor: counted as an action, left out of every rate and of
+    /// the curve, which follow the network's actors.
+    pub prior: bool,
 }
 
 fn rate(v: &VecDeque<bool>) -> f64 {
@@ -53,6 +58,7 @@ impl TrainStats {
         Self {
             window: window.max(1),
             actions: 0,
+            prior_actions: 0,
             grasps: 0,
             grasp_successes: 0,
             pushes: 0,
@@ -68,6 +74,10 @@ impl TrainStats {
 
     pub fn add(&mut self, a: &ActionSummary) {
         self.actions += 1;
+        if a.prior {
+            self.prior_actions += 1;
+            return;
+        }
         self.epsilon = a.epsilon;
         let after_push = self.last_was_push.get(a.actor).copied().unwrap_or(false);
         if a.grasp {
@@ -87,7 +97,7 @@ impl TrainStats {
             self.clears += a.cleared as u64;
         }
         self.curve.push(CurvePoint {
-            action: self.actions,
+            action: self.actions - self.prior_actions,
             grasp_success: self.grasp_success(),
             push_then_grasp: self.push_then_grasp(),
             epsilon: a.epsilon,
@@ -128,7 +138,23 @@ mod tests {
             reset: false,
             cleared: false,
             epsilon: 0.5,
+            prior: false,
         }
+    }
+
+    #[test]
+    fn prior_actions_count_as_actions_and_in_no_rate() {
+        let mut s = TrainStats::new(10);
+        s.add(&a("x", true, true));
+        s.add(&ActionSummary {
+            prior: true,
+            reset: true,
+            ..a("prior-0", true, false)
+        });
+        assert_eq!((s.actions, s.prior_actions), (2, 1));
+        assert_eq!((s.grasps, s.grasps_in_window(), s.episodes), (1, 1, 0));
+        assert_eq!(s.grasp_success(), 1.0);
+        assert_eq!(s.curve.len(), 1);
     }
 
     #[test]

@@ -29,8 +29,9 @@ pub trait ActorTask {
     fn network_name(&self) -> String;
     /// How long a new actor waits for the learner's first weights (0: one request).
     fn initial_wait(&self) -> Duration;
-    /// The pacer's plan (None: never wait for the learner).
-    fn pacing(&self) -> Option<PacingPlan>;
+    /// The pacer's plan and the number of actors that share it (None: never wait for
+    /// the learner).
+    fn pacing(&self) -> Option<(PacingPlan, usize)>;
     /// The first observation of the next episode (the first one: of the environment
     /// as built).
     fn begin_episode(&mut self) -> Result<Observation, RolloutError>;
@@ -120,7 +121,7 @@ pub fn run_actor(
     adder.begin_episode(task.begin_episode()?);
     let pacer = task
         .pacing()
-        .map(|plan| Pacer::new(&rx, plan, cfg.train.actors));
+        .map(|(plan, actors)| Pacer::new(&rx, plan, actors));
     let mut session_steps = 0u64;
     while !stop.load(Ordering::Relaxed) {
         if let Some(p) = &pacer {

@@ -14,4 +14,6 @@ pub enum RolloutError {
     Net(#[from] candle_core::Error),
     #[error("heightmap: {0}")]
     Observation(String),
+    #[error("configuration: {0}")]
+    Config(String),
 }

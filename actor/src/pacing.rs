@@ -102,6 +102,17 @@ impl PacingPlan {
         }
     }
 
+    /// The plan of actors whose steps the learner does not wait for (push-grasp's prior
+    /// actors): `warm_up` steps before the first update, `per_update` steps per update
+    /// after it, and the broadcast interval's lag. They only add inserts, so the
+    /// argument above holds for the other actors whatever this plan says.
+    pub fn extra(per_update: f64, warm_up: u64, broadcast_every: u64) -> Self {
+        Self {
+            steps_per_update: per_update,
+            slack: warm_up as f64 + (broadcast_every.max(1) as f64 * per_update).ceil(),
+        }
+    }
+
     /// Total steps (over all actors) allowed after `updates` updates.
     pub fn allowed(&self, updates: f64) -> f64 {
         self.slack + updates.max(0.0) * self.steps_per_update
@@ -189,6 +200,13 @@ mod tests {
             }
         }
         updates
+    }
+
+    #[test]
+    fn an_extra_plan_allows_its_warm_up_then_its_rate() {
+        let p = PacingPlan::extra(2.0, 100, 5);
+        assert_eq!(p.allowed(0.0), 110.0);
+        assert_eq!(p.allowed(10.0), 130.0);
     }
 
     #[test]

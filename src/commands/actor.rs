@@ -13,12 +13,16 @@ use std::sync::atomic::{AtomicBool, Ordering};
 pub fn run(common: &CommonArgs, args: &ActorArgs) -> anyhow::Result<()> {
     let cfg = common.load_config()?;
     if common.task.unwrap_or(Task::PushGrasp) == Task::PickPlace {
+        if args.prior {
+            bail!("--prior is a push-grasp option");
+        }
         return run_pick_place_actor(&cfg, args);
     }
+    let prefix = if args.prior { "prior" } else { "actor" };
     let id = args
         .id
         .clone()
-        .unwrap_or_else(|| format!("actor-{}", args.index));
+        .unwrap_or_else(|| format!("{prefix}-{}", args.index));
     armada_core::keys::validate_chunk(&id, "actor id").map_err(anyhow::Error::msg)?;
     process::prepare_run_dir(&cfg, &id)?;
     let metrics = Metrics::new();
@@ -33,6 +37,7 @@ pub fn run(common: &CommonArgs, args: &ActorArgs) -> anyhow::Result<()> {
         stop: stop.clone(),
         records: Some(tx),
         start_action: log.resumed_actions,
+        prior: args.prior,
     };
     let c = cfg.clone();
     let worker = std::thread::Builder::new()

@@ -92,23 +92,29 @@ impl InProcessRun {
         })
     }
 
-    /// Starts `train.actors` actor threads; `actor(index, bus, stop)` runs one.
+    /// Starts `count` actor threads named `<prefix>-0`, `<prefix>-1`, …; `actor(index,
+    /// bus, stop)` runs one, with indices from `first_index` on (each index its own
+    /// seed).
     pub fn spawn_actors(
         &mut self,
+        count: usize,
+        first_index: u64,
+        prefix: &str,
         actor: impl Fn(u64, Bus, Arc<AtomicBool>) -> Result<u64, armada_actor::RolloutError>
         + Send
         + Sync
         + 'static,
     ) -> anyhow::Result<()> {
         let actor = Arc::new(actor);
-        for i in 0..self.cfg.train.actors {
-            let id = format!("actor-{i}");
+        for i in 0..count {
+            let id = format!("{prefix}-{i}");
+            let index = first_index + i as u64;
             let bus = self.bus.attach(&self.cfg, "actor", &id)?;
             let (stop, actor) = (self.stop.clone(), actor.clone());
             self.actors.push(
                 std::thread::Builder::new()
                     .name(id)
-                    .spawn(move || actor(i as u64, bus, stop))
+                    .spawn(move || actor(index, bus, stop))
                     .context("cannot start an actor thread")?,
             );
         }

@@ -148,18 +148,19 @@ impl ActorTask for PickPlaceActor<'_> {
         Duration::ZERO
     }
 
-    fn pacing(&self) -> Option<PacingPlan> {
+    fn pacing(&self) -> Option<(PacingPlan, usize)> {
         // Keep near `updates_per_step` gradient steps per environment step.
         let sac = &self.cfg.learner.pick_place;
         (sac.max_steps_ahead > 0 && sac.updates_per_step > 0.0).then(|| {
-            PacingPlan::new(&PacingInputs::new(
+            let plan = PacingPlan::new(&PacingInputs::new(
                 self.cfg,
                 &self.cfg.replay.pick_place,
                 sac.batch_size,
                 1.0 / sac.updates_per_step,
                 sac.learning_starts,
                 sac.max_steps_ahead,
-            ))
+            ));
+            (plan, self.cfg.train.actors)
         })
     }
 

@@ -37,6 +37,8 @@ pub struct ActionRecord {
     pub row: usize,
     pub col: usize,
     pub explored: bool,
+    /// Taken by a prior actor (the priors alone, no network: `train.prior_actors`).
+    pub prior: bool,
     /// Chosen by the depth heuristic (heuristic bootstrap).
     pub heuristic: bool,
     pub epsilon: f64,
@@ -158,6 +160,10 @@ pub struct RolloutOptions {
     pub records: Option<std::sync::mpsc::Sender<ActionRecord>>,
     /// Actions this actor did in an earlier session of the run (ε continues from there).
     pub start_action: u64,
+    /// Act with the priors alone (ε = 1: every action drawn inside the action mask, the
+    /// depth heuristic after repeated no-change outcomes), paced by
+    /// `actor.push-grasp.prior_actions_per_update` (`train.prior_actors`).
+    pub prior: bool,
 }
 
 fn to_obs(env: &PushGraspEnv) -> Observation {
@@ -216,7 +222,18 @@ impl PushGraspActor<'_> {
     /// Whether an action that `explores` is drawn inside the action mask without Q
     /// maps (masked exploration with a mask).
     fn skips_network(&self, explores: bool) -> bool {
-        explores && self.cfg.actor.push_grasp.explore == Exploration::Masked && self.mask.is_some()
+        explores
+            && (self.prior || self.cfg.actor.push_grasp.explore == Exploration::Masked)
+            && self.mask.is_some()
+    }
+
+    /// ε after `t` actions (1 for a prior actor).
+    fn epsilon(&self, t: u64) -> f64 {
+        if self.prior {
+            1.0
+        } else {
+            self.cfg.actor.push_grasp.epsilon(t)
+        }
     }
 }
 
@@ -224,6 +241,8 @@ impl PushGraspActor<'_> {
 struct PushGraspActor<'a> {
     cfg: &'a Config,
     actor_id: String,
+    /// Acts with the priors alone ([`RolloutOptions::prior`]).
+    prior: bool,
     net: PushGraspNet,
     metrics: ActorMetrics,
     records: Option<std::sync::mpsc::Sender<ActionRecord>>,
@@ -264,22 +283,35 @@ impl ActorTask for PushGraspActor<'_> {
     }
 
     fn initial_wait(&self) -> Duration {
+        if self.prior {
+            // The network only breaks ties where the mask allows nothing.
+            return Duration::ZERO;
+        }
         Duration::from_secs_f64(self.cfg.actor.push_grasp.initial_weights_wait_s)
     }
 
-    fn pacing(&self) -> Option<PacingPlan> {
+    fn pacing(&self) -> Option<(PacingPlan, usize)> {
         let acfg = &self.cfg.actor.push_grasp;
         let table = &self.cfg.replay.push_grasp;
+        if self.prior {
+            let plan = PacingPlan::extra(
+                acfg.prior_actions_per_update,
+                acfg.prior_warmup_actions,
+                self.cfg.learner.broadcast_every,
+            );
+            return Some((plan, self.cfg.train.prior_actors.max(1)));
+        }
         (acfg.max_actions_ahead > 0).then(|| {
             let batch = self.cfg.learner.push_grasp.batch_size as usize;
-            PacingPlan::new(&PacingInputs::new(
+            let plan = PacingPlan::new(&PacingInputs::new(
                 self.cfg,
                 table,
                 batch,
                 batch as f64 / table.samples_per_insert,
                 0,
                 acfg.max_actions_ahead as u64,
-            ))
+            ));
+            (plan, self.cfg.train.actors)
         })
     }
 
@@ -310,7 +342,7 @@ impl ActorTask for PushGraspActor<'_> {
         let acfg = &self.cfg.actor.push_grasp;
         let discount = self.cfg.learner.push_grasp.discount as f32;
         let started = Instant::now();
-        let epsilon = acfg.epsilon(self.t);
+        let epsilon = self.epsilon(self.t);
         let explores = match self.next_explores.take() {
             Some(e) => e,
             None => self.rng.random::<f64>() < epsilon,
@@ -378,7 +410,7 @@ impl ActorTask for PushGraspActor<'_> {
         let next = to_obs(&self.env);
         // Ape-X: the actor's own |TD| estimate as the initial priority; the next state's
         // maps are needed for the next action anyway, unless it explores.
-        let next_explores = self.rng.random::<f64>() < acfg.epsilon(self.t);
+        let next_explores = self.rng.random::<f64>() < self.epsilon(self.t);
         self.next_explores = Some(next_explores);
         let next_scored = if out.needs_reset || self.skips_network(next_explores) {
             None
@@ -436,6 +468,7 @@ impl ActorTask for PushGraspActor<'_> {
                 row: c.row,
                 col: c.col,
                 explored: c.explored,
+                prior: self.prior,
                 heuristic: used_heuristic,
                 epsilon,
                 q: c.q,
@@ -481,6 +514,12 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
         cfg.run.seed,
         &armada_nets::default_device(),
     )?;
+    let mask = sim.action_mask_params();
+    if opts.prior && mask.is_none() {
+        return Err(RolloutError::Config(
+            "a prior actor draws its actions inside the action mask: turn on sim.push-grasp.action_mask".into(),
+        ));
+    }
     let mut rng = actor_rng(cfg, opts.index);
     let scenario = Scenario::Training {
         count: sim.num_objects,
@@ -491,6 +530,7 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
     let mut actor = PushGraspActor {
         cfg,
         actor_id: bus.id().to_string(),
+        prior: opts.prior,
         net,
         metrics: ActorMetrics::new(bus),
         records: opts.records,
@@ -499,7 +539,7 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
         obs,
         scored: None,
         next_explores: None,
-        mask: sim.action_mask_params(),
+        mask,
         heuristic: Heuristic::default(),
         t: opts.start_action,
         episode: 1,

@@ -50,7 +50,8 @@ pub fn start(
     };
     let (tx, rx) = std::sync::mpsc::channel::<EpisodeRecord>();
     let actor_cfg = cfg.clone();
-    run.spawn_actors(move |index, bus, stop| {
+    let actors = cfg.train.actors;
+    run.spawn_actors(actors, 0, "actor", move |index, bus, stop| {
         run_pick_place(
             &actor_cfg,
             &bus,

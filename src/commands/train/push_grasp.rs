@@ -34,23 +34,37 @@ pub fn start(
         resume,
     )?;
     let (tx, rx) = std::sync::mpsc::channel();
-    let start_action = log.resumed_actions / cfg.train.actors as u64;
-    let actor_cfg = cfg.clone();
-    run.spawn_actors(move |index, bus, stop| {
-        run_push_grasp(
-            &actor_cfg,
-            &bus,
-            RolloutOptions {
-                index,
-                stop,
-                records: Some(tx.clone()),
-                start_action,
-            },
-        )
-    })?;
+    // ε continues from the network actors' own actions.
+    let network_actions = log.resumed_actions - log.resumed_prior_actions;
+    let start_action = network_actions / cfg.train.actors as u64;
+    let (actors, priors) = (cfg.train.actors, cfg.train.prior_actors);
+    for (count, first_index, prefix, prior) in [
+        (actors, 0, "actor", false),
+        (priors, actors as u64, "prior", true),
+    ] {
+        let (actor_cfg, tx) = (cfg.clone(), tx.clone());
+        run.spawn_actors(count, first_index, prefix, move |index, bus, stop| {
+            run_push_grasp(
+                &actor_cfg,
+                &bus,
+                RolloutOptions {
+                    index,
+                    stop,
+                    records: Some(tx.clone()),
+                    start_action: if prior { 0 } else { start_action },
+                    prior,
+                },
+            )
+        })?;
+    }
+    drop(tx);
+    let priors = if priors > 0 {
+        format!(" and {priors} prior actor(s) (no network)")
+    } else {
+        String::new()
+    };
     eprintln!(
-        "training push-grasp: {} actor(s), network `{}`, run folder {}",
-        cfg.train.actors,
+        "training push-grasp: {actors} actor(s){priors}, network `{}`, run folder {}",
         armada_nets::push_grasp::PushGraspNetSpec::from_config(
             &cfg.net.push_grasp,
             cfg.sim.push_grasp.num_rotations as usize

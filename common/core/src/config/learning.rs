@@ -344,6 +344,16 @@ pub struct PushGraspActorConfig {
     /// the replay table), so the update-to-data ratio holds on a busy machine
     /// (docs/reference.md §7: one update per action). 0: never wait (Ape-X).
     pub max_actions_ahead: u32,
+    /// Prior actors (`train.prior_actors`, `armada actor --prior`): actions they may
+    /// take, over all of them, per learner update beyond their warm-up (not in the
+    /// reference). They act with the priors alone — every action drawn inside the
+    /// action mask, the depth heuristic after repeated no-change outcomes, no network
+    /// in the loop — at physics speed, so the replay holds labelled grasps and pushes
+    /// all over the objects while the network's own actors stay on policy.
+    pub prior_actions_per_update: f64,
+    /// Prior actions, over all prior actors, before the first learner update is needed:
+    /// the labelled data the learner starts from.
+    pub prior_warmup_actions: u64,
 }
 
 impl Default for PushGraspActorConfig {
@@ -359,6 +369,8 @@ impl Default for PushGraspActorConfig {
             heuristic_bootstrap: true,
             bootstrap_after: 2,
             max_actions_ahead: 10,
+            prior_actions_per_update: 2.0,
+            prior_warmup_actions: 1000,
         }
     }
 }
@@ -386,6 +398,12 @@ impl PushGraspActorConfig {
                 reason: "epsilon_start, epsilon_decay and epsilon_min must be in [0, 1]".into(),
             });
         }
+        if !(self.prior_actions_per_update.is_finite() && self.prior_actions_per_update > 0.0) {
+            return Err(ConfigError::Invalid {
+                key: "actor.push-grasp.prior_actions_per_update".into(),
+                reason: "must be a finite number > 0".into(),
+            });
+        }
         Ok(())
     }
 }
@@ -396,6 +414,11 @@ impl PushGraspActorConfig {
 pub struct TrainConfig {
     /// Actor threads.
     pub actors: usize,
+    /// Push-grasp: actor threads beside those that act with the priors alone, without
+    /// the network (`actor.push-grasp.prior_actions_per_update`; not in the
+    /// reference). Their actions count in `max_actions`; the progress line's grasp
+    /// success and the learning curve are the network actors' alone.
+    pub prior_actors: usize,
     /// Stop after this many actions over all actors (0: run until Ctrl-C).
     pub max_actions: u64,
     /// Print a progress line every this many actions.
@@ -417,6 +440,7 @@ impl Default for TrainConfig {
     fn default() -> Self {
         Self {
             actors: 1,
+            prior_actors: 0,
             max_actions: 15000,
             progress_every: 10,
             success_window: 200,
@@ -440,6 +464,12 @@ pub(super) fn validate(
         return Err(ConfigError::Invalid {
             key: "train.actors".into(),
             reason: "must be in 1..=64".into(),
+        });
+    }
+    if train.prior_actors > 64 {
+        return Err(ConfigError::Invalid {
+            key: "train.prior_actors".into(),
+            reason: "must be in 0..=64".into(),
         });
     }
     if train.success_window == 0 || train.progress_every == 0 {
