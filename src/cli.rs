@@ -350,6 +350,42 @@ pub struct SimArgs {
 pub enum SimCommand {
     /// Build a scene and write camera colour/depth and colour/depth heightmaps as PNG.
     Snapshot(SnapshotArgs),
+    /// Pick-place: auto-labelled renders of both stereo cameras for training an object
+    /// detector (YOLO pose format: a box and the top-face centre per object).
+    Dataset(DatasetArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct DatasetArgs {
+    /// Output folder (created; `images/`, `depth/`, `labels/`, `dataset.yaml`).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Images to write (both cameras of a scene: two images per scene).
+    #[arg(long, default_value_t = 2000)]
+    pub images: usize,
+    /// How objects look (sim.pick-place.appearance for these scenes).
+    #[arg(long, value_enum, default_value_t = DatasetAppearance::Mixed)]
+    pub appearance: DatasetAppearance,
+    /// Most objects per scene (each scene draws 1 to this many).
+    #[arg(long, default_value_t = 5)]
+    pub max_objects: usize,
+    /// Most scripted-expert control steps before a scene's render (each scene draws
+    /// 0 to this many), so that some objects are held, moved or hidden by the arm.
+    #[arg(long, default_value_t = 40)]
+    pub max_expert_steps: usize,
+    /// Share of the scenes (the last ones) written to the validation split.
+    #[arg(long, default_value_t = 0.1)]
+    pub val_fraction: f64,
+}
+
+/// `sim dataset --appearance`.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DatasetAppearance {
+    Distinct,
+    SameColour,
+    Random,
+    Textured,
+    Mixed,
 }
 
 #[derive(Args, Debug)]

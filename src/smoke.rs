@@ -4,6 +4,7 @@
 //! With it set, `train`, `learner`, `actor` and `replay` stop after `T` seconds as on
 //! Ctrl-C (checkpoint, log sync and report included); `eval` starts no new run or
 //! episode after `T` seconds (at least one is done) and ends the current run there;
+//! `sim dataset` writes no new scene after `T` seconds;
 //! `bench` runs at 1% of its documented sizes. Without it nothing changes.
 
 use std::sync::OnceLock;

@@ -14,6 +14,7 @@ pub mod learner;
 pub mod replay;
 pub mod report;
 pub mod sim;
+pub mod sim_dataset;
 pub mod sim_pick_place;
 pub mod status;
 pub mod train;

@@ -16,6 +16,7 @@ use std::time::Instant;
 pub fn run(common: &CommonArgs, args: &SimArgs) -> anyhow::Result<()> {
     match &args.command {
         SimCommand::Snapshot(a) => snapshot(common, a),
+        SimCommand::Dataset(a) => crate::commands::sim_dataset::run(common, a),
     }
 }
 
@@ -109,7 +110,7 @@ fn snapshot(common: &CommonArgs, args: &SnapshotArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn save_rgb(dir: &Path, name: &str, w: u32, h: u32, data: &[u8]) -> anyhow::Result<()> {
+pub(crate) fn save_rgb(dir: &Path, name: &str, w: u32, h: u32, data: &[u8]) -> anyhow::Result<()> {
     let img: ImageBuffer<Rgb<u8>, _> =
         ImageBuffer::from_raw(w, h, data.to_vec()).context("image size mismatch")?;
     let p = dir.join(name);
@@ -117,7 +118,13 @@ fn save_rgb(dir: &Path, name: &str, w: u32, h: u32, data: &[u8]) -> anyhow::Resu
         .with_context(|| format!("cannot write {}", p.display()))
 }
 
-fn save_gray16(dir: &Path, name: &str, w: u32, h: u32, data: &[u16]) -> anyhow::Result<()> {
+pub(crate) fn save_gray16(
+    dir: &Path,
+    name: &str,
+    w: u32,
+    h: u32,
+    data: &[u16],
+) -> anyhow::Result<()> {
     let img: ImageBuffer<Luma<u16>, _> =
         ImageBuffer::from_raw(w, h, data.to_vec()).context("image size mismatch")?;
     let p = dir.join(name);

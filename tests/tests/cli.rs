@@ -173,3 +173,81 @@ fn bench_fuzz_finds_no_panic() {
     assert!(figure("fuzz_inputs") >= 100_000.0);
     assert_eq!(figure("fuzz_panics"), 0.0);
 }
+
+/// `sim dataset`: both cameras of each scene, one label file per image whose lines are
+/// YOLO pose labels in [0, 1], the dataset file, the preview; and clear errors.
+#[test]
+fn sim_dataset_writes_labelled_renders() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("data");
+    let (ok, text, err) = run(&[
+        "--metrics-addr",
+        "",
+        "sim",
+        "dataset",
+        "--out",
+        out.to_str().unwrap(),
+        "--images",
+        "10",
+        "--appearance",
+        "same-colour",
+        "--max-expert-steps",
+        "5",
+    ]);
+    assert!(ok, "{err}");
+    assert!(text.contains("wrote 10 images"), "{text}");
+    let yaml = std::fs::read_to_string(out.join("dataset.yaml")).unwrap();
+    assert!(
+        yaml.contains("kpt_shape: [1, 3]") && yaml.contains("0: object"),
+        "{yaml}"
+    );
+    assert!(out.join("preview.png").is_file());
+    let mut images = 0;
+    let mut objects = 0;
+    for split in ["train", "val"] {
+        for e in std::fs::read_dir(out.join("images").join(split)).unwrap() {
+            let name = e.unwrap().file_name().into_string().unwrap();
+            let stem = name.strip_suffix(".png").unwrap();
+            assert!(out.join("depth").join(split).join(&name).is_file());
+            let labels =
+                std::fs::read_to_string(out.join("labels").join(split).join(format!("{stem}.txt")))
+                    .unwrap();
+            for line in labels.lines() {
+                let v: Vec<f64> = line.split(' ').map(|x| x.parse().unwrap()).collect();
+                assert_eq!(v.len(), 8, "{line}");
+                assert_eq!(v[0], 0.0);
+                assert!(v[1..7].iter().all(|x| (0.0..=1.0).contains(x)), "{line}");
+                assert!([0.0, 1.0, 2.0].contains(&v[7]), "{line}");
+                objects += 1;
+            }
+            images += 1;
+        }
+    }
+    assert_eq!(images, 10);
+    assert!(objects >= 5, "{objects} labelled objects in 10 images");
+    assert_eq!(
+        std::fs::read_dir(out.join("images").join("val"))
+            .unwrap()
+            .count(),
+        2,
+        "one of five scenes for validation"
+    );
+    let (ok, _, err) = run(&[
+        "sim",
+        "dataset",
+        "--out",
+        out.to_str().unwrap(),
+        "--max-objects",
+        "9",
+    ]);
+    assert!(!ok && err.contains("--max-objects"), "{err}");
+    let (ok, _, err) = run(&[
+        "--task",
+        "push-grasp",
+        "sim",
+        "dataset",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!ok && err.contains("pick-place"), "{err}");
+}

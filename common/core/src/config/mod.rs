@@ -17,7 +17,8 @@ pub use learning::{
     NetPreset, PushGraspActorConfig, PushGraspNetConfig, Toggle, TrainConfig,
 };
 pub use pick_place::{
-    ExtractorKind, ObjectSource, PickPlaceMode, PickPlaceSimConfig, SacConfig, SacNetConfig,
+    ExtractorKind, ObjectAppearance, ObjectSource, PickPlaceMode, PickPlaceSimConfig, SacConfig,
+    SacNetConfig,
 };
 
 use crate::task::Task;

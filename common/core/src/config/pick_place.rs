@@ -27,6 +27,24 @@ pub enum PickPlaceMode {
     Pure,
 }
 
+/// How objects look in renders of the pick-place scene.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum ObjectAppearance {
+    /// Each object its own colour of the 10-colour palette (what the colour blob
+    /// detector of `object_source = "stereo"` relies on).
+    #[default]
+    Distinct,
+    /// One random colour for every object of an episode.
+    SameColour,
+    /// A random colour per object (two may be alike).
+    Random,
+    /// Random colours with stripes of a second random colour.
+    Textured,
+    /// One of same-colour, random and textured, drawn per episode.
+    Mixed,
+}
+
 /// Where the state vector's object position comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -104,6 +122,13 @@ pub struct PickPlaceSimConfig {
     pub stereo_target: [f64; 3],
     /// Depth noise of the stereo cameras, metres (standard deviation).
     pub depth_noise_std: f64,
+    /// How objects look (not in seed 001, whose objects have distinct colours):
+    /// distinct | same-colour | random | textured | mixed.
+    pub appearance: ObjectAppearance,
+    /// With an appearance other than distinct, also draw the backdrop (table, trays,
+    /// robot: grey 60–140, tinted up to ±12 per channel) and the light (within 25° of
+    /// the default direction, ambient 0.25–0.45) per episode.
+    pub randomise_backdrop: bool,
     /// Where the state's object position comes from, and how often (control steps)
     /// perception runs while no object is held.
     pub object_source: ObjectSource,
@@ -172,6 +197,8 @@ impl Default for PickPlaceSimConfig {
             stereo_eyes: [[0.95, -0.35, 0.55], [0.95, 0.35, 0.55]],
             stereo_target: [0.5, 0.0, 0.0],
             depth_noise_std: 0.0,
+            appearance: ObjectAppearance::Distinct,
+            randomise_backdrop: true,
             object_source: ObjectSource::Stereo,
             perception_every: 10,
             approach_radius: 0.05,

@@ -5,8 +5,9 @@
 //! `((u − cx)/fx, (v − cy)/fy, 1)`, exactly the back-projection of docs/reference.md §2, so the
 //! heightmap built from the point cloud inverts the render.
 
+use super::appearance::Look;
 use super::ray_scene::RayScene;
-use super::scene::{Scene, TABLE_COLOUR};
+use super::scene::Scene;
 use armada_core::config::PushGraspSimConfig;
 use armada_core::sampling::standard_normal as gaussian;
 use rand::Rng;
@@ -38,11 +39,6 @@ pub struct RgbdFrame {
     pub ids: Vec<u32>,
 }
 
-/// Light direction (towards the light) for Lambert shading, unit length:
-/// (0.3, 0.2, 1.0) normalised.
-const LIGHT_UNIT: Vector = Vector::new(0.282_216_3, 0.188_144_2, 0.940_720_9);
-/// Ambient share of the shading.
-const AMBIENT: f32 = 0.35;
 /// Farthest distance a ray travels, metres.
 const MAX_RANGE: f32 = 10.0;
 
@@ -153,10 +149,20 @@ impl Camera {
                         depth[u] = toi;
                         let id = scene.object_of(handle);
                         ids[u] = id.unwrap_or(0);
-                        let base = id
-                            .and_then(|i| scene.object(i))
-                            .map_or(TABLE_COLOUR, |o| o.colour);
-                        let c = shade(base, normal);
+                        let base = id.and_then(|i| scene.object(i)).map_or(
+                            scene.look.backdrop,
+                            |o| match o.stripes {
+                                Some(s) => {
+                                    let hit = ray.origin + ray.dir * toi;
+                                    let local = scene.world.bodies[o.body]
+                                        .position()
+                                        .inverse_transform_point(hit);
+                                    s.colour_at(o.colour, local)
+                                }
+                                None => o.colour,
+                            },
+                        );
+                        let c = scene.look.shade(base, normal);
                         colour[u * 3..u * 3 + 3].copy_from_slice(&c);
                     }
                 }
@@ -184,12 +190,9 @@ impl Camera {
     }
 }
 
-/// Lambert shading of a base colour by a surface normal.
+/// Lambert shading of a base colour by a surface normal under the default light.
 pub fn shade(base: [u8; 3], normal: Vector) -> [u8; 3] {
-    let n = normal.normalize_or_zero();
-    let k = AMBIENT + (1.0 - AMBIENT) * n.dot(LIGHT_UNIT).max(0.0);
-    // k ≤ 1, so c·k + 0.5 stays in [0, 255.5]: truncation rounds it.
-    base.map(|c| (c as f32 * k + 0.5) as u8)
+    Look::default().shade(base, normal)
 }
 
 /// A camera pose at `eye` looking at `target` (OpenCV axes; world z is up).
@@ -249,6 +252,7 @@ mod tests {
 
     #[test]
     fn light_is_the_unit_vector_of_its_direction() {
+        use crate::sim::appearance::DEFAULT_LIGHT as LIGHT_UNIT;
         let d = Vector::new(0.3, 0.2, 1.0).normalize();
         assert!((LIGHT_UNIT - d).length() < 1e-6, "{LIGHT_UNIT:?} vs {d:?}");
         // A face turned to the light keeps its colour; one turned away keeps the ambient share.

@@ -1,8 +1,8 @@
 //! Heightmaps: docs/reference.md §2's orthographic max-height projection of the camera's point
 //! cloud, and a direct top-down ray-cast heightmap to check it against.
 
-use super::camera::{Camera, RgbdFrame, shade};
-use super::scene::{Scene, TABLE_COLOUR};
+use super::camera::{Camera, RgbdFrame};
+use super::scene::Scene;
 use armada_core::config::PushGraspSimConfig;
 use armada_core::wire::HeightmapObs;
 use rapier3d::prelude::*;
@@ -88,8 +88,9 @@ impl Heightmap {
                     let base = scene
                         .object_of(handle)
                         .and_then(|i| scene.object(i))
-                        .map_or(TABLE_COLOUR, |o| o.colour);
-                    hm.colour[cell * 3..cell * 3 + 3].copy_from_slice(&shade(base, hit.normal));
+                        .map_or(scene.look.backdrop, |o| o.colour);
+                    hm.colour[cell * 3..cell * 3 + 3]
+                        .copy_from_slice(&scene.look.shade(base, hit.normal));
                 }
             }
         }

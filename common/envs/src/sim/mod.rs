@@ -1,6 +1,7 @@
 //! Physics and rendering shared by the tasks: rapier scenes, block shapes, a ray-cast
 //! pinhole camera and heightmaps.
 
+pub mod appearance;
 pub mod arm;
 pub mod camera;
 pub mod gripper;

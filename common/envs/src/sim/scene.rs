@@ -1,6 +1,7 @@
 //! The rapier scene both tasks build on: table, blocks, dropping and settling,
 //! workspace bookkeeping and instability checks.
 
+use super::appearance::{DEFAULT_BACKDROP, Look, Stripes};
 use super::shapes::{BlockShape, PALETTE};
 use armada_core::config::PushGraspSimConfig;
 use rand::Rng;
@@ -12,11 +13,13 @@ pub struct Object {
     pub id: u32,
     pub shape: BlockShape,
     pub colour: [u8; 3],
+    /// Stripes over the colour (`sim::appearance`); none by default.
+    pub stripes: Option<Stripes>,
     pub body: RigidBodyHandle,
 }
 
-/// Colour of the table surface in renders.
-pub const TABLE_COLOUR: [u8; 3] = [90, 90, 90];
+/// Colour of the table surface in renders (by default: [`Scene::look`] may change it).
+pub const TABLE_COLOUR: [u8; 3] = DEFAULT_BACKDROP;
 /// Collider user data of the table (objects use their id).
 const TABLE_TAG: u128 = u128::MAX;
 /// Collision group of the table; fingers (`FINGER_GROUP`) never interact with it, so a
@@ -79,6 +82,8 @@ pub struct Scene {
     pub cfg: SceneParams,
     /// Blocks removed because they left the workspace, in order.
     pub left: Vec<u32>,
+    /// Backdrop colour and light of renders.
+    pub look: Look,
     next_id: u32,
 }
 
@@ -120,6 +125,7 @@ impl Scene {
             objects: vec![],
             cfg: cfg.clone(),
             left: vec![],
+            look: Look::default(),
             next_id: 1,
         }
     }
@@ -144,6 +150,7 @@ impl Scene {
             id,
             shape,
             colour,
+            stripes: None,
             body,
         });
         id

@@ -158,6 +158,7 @@ pub fn build_scene(c: &PickPlaceSimConfig, rng: &mut impl Rng) -> Scene {
         );
         scene.add_object(*shape, PALETTE[i % PALETTE.len()], pose);
     }
+    crate::sim::appearance::apply(&mut scene, c.appearance, c.randomise_backdrop, rng);
     scene.settle();
     scene
 }

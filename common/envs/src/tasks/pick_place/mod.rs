@@ -4,6 +4,7 @@
 pub mod calibration;
 pub mod env;
 pub mod expert;
+pub mod labels;
 pub mod layout;
 pub mod perception;
 pub mod state;
