@@ -19,12 +19,11 @@ fn metric(m: &Metrics, name: &str) -> f64 {
         .fold(0.0, f64::max)
 }
 
-#[test]
-fn priorities_flow_back_and_weights_reach_the_actor() {
-    let dir = tempfile::tempdir().unwrap();
+/// A tiny network on a 3-block scene, every role on one in-process bus.
+fn small_config(id: &str, dir: &std::path::Path) -> Config {
     let mut cfg = Config::default();
-    cfg.run.id = "loop".into();
-    cfg.run.dir = dir.path().into();
+    cfg.run.id = id.into();
+    cfg.run.dir = dir.into();
     cfg.bus.mode = BusMode::InProcess;
     cfg.metrics.addr.clear();
     cfg.net.push_grasp.preset = NetPreset::Tiny;
@@ -32,13 +31,28 @@ fn priorities_flow_back_and_weights_reach_the_actor() {
     cfg.learner.broadcast_every = 1;
     cfg.replay.push_grasp.min_size_to_sample = 2;
     cfg.actor.push_grasp.initial_weights_wait_s = 5.0;
+    cfg
+}
+
+/// The replay service and the push-grasp learner on a new bus.
+fn start_replay_and_learner(
+    cfg: &Config,
+) -> (Metrics, Bus, ReplayService, armada_learner::LearnerHandle) {
     std::fs::create_dir_all(cfg.run_path()).unwrap();
     let metrics = Metrics::new();
-    let bus = Bus::open(&cfg, "replay", "replay", &metrics).unwrap();
-    let replay = ReplayService::start(&cfg, &bus).unwrap();
+    let bus = Bus::open(cfg, "replay", "replay", &metrics).unwrap();
+    let replay = ReplayService::start(cfg, &bus).unwrap();
     let learner =
-        armada_learner::spawn_push_grasp(&cfg, &bus.attach(&cfg, "learner", "learner").unwrap())
+        armada_learner::spawn_push_grasp(cfg, &bus.attach(cfg, "learner", "learner").unwrap())
             .unwrap();
+    (metrics, bus, replay, learner)
+}
+
+#[test]
+fn priorities_flow_back_and_weights_reach_the_actor() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = small_config("loop", dir.path());
+    let (metrics, bus, replay, learner) = start_replay_and_learner(&cfg);
     let stop = Arc::new(AtomicBool::new(false));
     let actor_bus = bus.attach(&cfg, "actor", "actor-0").unwrap();
     let (c, s) = (cfg.clone(), stop.clone());
@@ -81,26 +95,11 @@ fn priorities_flow_back_and_weights_reach_the_actor() {
 #[test]
 fn a_prior_actor_acts_without_the_network_at_its_own_pace() {
     let dir = tempfile::tempdir().unwrap();
-    let mut cfg = Config::default();
-    cfg.run.id = "prior".into();
-    cfg.run.dir = dir.path().into();
-    cfg.bus.mode = BusMode::InProcess;
-    cfg.metrics.addr.clear();
-    cfg.net.push_grasp.preset = NetPreset::Tiny;
-    cfg.sim.push_grasp.num_objects = 3;
-    cfg.learner.broadcast_every = 1;
-    cfg.replay.push_grasp.min_size_to_sample = 2;
-    cfg.actor.push_grasp.initial_weights_wait_s = 5.0;
+    let mut cfg = small_config("prior", dir.path());
     cfg.train.prior_actors = 1;
     cfg.actor.push_grasp.prior_warmup_actions = 6;
     cfg.actor.push_grasp.prior_actions_per_update = 1.0;
-    std::fs::create_dir_all(cfg.run_path()).unwrap();
-    let metrics = Metrics::new();
-    let bus = Bus::open(&cfg, "replay", "replay", &metrics).unwrap();
-    let replay = ReplayService::start(&cfg, &bus).unwrap();
-    let learner =
-        armada_learner::spawn_push_grasp(&cfg, &bus.attach(&cfg, "learner", "learner").unwrap())
-            .unwrap();
+    let (_metrics, bus, replay, learner) = start_replay_and_learner(&cfg);
     let stop = Arc::new(AtomicBool::new(false));
     let (tx, rx) = std::sync::mpsc::channel();
     let actors: Vec<_> = [("actor-0", 0, false), ("prior-0", 1, true)]
