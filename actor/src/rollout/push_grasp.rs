@@ -3,7 +3,8 @@
 //! skips the network) → physics → transition to the replay with the
 //! actor's |TD| estimate as priority, as an [`ActorTask`] of the shared actor loop
 //! ([`crate::actor_loop`]: weights, pacing, adder). The same code runs as a thread of
-//! `armada train` and as the process `armada actor`.
+//! `armada train` and as the process `armada actor`; a *prior actor*
+//! ([`RolloutOptions::prior`]) is this actor at ε = 1 on a pace of its own.
 
 use crate::actor_loop::{ActorTask, actor_rng, run_actor};
 use crate::adder::Step;
@@ -220,7 +221,7 @@ const UNSCORED_PRIORITY: f32 = 1.0;
 
 impl PushGraspActor<'_> {
     /// Whether an action that `explores` is drawn inside the action mask without Q
-    /// maps (masked exploration with a mask).
+    /// maps (masked exploration, or a prior actor, with a mask).
     fn skips_network(&self, explores: bool) -> bool {
         explores
             && (self.prior || self.cfg.actor.push_grasp.explore == Exploration::Masked)
