@@ -1,5 +1,6 @@
 //! Command-line arguments: shared flags and one subcommand per role or tool.
 
+use armada_core::config::ObjectAppearance;
 use armada_core::{Config, Task};
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
@@ -363,9 +364,10 @@ pub struct DatasetArgs {
     /// Images to write (both cameras of a scene: two images per scene).
     #[arg(long, default_value_t = 2000)]
     pub images: usize,
-    /// How objects look (sim.pick-place.appearance for these scenes).
-    #[arg(long, value_enum, default_value_t = DatasetAppearance::Mixed)]
-    pub appearance: DatasetAppearance,
+    /// How objects look (sim.pick-place.appearance for these scenes): distinct,
+    /// same-colour, random, textured or mixed.
+    #[arg(long, value_parser = parse_appearance, default_value = "mixed", value_name = "LOOK")]
+    pub appearance: ObjectAppearance,
     /// Most objects per scene (each scene draws 1 to this many).
     #[arg(long, default_value_t = 5)]
     pub max_objects: usize,
@@ -378,14 +380,13 @@ pub struct DatasetArgs {
     pub val_fraction: f64,
 }
 
-/// `sim dataset --appearance`.
-#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
-pub enum DatasetAppearance {
-    Distinct,
-    SameColour,
-    Random,
-    Textured,
-    Mixed,
+/// `sim dataset --appearance`: the config's own names (serde), so the flag and
+/// `--set sim.pick-place.appearance=…` accept the same words.
+fn parse_appearance(s: &str) -> Result<ObjectAppearance, String> {
+    use serde::Deserialize;
+    use serde::de::IntoDeserializer;
+    ObjectAppearance::deserialize(IntoDeserializer::<serde::de::value::Error>::into_deserializer(s))
+        .map_err(|e| e.to_string())
 }
 
 #[derive(Args, Debug)]

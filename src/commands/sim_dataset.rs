@@ -14,27 +14,17 @@
 //! control steps of the scripted expert (acting on the true poses), so that the arm
 //! and held or moved objects appear too.
 
-use crate::cli::{CommonArgs, DatasetAppearance, DatasetArgs};
+use crate::cli::{CommonArgs, DatasetArgs};
 use crate::commands::sim::{save_gray16, save_rgb};
 use anyhow::{Context, bail};
 use armada_actor::tasks::pick_place::PickPlaceEnv;
 use armada_actor::tasks::pick_place::labels::{KeypointVisibility, ObjectLabel, labels, yolo_line};
 use armada_core::Task;
-use armada_core::config::{ObjectAppearance, ObjectSource};
+use armada_core::config::ObjectSource;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::path::Path;
 use std::time::Instant;
-
-fn appearance(a: DatasetAppearance) -> ObjectAppearance {
-    match a {
-        DatasetAppearance::Distinct => ObjectAppearance::Distinct,
-        DatasetAppearance::SameColour => ObjectAppearance::SameColour,
-        DatasetAppearance::Random => ObjectAppearance::Random,
-        DatasetAppearance::Textured => ObjectAppearance::Textured,
-        DatasetAppearance::Mixed => ObjectAppearance::Mixed,
-    }
-}
 
 pub fn run(common: &CommonArgs, args: &DatasetArgs) -> anyhow::Result<()> {
     if common.task == Some(Task::PushGrasp) {
@@ -51,7 +41,7 @@ pub fn run(common: &CommonArgs, args: &DatasetArgs) -> anyhow::Result<()> {
     }
     let cfg = common.load_config()?;
     let mut sim = cfg.sim.pick_place.clone();
-    sim.appearance = appearance(args.appearance);
+    sim.appearance = args.appearance;
     // The expert acts on the true poses: perception is what the dataset is for.
     sim.object_source = ObjectSource::GroundTruth;
     let scenes = args.images.div_ceil(2);

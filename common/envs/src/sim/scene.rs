@@ -1,7 +1,7 @@
 //! The rapier scene both tasks build on: table, blocks, dropping and settling,
 //! workspace bookkeeping and instability checks.
 
-use super::appearance::{DEFAULT_BACKDROP, Look, Stripes};
+use super::appearance::{Look, Stripes};
 use super::shapes::{BlockShape, PALETTE};
 use armada_core::config::PushGraspSimConfig;
 use rand::Rng;
@@ -18,8 +18,6 @@ pub struct Object {
     pub body: RigidBodyHandle,
 }
 
-/// Colour of the table surface in renders (by default: [`Scene::look`] may change it).
-pub const TABLE_COLOUR: [u8; 3] = DEFAULT_BACKDROP;
 /// Collider user data of the table (objects use their id).
 const TABLE_TAG: u128 = u128::MAX;
 /// Collision group of the table; fingers (`FINGER_GROUP`) never interact with it, so a

@@ -37,23 +37,29 @@ pub struct ObjectLabel {
 /// The labels of `frame`, rendered by `camera` from `scene`, in object-id order.
 pub fn labels(frame: &RgbdFrame, camera: &Camera, scene: &Scene) -> Vec<ObjectLabel> {
     let (w, h) = (frame.width as usize, frame.height as usize);
+    // One pass over the ids: each object's visible box and pixel count.
+    let mut seen: std::collections::BTreeMap<u32, ([u32; 4], usize)> = Default::default();
+    for v in 0..h {
+        for u in 0..w {
+            let id = frame.ids[v * w + u];
+            if id == 0 {
+                continue;
+            }
+            let (b, n) = seen.entry(id).or_insert(([u32::MAX, u32::MAX, 0, 0], 0));
+            *b = [
+                b[0].min(u as u32),
+                b[1].min(v as u32),
+                b[2].max(u as u32 + 1),
+                b[3].max(v as u32 + 1),
+            ];
+            *n += 1;
+        }
+    }
     let mut out = vec![];
     for o in &scene.objects {
-        let mut bbox = [u32::MAX, u32::MAX, 0, 0];
-        let mut pixels = 0;
-        for v in 0..h {
-            for u in 0..w {
-                if frame.ids[v * w + u] == o.id {
-                    pixels += 1;
-                    bbox = [
-                        bbox[0].min(u as u32),
-                        bbox[1].min(v as u32),
-                        bbox[2].max(u as u32 + 1),
-                        bbox[3].max(v as u32 + 1),
-                    ];
-                }
-            }
-        }
+        let Some(&(bbox, pixels)) = seen.get(&o.id) else {
+            continue;
+        };
         if pixels < MIN_LABEL_PIXELS {
             continue;
         }
