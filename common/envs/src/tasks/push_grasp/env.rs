@@ -374,7 +374,7 @@ mod tests {
     /// the enclosing grasps (`mask_enclosing_grasps`) the action mask leaves a grasp with room for the fingers on (almost) every one
     /// (push-only in at most 2 of 20), and a grasp drawn from the mask succeeds this
     /// often. The figures
-    /// for the notes: `cargo test -p armada-actor --release
+    /// for the notes: `cargo test -p armada-envs --release
     /// masked_grasps_of_isolated_novel_shapes -- --ignored --nocapture`.
     #[test]
     #[ignore]

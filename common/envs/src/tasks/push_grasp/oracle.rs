@@ -152,6 +152,86 @@ fn clear_grasp(env: &PushGraspEnv, id: u32) -> Option<(u32, Vector)> {
             });
             clear.then_some((k, p))
         })
+        .or_else(|| part_grasp(env, id))
+}
+
+/// Spacing of the points on a block that [`part_grasp`] tries, metres.
+const PART_STEP: f32 = 0.005;
+
+/// A grasp of one part of block `id` when no grasp across the whole block fits the jaw
+/// (a ring's bar with one finger in its hole, a cross's arm, a cup's wall): the point
+/// on the block nearest its centre, at any jaw angle, whose two open fingers' paths
+/// down are clear of every block (this one included) and whose closing span meets no
+/// other block. Returns the jaw rotation index and the grasped point.
+fn part_grasp(env: &PushGraspEnv, id: u32) -> Option<(u32, Vector)> {
+    let scene = env.scene();
+    let cfg = &env.cfg;
+    let centre = scene.pose(id)?.translation;
+    let cs = corners(scene, id);
+    let (lo, hi) = cs.iter().fold(
+        (Vector::splat(f32::MAX), Vector::splat(f32::MIN)),
+        |(lo, hi), c| (lo.min(*c), hi.max(*c)),
+    );
+    let q = scene.query_pipeline();
+    let top = cfg.workspace_z[1] as f32 + 0.1;
+    // Points on the block's top surface, nearest its centre first.
+    let mut points: Vec<Vector> = vec![];
+    let (nx, ny) = (
+        ((hi.x - lo.x) / PART_STEP).ceil() as usize,
+        ((hi.y - lo.y) / PART_STEP).ceil() as usize,
+    );
+    for i in 0..=nx {
+        for j in 0..=ny {
+            let (x, y) = (lo.x + i as f32 * PART_STEP, lo.y + j as f32 * PART_STEP);
+            let ray = Ray::new(Vector::new(x, y, top), -Vector::Z);
+            if let Some((h, hit)) = q.cast_ray(&ray, 10.0, true)
+                && scene.object_of(h) == Some(id)
+            {
+                points.push(Vector::new(x, y, top - hit));
+            }
+        }
+    }
+    let flat = |v: Vector| v.with_z(0.0);
+    points.sort_by(|a, b| {
+        (flat(*a) - flat(centre))
+            .length()
+            .total_cmp(&(flat(*b) - flat(centre)).length())
+    });
+    let n = cfg.num_rotations;
+    let half_turn = (n / 2).max(1);
+    let step = std::f64::consts::TAU / n as f64;
+    let open = cfg.gripper_max_opening as f32;
+    let finger_offset = open / 2.0 + FINGER[0] / 2.0;
+    let floor = (cfg.workspace_z[0] + cfg.grasp_min_height) as f32;
+    points.iter().find_map(|p| {
+        let tip = (p.z - cfg.grasp_depth as f32).max(floor);
+        (0..half_turn).find_map(|k| {
+            let theta = k as f64 * step;
+            let d = Vector::new(theta.cos() as f32, theta.sin() as f32, 0.0);
+            let fingers_clear = [1.0f32, -1.0].iter().all(|side| {
+                column_clear(
+                    scene,
+                    p.with_z(0.0) + d * (side * finger_offset),
+                    d,
+                    [
+                        FINGER[0] / 2.0 + FINGER_MARGIN,
+                        FINGER[1] / 2.0 + FINGER_MARGIN,
+                    ],
+                    [tip, tip + 0.3],
+                    None,
+                )
+            });
+            let span_only_this = column_clear(
+                scene,
+                p.with_z(0.0),
+                d,
+                [open / 2.0, FINGER[1] / 2.0],
+                [tip, tip + 0.3],
+                Some(id),
+            );
+            (fingers_clear && span_only_this).then_some((k, p.with_z(centre.z)))
+        })
+    })
 }
 
 /// A push that moves block `id` into free space: direction index, the start point and a
@@ -266,17 +346,10 @@ mod tests {
 
     /// One docs/reference.md §11 run with the oracle: ends when the workspace is clear or after
     /// more than 10 consecutive actions without change. Returns (cleared, grasps, successes).
-    fn run(seed: u64) -> (bool, u32, u32) {
+    fn run(seed: u64, novel: bool) -> (bool, u32, u32) {
         let cfg = PushGraspSimConfig::default();
-        let mut env = PushGraspEnv::new(
-            &cfg,
-            Scenario::Random {
-                count: 10,
-                novel: false,
-            },
-            seed,
-        )
-        .expect("env");
+        let mut env =
+            PushGraspEnv::new(&cfg, Scenario::Random { count: 10, novel }, seed).expect("env");
         let n = env.scene().objects.len() as u32;
         let mut failures: HashMap<u32, u32> = HashMap::new();
         let (mut grasps, mut ok, mut no_change) = (0, 0, 0);
@@ -318,7 +391,7 @@ mod tests {
         (ok >= n, grasps, ok)
     }
 
-    /// The figure for the notes: `cargo test -p armada-actor --release
+    /// The figure for the notes: `cargo test -p armada-envs --release
     /// oracle_clears_clutter_30 -- --ignored --nocapture` (`ORACLE_TRACE=1` prints every
     /// action).
     #[test]
@@ -327,7 +400,7 @@ mod tests {
         let mut cleared = 0;
         let (mut g, mut s) = (0, 0);
         for seed in 0..30 {
-            let (c, grasps, ok) = run(seed);
+            let (c, grasps, ok) = run(seed, false);
             cleared += c as u32;
             g += grasps;
             s += ok;
@@ -338,11 +411,35 @@ mod tests {
         assert!(cleared >= 27, "only {cleared}/30 clutter runs cleared");
     }
 
+    /// Can the simulated robot clear clutter of the novel shapes (rings, cups, crosses,
+    /// L shapes, wedges, ellipsoids) at all? The oracle grasps a part of a block where the
+    /// whole does not fit the jaw. `cargo test -p armada-envs --release
+    /// oracle_clears_novel_clutter_30 -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn oracle_clears_novel_clutter_30() {
+        let mut cleared = 0;
+        let (mut g, mut s) = (0, 0);
+        for seed in 0..30 {
+            let (c, grasps, ok) = run(seed, true);
+            cleared += c as u32;
+            g += grasps;
+            s += ok;
+            eprintln!("run {seed}: cleared {c}, {ok}/{grasps} grasps");
+        }
+        eprintln!("oracle novel clutter: {cleared}/30 runs cleared; grasp success {s}/{g}");
+        // A regression floor, not the goal: 11 of 30 clear today (grasp success 41%),
+        // because no grasp of a ring holds (the fingers end closed, the ring left
+        // behind), and most scenes hold a ring. Novel-object completion near 95% needs
+        // graspable rings first.
+        assert!(cleared >= 9, "only {cleared}/30 novel clutter runs cleared");
+    }
+
     /// Regression guard: the oracle clears two 10-object scenes (28 of seeds 0–29 clear).
     #[test]
     fn oracle_clears_clutter() {
         for seed in [0, 4] {
-            let (cleared, grasps, ok) = run(seed);
+            let (cleared, grasps, ok) = run(seed, false);
             assert!(cleared, "seed {seed}: {ok}/{grasps} grasps");
         }
     }

@@ -245,7 +245,7 @@ mod tests {
         assert!(ok >= 23, "{ok}/24 grasps; failures {failures:?}");
     }
 
-    /// The figure for the notes: `cargo test -p armada-actor --release oracle_grasp_rate_200
+    /// The figure for the notes: `cargo test -p armada-envs --release oracle_grasp_rate_200
     /// -- --ignored --nocapture`.
     #[test]
     #[ignore]
