@@ -534,4 +534,25 @@ mod tests {
         let expected = cfg.push_reward - cfg.left_workspace_penalty;
         assert!((out.reward as f64 - expected).abs() < 1e-6, "{out:?}");
     }
+
+    /// The physics lets a ring be grasped by one bar, one finger in its hole: jaws
+    /// centred on the bar's outer edge (4 cm from the ring's centre) closing across it
+    /// lift the ring, from either side.
+    #[test]
+    fn a_ring_grasped_by_one_bar_holds() {
+        let cfg = PushGraspSimConfig::default();
+        for k in [0u32, 8] {
+            let mut env = one_block(&cfg, BlockShape::Ring, -0.5, 0.0, 0.0, 1);
+            let col = ((-0.46 - cfg.workspace_x[0]) / cfg.heightmap_resolution) as usize;
+            let row = ((0.0 - cfg.workspace_y[0]) / cfg.heightmap_resolution) as usize;
+            let a = PgAction {
+                primitive: Primitive::Grasp,
+                rotation: k,
+                row,
+                col,
+            };
+            let out = env.step(&a).unwrap();
+            assert!(out.grasp_success, "rotation {k}: {}", out.note);
+        }
+    }
 }

@@ -161,8 +161,9 @@ const PART_STEP: f32 = 0.005;
 /// A grasp of one part of block `id` when no grasp across the whole block fits the jaw
 /// (a ring's bar with one finger in its hole, a cross's arm, a cup's wall): the point
 /// on the block nearest its centre, at any jaw angle, whose two open fingers' paths
-/// down are clear of every block (this one included) and whose closing span meets no
-/// other block. Returns the jaw rotation index and the grasped point.
+/// down are clear of every block (this one included), whose closing span meets no
+/// other block and, next to the fingers, not this one either (the part grasped is
+/// narrower than the stroke). Returns the jaw rotation index and the grasped point.
 fn part_grasp(env: &PushGraspEnv, id: u32) -> Option<(u32, Vector)> {
     let scene = env.scene();
     let cfg = &env.cfg;
@@ -221,6 +222,19 @@ fn part_grasp(env: &PushGraspEnv, id: u32) -> Option<(u32, Vector)> {
                     None,
                 )
             });
+            // The block spans at most MAX_WIDTH_SHARE of the opening: the outer ends
+            // of the span, next to each finger, are free of it too.
+            let end = open / 2.0 * (1.0 - MAX_WIDTH_SHARE) / 2.0;
+            let ends_clear = [1.0f32, -1.0].iter().all(|side| {
+                column_clear(
+                    scene,
+                    p.with_z(0.0) + d * (side * (open / 2.0 - end)),
+                    d,
+                    [end, FINGER[1] / 2.0],
+                    [tip, tip + 0.3],
+                    None,
+                )
+            });
             let span_only_this = column_clear(
                 scene,
                 p.with_z(0.0),
@@ -229,7 +243,7 @@ fn part_grasp(env: &PushGraspEnv, id: u32) -> Option<(u32, Vector)> {
                 [tip, tip + 0.3],
                 Some(id),
             );
-            (fingers_clear && span_only_this).then_some((k, p.with_z(centre.z)))
+            (fingers_clear && ends_clear && span_only_this).then_some((k, p.with_z(centre.z)))
         })
     })
 }
@@ -428,10 +442,10 @@ mod tests {
             eprintln!("run {seed}: cleared {c}, {ok}/{grasps} grasps");
         }
         eprintln!("oracle novel clutter: {cleared}/30 runs cleared; grasp success {s}/{g}");
-        // A regression floor, not the goal: 11 of 30 clear today (grasp success 41%),
-        // because no grasp of a ring holds (the fingers end closed, the ring left
-        // behind), and most scenes hold a ring. Novel-object completion near 95% needs
-        // graspable rings first.
+        // A regression floor, not the goal: 11 of 30 clear today (grasp success 44%):
+        // the oracle's grasps of rings in clutter end with the fingers closed and the
+        // ring left behind (an isolated ring grasped by one bar holds: see
+        // `a_ring_grasped_by_one_bar_holds`), and most scenes hold a ring.
         assert!(cleared >= 9, "only {cleared}/30 novel clutter runs cleared");
     }
 
