@@ -132,6 +132,9 @@ pub enum Command {
     /// Simulation tools: `sim snapshot` writes the camera images and heightmaps (or, with
     /// `--task pick-place`, both stereo views with detections and the policy image) as PNG.
     Sim(SimArgs),
+    /// Pick-place perception: `detector train` trains the centre-point object detector
+    /// on an `armada sim dataset` folder.
+    Detector(DetectorArgs),
     /// Benchmark helper: the receiving end of `bench bus` (started by it).
     #[command(hide = true)]
     BenchSink(SinkArgs),
@@ -354,6 +357,41 @@ pub enum SimCommand {
     /// Pick-place: auto-labelled renders of both stereo cameras for training an object
     /// detector (YOLO pose format: a box and the top-face centre per object).
     Dataset(DatasetArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct DetectorArgs {
+    #[command(subcommand)]
+    pub command: DetectorCommand,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum DetectorCommand {
+    /// Train the detector from scratch on a dataset of `armada sim dataset`; writes
+    /// detector.safetensors, training.json and a loss/mAP curve PNG to --out.
+    Train(DetectorTrainArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct DetectorTrainArgs {
+    /// The dataset folder (`armada sim dataset --out DIR`).
+    #[arg(long, value_name = "DIR")]
+    pub data: PathBuf,
+    /// Output folder (created).
+    #[arg(long, value_name = "DIR", default_value = "runs/detector")]
+    pub out: PathBuf,
+    /// Passes over the training images.
+    #[arg(long, default_value_t = 20)]
+    pub epochs: usize,
+    /// Images per step.
+    #[arg(long, default_value_t = 8)]
+    pub batch: usize,
+    /// Adam's learning rate (a tenth of it for the last quarter of the epochs).
+    #[arg(long, default_value_t = 2e-3)]
+    pub lr: f64,
+    /// Use at most this many training images (0: all).
+    #[arg(long, default_value_t = 0)]
+    pub max_images: usize,
 }
 
 #[derive(Args, Debug)]

@@ -29,6 +29,7 @@ fn main() {
         Command::Bench(a) => commands::bench::run(&cli.common, a),
         Command::Status(a) => commands::status::run(&cli.common, a),
         Command::Sim(a) => commands::sim::run(&cli.common, a),
+        Command::Detector(a) => commands::detector::run(&cli.common, a),
         Command::BenchSink(a) => commands::bench::sink(&cli.common, a),
     };
     if let Err(e) = result {

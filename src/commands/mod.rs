@@ -8,6 +8,7 @@ pub mod bench_fuzz;
 pub mod bench_net;
 pub mod bench_sac;
 pub mod config;
+pub mod detector;
 pub mod eval;
 pub mod in_process;
 pub mod learner;

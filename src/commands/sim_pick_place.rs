@@ -224,5 +224,48 @@ pub fn bench(
         steps_per_s(&stereo, true, (n / 4).max(5), seed),
         "steps/s",
     );
+    emit("pp_detect_ms", detect_ms(cfg, seed, (n / 20).max(3))?, "ms");
     Ok(())
+}
+
+/// The centre-point detector on one stereo frame pair (both views in one batch, score
+/// map decoded), milliseconds: fresh weights, since the cost does not depend on them.
+fn detect_ms(cfg: &PickPlaceSimConfig, seed: u64, reps: usize) -> anyhow::Result<f64> {
+    use armada_nets::detector::{CentreNet, FrameRef, decode, input};
+    let mut env = PickPlaceEnv::new(cfg, seed);
+    env.reset(seed);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let frames: Vec<_> = env
+        .stereo
+        .cameras
+        .iter()
+        .map(|c| c.render(&env.scene, 0.0, &mut rng))
+        .collect();
+    let refs: Vec<FrameRef> = frames
+        .iter()
+        .map(|f| FrameRef {
+            width: f.width as usize,
+            height: f.height as usize,
+            colour: &f.colour,
+            depth: &f.depth,
+        })
+        .collect();
+    let vars = candle_nn::VarMap::new();
+    let dev = candle_core::Device::Cpu;
+    let net = CentreNet::new(armada_nets::seeded_init::seeded_builder(
+        &vars,
+        seed,
+        candle_core::DType::F32,
+        &dev,
+    ))?;
+    let pass = || -> anyhow::Result<usize> {
+        let y = net.forward(&input(&refs, &dev)?)?;
+        Ok(decode(&y.get(0)?, 0.3)?.len() + decode(&y.get(1)?, 0.3)?.len())
+    };
+    pass()?;
+    let t0 = Instant::now();
+    for _ in 0..reps {
+        pass()?;
+    }
+    Ok(t0.elapsed().as_secs_f64() * 1e3 / reps as f64)
 }

@@ -176,6 +176,67 @@ fn bench_fuzz_finds_no_panic() {
 
 /// `sim dataset`: both cameras of each scene, one label file per image whose lines are
 /// YOLO pose labels in [0, 1], the dataset file, the preview; and clear errors.
+/// `detector train` on a small dataset: weights, per-epoch figures and the curve are
+/// written; a malformed label line is refused with its file and line.
+#[test]
+fn detector_train_writes_weights_and_curve_and_refuses_bad_labels() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    let det = dir.path().join("det");
+    let (ok, _, err) = run(&[
+        "--metrics-addr",
+        "",
+        "sim",
+        "dataset",
+        "--out",
+        data.to_str().unwrap(),
+        "--images",
+        "8",
+        "--max-expert-steps",
+        "0",
+        "--val-fraction",
+        "0.25",
+    ]);
+    assert!(ok, "{err}");
+    let train = |out: &std::path::Path| {
+        run(&[
+            "--metrics-addr",
+            "",
+            "detector",
+            "train",
+            "--data",
+            data.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--epochs",
+            "2",
+            "--batch",
+            "3",
+        ])
+    };
+    let (ok, text, err) = train(&det);
+    assert!(ok, "{err}");
+    assert!(text.contains("val mAP@0.5"), "{text}");
+    assert!(err.contains("[epoch 2/2, step 2/2]"), "{err}");
+    assert!(det.join("detector.safetensors").is_file());
+    assert!(det.join("detector-curve.png").is_file());
+    let records: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(det.join("training.json")).unwrap()).unwrap();
+    let records = records.as_array().unwrap();
+    assert_eq!(records.len(), 2);
+    assert!(records[1]["train_loss"].as_f64().unwrap().is_finite());
+    assert!(records[1]["val_map50"].as_f64().unwrap() >= 0.0);
+    // A label line with a missing field.
+    let labels = data.join("labels").join("train").join("000000_0.txt");
+    std::fs::write(&labels, "0 0.5 0.5 0.1\n").unwrap();
+    let (ok, _, err) = train(&dir.path().join("det2"));
+    assert!(!ok);
+    assert!(
+        err.contains("000000_0.txt line 1") && err.contains("expected 8 fields"),
+        "{err}"
+    );
+}
+
 #[test]
 fn sim_dataset_writes_labelled_renders() {
     let dir = tempfile::tempdir().unwrap();

@@ -9,6 +9,7 @@
 //! - [`rotation`]: input/output rotation by precomputed gather indices (no grid_sample).
 //! - [`layers`]: convolution (1×1 as matmul, 3×3 through im2col), normalisation, pooling
 //!   with the backward passes candle 0.11 lacks.
+//! - [`detector`]: a centre-point object detector for the pick-place cameras.
 //! - [`sac`]: the pick-place SAC actor and twin critics over a CNN + MLP extractor.
 //! - [`adam`]: Adam with checkpointable moments.
 //! - [`sgd`]: SGD with momentum and weight decay (PyTorch semantics).
@@ -21,6 +22,7 @@ pub mod augment;
 pub mod checkpoint;
 pub mod dense_block;
 pub mod densenet;
+pub mod detector;
 pub mod layers;
 pub mod network_id;
 pub mod push_grasp;
