@@ -370,6 +370,29 @@ pub enum DetectorCommand {
     /// Train the detector from scratch on a dataset of `armada sim dataset`; writes
     /// detector.safetensors, training.json and a loss/mAP curve PNG to --out.
     Train(DetectorTrainArgs),
+    /// Test stereo perception with the detector (and the colour blob detector beside
+    /// it) on fresh scenes: mAP@0.5 per camera, objects matched across the cameras,
+    /// 3-D error of the top-face centre, detector time per frame pair.
+    Eval(DetectorEvalArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct DetectorEvalArgs {
+    /// The weights (default: sim.pick-place.detector_weights).
+    #[arg(long, value_name = "FILE")]
+    pub weights: Option<PathBuf>,
+    /// Scenes per appearance (seeds from --seed, away from the dataset's).
+    #[arg(long, default_value_t = 50)]
+    pub scenes: usize,
+    /// Objects per scene, 1–5.
+    #[arg(long, default_value_t = 5)]
+    pub objects: usize,
+    /// Appearances to test, comma-separated.
+    #[arg(long, value_parser = parse_appearance, value_delimiter = ',', default_value = "same-colour,textured", value_name = "LOOK,…")]
+    pub appearance: Vec<ObjectAppearance>,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Args, Debug)]

@@ -4,6 +4,7 @@
 //! - [`sim`], [`robot`], [`tasks`]: the physics scenes and environments (crate
 //!   `armada-envs`, re-exported);
 //! - [`policy`]: ε-greedy over Q maps;
+//! - [`detector`]: the learned pick-place detector behind the environment's trait;
 //! - [`eval`]: one evaluator for both tasks' tests, their metrics and test policies;
 //! - [`pacing`]: holds an actor to the learner's updates per environment step;
 //! - [`actor_loop`]: the actor skeleton of both tasks (weights, pacing, adder, stop);
@@ -14,6 +15,7 @@
 
 pub mod actor_loop;
 pub mod adder;
+pub mod detector;
 pub mod error;
 pub mod eval;
 pub mod pacing;

@@ -38,6 +38,7 @@ const MAX_LABELS: usize = 64;
 pub fn run(common: &CommonArgs, args: &DetectorArgs) -> anyhow::Result<()> {
     match &args.command {
         DetectorCommand::Train(a) => train(common, a),
+        DetectorCommand::Eval(a) => crate::commands::detector_eval::run(common, a),
     }
 }
 

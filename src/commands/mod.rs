@@ -9,6 +9,7 @@ pub mod bench_net;
 pub mod bench_sac;
 pub mod config;
 pub mod detector;
+pub mod detector_eval;
 pub mod eval;
 pub mod in_process;
 pub mod learner;

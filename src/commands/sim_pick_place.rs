@@ -29,7 +29,7 @@ fn check(cfg: &PickPlaceSimConfig) -> anyhow::Result<()> {
 /// `policy_image.png` (64×64) and `policy_image_x4.png`, and prints the 3-D errors.
 pub fn snapshot(cfg: &PickPlaceSimConfig, seed: u64, out: &Path) -> anyhow::Result<()> {
     check(cfg)?;
-    let mut env = PickPlaceEnv::new(cfg, seed);
+    let mut env = armada_actor::detector::pick_place_env(cfg, seed).map_err(anyhow::Error::msg)?;
     let obs = env.reset(seed);
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed);

@@ -226,6 +226,53 @@ fn detector_train_writes_weights_and_curve_and_refuses_bad_labels() {
     assert_eq!(records.len(), 2);
     assert!(records[1]["train_loss"].as_f64().unwrap().is_finite());
     assert!(records[1]["val_map50"].as_f64().unwrap() >= 0.0);
+    // Its stereo test on fresh scenes runs and reports both detectors per appearance.
+    let weights = det.join("detector.safetensors");
+    let (ok, text, err) = run(&[
+        "--metrics-addr",
+        "",
+        "detector",
+        "eval",
+        "--weights",
+        weights.to_str().unwrap(),
+        "--scenes",
+        "1",
+        "--objects",
+        "2",
+        "--json",
+    ]);
+    assert!(ok, "{err}");
+    let report: serde_json::Value = serde_json::from_str(text.trim()).unwrap();
+    let looks = report["appearances"].as_array().unwrap();
+    assert_eq!(looks.len(), 2, "{text}");
+    assert_eq!(looks[0]["appearance"], "same-colour");
+    assert!(
+        looks[1]["colour_blobs"]["objects"].as_u64().is_some(),
+        "{text}"
+    );
+    // The environment takes its object positions from it.
+    let (ok, _, err) = run(&[
+        "--metrics-addr",
+        "",
+        "--task",
+        "pick-place",
+        "--set",
+        "sim.pick-place.object_source=\"detector\"",
+        "--set",
+        &format!(
+            "sim.pick-place.detector_weights={:?}",
+            weights.to_str().unwrap()
+        ),
+        "eval",
+        "--policy",
+        "heuristic",
+        "--episodes",
+        "1",
+        "--no-pictures",
+        "--out",
+        dir.path().join("expert").to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
     // A label line with a missing field.
     let labels = data.join("labels").join("train").join("000000_0.txt");
     std::fs::write(&labels, "0 0.5 0.5 0.1\n").unwrap();

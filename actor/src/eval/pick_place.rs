@@ -64,15 +64,17 @@ pub struct PickPlaceTest<'p> {
 }
 
 impl<'p> PickPlaceTest<'p> {
-    pub fn new(spec: &EpisodeSpec, policy: &'p mut EpisodePolicy) -> Self {
-        let mut env = PickPlaceEnv::new(&spec.sim, spec.seed);
+    /// The test; fails only when `object_source = "detector"` has no loadable weights.
+    pub fn new(spec: &EpisodeSpec, policy: &'p mut EpisodePolicy) -> Result<Self, EvalError> {
+        let mut env =
+            crate::detector::pick_place_env(&spec.sim, spec.seed).map_err(EvalError::Policy)?;
         env.render_image = matches!(policy, EpisodePolicy::Learned(_));
         env.record_hand_trace(true);
-        Self {
+        Ok(Self {
             spec: spec.clone(),
             policy,
             env,
-        }
+        })
     }
 }
 
@@ -143,7 +145,7 @@ mod tests {
             seed: 3,
         };
         let run = |p: &mut EpisodePolicy| {
-            let mut test = PickPlaceTest::new(&spec, p);
+            let mut test = PickPlaceTest::new(&spec, p).unwrap();
             evaluate::<_, EvalError>(&mut test, &mut |_| Ok(()), &mut |_, _| Ok(()), &|| false)
                 .unwrap()
         };

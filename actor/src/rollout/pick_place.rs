@@ -264,7 +264,8 @@ pub fn run_pick_place(
         &armada_nets::default_device(),
     )?;
     let mut rng = actor_rng(cfg, opts.index);
-    let mut env = PickPlaceEnv::new(sim, rng.random());
+    let mut env =
+        crate::detector::pick_place_env(sim, rng.random()).map_err(RolloutError::Config)?;
     let obs = env.reset(rng.random());
     let stop = opts.stop.clone();
     let mut actor = PickPlaceActor {

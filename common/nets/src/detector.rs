@@ -1,6 +1,6 @@
 //! A centre-point object detector for the pick-place stereo cameras ("Objects as
 //! Points", Zhou et al. 2019, sized for one CPU core): five 3×3 convolutions take an
-//! RGB-D frame to a map at 1/8 of its resolution, and a 1×1 head predicts per cell
+//! RGB-D frame, averaged to half its resolution, to a map at 1/16 of it, and a 1×1 head predicts per cell
 //! the score that an object's anchor point (its top-face centre) lies in the cell,
 //! that point's offset inside the cell, and the object's box as distances from the
 //! point. Colour is one input among four: objects of one colour, random colours or
@@ -8,21 +8,27 @@
 //!
 //! Training ([`targets`], [`loss`]): Gaussian score targets around each anchor
 //! cell and CenterNet's penalty-reduced focal loss; L1 on the offset and the log box
-//! distances at the anchor cells. Inference ([`CentreNet::detect`]): the local maxima
-//! of the score map above a threshold. [`average_precision`] is the VOC all-point AP
+//! distances at the anchor cells and their neighbours. Inference
+//! ([`CentreNet::detect`]): the cells above a score threshold, one per predicted
+//! anchor. [`average_precision`] is the VOC all-point AP
 //! at an IoU threshold (mAP@0.5 with one class).
 
 use super::layers::Conv;
 use candle_core::{Device, Result, Tensor};
 use candle_nn::{Init, VarBuilder};
 
-/// Output stride: one score cell per 8 × 8 pixels.
-pub const STRIDE: usize = 8;
+/// The input is the frame averaged over blocks of this many pixels square: the
+/// network sees 160 × 120 of a 320 × 240 camera (the top face that locates an object
+/// is then found at full resolution, from depth: see the pick-place perception).
+pub const INPUT_POOL: usize = 2;
+/// Output stride in frame pixels: one score cell per 16 × 16 (8 × 8 of the input).
+pub const STRIDE: usize = 16;
 /// Input planes: red, green, blue, depth.
 pub const IN_CHANNELS: usize = 4;
 /// Output planes: score logit, offset (x, y), log box distances (left, top, right, bottom).
 pub const OUT_CHANNELS: usize = 7;
-/// The trunk's 3×3 convolutions: (output channels, stride). Receptive field 47 px.
+/// The trunk's 3×3 convolutions: (output channels, stride). Receptive field 47 input
+/// pixels (94 frame pixels).
 const TRUNK: [(usize, usize); 5] = [(16, 2), (32, 2), (48, 2), (48, 1), (48, 1)];
 /// Depth the input's depth plane is centred on, metres (the cameras look at the trays
 /// from about 0.8 m), and its scale.
@@ -30,6 +36,9 @@ const DEPTH_CENTRE: f32 = 0.8;
 const DEPTH_SCALE: f32 = 0.2;
 /// The input value of a pixel whose ray hits nothing.
 const NO_DEPTH: f32 = 3.0;
+/// Detections whose anchors lie closer than this are one object, frame pixels (two
+/// objects' top-face centres lie farther apart in any view of the trays).
+const MIN_SEPARATION: f32 = 10.0;
 /// Weight of the box-distance loss against the score and offset losses.
 const BOX_WEIGHT: f64 = 0.5;
 /// Score probabilities are kept inside [ε, 1 − ε] in the loss.
@@ -128,40 +137,75 @@ impl CentreNet {
     }
 }
 
-/// The network's input for a batch of frames of one size: colour scaled to [−0.5,
-/// 0.5], depth centred on 0.8 m in units of 0.2 m, misses at 3.
+/// The network with the weights of a `detector.safetensors` file's bytes; `origin`
+/// names the file in errors (a missing or misshapen tensor is an error, not a panic).
+pub fn load(
+    bytes: &[u8],
+    origin: &str,
+) -> std::result::Result<CentreNet, crate::checkpoint::CheckpointError> {
+    let corrupt = |reason: String| crate::checkpoint::CheckpointError::Corrupt {
+        origin: origin.into(),
+        reason,
+    };
+    let tensors: std::collections::HashMap<String, Tensor> =
+        crate::checkpoint::from_bytes(bytes, origin)?
+            .into_iter()
+            .collect();
+    let vb = VarBuilder::from_tensors(tensors, candle_core::DType::F32, &Device::Cpu);
+    CentreNet::new(vb).map_err(|e| corrupt(format!("not a detector's weights: {e}")))
+}
+
+/// The network's input for a batch of frames of one size, each 2 × 2 block of pixels
+/// averaged into one ([`INPUT_POOL`]): colour scaled to [−0.5, 0.5], depth centred on
+/// 0.8 m in units of 0.2 m, misses at 3. (An odd last row or column is dropped.)
 pub fn input(frames: &[FrameRef], device: &Device) -> Result<Tensor> {
     let Some(first) = frames.first() else {
         return Err(candle_core::Error::Msg("no frames".into()));
     };
     let (w, h) = (first.width, first.height);
-    let plane = w * h;
+    let (pw, ph) = (w / INPUT_POOL, h / INPUT_POOL);
+    if pw == 0 || ph == 0 {
+        return Err(candle_core::Error::Msg(format!(
+            "a {w}×{h} frame is too small"
+        )));
+    }
+    let plane = pw * ph;
     let mut data = vec![0f32; frames.len() * IN_CHANNELS * plane];
+    let share = 1.0 / (INPUT_POOL * INPUT_POOL) as f32;
     for (n, f) in frames.iter().enumerate() {
-        if f.width != w || f.height != h || f.colour.len() != 3 * plane || f.depth.len() != plane {
+        if f.width != w || f.height != h || f.colour.len() != 3 * w * h || f.depth.len() != w * h {
             return Err(candle_core::Error::Msg(format!(
                 "frame {n} is not a {w}×{h} RGB-D frame like the first"
             )));
         }
         let base = n * IN_CHANNELS * plane;
-        for p in 0..plane {
-            for c in 0..3 {
-                data[base + c * plane + p] = f.colour[3 * p + c] as f32 / 255.0 - 0.5;
+        for v in 0..ph * INPUT_POOL {
+            for u in 0..pw * INPUT_POOL {
+                let (p, q) = (v * w + u, (v / INPUT_POOL) * pw + u / INPUT_POOL);
+                for c in 0..3 {
+                    data[base + c * plane + q] +=
+                        share * (f.colour[3 * p + c] as f32 / 255.0 - 0.5);
+                }
+                let d = f.depth[p];
+                data[base + 3 * plane + q] += share
+                    * if d > 0.0 {
+                        ((d - DEPTH_CENTRE) / DEPTH_SCALE).clamp(-NO_DEPTH, NO_DEPTH)
+                    } else {
+                        NO_DEPTH
+                    };
             }
-            let d = f.depth[p];
-            data[base + 3 * plane + p] = if d > 0.0 {
-                ((d - DEPTH_CENTRE) / DEPTH_SCALE).clamp(-NO_DEPTH, NO_DEPTH)
-            } else {
-                NO_DEPTH
-            };
         }
     }
-    Tensor::from_vec(data, (frames.len(), IN_CHANNELS, h, w), device)
+    Tensor::from_vec(data, (frames.len(), IN_CHANNELS, ph, pw), device)
 }
 
 /// Output map size of a `width × height` frame: (rows, cols).
 pub fn map_size(width: usize, height: usize) -> (usize, usize) {
-    let side = |n: usize| TRUNK.iter().fold(n, |n, &(_, s)| (n - 1) / s + 1);
+    let side = |n: usize| {
+        TRUNK
+            .iter()
+            .fold(n / INPUT_POOL, |n, &(_, s)| (n.max(1) - 1) / s + 1)
+    };
     (side(height), side(width))
 }
 
@@ -171,10 +215,15 @@ pub struct Targets {
     pub score: Tensor,
     /// 1 at the anchor cells, else 0.
     pub anchors: Tensor,
-    /// Offset (2) and log box distances (4) at the anchor cells.
+    /// 1 where the regression is trained: each anchor cell and its 8 neighbours (a
+    /// cell two objects share goes to the one whose anchor is nearer).
+    pub regressed: Tensor,
+    /// Offset from the cell (2) and log box distances (4) where `regressed`.
     pub regression: Tensor,
-    /// Number of anchors in the batch (at least 1, the loss's normaliser).
+    /// Number of anchors in the batch (at least 1, the score loss's normaliser).
     pub count: f64,
+    /// Number of regressed cells (at least 1).
+    pub regressed_count: f64,
 }
 
 /// Where a label falls in the map: (row, col) of its anchor cell.
@@ -196,6 +245,9 @@ pub fn targets(
     let plane = rows * cols;
     let mut score = vec![0f32; n * plane];
     let mut anchors = vec![0f32; n * plane];
+    let mut regressed = vec![0f32; n * plane];
+    // Distance from each regressed cell's centre to the anchor it was given, pixels.
+    let mut owner = vec![f32::MAX; n * plane];
     let mut reg = vec![0f32; n * 6 * plane];
     let mut count = 0usize;
     let s = STRIDE as f32;
@@ -231,30 +283,48 @@ pub fn targets(
                 l.bbox[2] - l.anchor[0],
                 l.bbox[3] - l.anchor[1],
             ];
-            let values = [
-                l.anchor[0] / s - c as f32,
-                l.anchor[1] / s - r as f32,
-                (dist[0].max(1.0) / s).ln(),
-                (dist[1].max(1.0) / s).ln(),
-                (dist[2].max(1.0) / s).ln(),
-                (dist[3].max(1.0) / s).ln(),
-            ];
-            for (k, v) in values.iter().enumerate() {
-                reg[(b * 6 + k) * plane + i] = *v;
+            for (dr, dc) in (-1i64..=1).flat_map(|dr| (-1i64..=1).map(move |dc| (dr, dc))) {
+                let (rr, cc) = (r as i64 + dr, c as i64 + dc);
+                if rr < 0 || cc < 0 || rr >= rows as i64 || cc >= cols as i64 {
+                    continue;
+                }
+                let (rr, cc) = (rr as usize, cc as usize);
+                let j = rr * cols + cc;
+                let centre = [(cc as f32 + 0.5) * s, (rr as f32 + 0.5) * s];
+                let d = (centre[0] - l.anchor[0]).hypot(centre[1] - l.anchor[1]);
+                if d >= owner[b * plane + j] {
+                    continue;
+                }
+                owner[b * plane + j] = d;
+                regressed[b * plane + j] = 1.0;
+                let values = [
+                    l.anchor[0] / s - cc as f32,
+                    l.anchor[1] / s - rr as f32,
+                    (dist[0].max(1.0) / s).ln(),
+                    (dist[1].max(1.0) / s).ln(),
+                    (dist[2].max(1.0) / s).ln(),
+                    (dist[3].max(1.0) / s).ln(),
+                ];
+                for (k, v) in values.iter().enumerate() {
+                    reg[(b * 6 + k) * plane + j] = *v;
+                }
             }
         }
     }
+    let regressed_count = regressed.iter().sum::<f32>().max(1.0) as f64;
     Ok(Targets {
         score: Tensor::from_vec(score, (n, 1, rows, cols), dev)?,
         anchors: Tensor::from_vec(anchors, (n, 1, rows, cols), dev)?,
+        regressed: Tensor::from_vec(regressed, (n, 1, rows, cols), dev)?,
         regression: Tensor::from_vec(reg, (n, 6, rows, cols), dev)?,
         count: count.max(1) as f64,
+        regressed_count,
     })
 }
 
 /// The loss of one batch's output `y` (N, 7, rows, cols): (total, score part, box part).
 /// Score: CenterNet's focal loss (α = 2, β = 4) per anchor; box: L1 on the offset and
-/// the log distances at the anchors, the distances weighted by 0.5.
+/// the log distances at the regressed cells (per cell), the distances weighted by 0.5.
 pub fn loss(y: &Tensor, t: &Targets) -> Result<(Tensor, f32, f32)> {
     let logit = y.narrow(1, 0, 1)?;
     let p = candle_nn::ops::sigmoid(&logit)?.clamp(PROB_EPS, 1.0 - PROB_EPS)?;
@@ -267,50 +337,49 @@ pub fn loss(y: &Tensor, t: &Targets) -> Result<(Tensor, f32, f32)> {
     let neg_term = ((p.sqr()? * (&one - &p)?.log()?)? * reduce)?.broadcast_mul(&neg)?;
     let score = ((pos_term + neg_term)?.sum_all()? / -t.count)?;
     let pred = y.narrow(1, 1, 6)?;
-    let diff = (pred - &t.regression)?.abs()?.broadcast_mul(pos)?;
+    let diff = (pred - &t.regression)?.abs()?.broadcast_mul(&t.regressed)?;
     let offset = diff.narrow(1, 0, 2)?.sum_all()?;
     let dist = diff.narrow(1, 2, 4)?.sum_all()?;
-    let boxes = ((offset + (dist * BOX_WEIGHT)?)? / t.count)?;
+    let boxes = ((offset + (dist * BOX_WEIGHT)?)? / t.regressed_count)?;
     let total = (&score + &boxes)?;
     Ok((total, score.to_scalar::<f32>()?, boxes.to_scalar::<f32>()?))
 }
 
-/// The detections in one frame's output `y` (7, rows, cols): every cell whose score
-/// is above `threshold` and not below any of its 8 neighbours', strongest first.
+/// The detections in one frame's output `y` (7, rows, cols), strongest first: every
+/// cell whose score is above `threshold`, unless a stronger one already put its
+/// anchor within [`MIN_SEPARATION`] of this one's (neighbouring cells of one object
+/// predict the same anchor; two objects in neighbouring cells do not).
 pub fn decode(y: &Tensor, threshold: f32) -> Result<Vec<Detected>> {
     let (_, rows, cols) = y.dims3()?;
     let v: Vec<Vec<f32>> = y.flatten_from(1)?.to_vec2()?;
-    let prob = |r: usize, c: usize| 1.0 / (1.0 + (-v[0][r * cols + c]).exp());
     let s = STRIDE as f32;
-    let mut out = vec![];
-    for r in 0..rows {
-        for c in 0..cols {
-            let p = prob(r, c);
-            if p < threshold {
-                continue;
-            }
-            let peak = (r.saturating_sub(1)..(r + 2).min(rows))
-                .flat_map(|rr| (c.saturating_sub(1)..(c + 2).min(cols)).map(move |cc| (rr, cc)))
-                .all(|(rr, cc)| (rr, cc) == (r, c) || prob(rr, cc) <= p);
-            if !peak {
-                continue;
-            }
-            let i = r * cols + c;
-            let anchor = [(c as f32 + v[1][i]) * s, (r as f32 + v[2][i]) * s];
-            let d = |k: usize| v[k][i].clamp(-8.0, 8.0).exp() * s;
-            out.push(Detected {
-                anchor,
-                bbox: [
-                    anchor[0] - d(3),
-                    anchor[1] - d(4),
-                    anchor[0] + d(5),
-                    anchor[1] + d(6),
-                ],
-                score: p,
-            });
+    let mut cells: Vec<(usize, f32)> = (0..rows * cols)
+        .map(|i| (i, 1.0 / (1.0 + (-v[0][i]).exp())))
+        .filter(|&(_, p)| p >= threshold)
+        .collect();
+    cells.sort_by(|a, b| b.1.total_cmp(&a.1));
+    let mut out: Vec<Detected> = vec![];
+    for (i, p) in cells {
+        let (r, c) = (i / cols, i % cols);
+        let anchor = [(c as f32 + v[1][i]) * s, (r as f32 + v[2][i]) * s];
+        let taken = out
+            .iter()
+            .any(|d| (d.anchor[0] - anchor[0]).hypot(d.anchor[1] - anchor[1]) < MIN_SEPARATION);
+        if taken {
+            continue;
         }
+        let d = |k: usize| v[k][i].clamp(-8.0, 8.0).exp() * s;
+        out.push(Detected {
+            anchor,
+            bbox: [
+                anchor[0] - d(3),
+                anchor[1] - d(4),
+                anchor[0] + d(5),
+                anchor[1] + d(6),
+            ],
+            score: p,
+        });
     }
-    out.sort_by(|a, b| b.score.total_cmp(&a.score));
     Ok(out)
 }
 
@@ -392,22 +461,28 @@ mod tests {
         }
     }
 
-    /// An output map that holds exactly the targets: logit +10 at anchors, −10 elsewhere.
+    /// An output map that holds exactly the targets, every regressed cell scoring
+    /// high (logit +10 there, −10 elsewhere): one detection per object must remain.
     fn perfect_output(t: &Targets) -> Tensor {
-        let logit = ((t.anchors.clone() * 20.0).unwrap() - 10.0).unwrap();
+        let logit = ((t.regressed.clone() * 20.0).unwrap() - 10.0).unwrap();
         Tensor::cat(&[&logit, &t.regression], 1).unwrap()
     }
 
     #[test]
     fn decoding_the_targets_gives_back_the_labels() {
         let (rows, cols) = map_size(320, 240);
-        assert_eq!((rows, cols), (30, 40));
-        let ls = vec![label(100.3, 60.7, 12.0), label(210.0, 180.5, 20.0)];
+        assert_eq!((rows, cols), (15, 20));
+        // The first two in neighbouring cells, 18 px apart.
+        let ls = vec![
+            label(100.3, 60.7, 8.0),
+            label(118.3, 60.7, 8.0),
+            label(210.0, 180.5, 20.0),
+        ];
         let t = targets(std::slice::from_ref(&ls), rows, cols, &Device::Cpu).unwrap();
-        assert_eq!(t.count, 2.0);
+        assert_eq!(t.count, 3.0);
         let y = perfect_output(&t);
         let found = decode(&y.get(0).unwrap(), 0.5).unwrap();
-        assert_eq!(found.len(), 2);
+        assert_eq!(found.len(), 3, "{found:?}");
         for l in &ls {
             let d = found
                 .iter()
@@ -419,7 +494,15 @@ mod tests {
             }
         }
         // The perfect output costs (almost) nothing; a blank one costs more.
-        let (_, score, boxes) = loss(&y, &t).unwrap();
+        let exact = Tensor::cat(
+            &[
+                &((t.anchors.clone() * 20.0).unwrap() - 10.0).unwrap(),
+                &t.regression,
+            ],
+            1,
+        )
+        .unwrap();
+        let (_, score, boxes) = loss(&exact, &t).unwrap();
         assert!(score < 1e-3 && boxes < 1e-4, "{score} {boxes}");
         let (_, blank, _) = loss(&y.zeros_like().unwrap(), &t).unwrap();
         assert!(blank > 1.0, "{blank}");

@@ -125,7 +125,7 @@ pub fn run(mut cfg: Config, common: &CommonArgs, args: &EvalArgs) -> anyhow::Res
         Ok(())
     };
     let outcomes = evaluate(
-        &mut PickPlaceTest::new(&spec, &mut policy),
+        &mut PickPlaceTest::new(&spec, &mut policy)?,
         &mut |_| Ok(()),
         &mut on_episode,
         &crate::smoke::expired,

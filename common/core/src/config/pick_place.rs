@@ -51,6 +51,9 @@ pub enum ObjectAppearance {
 pub enum ObjectSource {
     /// Two calibrated cameras, blob detection, epipolar matching, triangulation.
     Stereo,
+    /// The same cameras with the learned detector of `armada detector train`
+    /// (`detector_weights`): no colour needed.
+    Detector,
     /// The simulator's object pose.
     GroundTruth,
 }
@@ -133,6 +136,8 @@ pub struct PickPlaceSimConfig {
     /// perception runs while no object is held.
     pub object_source: ObjectSource,
     pub perception_every: usize,
+    /// With `object_source = "detector"`: the weights `armada detector train` wrote.
+    pub detector_weights: String,
     /// Stage 0 → 1: hand within this horizontal distance of the object, and between
     /// these heights above its top face, metres (the seed: "hovers above the target";
     /// the scripted controller centres the hand before it descends).
@@ -201,6 +206,7 @@ impl Default for PickPlaceSimConfig {
             randomise_backdrop: true,
             object_source: ObjectSource::Stereo,
             perception_every: 10,
+            detector_weights: "runs/detector/detector.safetensors".into(),
             approach_radius: 0.05,
             approach_height: [0.02, 0.15],
             lift_height: 0.05,

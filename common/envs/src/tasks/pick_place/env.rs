@@ -10,7 +10,7 @@
 
 use super::expert::{ExpertView, Phase, ScriptedController, wall_safe_yaw};
 use super::layout::{Tray, build_scene, trays};
-use super::perception::{ObjectEstimate, StereoRig};
+use super::perception::{Detector, ObjectEstimate, PointDetector, StereoRig};
 use super::state::{ACTION_DIM, STATE_DIM, StateParts, pack};
 use crate::robot::panda::DlsSettings;
 use crate::sim::camera::{Camera, look_at};
@@ -159,13 +159,23 @@ fn lowest(scene: &Scene, id: u32) -> Option<f64> {
 }
 
 impl PickPlaceEnv {
+    /// The learned detector that `object_source = "detector"` uses (the actor loads
+    /// it; without one that source finds nothing).
+    pub fn set_point_detector(&mut self, model: std::sync::Arc<dyn PointDetector>) {
+        self.stereo.learned = Some(model);
+    }
+
     /// Builds the environment (calibrating the stereo cameras once) and resets it.
     pub fn new(cfg: &PickPlaceSimConfig, seed: u64) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let scene = build_scene(cfg, &mut rng);
         let mut scene = scene;
         let rig = Self::build_rig(cfg, &mut scene);
-        let stereo = StereoRig::calibrated(cfg, stereo_cameras(cfg));
+        let mut stereo = StereoRig::calibrated(cfg, stereo_cameras(cfg));
+        if cfg.object_source == ObjectSource::Detector {
+            // The model itself comes from the caller: `set_point_detector`.
+            stereo.detector = Detector::Learned;
+        }
         let mut env = Self {
             cfg: cfg.clone(),
             scene,
@@ -309,18 +319,23 @@ impl PickPlaceEnv {
         let truth = ObjectEstimate::ground_truth(&self.scene, t.id);
         self.estimate = match self.cfg.object_source {
             ObjectSource::GroundTruth => truth,
-            ObjectSource::Stereo => {
+            ObjectSource::Stereo | ObjectSource::Detector => {
                 let found = self.stereo.locate(&self.scene, &mut self.rng);
-                // Follow the estimate nearest the previous one (or the true target's
-                // colour when starting): the state tracks one object.
+                // Follow the estimate nearest the previous one: the state tracks one
+                // object. When starting, which object is the target is the
+                // simulator's choice: the blob detector picks by the target's colour,
+                // the learned one (colour identifies nothing) the estimate nearest
+                // the target; its position is perception's either way.
                 let colour = self.scene.object(t.id).map(|o| o.colour);
                 let prev = self.estimate.map(|e| e.centre);
+                let source = self.cfg.object_source;
                 found
                     .into_iter()
                     .min_by(|a, b| {
-                        let key = |e: &ObjectEstimate| match prev {
-                            Some(p) => (e.centre - p).norm(),
-                            None => colour.map_or(0.0, |c| colour_distance(c, e.colour)),
+                        let key = |e: &ObjectEstimate| match (prev, source, truth) {
+                            (Some(p), _, _) => (e.centre - p).norm(),
+                            (None, ObjectSource::Detector, Some(t)) => (e.centre - t.centre).norm(),
+                            _ => colour.map_or(0.0, |c| colour_distance(c, e.colour)),
                         };
                         key(a).total_cmp(&key(b))
                     })

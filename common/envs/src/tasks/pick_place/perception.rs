@@ -1,7 +1,8 @@
 //! Object positions from two calibrated cameras: detections in each view (from the
-//! segmentation mask, or without ground truth from a colour-and-depth blob detector),
-//! matching across views by the epipolar constraint plus colour and an optimal
-//! assignment, and DLT triangulation.
+//! segmentation mask, or without ground truth from a colour-and-depth blob detector
+//! or a learned detector's points), matching across views by the epipolar constraint
+//! plus colour (blobs) or the distance between the views' depth-derived top faces
+//! (learned points) and an optimal assignment, and DLT triangulation.
 //!
 //! What is triangulated is the centre of each object's top face: its image point is
 //! the centroid of the blob pixels whose depth puts them within `TOP_BAND` of the
@@ -32,6 +33,13 @@ const MAX_EPIPOLAR_PX: f64 = 4.0;
 /// Weight of colour distance (0–441) against epipolar distance (pixels) in matching.
 const COLOUR_WEIGHT: f64 = 0.05;
 
+/// Weight of the distance between the two views' back-projected top faces
+/// (millimetres) against epipolar distance (pixels) in matching learned detections.
+const GEOMETRY_WEIGHT: f64 = 0.2;
+/// Learned detections whose top faces lie farther apart than this are not matched,
+/// metres.
+const MAX_FACE_DISTANCE: f64 = 0.03;
+
 /// How image points are found.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
@@ -41,6 +49,25 @@ pub enum Detector {
     /// Colour and depth only: no simulator ground truth.
     #[default]
     Blob,
+    /// A learned model's image points ([`PointDetector`], set in
+    /// [`StereoRig::learned`]); the top face is grown from each point over depth.
+    Learned,
+}
+
+/// One object found in an image by a learned model: its top-face centre, box and
+/// score.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImagePoint {
+    pub point: Vector2<f64>,
+    /// `[u0, v0, u1, v1]`, pixels.
+    pub bbox: [f64; 4],
+    pub score: f64,
+}
+
+/// A learned object detector for one camera frame. The actor supplies it (this crate
+/// builds no network code).
+pub trait PointDetector: Send + Sync {
+    fn points(&self, frame: &RgbdFrame) -> Vec<ImagePoint>;
 }
 
 /// An object as perception (or ground truth) sees it.
@@ -104,6 +131,8 @@ pub struct StereoRig {
     pub cameras: [Camera; 2],
     pub calibration: [Option<CalibratedCamera>; 2],
     pub detector: Detector,
+    /// The model of [`Detector::Learned`].
+    pub learned: Option<std::sync::Arc<dyn PointDetector>>,
     pub depth_noise_std: f32,
     /// Height of the surface objects stand on (tray floor), metres.
     pub floor: f64,
@@ -185,6 +214,7 @@ impl StereoRig {
             cameras,
             calibration,
             detector: Detector::Blob,
+            learned: None,
             depth_noise_std: c.depth_noise_std as f32,
             floor: c.tray_floor,
             fundamental,
@@ -196,16 +226,22 @@ impl StereoRig {
         let Some(cal) = &self.calibration[view] else {
             return vec![];
         };
+        if self.detector == Detector::Learned {
+            return self.learned_detections(cal, frame);
+        }
         let (w, h) = (frame.width as usize, frame.height as usize);
         let mut label = vec![usize::MAX; w * h];
         let mut blobs: Vec<Vec<usize>> = vec![];
         let fg = |i: usize| match self.detector {
             Detector::Mask => frame.ids[i] != 0,
-            Detector::Blob => chroma(&frame.colour[i * 3..i * 3 + 3]).0 > MIN_CHROMA,
+            // (Learned detections returned above.)
+            Detector::Blob | Detector::Learned => {
+                chroma(&frame.colour[i * 3..i * 3 + 3]).0 > MIN_CHROMA
+            }
         };
         let same = |a: usize, b: usize| match self.detector {
             Detector::Mask => frame.ids[a] == frame.ids[b],
-            Detector::Blob => {
+            Detector::Blob | Detector::Learned => {
                 let (_, ca) = chroma(&frame.colour[a * 3..a * 3 + 3]);
                 let (_, cb) = chroma(&frame.colour[b * 3..b * 3 + 3]);
                 (ca[0] - cb[0]).hypot(ca[1] - cb[1]) < SAME_COLOUR
@@ -286,6 +322,91 @@ impl StereoRig {
             .collect()
     }
 
+    /// The learned model's objects in one view, each with its top face: the pixels
+    /// of its box connected to its point whose back-projected heights lie within
+    /// `TOP_BAND` of the point's. The image point is that face's centroid (as for
+    /// blobs), or the model's point when fewer than `MIN_BLOB` pixels are found.
+    fn learned_detections(&self, cal: &CalibratedCamera, frame: &RgbdFrame) -> Vec<Detection> {
+        let Some(model) = &self.learned else {
+            tracing::warn!("object_source = \"detector\" without a loaded detector: no detections");
+            return vec![];
+        };
+        let (w, h) = (frame.width as usize, frame.height as usize);
+        let lift = |i: usize| -> Option<Vector3<f64>> {
+            let d = frame.depth[i];
+            (d > 0.0).then(|| back_project(cal, (i % w) as f64, (i / w) as f64, d as f64))?
+        };
+        model
+            .points(frame)
+            .into_iter()
+            .filter_map(|p| {
+                let clamp_u = |x: f64| (x.max(0.0) as usize).min(w - 1);
+                let clamp_v = |x: f64| (x.max(0.0) as usize).min(h - 1);
+                let (u0, v0) = (clamp_u(p.bbox[0] - 2.0), clamp_v(p.bbox[1] - 2.0));
+                let (u1, v1) = (clamp_u(p.bbox[2] + 2.0), clamp_v(p.bbox[3] + 2.0));
+                let (pu, pv) = (clamp_u(p.point.x), clamp_v(p.point.y));
+                // The seed: the nearest pixel with depth within 3 pixels of the point.
+                let seed = (0..=3i64).find_map(|r| {
+                    (-r..=r)
+                        .flat_map(|dv| (-r..=r).map(move |du| (du, dv)))
+                        .filter_map(|(du, dv)| {
+                            let (u, v) = (pu as i64 + du, pv as i64 + dv);
+                            (u >= 0 && v >= 0 && (u as usize) < w && (v as usize) < h)
+                                .then_some(v as usize * w + u as usize)
+                        })
+                        .find(|&i| frame.depth[i] > 0.0)
+                })?;
+                let top = lift(seed)?.z;
+                let inside = |i: usize| {
+                    let (u, v) = (i % w, i / w);
+                    (u0..=u1).contains(&u) && (v0..=v1).contains(&v)
+                };
+                let mut seen = std::collections::HashSet::from([seed]);
+                let mut stack = vec![seed];
+                let mut face: Vec<(usize, Vector3<f64>)> = vec![];
+                while let Some(i) = stack.pop() {
+                    let Some(x) = lift(i) else { continue };
+                    if (x.z - top).abs() > TOP_BAND {
+                        continue;
+                    }
+                    face.push((i, x));
+                    let (u, v) = (i % w, i / w);
+                    let near = [
+                        (u > 0).then(|| i - 1),
+                        (u + 1 < w).then_some(i + 1),
+                        (v > 0).then(|| i - w),
+                        (v + 1 < h).then_some(i + w),
+                    ];
+                    for j in near.into_iter().flatten() {
+                        if inside(j) && seen.insert(j) {
+                            stack.push(j);
+                        }
+                    }
+                }
+                let n = face.len() as f64;
+                let point = if face.len() >= MIN_BLOB {
+                    face.iter().fold(Vector2::zeros(), |a, (i, _)| {
+                        a + Vector2::new((i % w) as f64, (i / w) as f64)
+                    }) / n
+                } else {
+                    p.point
+                };
+                let mut col = [0f64; 3];
+                for (i, _) in &face {
+                    for (k, c) in col.iter_mut().enumerate() {
+                        *c += frame.colour[i * 3 + k] as f64;
+                    }
+                }
+                Some(Detection {
+                    point,
+                    colour: col.map(|v| (v / n.max(1.0)).round() as u8),
+                    pixels: face.len(),
+                    top_points: face.into_iter().map(|(_, x)| x).collect(),
+                })
+            })
+            .collect()
+    }
+
     /// Optimal one-to-one matching of the two views' detections (exhaustive over
     /// assignments: at most a handful of objects), pairs beyond the epipolar limit
     /// rejected.
@@ -293,11 +414,25 @@ impl StereoRig {
         let (Some(f), [Some(c1), Some(c2)]) = (&self.fundamental, &self.calibration) else {
             return vec![];
         };
+        // Colour for blobs (their colour is what found them); for learned detections,
+        // where colour identifies nothing, the distance between the top faces each
+        // camera's depth puts in the world.
+        let learned = self.detector == Detector::Learned;
+        let face = |d: &Detection| -> Option<Vector3<f64>> {
+            (!d.top_points.is_empty()).then(|| {
+                d.top_points.iter().fold(Vector3::zeros(), |s, x| s + x) / d.top_points.len() as f64
+            })
+        };
         let cost = |i: usize, j: usize| -> Option<f64> {
             let e = epipolar_distance(f, &a[i].point, &b[j].point);
-            (e <= MAX_EPIPOLAR_PX).then(|| {
-                e + COLOUR_WEIGHT * crate::sim::shapes::colour_distance(a[i].colour, b[j].colour)
-            })
+            if e > MAX_EPIPOLAR_PX {
+                return None;
+            }
+            if learned {
+                let gap = (face(&a[i])? - face(&b[j])?).norm();
+                return (gap <= MAX_FACE_DISTANCE).then_some(e + GEOMETRY_WEIGHT * gap * 1e3);
+            }
+            Some(e + COLOUR_WEIGHT * crate::sim::shapes::colour_distance(a[i].colour, b[j].colour))
         };
         // Best assignment of a's detections to distinct b's (or to none), maximising
         // the number of pairs, then minimising the cost.
