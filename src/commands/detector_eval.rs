@@ -197,12 +197,18 @@ fn one_appearance(
                     .collect(),
             );
         }
-        // Objects both cameras see, and their true top-face centres.
-        let both: Vec<nalgebra::Vector3<f64>> = truth[0]
+        // Objects both cameras see: their visible pixels in each view and true
+        // top-face centres.
+        let both: Vec<([usize; 2], nalgebra::Vector3<f64>)> = truth[0]
             .iter()
-            .filter(|l| truth[1].iter().any(|r| r.id == l.id))
-            .filter_map(|l| ObjectEstimate::ground_truth(&env.scene, l.id))
-            .map(|t| t.centre + nalgebra::Vector3::new(0.0, 0.0, t.half_height))
+            .filter_map(|l| {
+                let r = truth[1].iter().find(|r| r.id == l.id)?;
+                let t = ObjectEstimate::ground_truth(&env.scene, l.id)?;
+                Some((
+                    [l.pixels, r.pixels],
+                    t.centre + nalgebra::Vector3::new(0.0, 0.0, t.half_height),
+                ))
+            })
             .collect();
         for (k, kind) in [Detector::Learned, Detector::Blob].into_iter().enumerate() {
             env.stereo.detector = kind;
@@ -215,7 +221,7 @@ fn one_appearance(
             f.objects += both.len();
             f.unmatched_detections += d[0].len() + d[1].len() - 2 * matches.len();
             let mut used = vec![false; matches.len()];
-            for top in &both {
+            for (pixels, top) in &both {
                 let best = matches
                     .iter()
                     .enumerate()
@@ -228,6 +234,14 @@ fn one_appearance(
                     used[j] = true;
                     f.matched += 1;
                     f.errors_mm.push(e * 1e3);
+                } else {
+                    tracing::debug!(
+                        scene = s,
+                        detector = ?kind,
+                        "missed the object at {top:?} ({} and {} visible pixels)",
+                        pixels[0],
+                        pixels[1]
+                    );
                 }
             }
             f.wrong_matches += used.iter().filter(|u| !**u).count();
