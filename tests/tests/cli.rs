@@ -134,7 +134,8 @@ fn pick_place_snapshot_and_bench() {
         [
             "pp_steps_per_s",
             "pp_steps_image_per_s",
-            "pp_steps_stereo_per_s"
+            "pp_steps_stereo_per_s",
+            "pp_detect_ms"
         ]
     );
     let (ok, _, err) = run(&[
