@@ -17,14 +17,13 @@ use armada_nets::detector::{
     targets,
 };
 use armada_nets::seeded_init::seeded_builder;
-use candle_core::{DType, Device, Tensor, Var};
+use candle_core::{DType, Device};
 use candle_nn::VarMap;
 use plotters::style::RGBColor;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -254,13 +253,7 @@ fn evaluate(net: &CentreNet, samples: &[Sample]) -> anyhow::Result<(f64, f64, f6
 }
 
 fn save_weights(vars: &VarMap, path: &Path) -> anyhow::Result<()> {
-    let tensors: BTreeMap<String, Tensor> = vars
-        .data()
-        .lock()
-        .map_err(|_| anyhow::anyhow!("the detector's variables are poisoned"))?
-        .iter()
-        .map(|(k, v)| (k.clone(), v.as_tensor().clone()))
-        .collect();
+    let tensors = armada_nets::sac::snapshot(vars)?;
     let bytes = armada_nets::checkpoint::to_bytes(&tensors)?;
     let tmp = path.with_extension("safetensors.tmp");
     std::fs::write(&tmp, bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
@@ -333,16 +326,10 @@ fn train(common: &CommonArgs, args: &DetectorTrainArgs) -> anyhow::Result<()> {
     let dev = Device::Cpu;
     let vars = VarMap::new();
     let net = CentreNet::new(seeded_builder(&vars, cfg.run.seed, DType::F32, &dev))?;
-    let params: Vec<(String, Var)> = {
-        let data = vars
-            .data()
-            .lock()
-            .map_err(|_| anyhow::anyhow!("the detector's variables are poisoned"))?;
-        let mut p: Vec<_> = data.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
-        p.sort_by(|a, b| a.0.cmp(&b.0));
-        p
-    };
-    let mut opt = Adam::new(params, AdamParams::with_lr(args.lr));
+    let mut opt = Adam::new(
+        armada_nets::sac::named_vars(&vars),
+        AdamParams::with_lr(args.lr),
+    );
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.run.seed ^ 0xde7e_c702);
     let steps_per_epoch = train_set.len().div_ceil(args.batch);
     eprintln!(

@@ -557,14 +557,10 @@ mod tests {
         let vars = VarMap::new();
         let vb = seeded_builder(&vars, 3, candle_core::DType::F32, &Device::Cpu);
         let net = CentreNet::new(vb).unwrap();
-        let named: Vec<(String, candle_core::Var)> = vars
-            .data()
-            .lock()
-            .unwrap()
-            .iter()
-            .map(|(k, v)| (k.clone(), v.clone()))
-            .collect();
-        let mut opt = crate::adam::Adam::new(named, crate::adam::AdamParams::with_lr(3e-3));
+        let mut opt = crate::adam::Adam::new(
+            crate::sac::named_vars(&vars),
+            crate::adam::AdamParams::with_lr(3e-3),
+        );
         let x = input(&[frame], &Device::Cpu).unwrap();
         let (rows, cols) = map_size(w, h);
         let truth = vec![vec![BoxLabel {
