@@ -35,17 +35,19 @@ impl LearnedDetector {
     }
 }
 
+/// A rendered frame as the network's input type.
+pub fn frame_ref(frame: &RgbdFrame) -> FrameRef<'_> {
+    FrameRef {
+        width: frame.width as usize,
+        height: frame.height as usize,
+        colour: &frame.colour,
+        depth: &frame.depth,
+    }
+}
+
 impl PointDetector for LearnedDetector {
     fn points(&self, frame: &RgbdFrame) -> Vec<ImagePoint> {
-        let found = self.net.detect(
-            FrameRef {
-                width: frame.width as usize,
-                height: frame.height as usize,
-                colour: &frame.colour,
-                depth: &frame.depth,
-            },
-            SCORE_THRESHOLD,
-        );
+        let found = self.net.detect(frame_ref(frame), SCORE_THRESHOLD);
         match found {
             Ok(dets) => dets
                 .into_iter()

@@ -13,8 +13,8 @@ use crate::plots::{Series, line_chart};
 use anyhow::{Context, bail};
 use armada_nets::adam::{Adam, AdamParams};
 use armada_nets::detector::{
-    BoxLabel, CentreNet, Detected, FrameRef, average_precision, decode, input, iou, loss, map_size,
-    targets,
+    BoxLabel, CentreNet, Detected, FrameRef, average_precision, input, loss, map_size,
+    match_to_truth, targets,
 };
 use armada_nets::seeded_init::seeded_builder;
 use candle_core::{DType, Device};
@@ -217,21 +217,17 @@ fn evaluate(net: &CentreNet, samples: &[Sample]) -> anyhow::Result<(f64, f64, f6
     let mut all: Vec<Vec<Detected>> = vec![];
     let (mut err, mut matched, mut truths) = (0.0f64, 0usize, 0usize);
     for s in samples {
-        let x = input(&[s.frame()], &Device::Cpu)?;
-        let dets = decode(&net.forward(&x)?.get(0)?, AP_THRESHOLD)?;
-        let mut claimed = vec![false; s.labels.len()];
-        for d in dets.iter().filter(|d| d.score >= DETECT_THRESHOLD) {
-            let best = s
-                .labels
-                .iter()
-                .enumerate()
-                .filter(|(j, _)| !claimed[*j])
-                .map(|(j, l)| (j, iou(&d.bbox, &l.bbox)))
-                .max_by(|a, b| a.1.total_cmp(&b.1));
-            if let Some((j, o)) = best
-                && o >= 0.5
-            {
-                claimed[j] = true;
+        let dets = net.detect(s.frame(), AP_THRESHOLD)?;
+        let confident: Vec<Detected> = dets
+            .iter()
+            .filter(|d| d.score >= DETECT_THRESHOLD)
+            .copied()
+            .collect();
+        for (d, j) in confident
+            .iter()
+            .zip(match_to_truth(&confident, &s.labels, 0.5))
+        {
+            if let Some(j) = j {
                 let l = &s.labels[j];
                 err +=
                     ((d.anchor[0] - l.anchor[0]) as f64).hypot((d.anchor[1] - l.anchor[1]) as f64);

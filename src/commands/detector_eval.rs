@@ -150,7 +150,6 @@ fn one_appearance(
     model: &Arc<LearnedDetector>,
 ) -> anyhow::Result<AppearanceFigures> {
     let mut env = PickPlaceEnv::new(sim, seed);
-    env.stereo.learned = Some(model.clone());
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ SEED_BASE);
     let mut per_camera: [CameraRecord; 2] = Default::default();
     let mut figures = [StereoFigures::default(), StereoFigures::default()];
@@ -212,10 +211,12 @@ fn one_appearance(
             .collect();
         for (k, kind) in [Detector::Learned, Detector::Blob].into_iter().enumerate() {
             env.stereo.detector = kind;
-            let d = [
-                env.stereo.detect(0, &frames[0]),
-                env.stereo.detect(1, &frames[1]),
-            ];
+            // The learned detector's points from above: the network runs once a frame.
+            let view = |c: usize| match kind {
+                Detector::Learned => env.stereo.detections_at(c, &frames[c], &points[c]),
+                _ => env.stereo.detect(c, &frames[c]),
+            };
+            let d = [view(0), view(1)];
             let matches = env.stereo.match_views(&d[0], &d[1]);
             let f = &mut figures[k];
             f.objects += both.len();

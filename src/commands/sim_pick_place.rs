@@ -243,12 +243,7 @@ fn detect_ms(cfg: &PickPlaceSimConfig, seed: u64, reps: usize) -> anyhow::Result
         .collect();
     let refs: Vec<FrameRef> = frames
         .iter()
-        .map(|f| FrameRef {
-            width: f.width as usize,
-            height: f.height as usize,
-            colour: &f.colour,
-            depth: &f.depth,
-        })
+        .map(armada_actor::detector::frame_ref)
         .collect();
     let vars = candle_nn::VarMap::new();
     let dev = candle_core::Device::Cpu;

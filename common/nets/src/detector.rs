@@ -110,7 +110,8 @@ impl CentreNet {
         })
     }
 
-    /// (N, IN_CHANNELS, H, W) → (N, OUT_CHANNELS, ⌈H/8⌉, ⌈W/8⌉).
+    /// The [`input`] of frames (N, IN_CHANNELS, H/2, W/2) → (N, OUT_CHANNELS, …) at
+    /// one cell per [`STRIDE`] frame pixels ([`map_size`]).
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let mut h = x.clone();
         for (conv, bias) in &self.trunk {
@@ -129,7 +130,7 @@ impl CentreNet {
         y.reshape((n, OUT_CHANNELS, rows, cols))
     }
 
-    /// The objects in `frame`: local maxima of the score map above `threshold`.
+    /// The objects in `frame`, as [`decode`] finds them above `threshold`.
     pub fn detect(&self, frame: FrameRef, threshold: f32) -> Result<Vec<Detected>> {
         let x = input(&[frame], &self.head.device().clone())?;
         let y = self.forward(&x)?;
@@ -393,6 +394,31 @@ pub fn iou(a: &[f32; 4], b: &[f32; 4]) -> f32 {
     if union > 0.0 { inter / union } else { 0.0 }
 }
 
+/// The true box each of `detections` (taken in their order: strongest first) claims:
+/// the unclaimed one it overlaps most, if by at least `min_iou`.
+pub fn match_to_truth(
+    detections: &[Detected],
+    truths: &[BoxLabel],
+    min_iou: f32,
+) -> Vec<Option<usize>> {
+    let mut claimed = vec![false; truths.len()];
+    detections
+        .iter()
+        .map(|d| {
+            let (j, o) = truths
+                .iter()
+                .enumerate()
+                .filter(|(j, _)| !claimed[*j])
+                .map(|(j, t)| (j, iou(&d.bbox, &t.bbox)))
+                .max_by(|a, b| a.1.total_cmp(&b.1))?;
+            (o >= min_iou).then(|| {
+                claimed[j] = true;
+                j
+            })
+        })
+        .collect()
+}
+
 /// VOC all-point average precision of `detections[i]` against `truths[i]` (one class),
 /// a detection counting as true when its box overlaps an unclaimed true box by at
 /// least `min_iou`. 1 when there is nothing to find and nothing was found.
@@ -404,24 +430,10 @@ pub fn average_precision(
     let total: usize = truths.iter().map(Vec::len).sum();
     let mut scored: Vec<(f32, bool)> = vec![];
     for (dets, ts) in detections.iter().zip(truths) {
-        let mut claimed = vec![false; ts.len()];
         let mut dets = dets.clone();
         dets.sort_by(|a, b| b.score.total_cmp(&a.score));
-        for d in &dets {
-            let best = ts
-                .iter()
-                .enumerate()
-                .filter(|(j, _)| !claimed[*j])
-                .map(|(j, t)| (j, iou(&d.bbox, &t.bbox)))
-                .max_by(|a, b| a.1.total_cmp(&b.1));
-            let hit = match best {
-                Some((j, o)) if o >= min_iou => {
-                    claimed[j] = true;
-                    true
-                }
-                _ => false,
-            };
-            scored.push((d.score, hit));
+        for (d, hit) in dets.iter().zip(match_to_truth(&dets, ts, min_iou)) {
+            scored.push((d.score, hit.is_some()));
         }
     }
     if total == 0 {

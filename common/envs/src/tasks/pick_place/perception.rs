@@ -139,6 +139,32 @@ pub struct StereoRig {
     fundamental: Option<Matrix3<f64>>,
 }
 
+/// A detection whose top face is `face` (pixel index, world point): its image point
+/// is the face's centroid unless `point` is given, its colour the face's mean.
+fn face_detection(
+    frame: &RgbdFrame,
+    face: Vec<(usize, Vector3<f64>)>,
+    point: Option<Vector2<f64>>,
+    pixels: usize,
+) -> Detection {
+    let w = frame.width as usize;
+    let n = face.len().max(1) as f64;
+    let mut centroid = Vector2::zeros();
+    let mut colour = [0f64; 3];
+    for (i, _) in &face {
+        centroid += Vector2::new((i % w) as f64, (i / w) as f64);
+        for (k, c) in colour.iter_mut().enumerate() {
+            *c += frame.colour[i * 3 + k] as f64;
+        }
+    }
+    Detection {
+        point: point.unwrap_or(centroid / n),
+        colour: colour.map(|v| (v / n).round() as u8),
+        pixels,
+        top_points: face.into_iter().map(|(_, x)| x).collect(),
+    }
+}
+
 fn chroma(c: &[u8]) -> (i32, [f64; 2]) {
     let (r, g, b) = (c[0] as i32, c[1] as i32, c[2] as i32);
     let s = (r + g + b).max(1) as f64;
@@ -227,7 +253,13 @@ impl StereoRig {
             return vec![];
         };
         if self.detector == Detector::Learned {
-            return self.learned_detections(cal, frame);
+            let Some(model) = &self.learned else {
+                tracing::warn!(
+                    "object_source = \"detector\" without a loaded detector: no detections"
+                );
+                return vec![];
+            };
+            return self.detections_at(view, frame, &model.points(frame));
         }
         let (w, h) = (frame.width as usize, frame.height as usize);
         let mut label = vec![usize::MAX; w * h];
@@ -297,38 +329,29 @@ impl StereoRig {
                     })
                     .collect();
                 let top = pts.iter().map(|(_, x)| x.z).fold(f64::MIN, f64::max);
-                let face: Vec<&(usize, Vector3<f64>)> =
-                    pts.iter().filter(|(_, x)| x.z >= top - TOP_BAND).collect();
+                let face: Vec<(usize, Vector3<f64>)> = pts
+                    .into_iter()
+                    .filter(|(_, x)| x.z >= top - TOP_BAND)
+                    .collect();
                 if face.len() < 3 {
                     return None;
                 }
-                let n = face.len() as f64;
-                let point = face.iter().fold(Vector2::zeros(), |a, (i, _)| {
-                    a + Vector2::new((i % w) as f64, (i / w) as f64)
-                }) / n;
-                let mut col = [0f64; 3];
-                for (i, _) in &face {
-                    for (k, c) in col.iter_mut().enumerate() {
-                        *c += frame.colour[i * 3 + k] as f64;
-                    }
-                }
-                Some(Detection {
-                    point,
-                    colour: col.map(|v| (v / n).round() as u8),
-                    pixels: pixels.len(),
-                    top_points: face.iter().map(|(_, x)| *x).collect(),
-                })
+                Some(face_detection(frame, face, None, pixels.len()))
             })
             .collect()
     }
 
-    /// The learned model's objects in one view, each with its top face: the pixels
-    /// of its box connected to its point whose back-projected heights lie within
-    /// `TOP_BAND` of the point's. The image point is that face's centroid (as for
-    /// blobs), or the model's point when fewer than `MIN_BLOB` pixels are found.
-    fn learned_detections(&self, cal: &CalibratedCamera, frame: &RgbdFrame) -> Vec<Detection> {
-        let Some(model) = &self.learned else {
-            tracing::warn!("object_source = \"detector\" without a loaded detector: no detections");
+    /// Detections in one view at a learned model's `points`, each with its top face:
+    /// the pixels of its box connected to its point whose back-projected heights lie
+    /// within `TOP_BAND` of the point's. The image point is that face's centroid (as
+    /// for blobs), or the model's point when fewer than `MIN_BLOB` pixels are found.
+    pub fn detections_at(
+        &self,
+        view: usize,
+        frame: &RgbdFrame,
+        points: &[ImagePoint],
+    ) -> Vec<Detection> {
+        let Some(cal) = &self.calibration[view] else {
             return vec![];
         };
         let (w, h) = (frame.width as usize, frame.height as usize);
@@ -336,9 +359,8 @@ impl StereoRig {
             let d = frame.depth[i];
             (d > 0.0).then(|| back_project(cal, (i % w) as f64, (i / w) as f64, d as f64))?
         };
-        model
-            .points(frame)
-            .into_iter()
+        points
+            .iter()
             .filter_map(|p| {
                 let clamp_u = |x: f64| (x.max(0.0) as usize).min(w - 1);
                 let clamp_v = |x: f64| (x.max(0.0) as usize).min(h - 1);
@@ -383,26 +405,9 @@ impl StereoRig {
                         }
                     }
                 }
-                let n = face.len() as f64;
-                let point = if face.len() >= MIN_BLOB {
-                    face.iter().fold(Vector2::zeros(), |a, (i, _)| {
-                        a + Vector2::new((i % w) as f64, (i / w) as f64)
-                    }) / n
-                } else {
-                    p.point
-                };
-                let mut col = [0f64; 3];
-                for (i, _) in &face {
-                    for (k, c) in col.iter_mut().enumerate() {
-                        *c += frame.colour[i * 3 + k] as f64;
-                    }
-                }
-                Some(Detection {
-                    point,
-                    colour: col.map(|v| (v / n.max(1.0)).round() as u8),
-                    pixels: face.len(),
-                    top_points: face.into_iter().map(|(_, x)| x).collect(),
-                })
+                let point = (face.len() < MIN_BLOB).then_some(p.point);
+                let pixels = face.len();
+                Some(face_detection(frame, face, point, pixels))
             })
             .collect()
     }
@@ -423,13 +428,19 @@ impl StereoRig {
                 d.top_points.iter().fold(Vector3::zeros(), |s, x| s + x) / d.top_points.len() as f64
             })
         };
+        // Once per detection: the assignment search below calls `cost` many times.
+        let (faces_a, faces_b): (Vec<_>, Vec<_>) = if learned {
+            (a.iter().map(face).collect(), b.iter().map(face).collect())
+        } else {
+            (vec![], vec![])
+        };
         let cost = |i: usize, j: usize| -> Option<f64> {
             let e = epipolar_distance(f, &a[i].point, &b[j].point);
             if e > MAX_EPIPOLAR_PX {
                 return None;
             }
             if learned {
-                let gap = (face(&a[i])? - face(&b[j])?).norm();
+                let gap = (faces_a[i]? - faces_b[j]?).norm();
                 return (gap <= MAX_FACE_DISTANCE).then_some(e + GEOMETRY_WEIGHT * gap * 1e3);
             }
             Some(e + COLOUR_WEIGHT * crate::sim::shapes::colour_distance(a[i].colour, b[j].colour))

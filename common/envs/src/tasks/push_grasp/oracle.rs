@@ -101,6 +101,25 @@ fn column_clear(
         .all(|other| Some(other) == except)
 }
 
+/// Whether both open fingers' paths down to `tip`, either side of `at` along the jaw
+/// axis `d`, are free of every block but `except` (with `FINGER_MARGIN`).
+fn fingers_clear(env: &PushGraspEnv, at: Vector, d: Vector, tip: f32, except: Option<u32>) -> bool {
+    let offset = env.cfg.gripper_max_opening as f32 / 2.0 + FINGER[0] / 2.0;
+    [1.0f32, -1.0].iter().all(|side| {
+        column_clear(
+            env.scene(),
+            at + d * (side * offset),
+            d,
+            [
+                FINGER[0] / 2.0 + FINGER_MARGIN,
+                FINGER[1] / 2.0 + FINGER_MARGIN,
+            ],
+            [tip, tip + 0.3],
+            except,
+        )
+    })
+}
+
 /// A grasp of block `id` the oracle expects to work: jaw rotation index and cell, with
 /// the block narrower than the stroke across the jaw and both open fingers' paths down
 /// clear of every other block. Jaw angles are tried from the block's best one outwards.
@@ -116,7 +135,6 @@ fn clear_grasp(env: &PushGraspEnv, id: u32) -> Option<(u32, Vector)> {
     let step = std::f64::consts::TAU / n as f64;
     let best = (grasp_angle(scene, id).rem_euclid(std::f64::consts::PI) / step).round() as u32;
     let open = cfg.gripper_max_opening as f32;
-    let finger_offset = open / 2.0 + FINGER[0] / 2.0;
     // The jaw is symmetric: rotations k and k + n/2 are the same grasp.
     let half_turn = (n / 2).max(1);
     (0..half_turn)
@@ -137,20 +155,7 @@ fn clear_grasp(env: &PushGraspEnv, id: u32) -> Option<(u32, Vector)> {
             if lo + hi > MAX_WIDTH_SHARE * open {
                 return None;
             }
-            let clear = [1.0f32, -1.0].iter().all(|side| {
-                column_clear(
-                    scene,
-                    p + d * (side * finger_offset),
-                    d,
-                    [
-                        FINGER[0] / 2.0 + FINGER_MARGIN,
-                        FINGER[1] / 2.0 + FINGER_MARGIN,
-                    ],
-                    [tip, tip + 0.3],
-                    Some(id),
-                )
-            });
-            clear.then_some((k, p))
+            fingers_clear(env, p, d, tip, Some(id)).then_some((k, p))
         })
         .or_else(|| part_grasp(env, id))
 }
@@ -202,33 +207,19 @@ fn part_grasp(env: &PushGraspEnv, id: u32) -> Option<(u32, Vector)> {
     let half_turn = (n / 2).max(1);
     let step = std::f64::consts::TAU / n as f64;
     let open = cfg.gripper_max_opening as f32;
-    let finger_offset = open / 2.0 + FINGER[0] / 2.0;
     let floor = (cfg.workspace_z[0] + cfg.grasp_min_height) as f32;
     points.iter().find_map(|p| {
         let tip = (p.z - cfg.grasp_depth as f32).max(floor);
         (0..half_turn).find_map(|k| {
             let theta = k as f64 * step;
             let d = Vector::new(theta.cos() as f32, theta.sin() as f32, 0.0);
-            let fingers_clear = [1.0f32, -1.0].iter().all(|side| {
-                column_clear(
-                    scene,
-                    p.with_z(0.0) + d * (side * finger_offset),
-                    d,
-                    [
-                        FINGER[0] / 2.0 + FINGER_MARGIN,
-                        FINGER[1] / 2.0 + FINGER_MARGIN,
-                    ],
-                    [tip, tip + 0.3],
-                    None,
-                )
-            });
             // The block spans at most MAX_WIDTH_SHARE of the opening: the outer ends
             // of the span, next to each finger, are free of it too.
             let end = open / 2.0 * (1.0 - MAX_WIDTH_SHARE) / 2.0;
             let ends_clear = [1.0f32, -1.0].iter().all(|side| {
                 column_clear(
                     scene,
-                    p.with_z(0.0) + d * (side * (open / 2.0 - end)),
+                    *p + d * (side * (open / 2.0 - end)),
                     d,
                     [end, FINGER[1] / 2.0],
                     [tip, tip + 0.3],
@@ -237,13 +228,14 @@ fn part_grasp(env: &PushGraspEnv, id: u32) -> Option<(u32, Vector)> {
             });
             let span_only_this = column_clear(
                 scene,
-                p.with_z(0.0),
+                *p,
                 d,
                 [open / 2.0, FINGER[1] / 2.0],
                 [tip, tip + 0.3],
                 Some(id),
             );
-            (fingers_clear && ends_clear && span_only_this).then_some((k, p.with_z(centre.z)))
+            (fingers_clear(env, *p, d, tip, None) && ends_clear && span_only_this)
+                .then_some((k, p.with_z(centre.z)))
         })
     })
 }
@@ -405,21 +397,27 @@ mod tests {
         (ok >= n, grasps, ok)
     }
 
+    /// Oracle runs of seeds 0–29: (runs cleared, grasps, successful grasps), each run
+    /// printed.
+    fn thirty_runs(novel: bool) -> (u32, u32, u32) {
+        let (mut cleared, mut g, mut s) = (0, 0, 0);
+        for seed in 0..30 {
+            let (c, grasps, ok) = run(seed, novel);
+            cleared += c as u32;
+            g += grasps;
+            s += ok;
+            eprintln!("run {seed}: cleared {c}, {ok}/{grasps} grasps");
+        }
+        (cleared, g, s)
+    }
+
     /// The figure for the notes: `cargo test -p armada-envs --release
     /// oracle_clears_clutter_30 -- --ignored --nocapture` (`ORACLE_TRACE=1` prints every
     /// action).
     #[test]
     #[ignore]
     fn oracle_clears_clutter_30() {
-        let mut cleared = 0;
-        let (mut g, mut s) = (0, 0);
-        for seed in 0..30 {
-            let (c, grasps, ok) = run(seed, false);
-            cleared += c as u32;
-            g += grasps;
-            s += ok;
-            eprintln!("run {seed}: cleared {c}, {ok}/{grasps} grasps");
-        }
+        let (cleared, g, s) = thirty_runs(false);
         eprintln!("oracle clutter: {cleared}/30 runs cleared; grasp success {s}/{g}");
         // The goal the README quotes: at least 90% of clutter runs cleared.
         assert!(cleared >= 27, "only {cleared}/30 clutter runs cleared");
@@ -432,15 +430,7 @@ mod tests {
     #[test]
     #[ignore]
     fn oracle_clears_novel_clutter_30() {
-        let mut cleared = 0;
-        let (mut g, mut s) = (0, 0);
-        for seed in 0..30 {
-            let (c, grasps, ok) = run(seed, true);
-            cleared += c as u32;
-            g += grasps;
-            s += ok;
-            eprintln!("run {seed}: cleared {c}, {ok}/{grasps} grasps");
-        }
+        let (cleared, g, s) = thirty_runs(true);
         eprintln!("oracle novel clutter: {cleared}/30 runs cleared; grasp success {s}/{g}");
         // A regression floor, not the goal: 11 of 30 clear today (grasp success 44%):
         // the oracle's grasps of rings in clutter end with the fingers closed and the
