@@ -4,7 +4,8 @@
 //! With it set, `train`, `learner`, `actor` and `replay` stop after `T` seconds as on
 //! Ctrl-C (checkpoint, log sync and report included); `eval` starts no new run or
 //! episode after `T` seconds (at least one is done) and ends the current run there;
-//! `sim dataset` writes no new scene after `T` seconds;
+//! `sim dataset` writes no new scene after `T` seconds, `detector train` trains no new
+//! batch and `detector eval` renders no new scene (at least one per appearance);
 //! `bench` runs at 1% of its documented sizes. Without it nothing changes.
 
 use std::sync::OnceLock;

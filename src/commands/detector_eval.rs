@@ -154,7 +154,16 @@ fn one_appearance(
     let mut per_camera: [CameraRecord; 2] = Default::default();
     let mut figures = [StereoFigures::default(), StereoFigures::default()];
     let mut detect_s = 0.0;
+    let mut done = 0;
     for s in 0..scenes {
+        if s > 0 && crate::smoke::expired() {
+            eprintln!(
+                "stopping at the {} bound after {s} scenes",
+                crate::smoke::VAR
+            );
+            break;
+        }
+        done = s + 1;
         env.reset(SEED_BASE + seed.wrapping_mul(1_000_003) + s as u64);
         let frames: Vec<_> = env
             .stereo
@@ -264,10 +273,10 @@ fn one_appearance(
     let [detector, colour_blobs] = figures;
     Ok(AppearanceFigures {
         appearance: sim.appearance,
-        scenes,
+        scenes: done,
         map50_per_camera: [0, 1]
             .map(|c| average_precision(&per_camera[c].detections, &per_camera[c].labels, 0.5)),
-        detect_ms_per_pair: detect_s * 1e3 / scenes as f64,
+        detect_ms_per_pair: detect_s * 1e3 / done.max(1) as f64,
         detector,
         colour_blobs,
     })

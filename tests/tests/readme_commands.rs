@@ -16,7 +16,8 @@
 //! Each command is then checked for progress by what it is: `train`, `learner` and
 //! `deploy/local.sh` made learner updates (their run's `learner.jsonl` grew), `actor`
 //! acted, `eval` and `report` wrote `report.md`, `sim snapshot` wrote pictures, `bench`
-//! printed its JSON lines, `config` printed the configuration. A command of any other
+//! printed its JSON lines, `config` printed the configuration, `detector train` wrote its
+//! weights and `detector eval` printed its table. A command of any other
 //! kind fails the test: a README command nobody checks is not allowed.
 
 use std::collections::BTreeMap;
@@ -150,8 +151,11 @@ fn words(line: &str) -> Vec<String> {
     out
 }
 
-const SUBCOMMANDS: [&str; 10] = [
+/// The first of these words in a command line names what it is (`detector train` is a
+/// `detector` command, not a `train`).
+const SUBCOMMANDS: [&str; 11] = [
     "train", "actor", "learner", "replay", "eval", "report", "sim", "bench", "config", "status",
+    "detector",
 ];
 
 /// What one command is and what must show that it made progress.
@@ -169,6 +173,8 @@ enum Check {
     BenchLines,
     /// The block printed the configuration.
     ConfigPrinted,
+    /// The block printed a line that contains this text.
+    Printed(&'static str),
     /// It exited 0 (the block's own status).
     ExitsCleanly,
 }
@@ -246,6 +252,21 @@ fn checks(line: &str) -> Result<Vec<Check>, String> {
         }
         "config" => vec![Check::ConfigPrinted],
         "status" => vec![Check::ExitsCleanly],
+        "detector" => match w
+            .iter()
+            .skip_while(|x| *x != "detector")
+            .nth(1)
+            .map(String::as_str)
+        {
+            Some("train") => {
+                let out = flag(&w, "--out").unwrap_or_else(|| "runs/detector".into());
+                vec![Check::Wrote(
+                    PathBuf::from(out).join("detector.safetensors"),
+                )]
+            }
+            Some("eval") => vec![Check::Printed("mAP@0.5")],
+            _ => return Err(format!("`{line}`: no check for this detector command")),
+        },
         _ => unreachable!(),
     })
 }
@@ -477,6 +498,11 @@ fn every_readme_command_runs_as_written_and_makes_progress() {
                     "no configuration printed: {}",
                     context()
                 ),
+                Check::Printed(text) => assert!(
+                    out.stdout.contains(text),
+                    "`{text}` was not printed: {}",
+                    context()
+                ),
                 Check::ExitsCleanly => {}
             }
         }
@@ -504,6 +530,18 @@ fn an_unchecked_command_is_refused() {
         checks("RAYON_NUM_THREADS=1 target/release/armada bench sim --json").unwrap(),
         vec![Check::BenchLines]
     );
+    assert_eq!(
+        checks("target/release/armada detector train --data d --epochs 2").unwrap(),
+        vec![Check::Wrote(PathBuf::from(
+            "runs/detector/detector.safetensors"
+        ))],
+        "`detector train` is not a `train`"
+    );
+    assert_eq!(
+        checks("target/release/armada detector eval --scenes 5").unwrap(),
+        vec![Check::Printed("mAP@0.5")]
+    );
+    assert!(checks("target/release/armada detector").is_err());
     assert_eq!(substitute("cargo test --workspace"), None);
     assert_eq!(
         substitute("cargo run --release -- train").as_deref(),
