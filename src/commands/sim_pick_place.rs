@@ -174,7 +174,11 @@ fn save_rgb(path: &Path, w: u32, h: u32, data: &[u8]) -> anyhow::Result<()> {
 
 /// Control steps per second with uniform random actions (pure mode), resets included.
 fn steps_per_s(cfg: &PickPlaceSimConfig, image: bool, steps: usize, seed: u64) -> f64 {
-    let mut env = PickPlaceEnv::new(cfg, seed);
+    steps_per_s_of(PickPlaceEnv::new(cfg, seed), image, steps, seed)
+}
+
+/// [`steps_per_s`] of a built environment.
+fn steps_per_s_of(mut env: PickPlaceEnv, image: bool, steps: usize, seed: u64) -> f64 {
     env.render_image = image;
     env.reset(seed);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -217,19 +221,36 @@ pub fn bench(
     let stereo = PickPlaceSimConfig {
         object_source: ObjectSource::Stereo,
         perception_every: 1,
-        ..pure
+        ..pure.clone()
     };
     emit(
         "pp_steps_stereo_per_s",
         steps_per_s(&stereo, true, (n / 4).max(5), seed),
         "steps/s",
     );
-    emit("pp_detect_ms", detect_ms(cfg, seed, (n / 20).max(3))?, "ms");
+    emit("pp_detect_ms", detect_ms(cfg, seed, (n / 4).max(5))?, "ms");
+    // The learned detector at the configured perception cadence: trained weights, since
+    // untrained ones find nothing and perception would then run every step.
+    let detector = PickPlaceSimConfig {
+        object_source: ObjectSource::Detector,
+        appearance: armada_core::config::ObjectAppearance::Mixed,
+        ..pure
+    };
+    match armada_actor::detector::pick_place_env(&detector, seed) {
+        Ok(env) => emit(
+            "pp_steps_detector_per_s",
+            steps_per_s_of(env, true, (n / 4).max(5), seed),
+            "steps/s",
+        ),
+        Err(e) => eprintln!("pp_steps_detector_per_s: not measured: {e}"),
+    }
     Ok(())
 }
 
 /// The centre-point detector on one stereo frame pair (both views in one batch, score
-/// map decoded), milliseconds: fresh weights, since the cost does not depend on them.
+/// map decoded), milliseconds, the median of `reps` passes (one pass of another
+/// process on the same core would move a mean by a whole pass): fresh weights, since
+/// the cost does not depend on them.
 fn detect_ms(cfg: &PickPlaceSimConfig, seed: u64, reps: usize) -> anyhow::Result<f64> {
     use armada_nets::detector::{CentreNet, FrameRef, decode, input};
     let mut env = PickPlaceEnv::new(cfg, seed);
@@ -258,9 +279,12 @@ fn detect_ms(cfg: &PickPlaceSimConfig, seed: u64, reps: usize) -> anyhow::Result
         Ok(decode(&y.get(0)?, 0.3)?.len() + decode(&y.get(1)?, 0.3)?.len())
     };
     pass()?;
-    let t0 = Instant::now();
+    let mut ms = Vec::with_capacity(reps);
     for _ in 0..reps {
+        let t0 = Instant::now();
         pass()?;
+        ms.push(t0.elapsed().as_secs_f64() * 1e3);
     }
-    Ok(t0.elapsed().as_secs_f64() * 1e3 / reps as f64)
+    ms.sort_by(f64::total_cmp);
+    Ok(ms[ms.len() / 2])
 }

@@ -78,8 +78,9 @@ impl ConvNchw {
             if step == 1 {
                 cols[p..p + len].copy_from_slice(&x[i..i + len]);
             } else {
-                for (j, o) in cols[p..p + len].iter_mut().enumerate() {
-                    *o = x[i + j * step];
+                let from = x[i..].iter().step_by(step);
+                for (o, v) in cols[p..p + len].iter_mut().zip(from) {
+                    *o = *v;
                 }
             }
         });

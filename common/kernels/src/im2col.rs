@@ -150,8 +150,9 @@ impl CustomOp1 for Im2ColNchw {
             if step == 1 {
                 out[p..p + len].copy_from_slice(&x[i..i + len]);
             } else {
-                for (j, o) in out[p..p + len].iter_mut().enumerate() {
-                    *o = x[i + j * step];
+                let from = x[i..].iter().step_by(step);
+                for (o, v) in out[p..p + len].iter_mut().zip(from) {
+                    *o = *v;
                 }
             }
         });

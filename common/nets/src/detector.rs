@@ -179,21 +179,46 @@ pub fn input(frames: &[FrameRef], device: &Device) -> Result<Tensor> {
                 "frame {n} is not a {w}×{h} RGB-D frame like the first"
             )));
         }
-        let base = n * IN_CHANNELS * plane;
-        for v in 0..ph * INPUT_POOL {
-            for u in 0..pw * INPUT_POOL {
-                let (p, q) = (v * w + u, (v / INPUT_POOL) * pw + u / INPUT_POOL);
-                for c in 0..3 {
-                    data[base + c * plane + q] +=
-                        share * (f.colour[3 * p + c] as f32 / 255.0 - 0.5);
+        let depth_value = |d: f32| {
+            if d > 0.0 {
+                ((d - DEPTH_CENTRE) / DEPTH_SCALE).clamp(-NO_DEPTH, NO_DEPTH)
+            } else {
+                NO_DEPTH
+            }
+        };
+        let planes = &mut data[n * IN_CHANNELS * plane..(n + 1) * IN_CHANNELS * plane];
+        let (colour_planes, depth_plane) = planes.split_at_mut(3 * plane);
+        let (red, rest) = colour_planes.split_at_mut(plane);
+        let (green, blue) = rest.split_at_mut(plane);
+        // One output row at a time: the INPUT_POOL frame rows it averages, summed.
+        for y in 0..ph {
+            let row = y * pw..(y + 1) * pw;
+            let (r, g, b, d) = (
+                &mut red[row.clone()],
+                &mut green[row.clone()],
+                &mut blue[row.clone()],
+                &mut depth_plane[row],
+            );
+            for v in y * INPUT_POOL..(y + 1) * INPUT_POOL {
+                let colour = &f.colour[3 * v * w..3 * (v * w + pw * INPUT_POOL)];
+                let depth = &f.depth[v * w..v * w + pw * INPUT_POOL];
+                for x in 0..pw {
+                    for u in x * INPUT_POOL..(x + 1) * INPUT_POOL {
+                        r[x] += colour[3 * u] as f32;
+                        g[x] += colour[3 * u + 1] as f32;
+                        b[x] += colour[3 * u + 2] as f32;
+                        d[x] += depth_value(depth[u]);
+                    }
                 }
-                let d = f.depth[p];
-                data[base + 3 * plane + q] += share
-                    * if d > 0.0 {
-                        ((d - DEPTH_CENTRE) / DEPTH_SCALE).clamp(-NO_DEPTH, NO_DEPTH)
-                    } else {
-                        NO_DEPTH
-                    };
+            }
+            // Colour sums to means in [−0.5, 0.5]; depth sums to means.
+            for c in [r, g, b] {
+                for v in c.iter_mut() {
+                    *v = *v * (share / 255.0) - 0.5;
+                }
+            }
+            for v in d.iter_mut() {
+                *v *= share;
             }
         }
     }
@@ -478,6 +503,50 @@ mod tests {
     fn perfect_output(t: &Targets) -> Tensor {
         let logit = ((t.regressed.clone() * 20.0).unwrap() - 10.0).unwrap();
         Tensor::cat(&[&logit, &t.regression], 1).unwrap()
+    }
+
+    /// Each input value is the mean of its 2 × 2 block: colour in [−0.5, 0.5], depth
+    /// centred and scaled, a miss (0 m) counted as NO_DEPTH; an odd last column dropped.
+    #[test]
+    fn the_input_averages_blocks_of_pixels() {
+        let (w, h) = (5, 2);
+        let colour: Vec<u8> = (0..3 * w * h).map(|i| (i * 17 % 256) as u8).collect();
+        let depth: Vec<f32> = (0..w * h)
+            .map(|i| if i == 3 { 0.0 } else { 0.7 + 0.01 * i as f32 })
+            .collect();
+        let frame = FrameRef {
+            width: w,
+            height: h,
+            colour: &colour,
+            depth: &depth,
+        };
+        let x = input(&[frame, frame], &Device::Cpu).unwrap();
+        assert_eq!(x.dims(), &[2, IN_CHANNELS, 1, 2]);
+        let got: Vec<f32> = x.get(1).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+        let depth_value = |d: f32| {
+            if d > 0.0 {
+                ((d - DEPTH_CENTRE) / DEPTH_SCALE).clamp(-NO_DEPTH, NO_DEPTH)
+            } else {
+                NO_DEPTH
+            }
+        };
+        for cell in 0..2 {
+            let pixels = [2 * cell, 2 * cell + 1, w + 2 * cell, w + 2 * cell + 1];
+            for c in 0..3 {
+                let mean = pixels
+                    .iter()
+                    .map(|&p| colour[3 * p + c] as f32)
+                    .sum::<f32>()
+                    / 4.0;
+                let want = mean / 255.0 - 0.5;
+                assert!(
+                    (got[c * 2 + cell] - want).abs() < 1e-5,
+                    "colour {c} cell {cell}"
+                );
+            }
+            let want = pixels.iter().map(|&p| depth_value(depth[p])).sum::<f32>() / 4.0;
+            assert!((got[3 * 2 + cell] - want).abs() < 1e-5, "depth cell {cell}");
+        }
     }
 
     #[test]
