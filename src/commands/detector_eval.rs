@@ -120,11 +120,12 @@ pub fn run(common: &CommonArgs, args: &DetectorEvalArgs) -> anyhow::Result<()> {
         "appearance", "mAP@0.5 (L/R)", "ms/pair", "detector: matched", "colour blobs: matched"
     );
     for a in &out {
-        let fig = |s: &StereoFigures| {
-            format!(
+        let fig = |s: &StereoFigures| match s.matched {
+            0 => format!("0/{} –", s.objects),
+            _ => format!(
                 "{}/{} {:.1}/{:.1} mm",
                 s.matched, s.objects, s.error_mm_mean, s.error_mm_p95
-            )
+            ),
         };
         println!(
             "{:<12} {:>7.3}/{:<6.3} {:>9.2} {:>22} {:>22}",

@@ -343,6 +343,17 @@ impl PickPlaceEnv {
                     .or(truth)
             }
         };
+        if let (Some(e), Some(t)) = (self.estimate, truth) {
+            tracing::debug!(
+                target_object = ?self.target.map(|t| t.id),
+                error_mm = (e.centre - t.centre).norm() * 1e3,
+                jaw_yaw = e.jaw_yaw,
+                true_jaw_yaw = t.jaw_yaw,
+                "perceived the target at {:?} (true {:?})",
+                e.centre,
+                t.centre
+            );
+        }
         self.since_perception = 0;
     }
 
@@ -462,6 +473,13 @@ impl PickPlaceEnv {
             .collect();
         for id in fallen.iter().chain(gone.iter()) {
             if !self.lost.contains(id) {
+                tracing::debug!(
+                    object = id,
+                    target = ?self.target.map(|t| t.id),
+                    stage = ?self.target.map(|t| t.stage),
+                    hand = ?self.rig.tcp().translation.vector,
+                    "an object left the trays"
+                );
                 self.lost.push(*id);
                 reward -= c.out_of_tray_penalty;
             }
