@@ -346,9 +346,12 @@ impl PickPlaceEnv {
         if let (Some(e), Some(t)) = (self.estimate, truth) {
             tracing::debug!(
                 target_object = ?self.target.map(|t| t.id),
+                shape = ?self.target.and_then(|t| self.scene.object(t.id)).map(|o| o.shape),
                 error_mm = (e.centre - t.centre).norm() * 1e3,
                 jaw_yaw = e.jaw_yaw,
                 true_jaw_yaw = t.jaw_yaw,
+                half_height = e.half_height,
+                true_half_height = t.half_height,
                 "perceived the target at {:?} (true {:?})",
                 e.centre,
                 t.centre
