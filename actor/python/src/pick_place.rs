@@ -44,7 +44,7 @@ impl PickPlaceCore {
         config_file: Option<&str>,
         seed: u64,
     ) -> PyResult<Self> {
-        let cfg = config::load(config_file, &overrides)?.sim.pick_place;
+        let cfg = config::load_pick_place(config_file, &overrides)?;
         let c = cfg.clone();
         let env = py.detach(move || PickPlaceEnv::new(&c, seed));
         let [view, _] = stereo_cameras(&cfg);

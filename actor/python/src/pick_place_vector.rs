@@ -108,7 +108,7 @@ impl PickPlaceVecCore {
                 "n must be 1..=1024, not {n}"
             )));
         }
-        let cfg = config::load(config_file, &overrides)?.sim.pick_place;
+        let cfg = config::load_pick_place(config_file, &overrides)?;
         let envs = (0..n)
             .map(|i| Mutex::new(PickPlaceEnv::new(&cfg, i as u64)))
             .collect();

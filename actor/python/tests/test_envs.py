@@ -96,6 +96,8 @@ def test_bad_configuration_is_a_clear_error():
         armada.PickPlaceEnv(config={"sim.pick-place.no_such_key": 1})
     with pytest.raises(ValueError, match="objects"):
         armada.PushGraspEnv(objects=0)
+    with pytest.raises(ValueError, match="detector"):
+        armada.PickPlaceEnv(config={"sim.pick-place.object_source": "detector"})
     env = armada.PushGraspEnv(objects=1)
     env.reset(seed=0)
     with pytest.raises(ValueError):
