@@ -174,11 +174,30 @@ fn chroma(c: &[u8]) -> (i32, [f64; 2]) {
     )
 }
 
-/// Back-projects pixel (u, v) at z-depth `d` with a calibrated camera.
-fn back_project(c: &CalibratedCamera, u: f64, v: f64, d: f64) -> Option<Vector3<f64>> {
-    let ray = c.k.try_inverse()? * Vector3::new(u, v, 1.0);
-    let cam = ray * (d / ray.z);
-    Some(c.r.transpose() * (cam - c.t))
+/// Back-projection of a calibrated camera's pixels, its matrices inverted once per
+/// frame rather than once per pixel.
+struct BackProjection {
+    k_inv: Matrix3<f64>,
+    r_t: Matrix3<f64>,
+    t: Vector3<f64>,
+}
+
+impl BackProjection {
+    /// None when the calibrated intrinsics are singular.
+    fn new(c: &CalibratedCamera) -> Option<Self> {
+        Some(Self {
+            k_inv: c.k.try_inverse()?,
+            r_t: c.r.transpose(),
+            t: c.t,
+        })
+    }
+
+    /// The world point of pixel (u, v) at z-depth `d`.
+    fn point(&self, u: f64, v: f64, d: f64) -> Vector3<f64> {
+        let ray = self.k_inv * Vector3::new(u, v, 1.0);
+        let cam = ray * (d / ray.z);
+        self.r_t * (cam - self.t)
+    }
 }
 
 /// Jaw yaw from top-face points: across the shorter side of an elongated face (second
@@ -261,6 +280,9 @@ impl StereoRig {
             };
             return self.detections_at(view, frame, &model.points(frame));
         }
+        let Some(project) = BackProjection::new(cal) else {
+            return vec![];
+        };
         let (w, h) = (frame.width as usize, frame.height as usize);
         let mut label = vec![usize::MAX; w * h];
         let mut blobs: Vec<Vec<usize>> = vec![];
@@ -318,14 +340,9 @@ impl StereoRig {
                 let pts: Vec<(usize, Vector3<f64>)> = pixels
                     .iter()
                     .filter(|&&i| frame.depth[i] > 0.0)
-                    .filter_map(|&i| {
-                        let x = back_project(
-                            cal,
-                            (i % w) as f64,
-                            (i / w) as f64,
-                            frame.depth[i] as f64,
-                        )?;
-                        Some((i, x))
+                    .map(|&i| {
+                        let d = frame.depth[i] as f64;
+                        (i, project.point((i % w) as f64, (i / w) as f64, d))
                     })
                     .collect();
                 let top = pts.iter().map(|(_, x)| x.z).fold(f64::MIN, f64::max);
@@ -355,9 +372,12 @@ impl StereoRig {
             return vec![];
         };
         let (w, h) = (frame.width as usize, frame.height as usize);
+        let Some(project) = BackProjection::new(cal) else {
+            return vec![];
+        };
         let lift = |i: usize| -> Option<Vector3<f64>> {
             let d = frame.depth[i];
-            (d > 0.0).then(|| back_project(cal, (i % w) as f64, (i / w) as f64, d as f64))?
+            (d > 0.0).then(|| project.point((i % w) as f64, (i / w) as f64, d as f64))
         };
         points
             .iter()
@@ -383,7 +403,16 @@ impl StereoRig {
                     let (u, v) = (i % w, i / w);
                     (u0..=u1).contains(&u) && (v0..=v1).contains(&v)
                 };
-                let mut seen = std::collections::HashSet::from([seed]);
+                // Pixels already queued, over the box (the seed may lie just outside it).
+                let (bu0, bv0) = (u0.min(seed % w), v0.min(seed / w));
+                let (bu1, bv1) = (u1.max(seed % w), v1.max(seed / w));
+                let bw = bu1 + 1 - bu0;
+                let mut seen = vec![false; bw * (bv1 + 1 - bv0)];
+                let mut queue = |i: usize| {
+                    let k = (i / w - bv0) * bw + (i % w - bu0);
+                    !std::mem::replace(&mut seen[k], true)
+                };
+                queue(seed);
                 let mut stack = vec![seed];
                 let mut face: Vec<(usize, Vector3<f64>)> = vec![];
                 while let Some(i) = stack.pop() {
@@ -400,7 +429,7 @@ impl StereoRig {
                         (v + 1 < h).then_some(i + w),
                     ];
                     for j in near.into_iter().flatten() {
-                        if inside(j) && seen.insert(j) {
+                        if inside(j) && queue(j) {
                             stack.push(j);
                         }
                     }
