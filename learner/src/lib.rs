@@ -29,4 +29,4 @@ pub use driver::{
     LearnerError, LearnerHandle, LearnerSummary, spawn, spawn_pick_place, spawn_push_grasp,
     spawn_with,
 };
-pub use replay_client::{ClientError, ReplayClient};
+pub use replay_client::{ClientError, Pipelined, ReplayClient};

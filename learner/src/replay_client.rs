@@ -1,10 +1,11 @@
 //! The learner's side of the replay: sample batches, send priorities back, read stats.
 
-use armada_bus::{Bus, BusError};
+use armada_bus::{Bus, BusError, PendingReply};
 use armada_core::Task;
 use armada_core::wire::{
     KeyPriority, PriorityUpdate, SampleReply, SampleRequest, SampleStatus, StatsReply, StatsRequest,
 };
+use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 use thiserror::Error;
 
@@ -51,6 +52,30 @@ impl ReplayClient {
             batch_size,
         };
         Ok(self.bus.query(&self.sample_key, &req, timeout)?.body)
+    }
+
+    /// Sends one sample request without waiting for its reply.
+    pub fn start_sample(
+        &self,
+        batch_size: u32,
+        timeout: Duration,
+    ) -> Result<PendingReply<SampleReply>, BusError> {
+        let req = SampleRequest {
+            task: self.task,
+            batch_size,
+        };
+        self.bus.query_start(&self.sample_key, &req, timeout)
+    }
+
+    /// A sampler that keeps `in_flight` requests outstanding.
+    pub fn pipelined(&self, batch_size: u32, in_flight: usize, timeout: Duration) -> Pipelined {
+        Pipelined {
+            client: self.clone(),
+            batch_size,
+            depth: in_flight.max(1),
+            timeout,
+            pending: VecDeque::new(),
+        }
     }
 
     /// Samples a batch, asking again while the replay says `Retry` or does not answer,
@@ -103,5 +128,33 @@ impl ReplayClient {
             .bus
             .query(&self.stats_key, &StatsRequest { task: self.task }, timeout)?
             .body)
+    }
+}
+
+/// Sample replies with several requests in flight: while one reply is decoded and used,
+/// the replay already draws the next batches (Reverb's samplers keep
+/// `max_in_flight_samples_per_worker` items outstanding the same way). Requests still
+/// in flight when it is dropped were drawn by the replay (and count towards its
+/// samples-per-insert ratio) but are never used.
+pub struct Pipelined {
+    client: ReplayClient,
+    batch_size: u32,
+    depth: usize,
+    timeout: Duration,
+    pending: VecDeque<PendingReply<SampleReply>>,
+}
+
+impl Pipelined {
+    /// The next reply in request order (it may say `Retry`); tops the pipeline up first.
+    pub fn next_reply(&mut self) -> Result<SampleReply, BusError> {
+        while self.pending.len() < self.depth {
+            let p = self.client.start_sample(self.batch_size, self.timeout)?;
+            self.pending.push_back(p);
+        }
+        let first = self
+            .pending
+            .pop_front()
+            .expect("the pipeline was just filled");
+        Ok(first.wait()?.body)
     }
 }

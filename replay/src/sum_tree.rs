@@ -1,6 +1,8 @@
 //! A sum tree (with a parallel min tree) over a fixed number of leaves.
 //!
-//! * `set` and `find` are O(log n);
+//! * `set` and `find` are O(log n); `set_many` updates a batch of leaves and then
+//!   recomputes each ancestor once, level by level in index order (a batch of 256
+//!   shares its top levels, and ordered access is kinder to the cache);
 //! * leaf values are stored exactly, and every inner node is recomputed from its two
 //!   children on each update (never adjusted by a delta), so float drift cannot
 //!   accumulate however many updates run;
@@ -15,6 +17,8 @@ pub struct SumTree {
     sums: Vec<f64>,
     /// Min over positive leaves; empty leaves count as +inf.
     mins: Vec<f64>,
+    /// Inner nodes to recompute in `set_many` (kept to reuse its allocation).
+    dirty: Vec<usize>,
 }
 
 impl SumTree {
@@ -26,6 +30,7 @@ impl SumTree {
             len: capacity,
             sums: vec![0.0; 2 * base],
             mins: vec![f64::INFINITY; 2 * base],
+            dirty: vec![],
         }
     }
 
@@ -61,6 +66,47 @@ impl SumTree {
             self.sums[n] = self.sums[l] + self.sums[r];
             self.mins[n] = self.mins[l].min(self.mins[r]);
         }
+    }
+
+    /// Sets every `(leaf, value)` (as `set` in order: a leaf named twice keeps its
+    /// last value), then recomputes each ancestor of the changed leaves exactly once.
+    pub fn set_many(&mut self, leaves: &[(usize, f64)]) {
+        let mut dirty = std::mem::take(&mut self.dirty);
+        dirty.clear();
+        for &(i, value) in leaves {
+            assert!(i < self.len, "leaf {i} out of {}", self.len);
+            debug_assert!(value.is_finite() && value >= 0.0);
+            let n = self.base + i;
+            self.sums[n] = value;
+            self.mins[n] = if value > 0.0 { value } else { f64::INFINITY };
+            dirty.push(n / 2);
+        }
+        dirty.sort_unstable();
+        dirty.dedup();
+        // Every leaf is at the same depth, so `dirty` always holds one level, sorted.
+        while let Some(&first) = dirty.first() {
+            if first == 0 {
+                break;
+            }
+            for &n in &dirty {
+                let (l, r) = (2 * n, 2 * n + 1);
+                self.sums[n] = self.sums[l] + self.sums[r];
+                self.mins[n] = self.mins[l].min(self.mins[r]);
+            }
+            if first == 1 {
+                break;
+            }
+            let mut kept = 0;
+            for j in 0..dirty.len() {
+                let parent = dirty[j] / 2;
+                if kept == 0 || dirty[kept - 1] != parent {
+                    dirty[kept] = parent;
+                    kept += 1;
+                }
+            }
+            dirty.truncate(kept);
+        }
+        self.dirty = dirty;
     }
 
     /// The leaf whose cumulative range holds `u` ∈ [0, total). Only leaves with a
@@ -144,6 +190,34 @@ mod tests {
         t.set(3, 1.5);
         assert_eq!(t.total(), 1.5);
         assert_eq!(t.exact_total(), 1.5);
+    }
+
+    /// A batch update leaves the tree exactly as the same updates one at a time.
+    #[test]
+    fn set_many_equals_sets_in_order() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for capacity in [1, 2, 5, 37, 1000] {
+            let mut one = SumTree::new(capacity);
+            let mut many = SumTree::new(capacity);
+            for _ in 0..50 {
+                let batch: Vec<(usize, f64)> = (0..rng.random_range(0..40))
+                    .map(|_| {
+                        let v = if rng.random::<f64>() < 0.2 {
+                            0.0
+                        } else {
+                            rng.random::<f64>()
+                        };
+                        (rng.random_range(0..capacity), v)
+                    })
+                    .collect();
+                for &(i, v) in &batch {
+                    one.set(i, v);
+                }
+                many.set_many(&batch);
+                assert_eq!(one.sums, many.sums, "capacity {capacity}");
+                assert_eq!(one.mins, many.mins, "capacity {capacity}");
+            }
+        }
     }
 
     #[test]

@@ -60,6 +60,10 @@ pub struct Table {
     sampled_items: u64,
     limiter: RateLimiter,
     rng: ChaCha8Rng,
+    priority_updates: u64,
+    stale_priority_updates: u64,
+    /// `(slot, leaf value)` of one priority batch (kept to reuse its allocation).
+    leaf_scratch: Vec<(usize, f64)>,
 }
 
 impl Table {
@@ -80,6 +84,9 @@ impl Table {
             sampled_items: 0,
             limiter,
             rng: ChaCha8Rng::seed_from_u64(seed),
+            priority_updates: 0,
+            stale_priority_updates: 0,
+            leaf_scratch: vec![],
             cfg,
         }
     }
@@ -232,6 +239,8 @@ impl Table {
     /// Applies new raw priorities; keys no longer held are ignored and counted stale.
     pub fn update_priorities(&mut self, updates: &[KeyPriority]) -> UpdateOutcome {
         let mut out = UpdateOutcome::default();
+        let mut leaves = std::mem::take(&mut self.leaf_scratch);
+        leaves.clear();
         for u in updates {
             let slot = self.slot(u.key);
             let live = matches!(&self.slots[slot], Some(item) if item.key == u.key);
@@ -243,11 +252,19 @@ impl Table {
             if let Some(item) = self.slots[slot].as_mut() {
                 item.priority = p;
             }
-            let v = self.leaf_value(p);
-            self.tree.set(slot, v);
+            leaves.push((slot, self.leaf_value(p)));
             out.applied += 1;
         }
+        self.tree.set_many(&leaves);
+        self.leaf_scratch = leaves;
+        self.priority_updates += out.applied as u64;
+        self.stale_priority_updates += out.stale as u64;
         out
+    }
+
+    /// Priority updates applied and refused as stale since the table was created.
+    pub fn priority_update_counts(&self) -> (u64, u64) {
+        (self.priority_updates, self.stale_priority_updates)
     }
 
     /// Live `(key, raw priority)` pairs, oldest first (for snapshots).
@@ -267,6 +284,10 @@ impl Table {
 
     /// Restores sampler and limiter counters from a snapshot.
     pub fn restore_counters(&mut self, inserts: u64, samples: u64, sampled_items: u64) {
+        // The snapshot's priorities were restored through `update_priorities`; they
+        // are state, not updates.
+        self.priority_updates = 0;
+        self.stale_priority_updates = 0;
         self.limiter.restore(inserts, samples);
         self.sampled_items = sampled_items;
     }
@@ -461,6 +482,20 @@ mod tests {
         );
         assert!((t.probability(3).unwrap() - 0.5).abs() < 1e-9);
         assert!(t.probability(0).is_none());
+        assert_eq!(t.priority_update_counts(), (1, 1));
+        // A key named twice in one batch keeps its last priority, as in order.
+        t.update_priorities(&[
+            KeyPriority {
+                key: 1,
+                priority: 9.0,
+            },
+            KeyPriority {
+                key: 1,
+                priority: 1.0,
+            },
+        ]);
+        assert!((t.probability(1).unwrap() - 0.25).abs() < 1e-9);
+        assert_eq!(t.priority_update_counts(), (3, 1));
     }
 
     #[test]

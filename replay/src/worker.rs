@@ -630,7 +630,10 @@ impl Worker {
     }
 
     fn stats(&self) -> StatsReply {
+        let (priority_updates, stale_priority_updates) = self.table.priority_update_counts();
         StatsReply {
+            priority_updates,
+            stale_priority_updates,
             task: self.task,
             items: self.table.len() as u64,
             inserts: self.table.next_key(),

@@ -8,7 +8,7 @@ use armada_actor::sim::{Camera, Heightmap};
 use armada_actor::tasks::push_grasp::Scenario;
 use armada_actor::{Adder, Step};
 use armada_bus::Bus;
-use armada_core::wire::{self, Action, HeightmapObs, Observation, Primitive};
+use armada_core::wire::{self, Action, HeightmapObs, KeyPriority, Observation, Primitive};
 use armada_core::{Config, Metrics, Task};
 use armada_learner::ReplayClient;
 use armada_replay::sum_tree::SumTree;
@@ -177,6 +177,15 @@ fn message_bytes(obs: &Observation, first: bool) -> usize {
 }
 
 /// Feeds `n` transitions through an adder and waits for every acknowledgement.
+/// Sample requests a pipelined sampler keeps outstanding in `bench replay`.
+const SAMPLES_IN_FLIGHT: usize = 4;
+
+/// Priority updates the replay has applied or refused as stale.
+fn handled_priority_updates(client: &ReplayClient) -> anyhow::Result<u64> {
+    let s = client.stats(Duration::from_secs(10))?;
+    Ok(s.priority_updates + s.stale_priority_updates)
+}
+
 fn feed(adder: &mut Adder, obs: &Observation, n: usize, episode_len: usize) -> anyhow::Result<f64> {
     let t0 = Instant::now();
     for i in 0..n {
@@ -227,6 +236,15 @@ fn bench_replay(common: &CommonArgs, scale: f64, r: &Reporter) -> anyhow::Result
     let dt = t0.elapsed().as_secs_f64();
     std::hint::black_box(tree.total());
     r.emit("sumtree_update_per_s", n as f64 / dt, "updates/s");
+    // The same updates in batches of 256, as a priority message applies them.
+    let ups: Vec<(usize, f64)> = ups.iter().map(|&(i, v)| (i, v + 1.0)).collect();
+    let t0 = Instant::now();
+    for batch in ups.chunks(256) {
+        tree.set_many(batch);
+    }
+    let dt = t0.elapsed().as_secs_f64();
+    std::hint::black_box(tree.total());
+    r.emit("sumtree_update_batch256_per_s", n as f64 / dt, "updates/s");
 
     // 2. Bytes of one push-grasp transition (224×224 heightmaps) on the wire.
     let (raw, lz4, first) = push_grasp_transition_bytes(&common.load_config()?);
@@ -271,7 +289,8 @@ fn bench_replay(common: &CommonArgs, scale: f64, r: &Reporter) -> anyhow::Result
     let dt = feed(&mut adder, &small, n, 50)?;
     r.emit("replay_insert_1kb_per_s", n as f64 / dt, "items/s");
 
-    let client = ReplayClient::new(&bus, Task::PushGrasp);
+    // Sampling: batches of 256, one request at a time, then with requests in flight.
+    let mut client = ReplayClient::new(&bus, Task::PushGrasp);
     let rounds = scaled(400.0, scale);
     client.try_sample(256, Duration::from_secs(10))?;
     let t0 = Instant::now();
@@ -281,7 +300,55 @@ fn bench_replay(common: &CommonArgs, scale: f64, r: &Reporter) -> anyhow::Result
         items += reply.items.len();
     }
     let dt = t0.elapsed().as_secs_f64();
+    r.emit(
+        "replay_sample_items_per_s_serial",
+        items as f64 / dt,
+        "items/s",
+    );
+    let mut sampler = client.pipelined(256, SAMPLES_IN_FLIGHT, Duration::from_secs(10));
+    sampler.next_reply()?;
+    let t0 = Instant::now();
+    let mut items = 0usize;
+    for _ in 0..rounds {
+        items += sampler.next_reply()?.items.len();
+    }
+    let dt = t0.elapsed().as_secs_f64();
+    drop(sampler);
     r.emit("replay_sample_items_per_s", items as f64 / dt, "items/s");
+    r.note(&format!(
+        "sampling: batches of 256 items of {small_bytes} bytes; replay_sample_items_per_s keeps \
+         {SAMPLES_IN_FLIGHT} requests in flight, _serial waits for each reply"
+    ));
+
+    // Priority updates: batches of 256 random held keys, published from this process;
+    // timed until the replay's counters show every one handled.
+    let held = client.stats(Duration::from_secs(10))?.inserts;
+    let before = handled_priority_updates(&client)?;
+    let batches = scaled(8_000.0, scale);
+    let sent = (batches * 256) as u64;
+    let t0 = Instant::now();
+    for _ in 0..batches {
+        let updates = (0..256)
+            .map(|_| KeyPriority {
+                key: rng.random_range(0..held),
+                priority: rng.random::<f32>() * 4.0,
+            })
+            .collect();
+        client.update_priorities(updates)?;
+    }
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while handled_priority_updates(&client)? - before < sent {
+        if Instant::now() > deadline {
+            bail!("the replay did not handle {sent} priority updates within 120 s");
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let dt = t0.elapsed().as_secs_f64();
+    r.emit(
+        "replay_priority_updates_per_s",
+        sent as f64 / dt,
+        "updates/s",
+    );
 
     let big = random_obs(&mut rng, 140, 143);
     let big_bytes = message_bytes(&big, false);

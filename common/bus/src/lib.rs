@@ -13,5 +13,6 @@ pub mod session;
 pub mod weights;
 
 pub use session::{
-    Bus, BusError, Limits, Publisher, Reassembler, Responder, Subscription, zenoh_config,
+    Bus, BusError, Limits, PendingReply, Publisher, Reassembler, Responder, Subscription,
+    zenoh_config,
 };

@@ -180,6 +180,46 @@ impl Responder {
     }
 }
 
+/// A query sent with [`Bus::query_start`] whose reply has not been read yet.
+pub struct PendingReply<R> {
+    bus: Bus,
+    key: String,
+    timeout: Duration,
+    replies: zenoh::handlers::FifoChannelHandler<zenoh::query::Reply>,
+    _reply: std::marker::PhantomData<fn() -> R>,
+}
+
+impl<R: Message> PendingReply<R> {
+    /// Waits for the reply (at most the query's timeout) and decodes it.
+    pub fn wait(self) -> Result<Envelope<R>, BusError> {
+        let inner = &self.bus.inner;
+        let key = self.key;
+        match self.replies.recv() {
+            Ok(reply) => match reply.into_result() {
+                Ok(sample) => {
+                    let b = sample.payload().to_bytes();
+                    wire::decode::<R>(&b, inner.max_message_bytes).map_err(|source| {
+                        inner.metrics.rejected(source.reason());
+                        BusError::BadReply { key, source }
+                    })
+                }
+                Err(err) => Err(BusError::ErrorReply {
+                    key,
+                    message: err
+                        .payload()
+                        .try_to_string()
+                        .map(|s| s.into_owned())
+                        .unwrap_or_default(),
+                }),
+            },
+            Err(_) => Err(BusError::NoReply {
+                key,
+                timeout: self.timeout,
+            }),
+        }
+    }
+}
+
 impl Bus {
     /// Opens a session for `role`/`id` with the run's key space, and announces it.
     pub fn open(cfg: &Config, role: &str, id: &str, metrics: &Metrics) -> Result<Self, BusError> {
@@ -413,13 +453,27 @@ impl Bus {
         None
     }
 
-    /// Sends a typed query and waits for one typed reply.
+    /// Typed request–reply: sends `request` to the queryable on `key` and waits at
+    /// most `timeout` for the first reply.
     pub fn query<Q: Message, R: Message>(
         &self,
         key: &str,
         request: &Q,
         timeout: Duration,
     ) -> Result<Envelope<R>, BusError> {
+        self.query_start(key, request, timeout)?.wait()
+    }
+
+    /// Sends `request` without waiting: the reply is collected with
+    /// [`PendingReply::wait`]. Several queries in flight overlap the replier's work
+    /// with the transfer and decoding of earlier replies (as Reverb's samplers keep
+    /// several requests in flight).
+    pub fn query_start<Q: Message, R: Message>(
+        &self,
+        key: &str,
+        request: &Q,
+        timeout: Duration,
+    ) -> Result<PendingReply<R>, BusError> {
         let bytes = wire::encode(&self.inner.sender, 0, 0, request);
         self.inner.metrics.sent(Q::KIND, bytes.len());
         let replies = self
@@ -430,32 +484,13 @@ impl Bus {
             .timeout(timeout)
             .wait()
             .map_err(zerr)?;
-        match replies.recv() {
-            Ok(reply) => match reply.into_result() {
-                Ok(sample) => {
-                    let b = sample.payload().to_bytes();
-                    wire::decode::<R>(&b, self.inner.max_message_bytes).map_err(|source| {
-                        self.inner.metrics.rejected(source.reason());
-                        BusError::BadReply {
-                            key: key.into(),
-                            source,
-                        }
-                    })
-                }
-                Err(err) => Err(BusError::ErrorReply {
-                    key: key.into(),
-                    message: err
-                        .payload()
-                        .try_to_string()
-                        .map(|s| s.into_owned())
-                        .unwrap_or_default(),
-                }),
-            },
-            Err(_) => Err(BusError::NoReply {
-                key: key.into(),
-                timeout,
-            }),
-        }
+        Ok(PendingReply {
+            bus: self.clone(),
+            key: key.into(),
+            timeout,
+            replies,
+            _reply: std::marker::PhantomData,
+        })
     }
 
     /// Answers queries on `key`: `handler` gets each valid request with its responder.
@@ -788,6 +823,8 @@ mod tests {
                     evictions: 1,
                     bytes: 0,
                     senders: Default::default(),
+                    priority_updates: 0,
+                    stale_priority_updates: 0,
                 })
             })
             .unwrap();
@@ -801,6 +838,19 @@ mod tests {
             )
             .unwrap();
         assert_eq!(reply.body.items, 5);
+        // Several queries in flight: each reply arrives on its own handle.
+        let pending: Vec<PendingReply<StatsReply>> = [Task::PushGrasp, Task::PickPlace]
+            .into_iter()
+            .map(|task| {
+                b.query_start(&stats_key, &StatsRequest { task }, Duration::from_secs(5))
+                    .unwrap()
+            })
+            .collect();
+        let tasks: Vec<Task> = pending
+            .into_iter()
+            .map(|p| p.wait().unwrap().body.task)
+            .collect();
+        assert_eq!(tasks, [Task::PushGrasp, Task::PickPlace]);
 
         let alive = a.alive(Duration::from_secs(2)).unwrap();
         assert!(alive.contains(&("replay".into(), "r0".into())), "{alive:?}");

@@ -6,6 +6,7 @@
 //! small, fixed set of reasons used as the `reason` label of
 //! `armada_messages_rejected_total`.
 
+use bincode::enc::write::{SizeWriter, Writer};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
@@ -186,10 +187,27 @@ pub fn encode<T: Message>(sender: &str, seq: u64, policy_version: u64, body: &T)
         seq,
         policy_version,
     };
-    let mut out = bincode::serde::encode_to_vec(&header, config()).expect("header encodes");
-    let body = bincode::serde::encode_to_vec(body, config()).expect("message body encodes");
-    out.extend_from_slice(&body);
+    // One buffer of the exact size: a counting pass first (blobs only add their
+    // lengths), so large messages are written once, not regrown and copied.
+    let mut size = SizeWriter::default();
+    bincode::serde::encode_into_writer(&header, &mut size, config()).expect("header encodes");
+    bincode::serde::encode_into_writer(body, &mut size, config()).expect("message body encodes");
+    let mut out = Vec::with_capacity(size.bytes_written);
+    bincode::serde::encode_into_writer(&header, Append(&mut out), config())
+        .expect("header encodes");
+    bincode::serde::encode_into_writer(body, Append(&mut out), config())
+        .expect("message body encodes");
     out
+}
+
+/// A bincode writer that appends to a `Vec`.
+struct Append<'a>(&'a mut Vec<u8>);
+
+impl Writer for Append<'_> {
+    fn write(&mut self, bytes: &[u8]) -> Result<(), bincode::error::EncodeError> {
+        self.0.extend_from_slice(bytes);
+        Ok(())
+    }
 }
 
 /// Decodes and checks only the header; returns it and the offset of the body.

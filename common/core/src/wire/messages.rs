@@ -332,6 +332,10 @@ pub struct StatsReply {
     pub evictions: u64,
     pub bytes: u64,
     pub senders: BTreeMap<String, SenderStats>,
+    /// Priority updates applied since the replay started.
+    pub priority_updates: u64,
+    /// Priority updates for keys no longer held (or invalid), ignored.
+    pub stale_priority_updates: u64,
 }
 
 impl Message for StatsReply {
