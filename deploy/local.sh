@@ -108,30 +108,13 @@ rm -f "$roles"/*
 common=(--task "$task" --run-id "$run_id" --run-dir "$run_dir")
 targets=()
 
-# Runs one role until it exits cleanly, restarting it after an abnormal exit with a
-# doubling delay, at most $max_restarts times. TERM stops the role (TERM to it, then
-# wait: the learner writes its checkpoint) and the supervisor.
+# Each role runs under deploy/supervise.sh: restarted after an abnormal exit with a
+# doubling delay, at most $max_restarts times; TERM stops the role (TERM to it, then
+# wait: the learner writes its checkpoint) and its supervisor.
 supervise() { # name args...
   local name=$1; shift
-  local log="$run/logs/$name.log" restarts=0 delay=1 child rc
-  trap 'kill -TERM "$child" 2>/dev/null; wait "$child" 2>/dev/null; exit 0' TERM
-  while true; do
-    "$armada" "$@" >> "$log" 2>&1 &
-    child=$!
-    echo "$child" > "$roles/$name.pid"
-    rc=0
-    wait "$child" || rc=$?
-    [ "$rc" = 0 ] && exit 0
-    if [ "$restarts" -ge "$max_restarts" ]; then
-      echo "local.sh: $name exited with status $rc after $restarts restart(s); giving up (--max-restarts $max_restarts)" | tee -a "$log" >&2
-      exit 1
-    fi
-    restarts=$((restarts + 1))
-    echo "$restarts" > "$roles/$name.restarts"
-    echo "local.sh: $name exited with status $rc; restart $restarts of $max_restarts in ${delay} s" | tee -a "$log" >&2
-    sleep "$delay"
-    delay=$((delay * 2 > 30 ? 30 : delay * 2))
-  done
+  exec "$here/supervise.sh" --state "$roles" --max-restarts "$max_restarts" \
+    --log "$run/logs/$name.log" "$name" -- "$armada" "$@"
 }
 
 start() { # name metrics-port args...

@@ -14,8 +14,10 @@
 //! for a bounded time and the test checks that weights reach every
 //! actor, that every process serves its metrics to a scraper outside its host (policy
 //! lag and weights age among them), that host c's actors resume after its link is cut
-//! for 30 s, that a learner killed with SIGKILL restarts from its checkpoint (update and
-//! weights version), and that every transition the actors made is stored exactly once.
+//! for 30 s, that a learner killed with SIGKILL is started again by its supervisor
+//! (`deploy/supervise.sh`, as `deploy/local.sh` runs every role) and resumes from its
+//! checkpoint (update and weights version), and that every transition the actors made
+//! is stored exactly once.
 //! Namespaces, links and processes are removed at the end, also when the test fails.
 //! Needs root; where a kernel feature is missing the test fails and says which.
 
@@ -129,6 +131,42 @@ impl Role {
             &self.name,
         )
     }
+
+    /// Starts the role under `deploy/supervise.sh` (as `deploy/local.sh` runs roles),
+    /// which restarts it after an abnormal exit; its live pid and restart count are
+    /// in `state`. The returned process is the supervisor.
+    fn spawn_supervised(&self, hosts: &Hosts, logs: &Path, state: &Path) -> Proc {
+        let mut args = vec![
+            "netns".to_string(),
+            "exec".into(),
+            hosts.ns(self.host),
+            "bash".into(),
+            format!("{ROOT}/deploy/supervise.sh"),
+            "--state".into(),
+            state.display().to_string(),
+            "--max-restarts".into(),
+            "3".into(),
+            self.name.clone(),
+            "--".into(),
+            BIN.into(),
+        ];
+        args.extend(self.args.iter().cloned());
+        Proc::spawn(
+            Path::new("ip"),
+            &args,
+            &logs.join(format!("{}.log", self.name)),
+            &self.name,
+        )
+    }
+}
+
+/// A number in a supervisor's state file (`<name>.pid`, `<name>.restarts`).
+fn state_number(state: &Path, file: &str) -> Option<u32> {
+    std::fs::read_to_string(state.join(file))
+        .ok()?
+        .trim()
+        .parse()
+        .ok()
 }
 
 fn quoted(p: PathBuf) -> String {
@@ -290,7 +328,8 @@ fn a_fleet_across_four_network_namespaces_survives_a_cut_link_and_a_killed_learn
 
     let mut replay_p = replay.spawn(&hosts, &logs);
     std::thread::sleep(Duration::from_millis(800));
-    let mut learner_p = learner.spawn(&hosts, &logs);
+    let roles = dir.path().join("roles");
+    let mut learner_p = learner.spawn_supervised(&hosts, &logs, &roles);
     let mut actor_ps: Vec<Proc> = actors.iter().map(|a| a.spawn(&hosts, &logs)).collect();
     let all_logs = |procs: &[&Proc]| {
         procs
@@ -376,15 +415,26 @@ fn a_fleet_across_four_network_namespaces_survives_a_cut_link_and_a_killed_learn
         all_logs(&[&actor_ps[0], &replay_p])
     );
 
-    // 4. SIGKILL the learner and start it again: it resumes from its checkpoint.
-    let learner_log = |p: &Proc| p.log_text();
-    learner_p.kill9();
+    // 4. SIGKILL the learner: its supervisor starts it again by itself, and it resumes
+    // from its checkpoint.
+    let first_pid = state_number(&roles, "learner.pid").expect("the learner's pid file");
+    let log_at_kill = learner_p.log_text().len();
     let killed_at: u64 = (0..4).map(version).max().unwrap_or(0);
-    std::fs::rename(&learner_p.log, logs.join("learner-killed.log")).unwrap();
-    learner_p = learner.spawn(&hosts, &logs);
+    let out = Command::new("kill")
+        .args(["-KILL", &first_pid.to_string()])
+        .output()
+        .expect("run kill");
+    assert!(
+        out.status.success(),
+        "kill -KILL {first_pid}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let mut resumed = None;
-    wait_for(Duration::from_secs(60), || {
-        resumed = learner_log(&learner_p)
+    wait_for(Duration::from_secs(90), || {
+        resumed = learner_p
+            .log_text()
+            .get(log_at_kill..)
+            .unwrap_or("")
             .lines()
             .find(|l| l.contains("learner resumed from"))
             .map(str::to_string);
@@ -392,10 +442,21 @@ fn a_fleet_across_four_network_namespaces_survives_a_cut_link_and_a_killed_learn
     });
     let resumed = resumed.unwrap_or_else(|| {
         panic!(
-            "the restarted learner did not resume:\n{}",
+            "the learner did not come back and resume after SIGKILL:\n{}",
             learner_p.log_text()
         )
     });
+    let second_pid = state_number(&roles, "learner.pid");
+    assert!(
+        second_pid.is_some_and(|p| p != first_pid),
+        "the supervisor did not start a new learner process (pid {first_pid}, now {second_pid:?})"
+    );
+    assert_eq!(
+        state_number(&roles, "learner.restarts"),
+        Some(1),
+        "the supervisor's restart count"
+    );
+    assert!(!learner_p.exited(), "the learner's supervisor exited");
     let number_after = |l: &str, key: &str| -> u64 {
         l.split(key)
             .nth(1)
