@@ -6,6 +6,9 @@
 #   deploy/netns/hosts.sh up   [TAG] [NET] [RATE]  # namespaces TAG-a … TAG-d
 #   deploy/netns/hosts.sh cut  TAG HOST           # take HOST's link down (a, b, c or d)
 #   deploy/netns/hosts.sh heal TAG HOST           # bring it back
+#   deploy/netns/hosts.sh loss TAG HOST PERMILLE  # drop that share of HOST's packets
+#                                                 # each way (0: none), with nftables
+#   deploy/netns/hosts.sh dropped TAG HOST        # packets the loss rules dropped
 #   deploy/netns/hosts.sh down [TAG]              # remove namespaces, links and bridge
 #
 # TAG (default "arm", at most 8 characters) prefixes every name. NET (default
@@ -14,7 +17,9 @@
 # NET.10, b NET.11, c NET.12, d NET.13. RATE (default 100mbit) caps each direction of
 # each host's link. Latency: this kernel family often lacks `tc netem` ("Specified
 # qdisc kind is unknown"); `up` says whether it has it, and tests/tests/netns_fleet.rs
-# adds latency with a delaying TCP relay on NET.1 instead.
+# adds latency with a delaying TCP relay on NET.1 instead. Loss uses nftables
+# (`nft`, kernel nf_tables with numgen): each packet into or out of the host is dropped
+# with probability PERMILLE/1000, counted.
 set -euo pipefail
 cmd=${1:?usage: hosts.sh up|down|cut|heal [TAG] ...}
 tag=${2:-arm}
@@ -73,10 +78,34 @@ link() {
   ip link set "${tag}v$h" "$state"
 }
 
+loss() {
+  local h=${1:?HOST: a, b, c or d} permille=${2:?PERMILLE: 0-1000}
+  case "$permille" in ''|*[!0-9]*) die "PERMILLE must be a whole number 0-1000" ;; esac
+  [ "$permille" -le 1000 ] || die "PERMILLE must be at most 1000"
+  command -v nft >/dev/null || die "needs nftables (nft) for packet loss"
+  local ns="$tag-$h"
+  ip netns exec "$ns" nft delete table inet armada_loss 2>/dev/null || true
+  [ "$permille" = 0 ] && return 0
+  ip netns exec "$ns" nft -f - <<EOF || die "cannot add the loss rules (kernel without nf_tables or numgen?)"
+table inet armada_loss {
+  chain input { type filter hook input priority 0; policy accept; numgen random mod 1000 < $permille counter drop; }
+  chain output { type filter hook output priority 0; policy accept; numgen random mod 1000 < $permille counter drop; }
+}
+EOF
+}
+
+dropped() {
+  local h=${1:?HOST: a, b, c or d}
+  ip netns exec "$tag-$h" nft list table inet armada_loss 2>/dev/null \
+    | awk '/counter packets/ { for (i = 1; i <= NF; i++) if ($i == "packets") n += $(i + 1) } END { print n + 0 }'
+}
+
 case "$cmd" in
   up) up "${3:-}" "${4:-}" ;;
   down) down ;;
   cut) link "${3:-}" down ;;
   heal) link "${3:-}" up ;;
-  *) die "unknown command $cmd (up, down, cut, heal)" ;;
+  loss) loss "${3:-}" "${4:-}" ;;
+  dropped) dropped "${3:-}" ;;
+  *) die "unknown command $cmd (up, down, cut, heal, loss, dropped)" ;;
 esac

@@ -1,7 +1,8 @@
 //! A fleet across four hosts on real network stacks (`deploy/netns/hosts.sh`): Linux
 //! network namespaces joined by veth pairs through a bridge, every link capped at
 //! 100 Mbit/s each way (`tc tbf`) and 20 ms each way of latency added by a delaying TCP
-//! relay on the bridge (this kernel has no `tc netem`).
+//! relay on the bridge (this kernel has no `tc netem`); the actors' hosts c and d drop
+//! 1% of their packets each way at random (nftables).
 //!
 //! - host a: the replay, the Zenoh router, on mutual TLS with the access-control rules
 //!   of `deploy/secure/`;
@@ -10,7 +11,7 @@
 //!   (the replay) holds the run's state, and a router per host would only add a hop.
 //!
 //! The test first measures the links from host c (round trip through a relay, bulk
-//! rate) and checks that the latency and the cap are in force. The run then trains
+//! rate, datagrams lost) and checks that the latency, the cap and the loss are in force. The run then trains
 //! for a bounded time and the test checks that weights reach every
 //! actor, that every process serves its metrics to a scraper outside its host (policy
 //! lag and weights age among them), that host c's actors resume after its link is cut
@@ -33,6 +34,8 @@ const RUN: &str = "fleet";
 const REPLAY_PORT: u16 = 7447;
 /// Latency each way between a host and the replay's host.
 const DELAY: Duration = Duration::from_millis(20);
+/// Packets dropped at random on the actors' hosts (c and d), per thousand, each way.
+const LOSS_PERMILLE: u32 = 10;
 
 fn hosts_sh(args: &[&str]) -> String {
     let out = Command::new("bash")
@@ -234,6 +237,20 @@ fn a_fleet_across_four_network_namespaces_survives_a_cut_link_and_a_killed_learn
     assert!(
         mbit_s <= 100.0 * 1.15,
         "the 100 Mbit/s cap is not in force: {mbit_s:.1} Mbit/s"
+    );
+    for host in ["c", "d"] {
+        hosts_sh(&["loss", &hosts.tag, host, &LOSS_PERMILLE.to_string()]);
+    }
+    let loss = measure_loss(&hosts, 'c');
+    eprintln!(
+        "host c → the bridge: {:.2}% of 5 000 datagrams lost (rule: {LOSS_PERMILLE}‰ each way)",
+        loss * 100.0
+    );
+    let expected = LOSS_PERMILLE as f64 / 1000.0;
+    assert!(
+        loss > expected / 5.0 && loss < expected * 3.0,
+        "the {LOSS_PERMILLE}‰ packet loss is not in force: {:.2}% of datagrams lost",
+        loss * 100.0
     );
     let (relay_c, via_c) = relay('c');
     let (relay_d, via_d) = relay('d');
@@ -513,6 +530,23 @@ fn a_fleet_across_four_network_namespaces_survives_a_cut_link_and_a_killed_learn
         "the replay died:\n{}",
         replay_p.log_text()
     );
+    let dropped: Vec<u64> = ["c", "d"]
+        .iter()
+        .map(|h| {
+            hosts_sh(&["dropped", &hosts.tag, h])
+                .trim()
+                .parse()
+                .unwrap_or(0)
+        })
+        .collect();
+    eprintln!(
+        "packets dropped by the loss rules: host c {}, host d {}",
+        dropped[0], dropped[1]
+    );
+    assert!(
+        dropped.iter().all(|&n| n > 0),
+        "the loss rules dropped no packets: {dropped:?}"
+    );
     learner_p.terminate(Duration::from_secs(20));
     replay_p.terminate(Duration::from_secs(20));
     drop((relay_b, relay_c, relay_d));
@@ -537,6 +571,35 @@ fn in_host(hosts: &Hosts, host: char, script: &str) -> String {
         String::from_utf8_lossy(&out.stderr)
     );
     String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// The share of 5 000 UDP datagrams from `host` to a receiver on the bridge that did
+/// not arrive (the loss rules drop some on the way out of the host and say so to the
+/// sender, whose errors are ignored).
+fn measure_loss(hosts: &Hosts, host: char) -> f64 {
+    use std::net::UdpSocket;
+    const SENT: usize = 5000;
+    let bridge = hosts.bridge();
+    let sock = UdpSocket::bind((bridge.as_str(), 7603)).expect("udp bind");
+    sock.set_read_timeout(Some(Duration::from_secs(2)))
+        .expect("udp timeout");
+    let counter = std::thread::spawn(move || {
+        let mut buf = [0u8; 64];
+        let mut n = 0usize;
+        while sock.recv(&mut buf).is_ok() {
+            n += 1;
+        }
+        n
+    });
+    in_host(
+        hosts,
+        host,
+        &format!(
+            "exec 3>/dev/udp/{bridge}/7603; for i in $(seq 1 {SENT}); do echo $i >&3 2>/dev/null; done; true"
+        ),
+    );
+    let received = counter.join().expect("udp counter");
+    1.0 - received as f64 / SENT as f64
 }
 
 /// What the links do, measured from host c: the round trip of one line through a
