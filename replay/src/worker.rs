@@ -19,7 +19,7 @@ use serde_bytes::ByteBuf;
 use std::collections::{BTreeSet, HashMap, VecDeque};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender, SyncSender, sync_channel};
 use std::time::{Duration, Instant};
 
 /// Work for a table worker.
@@ -59,6 +59,65 @@ enum Admit {
 /// Most commands handled in one group.
 const GROUP: usize = 4096;
 
+/// Sample replies queued for the reply thread before the worker waits for it.
+const REPLY_QUEUE: usize = 64;
+
+/// Encodes and sends sample replies on a thread of its own, so that the worker does
+/// not spend its time (a batch of 256 push-grasp items is about 14 MB) serialising while
+/// inserts and their acknowledgements wait. The items share the table's observations
+/// (`Arc`), so a queued reply holds no copy.
+struct ReplyThread {
+    tx: Option<SyncSender<(Responder, SampleReply)>>,
+    handle: Option<std::thread::JoinHandle<()>>,
+}
+
+impl ReplyThread {
+    fn start(task: Task) -> Self {
+        let (tx, rx) = sync_channel::<(Responder, SampleReply)>(REPLY_QUEUE);
+        let handle = std::thread::Builder::new()
+            .name(format!("replay-{task}-replies"))
+            .spawn(move || {
+                for (responder, reply) in rx {
+                    responder.reply(&reply);
+                }
+            });
+        match handle {
+            Ok(h) => Self {
+                tx: Some(tx),
+                handle: Some(h),
+            },
+            Err(e) => {
+                tracing::warn!(table = %task, "no reply thread ({e}); replies are sent inline");
+                Self {
+                    tx: None,
+                    handle: None,
+                }
+            }
+        }
+    }
+
+    fn send(&self, responder: Responder, reply: SampleReply) {
+        match &self.tx {
+            Some(tx) => {
+                if let Err(e) = tx.send((responder, reply)) {
+                    let (responder, reply) = e.0;
+                    responder.reply(&reply);
+                }
+            }
+            None => responder.reply(&reply),
+        }
+    }
+}
+
+impl Drop for ReplyThread {
+    fn drop(&mut self) {
+        self.tx = None;
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
+}
+
 pub struct Worker {
     task: Task,
     cfg: ReplayConfig,
@@ -80,6 +139,7 @@ pub struct Worker {
     /// Inserts handled since the last commit, and when the first of them came.
     uncommitted: usize,
     uncommitted_since: Option<Instant>,
+    replies: ReplyThread,
 }
 
 impl Worker {
@@ -115,6 +175,7 @@ impl Worker {
             unsynced: false,
             uncommitted: 0,
             uncommitted_since: None,
+            replies: ReplyThread::start(task),
         };
         // One segment in memory at a time; each record goes straight into the table.
         let mut n = 0usize;
@@ -521,7 +582,7 @@ impl Worker {
                 task: self.task,
                 highest_seq: st.last_seq,
             };
-            if let Err(e) = self.bus.put(&self.bus.keys().acks(&sender), 0, 0, &ack) {
+            if let Err(e) = self.bus.put_urgent(&self.bus.keys().acks(&sender), &ack) {
                 tracing::warn!("ack to {sender} failed: {e}");
             }
         }
@@ -538,12 +599,15 @@ impl Worker {
                     self.metrics.samples.inc_by(items.len() as u64);
                     self.metrics.sample_requests_ok.inc();
                     self.metrics.wait_seconds.inc_by(waited.as_secs_f64());
-                    p.responder.reply(&SampleReply {
-                        status: SampleStatus::Ok,
-                        table_size: self.table.len() as u64,
-                        beta: self.table.beta() as f32,
-                        items,
-                    });
+                    self.replies.send(
+                        p.responder,
+                        SampleReply {
+                            status: SampleStatus::Ok,
+                            table_size: self.table.len() as u64,
+                            beta: self.table.beta() as f32,
+                            items,
+                        },
+                    );
                 }
                 Err(why) if waited >= timeout => {
                     let p = self.pending.pop_front().expect("front exists");

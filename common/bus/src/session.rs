@@ -21,7 +21,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use thiserror::Error;
 use zenoh::Wait;
-use zenoh::qos::CongestionControl;
+use zenoh::qos::{CongestionControl, Priority};
 
 #[derive(Debug, Error)]
 pub enum BusError {
@@ -304,6 +304,27 @@ impl Bus {
     ) -> Result<(), BusError> {
         let bytes = wire::encode(&self.inner.sender, seq, policy_version, body);
         self.put_encoded(key, T::KIND, bytes)
+    }
+
+    /// Publishes a small control message (an acknowledgement) ahead of bulk data:
+    /// Zenoh's interactive-high priority queue, sent at once without batching
+    /// (express), reliable and blocking under congestion as [`Bus::put`]. A replay
+    /// that answers large sample requests would otherwise queue its acks behind the
+    /// replies' fragments. Messages above `bus.chunk_bytes` go as [`Bus::put`] does.
+    pub fn put_urgent<T: Message>(&self, key: &str, body: &T) -> Result<(), BusError> {
+        let bytes = wire::encode(&self.inner.sender, 0, 0, body);
+        if bytes.len() > self.inner.chunk_bytes {
+            return self.put_encoded(key, T::KIND, bytes);
+        }
+        self.inner.metrics.sent(T::KIND, bytes.len());
+        self.inner
+            .session
+            .put(key, bytes)
+            .congestion_control(CongestionControl::Block)
+            .priority(Priority::InteractiveHigh)
+            .express(true)
+            .wait()
+            .map_err(zerr)
     }
 
     /// Publishes bytes that are already an encoded message of `kind`.
