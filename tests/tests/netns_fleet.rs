@@ -120,30 +120,15 @@ struct Role {
 
 impl Role {
     fn spawn(&self, hosts: &Hosts, logs: &Path) -> Proc {
-        let mut args = vec![
-            "netns".to_string(),
-            "exec".into(),
-            hosts.ns(self.host),
-            BIN.into(),
-        ];
-        args.extend(self.args.iter().cloned());
-        Proc::spawn(
-            Path::new("ip"),
-            &args,
-            &logs.join(format!("{}.log", self.name)),
-            &self.name,
-        )
+        self.spawn_under(hosts, logs, &[])
     }
 
     /// Starts the role under `deploy/supervise.sh` (as `deploy/local.sh` runs roles),
     /// which restarts it after an abnormal exit; its live pid and restart count are
     /// in `state`. The returned process is the supervisor.
     fn spawn_supervised(&self, hosts: &Hosts, logs: &Path, state: &Path) -> Proc {
-        let mut args = vec![
-            "netns".to_string(),
-            "exec".into(),
-            hosts.ns(self.host),
-            "bash".into(),
+        let supervisor = [
+            "bash".to_string(),
             format!("{ROOT}/deploy/supervise.sh"),
             "--state".into(),
             state.display().to_string(),
@@ -151,8 +136,15 @@ impl Role {
             "3".into(),
             self.name.clone(),
             "--".into(),
-            BIN.into(),
         ];
+        self.spawn_under(hosts, logs, &supervisor)
+    }
+
+    /// `launcher… armada args…` in the role's host, output appended to its log.
+    fn spawn_under(&self, hosts: &Hosts, logs: &Path, launcher: &[String]) -> Proc {
+        let mut args = vec!["netns".to_string(), "exec".into(), hosts.ns(self.host)];
+        args.extend(launcher.iter().cloned());
+        args.push(BIN.into());
         args.extend(self.args.iter().cloned());
         Proc::spawn(
             Path::new("ip"),
