@@ -12,6 +12,7 @@ pub mod log;
 pub mod metrics;
 pub mod rate_limiter;
 pub mod record;
+mod reply_thread;
 pub mod service;
 pub mod snapshot;
 pub mod sum_tree;

@@ -6,6 +6,7 @@ use crate::ReplayError;
 use crate::log::{Damage, SegmentLog};
 use crate::metrics::TableMetrics;
 use crate::record::LogRecord;
+use crate::reply_thread::ReplyThread;
 use crate::snapshot::{SenderState, Snapshot};
 use crate::table::Table;
 use armada_bus::{Bus, Responder};
@@ -19,7 +20,7 @@ use serde_bytes::ByteBuf;
 use std::collections::{BTreeSet, HashMap, VecDeque};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender, SyncSender, sync_channel};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender};
 use std::time::{Duration, Instant};
 
 /// Work for a table worker.
@@ -58,65 +59,6 @@ enum Admit {
 
 /// Most commands handled in one group.
 const GROUP: usize = 4096;
-
-/// Sample replies queued for the reply thread before the worker waits for it.
-const REPLY_QUEUE: usize = 64;
-
-/// Encodes and sends sample replies on a thread of its own, so that the worker does
-/// not spend its time (a batch of 256 push-grasp items is about 14 MB) serialising while
-/// inserts and their acknowledgements wait. The items share the table's observations
-/// (`Arc`), so a queued reply holds no copy.
-struct ReplyThread {
-    tx: Option<SyncSender<(Responder, SampleReply)>>,
-    handle: Option<std::thread::JoinHandle<()>>,
-}
-
-impl ReplyThread {
-    fn start(task: Task) -> Self {
-        let (tx, rx) = sync_channel::<(Responder, SampleReply)>(REPLY_QUEUE);
-        let handle = std::thread::Builder::new()
-            .name(format!("replay-{task}-replies"))
-            .spawn(move || {
-                for (responder, reply) in rx {
-                    responder.reply(&reply);
-                }
-            });
-        match handle {
-            Ok(h) => Self {
-                tx: Some(tx),
-                handle: Some(h),
-            },
-            Err(e) => {
-                tracing::warn!(table = %task, "no reply thread ({e}); replies are sent inline");
-                Self {
-                    tx: None,
-                    handle: None,
-                }
-            }
-        }
-    }
-
-    fn send(&self, responder: Responder, reply: SampleReply) {
-        match &self.tx {
-            Some(tx) => {
-                if let Err(e) = tx.send((responder, reply)) {
-                    let (responder, reply) = e.0;
-                    responder.reply(&reply);
-                }
-            }
-            None => responder.reply(&reply),
-        }
-    }
-}
-
-impl Drop for ReplyThread {
-    fn drop(&mut self) {
-        self.tx = None;
-        if let Some(h) = self.handle.take() {
-            let _ = h.join();
-        }
-    }
-}
 
 pub struct Worker {
     task: Task,

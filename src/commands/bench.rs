@@ -176,7 +176,6 @@ fn message_bytes(obs: &Observation, first: bool) -> usize {
     .len()
 }
 
-/// Feeds `n` transitions through an adder and waits for every acknowledgement.
 /// Sample requests a pipelined sampler keeps outstanding in `bench replay`.
 const SAMPLES_IN_FLIGHT: usize = 4;
 
@@ -186,6 +185,7 @@ fn handled_priority_updates(client: &ReplayClient) -> anyhow::Result<u64> {
     Ok(s.priority_updates + s.stale_priority_updates)
 }
 
+/// Feeds `n` transitions through an adder and waits for every acknowledgement.
 fn feed(adder: &mut Adder, obs: &Observation, n: usize, episode_len: usize) -> anyhow::Result<f64> {
     let t0 = Instant::now();
     for i in 0..n {

@@ -11,9 +11,9 @@
 //!   (the replay) holds the run's state, and a router per host would only add a hop.
 //!
 //! The test first measures the links from host c (round trip through a relay, bulk
-//! rate, datagrams lost) and checks that the latency, the cap and the loss are in force. The run then trains
-//! for a bounded time and the test checks that weights reach every
-//! actor, that every process serves its metrics to a scraper outside its host (policy
+//! rate, datagrams lost) and checks that the latency, the cap and the loss are in
+//! force. The run then trains for a bounded time and the test checks that weights
+//! reach every actor, that every process serves its metrics to a scraper outside its host (policy
 //! lag and weights age among them), that host c's actors resume after its link is cut
 //! for 30 s, that a learner killed with SIGKILL is started again by its supervisor
 //! (`deploy/supervise.sh`, as `deploy/local.sh` runs every role) and resumes from its
@@ -573,13 +573,24 @@ fn measure_loss(hosts: &Hosts, host: char) -> f64 {
     const SENT: usize = 5000;
     let bridge = hosts.bridge();
     let sock = UdpSocket::bind((bridge.as_str(), 7603)).expect("udp bind");
-    sock.set_read_timeout(Some(Duration::from_secs(2)))
+    sock.set_read_timeout(Some(Duration::from_millis(200)))
         .expect("udp timeout");
+    // Counts until the sender has finished and the socket has been quiet for a while,
+    // however long the sender takes to start.
+    let sent = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let done = sent.clone();
     let counter = std::thread::spawn(move || {
         let mut buf = [0u8; 64];
-        let mut n = 0usize;
-        while sock.recv(&mut buf).is_ok() {
-            n += 1;
+        let (mut n, mut quiet) = (0usize, 0);
+        while quiet < 5 {
+            match sock.recv(&mut buf) {
+                Ok(_) => {
+                    n += 1;
+                    quiet = 0;
+                }
+                Err(_) if done.load(std::sync::atomic::Ordering::Acquire) => quiet += 1,
+                Err(_) => {}
+            }
         }
         n
     });
@@ -590,6 +601,7 @@ fn measure_loss(hosts: &Hosts, host: char) -> f64 {
             "exec 3>/dev/udp/{bridge}/7603; for i in $(seq 1 {SENT}); do echo $i >&3 2>/dev/null; done; true"
         ),
     );
+    sent.store(true, std::sync::atomic::Ordering::Release);
     let received = counter.join().expect("udp counter");
     1.0 - received as f64 / SENT as f64
 }
