@@ -6,6 +6,7 @@
 //! heightmap built from the point cloud inverts the render.
 
 use super::appearance::Look;
+use super::background::{self, BackgroundCache};
 use super::ray_scene::RayScene;
 use super::scene::Scene;
 use armada_core::config::PushGraspSimConfig;
@@ -24,6 +25,9 @@ pub struct Camera {
     pub cx: f32,
     pub cy: f32,
     pub pose: Pose,
+    /// What the fixed colliders show this camera, kept between frames
+    /// (`Default::default()` to build a camera).
+    pub background: BackgroundCache,
 }
 
 /// One rendered frame, row-major, `height × width`.
@@ -54,6 +58,7 @@ impl Camera {
             cx: c.camera_cx as f32,
             cy: c.camera_cy as f32,
             pose: look_at(v(c.camera_eye), v(c.camera_target)),
+            background: Default::default(),
         }
     }
 
@@ -124,6 +129,33 @@ impl Camera {
             .boxes()
             .map(|(lo, hi)| self.box_rect(lo, hi).unwrap_or(everywhere))
             .collect();
+        let covers = |i: usize, uf: f32, vf: f32| {
+            let r = &rects[i];
+            r[0] - 1.0 <= uf && uf <= r[1] + 1.0 && r[2] - 1.0 <= vf && vf <= r[3] + 1.0
+        };
+        let (u0, u1, v0, v1) = (u0.min(w), u1.min(w), v0.min(h), v1.min(h));
+        let key = background::key(
+            [self.fx, self.fy, self.cx, self.cy],
+            [self.width, self.height],
+            &self.pose,
+            &rays,
+        );
+        let fixed: Vec<usize> = (0..rects.len()).filter(|&i| rays.is_fixed(i)).collect();
+        let moving: Vec<usize> = (0..rects.len()).filter(|&i| !rays.is_fixed(i)).collect();
+        let bg = self.background.get_or_build(key, [u0, u1, v0, v1], || {
+            (v0..v1)
+                .into_par_iter()
+                .flat_map_iter(|v| {
+                    let vf = v as f32;
+                    let (rays, fixed) = (&rays, &fixed);
+                    (u0..u1).map(move |u| {
+                        let uf = u as f32;
+                        let here = fixed.iter().copied().filter(|&i| covers(i, uf, vf));
+                        rays.cast_subset(&self.ray(uf, vf), MAX_RANGE, here)
+                    })
+                })
+                .collect()
+        });
         let rows: Vec<(Vec<u8>, Vec<f32>, Vec<u32>)> = (0..h)
             .into_par_iter()
             .map(|v| {
@@ -134,18 +166,24 @@ impl Camera {
                     return (colour, depth, ids);
                 }
                 let vf = v as f32;
-                let in_row: Vec<usize> = (0..rects.len())
+                let in_row: Vec<usize> = moving
+                    .iter()
+                    .copied()
                     .filter(|&i| rects[i][2] - 1.0 <= vf && vf <= rects[i][3] + 1.0)
                     .collect();
-                for u in u0.min(w)..u1.min(w) {
+                for u in u0..u1 {
                     let uf = u as f32;
                     let here = in_row
                         .iter()
                         .copied()
                         .filter(|&i| rects[i][0] - 1.0 <= uf && uf <= rects[i][1] + 1.0);
                     let ray = self.ray(uf, vf);
+                    // The moving pieces, each no farther than the fixed ones' hit.
+                    let behind = bg.at(u, v);
+                    let limit = behind.map_or(MAX_RANGE, |(_, t, _)| t);
+                    let hit = rays.cast_subset(&ray, limit, here).or(behind);
                     // With camera-z of the direction equal to 1, time of impact is z-depth.
-                    if let Some((handle, toi, normal)) = rays.cast_subset(&ray, MAX_RANGE, here) {
+                    if let Some((handle, toi, normal)) = hit {
                         depth[u] = toi;
                         let id = scene.object_of(handle);
                         ids[u] = id.unwrap_or(0);
@@ -219,19 +257,10 @@ mod tests {
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
-    /// The render tests each piece only where its box projects: every pixel equals a
-    /// cast against all pieces.
-    #[test]
-    fn culled_render_equals_full_ray_casts() {
-        let cfg = PushGraspSimConfig::default();
-        let scene = Scenario::Random {
-            count: 10,
-            novel: false,
-        }
-        .build(&cfg, 5);
-        let cam = Camera::from_config(&cfg);
-        let frame = cam.render(&scene, 0.0, &mut ChaCha8Rng::seed_from_u64(0));
-        let rays = RayScene::new(&scene);
+    /// Every pixel of `frame` equals a cast against all pieces of `scene`; the number of
+    /// block pixels.
+    fn assert_equals_full_casts(cam: &Camera, scene: &Scene, frame: &RgbdFrame) -> usize {
+        let rays = RayScene::new(scene);
         let mut hits = 0;
         for v in 0..cam.height {
             for u in 0..cam.width {
@@ -247,7 +276,69 @@ mod tests {
                 hits += (id != 0) as usize;
             }
         }
+        hits
+    }
+
+    /// The render tests each piece only where its box projects: every pixel equals a
+    /// cast against all pieces.
+    #[test]
+    fn culled_render_equals_full_ray_casts() {
+        let cfg = PushGraspSimConfig::default();
+        let scene = Scenario::Random {
+            count: 10,
+            novel: false,
+        }
+        .build(&cfg, 5);
+        let cam = Camera::from_config(&cfg);
+        let frame = cam.render(&scene, 0.0, &mut ChaCha8Rng::seed_from_u64(0));
+        let hits = assert_equals_full_casts(&cam, &scene, &frame);
         assert!(hits > 1000, "{hits} block pixels");
+    }
+
+    /// The background kept from the first frame stays right when the blocks move, and is
+    /// rebuilt when a fixed body moves (the table, here) or the camera does.
+    #[test]
+    fn kept_background_follows_moving_blocks_and_fixed_bodies() {
+        let cfg = PushGraspSimConfig::default();
+        let mut scene = Scenario::Random {
+            count: 10,
+            novel: false,
+        }
+        .build(&cfg, 7);
+        let mut cam = Camera::from_config(&cfg);
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let first = cam.render(&scene, 0.0, &mut rng);
+        assert_equals_full_casts(&cam, &scene, &first);
+        // Blocks slide 3 cm: the fixed hits are reused, the blocks cast again.
+        let blocks: Vec<_> = scene.objects.iter().map(|o| o.body).collect();
+        for b in &blocks {
+            let body = &mut scene.world.bodies[*b];
+            let mut p = *body.position();
+            p.translation.x += 0.03;
+            body.set_position(p, true);
+        }
+        scene.update_queries();
+        let moved = cam.render(&scene, 0.0, &mut rng);
+        assert_ne!(moved.depth, first.depth);
+        assert_equals_full_casts(&cam, &scene, &moved);
+        // The table (a fixed body) drops 1 cm: the background is rebuilt.
+        let table = scene
+            .world
+            .bodies
+            .iter()
+            .find(|(_, b)| b.is_fixed())
+            .map(|(h, _)| h)
+            .expect("a fixed body");
+        let mut p = *scene.world.bodies[table].position();
+        p.translation.z -= 0.01;
+        scene.world.bodies[table].set_position(p, true);
+        scene.update_queries();
+        let lowered = cam.render(&scene, 0.0, &mut rng);
+        assert_equals_full_casts(&cam, &scene, &lowered);
+        // A camera 2 cm higher.
+        cam.pose.translation.z += 0.02;
+        let higher = cam.render(&scene, 0.0, &mut rng);
+        assert_equals_full_casts(&cam, &scene, &higher);
     }
 
     #[test]

@@ -3,6 +3,7 @@
 
 pub mod appearance;
 pub mod arm;
+pub mod background;
 pub mod camera;
 pub mod gripper;
 pub mod heightmap;

@@ -6,7 +6,9 @@
 //! several times faster: parry casts rays against hulls iteratively (GJK), and a frame is
 //! 300 000 rays.
 //!
-//! Build one per frame, after the bodies moved: it is a snapshot.
+//! Build one per frame, after the bodies moved: it is a snapshot. Pieces of colliders
+//! on fixed bodies (the table, the trays) are marked, so that a camera can keep what
+//! its rays hit among them from one frame to the next ([`Self::fixed_key`]).
 
 use super::scene::Scene;
 use rapier3d::prelude::*;
@@ -14,6 +16,8 @@ use rapier3d::prelude::*;
 /// A convex piece of a collider, in world space.
 struct Piece {
     collider: ColliderHandle,
+    /// The collider has no body or a fixed one.
+    fixed: bool,
     mins: Vector,
     maxs: Vector,
     geom: Geom,
@@ -39,9 +43,53 @@ impl RayScene {
             if c.is_sensor() || !c.is_enabled() {
                 continue;
             }
+            let fixed = c
+                .parent()
+                .and_then(|b| scene.world.bodies.get(b))
+                .is_none_or(|b| b.is_fixed());
+            let first = pieces.len();
             add_pieces(&mut pieces, handle, *c.position(), c.shared_shape());
+            for p in &mut pieces[first..] {
+                p.fixed = fixed;
+            }
         }
         Self { pieces }
+    }
+
+    /// Whether piece `i` belongs to a collider without a body or on a fixed one.
+    pub fn is_fixed(&self, i: usize) -> bool {
+        self.pieces[i].fixed
+    }
+
+    /// The fixed pieces' exact geometry as bits (collider handle, box, planes or pose):
+    /// equal keys mean every ray meets the fixed pieces as before.
+    pub fn fixed_key(&self) -> Vec<u32> {
+        let mut key = vec![];
+        let vector = |key: &mut Vec<u32>, v: Vector| {
+            key.extend(v.to_array().map(f32::to_bits));
+        };
+        for p in self.pieces.iter().filter(|p| p.fixed) {
+            let (index, generation) = p.collider.into_raw_parts();
+            key.extend([index, generation]);
+            vector(&mut key, p.mins);
+            vector(&mut key, p.maxs);
+            match &p.geom {
+                Geom::Planes(planes) => {
+                    key.push(planes.len() as u32);
+                    for &(n, d) in planes {
+                        vector(&mut key, n);
+                        key.push(d.to_bits());
+                    }
+                }
+                // A parry shape keeps its handle's shape: its pose and box pin it.
+                Geom::Shape(pose, _) => {
+                    key.push(u32::MAX);
+                    vector(&mut key, pose.translation);
+                    key.extend(pose.rotation.to_array().map(f32::to_bits));
+                }
+            }
+        }
+        key
     }
 
     /// The nearest hit along `ray` within `max_toi` (in units of the ray's direction):
@@ -137,6 +185,7 @@ fn add_pieces(pieces: &mut Vec<Piece>, collider: ColliderHandle, pose: Pose, sha
     };
     pieces.push(Piece {
         collider,
+        fixed: false,
         mins: aabb.mins,
         maxs: aabb.maxs,
         geom,

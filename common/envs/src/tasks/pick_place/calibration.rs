@@ -260,6 +260,7 @@ mod tests {
             cx: 160.0,
             cy: 120.0,
             pose: look_at(Vector::new(0.95, -0.35, 0.55), Vector::new(0.5, 0.0, 0.0)),
+            background: Default::default(),
         }
     }
 

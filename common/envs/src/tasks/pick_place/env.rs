@@ -134,6 +134,7 @@ pub fn image_camera(c: &PickPlaceSimConfig) -> Camera {
         cx: c.image_size as f32 / 2.0,
         cy: c.image_size as f32 / 2.0,
         pose: look_at(v3(c.image_eye), v3(c.image_target)),
+        background: Default::default(),
     }
 }
 
@@ -148,6 +149,7 @@ pub fn stereo_cameras(c: &PickPlaceSimConfig) -> [Camera; 2] {
         cx: c.stereo_width as f32 / 2.0,
         cy: c.stereo_height as f32 / 2.0,
         pose: look_at(v3(eye), v3(c.stereo_target)),
+        background: Default::default(),
     })
 }
 
