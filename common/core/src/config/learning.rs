@@ -417,9 +417,13 @@ pub struct TrainConfig {
     /// Push-grasp: actor threads beside those that act with the priors alone, without
     /// the network (`actor.push-grasp.prior_actions_per_update`; not in the
     /// reference). Their actions count in `max_actions`; the progress line's grasp
-    /// success and the learning curve are the network actors' alone.
+    /// success and the learning curve are the network actors' alone. Default 1: with it
+    /// three training seeds completed 91.8–98.2% of the hard arrangements against
+    /// 82.7–92.7% for two seeds without, at about 6 actions/s instead of 3.6
+    /// (docs/results/push-grasp.md, `pg-p1`, `pg-p3`, `pg-p4`).
     pub prior_actors: usize,
-    /// Stop after this many actions over all actors (0: run until Ctrl-C).
+    /// Stop after this many actions over all actors (0: run until Ctrl-C). Default
+    /// 20 000: about half of them the prior actor's, within an hour on 2 cores.
     pub max_actions: u64,
     /// Print a progress line every this many actions.
     pub progress_every: u64,
@@ -440,8 +444,8 @@ impl Default for TrainConfig {
     fn default() -> Self {
         Self {
             actors: 1,
-            prior_actors: 0,
-            max_actions: 15000,
+            prior_actors: 1,
+            max_actions: 20_000,
             progress_every: 10,
             success_window: 200,
             max_env_steps: 40_000,
