@@ -27,8 +27,8 @@ impl Background {
     }
 }
 
-/// The last background a camera rendered (empty until its first frame). Clones share
-/// it; it never takes part in a camera's equality.
+/// The last background a camera rendered (empty until its first frame). A clone starts
+/// from the same one; it never takes part in a camera's equality.
 #[derive(Default)]
 pub struct BackgroundCache(Mutex<Option<Arc<Background>>>);
 

@@ -47,11 +47,7 @@ impl RayScene {
                 .parent()
                 .and_then(|b| scene.world.bodies.get(b))
                 .is_none_or(|b| b.is_fixed());
-            let first = pieces.len();
-            add_pieces(&mut pieces, handle, *c.position(), c.shared_shape());
-            for p in &mut pieces[first..] {
-                p.fixed = fixed;
-            }
+            add_pieces(&mut pieces, handle, fixed, *c.position(), c.shared_shape());
         }
         Self { pieces }
     }
@@ -81,7 +77,8 @@ impl RayScene {
                         key.push(d.to_bits());
                     }
                 }
-                // A parry shape keeps its handle's shape: its pose and box pin it.
+                // A parry shape (capsule, ball) is keyed by its pose and box: a shape
+                // swapped in place for one with the same box would go unseen.
                 Geom::Shape(pose, _) => {
                     key.push(u32::MAX);
                     vector(&mut key, pose.translation);
@@ -143,10 +140,16 @@ impl RayScene {
     }
 }
 
-fn add_pieces(pieces: &mut Vec<Piece>, collider: ColliderHandle, pose: Pose, shape: &SharedShape) {
+fn add_pieces(
+    pieces: &mut Vec<Piece>,
+    collider: ColliderHandle,
+    fixed: bool,
+    pose: Pose,
+    shape: &SharedShape,
+) {
     if let Some(compound) = shape.as_compound() {
         for (local, part) in compound.shapes() {
-            add_pieces(pieces, collider, pose * *local, part);
+            add_pieces(pieces, collider, fixed, pose * *local, part);
         }
         return;
     }
@@ -185,7 +188,7 @@ fn add_pieces(pieces: &mut Vec<Piece>, collider: ColliderHandle, pose: Pose, sha
     };
     pieces.push(Piece {
         collider,
-        fixed: false,
+        fixed,
         mins: aabb.mins,
         maxs: aabb.maxs,
         geom,
