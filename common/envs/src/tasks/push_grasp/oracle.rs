@@ -164,11 +164,12 @@ fn clear_grasp(env: &PushGraspEnv, id: u32) -> Option<(u32, Vector)> {
 const PART_STEP: f32 = 0.005;
 
 /// A grasp of one part of block `id` when no grasp across the whole block fits the jaw
-/// (a ring's bar with one finger in its hole, a cross's arm, a cup's wall): the point
-/// on the block nearest its centre, at any jaw angle, whose two open fingers' paths
-/// down are clear of every block (this one included), whose closing span meets no
-/// other block and, next to the fingers, not this one either (the part grasped is
-/// narrower than the stroke). Returns the jaw rotation index and the grasped point.
+/// (a ring's bar with one finger in its hole, a cross's arm, a cup's wall): at the jaw
+/// angle nearest square to the block's faces, the point on it nearest its centre whose
+/// two open fingers' paths down are clear of every block (this one included), whose
+/// closing span meets no other block and, next to the fingers, not this one either (the
+/// part grasped is narrower than the stroke). Returns the jaw rotation index and the
+/// grasped point.
 fn part_grasp(env: &PushGraspEnv, id: u32) -> Option<(u32, Vector)> {
     let scene = env.scene();
     let cfg = &env.cfg;
@@ -208,10 +209,21 @@ fn part_grasp(env: &PushGraspEnv, id: u32) -> Option<(u32, Vector)> {
     let step = std::f64::consts::TAU / n as f64;
     let open = cfg.gripper_max_opening as f32;
     let floor = (cfg.workspace_z[0] + cfg.grasp_min_height) as f32;
-    points.iter().find_map(|p| {
-        let tip = (p.z - cfg.grasp_depth as f32).max(floor);
-        (0..half_turn).find_map(|k| {
-            let theta = k as f64 * step;
+    // Jaw angles square to the block's faces first (its best angle and the one across
+    // it): closing obliquely on a bar's edges lets it turn out of the fingers. Within
+    // one angle, points nearest the centre first.
+    let best = (grasp_angle(scene, id).rem_euclid(std::f64::consts::PI) / step).round() as u32;
+    let quarter = (half_turn / 2).max(1);
+    let off_square = |k: u32| {
+        let d = (k + half_turn - best % half_turn) % quarter;
+        d.min(quarter - d)
+    };
+    let mut angles: Vec<u32> = (0..half_turn).collect();
+    angles.sort_by_key(|k| off_square(*k));
+    angles.iter().find_map(|&k| {
+        let theta = k as f64 * step;
+        points.iter().find_map(|p| {
+            let tip = (p.z - cfg.grasp_depth as f32).max(floor);
             let d = Vector::new(theta.cos() as f32, theta.sin() as f32, 0.0);
             // The block spans at most MAX_WIDTH_SHARE of the opening: the outer ends
             // of the span, next to each finger, are free of it too.
@@ -432,11 +444,14 @@ mod tests {
     fn oracle_clears_novel_clutter_30() {
         let (cleared, g, s) = thirty_runs(true);
         eprintln!("oracle novel clutter: {cleared}/30 runs cleared; grasp success {s}/{g}");
-        // A regression floor, not the goal: 11 of 30 clear today (grasp success 44%):
-        // the oracle's grasps of rings in clutter end with the fingers closed and the
-        // ring left behind (an isolated ring grasped by one bar holds: see
-        // `a_ring_grasped_by_one_bar_holds`), and most scenes hold a ring.
-        assert!(cleared >= 9, "only {cleared}/30 novel clutter runs cleared");
+        // The same goal as for the training shapes: at least 90% of the runs cleared
+        // (28 of 30 clear, grasp success 70%). A ring is held when the jaw closes square
+        // across one bar, one finger in its hole (`a_ring_grasped_by_one_bar_holds`);
+        // closing obliquely, it turns out of the fingers.
+        assert!(
+            cleared >= 27,
+            "only {cleared}/30 novel clutter runs cleared"
+        );
     }
 
     /// Regression guard: the oracle clears two 10-object scenes (28 of seeds 0–29 clear).
