@@ -525,6 +525,7 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
     let scenario = Scenario::Training {
         count: sim.num_objects,
         structured_fraction: sim.structured_scene_fraction,
+        generated_fraction: sim.generated_shape_fraction,
     };
     let env = PushGraspEnv::new(sim, scenario, rng.random())?;
     let obs = to_obs(&env);

@@ -105,6 +105,11 @@ pub struct PushGraspSimConfig {
     /// dropped at random around it) instead of a random drop. Not in
     /// docs/reference.md, which trains on random drops only. Training actors only.
     pub structured_scene_fraction: f64,
+    /// Share of a training scene's randomly dropped blocks that are generated compounds
+    /// of two to four cuboids (bars, L, T and U shapes, crosses; `armada_envs`'
+    /// `sim::generated`) instead of the reference meshes. Not in docs/reference.md,
+    /// which trains on its eight meshes only. Training actors only; 0 turns it off.
+    pub generated_shape_fraction: f64,
     /// Drop height and the margin kept from the workspace edges (docs/reference.md §3: 0.15, 0.1).
     pub drop_height: f64,
     pub drop_margin: f64,
@@ -235,6 +240,7 @@ impl Default for PushGraspSimConfig {
             depth_noise_std: 0.0,
             num_objects: 10,
             structured_scene_fraction: 0.5,
+            generated_shape_fraction: 0.0,
             drop_height: 0.15,
             drop_margin: 0.1,
             object_density: 700.0,
@@ -394,6 +400,9 @@ impl PushGraspSimConfig {
         }
         if !(0.0..=1.0).contains(&self.structured_scene_fraction) {
             return Err(bad("structured_scene_fraction", "must be in [0, 1]"));
+        }
+        if !(0.0..=1.0).contains(&self.generated_shape_fraction) {
+            return Err(bad("generated_shape_fraction", "must be in [0, 1]"));
         }
         if !(self.physics_dt > 0.0 && self.physics_dt <= 0.05) {
             return Err(bad("physics_dt", "must be in (0, 0.05] s"));

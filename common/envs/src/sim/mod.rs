@@ -5,6 +5,7 @@ pub mod appearance;
 pub mod arm;
 pub mod background;
 pub mod camera;
+pub mod generated;
 pub mod gripper;
 pub mod heightmap;
 pub mod panda_arm;

@@ -70,6 +70,9 @@ pub enum BlockShape {
     Bar,
     /// A 0.008-radius ball: a calibration marker.
     Marker,
+    /// A generated training block, drawn from its seed ([`super::generated`]): two to
+    /// four cuboids joined face to face, at most 0.10 across.
+    Generated(u32),
 }
 
 impl BlockShape {
@@ -260,6 +263,7 @@ impl BlockShape {
             BlockShape::Cube45 => SharedShape::cuboid(0.0225, 0.0225, 0.0225),
             BlockShape::Bar => SharedShape::cuboid(0.02, 0.03, 0.02),
             BlockShape::Marker => SharedShape::ball(0.008),
+            BlockShape::Generated(seed) => super::generated::shape(seed),
         }
     }
 }

@@ -52,10 +52,13 @@ pub enum Scenario {
     Random { count: usize, novel: bool },
     /// Training scenes: with probability `structured_fraction` a generated structured
     /// group ([`super::structured`]) with the other of the `count` blocks dropped at
-    /// random, otherwise `count` blocks dropped at random.
+    /// random, otherwise `count` blocks dropped at random. Each dropped block is a
+    /// generated compound ([`crate::sim::generated`]) with probability
+    /// `generated_fraction`, otherwise a training mesh.
     Training {
         count: usize,
         structured_fraction: f64,
+        generated_fraction: f64,
     },
     /// A fixed arrangement.
     Fixed {
@@ -263,6 +266,7 @@ impl Scenario {
             Scenario::Training {
                 count,
                 structured_fraction,
+                generated_fraction,
             } => {
                 let set = &BlockShape::TRAINING;
                 let mut placed = 0;
@@ -271,8 +275,15 @@ impl Scenario {
                     placed = group.len();
                     place_objects(&mut scene, &group);
                 }
+                let generated = generated_fraction.clamp(0.0, 1.0);
                 let shapes: Vec<BlockShape> = (placed..*count)
-                    .map(|_| set[rng.random_range(0..set.len())])
+                    .map(|_| {
+                        if generated > 0.0 && rng.random_bool(generated) {
+                            BlockShape::Generated(rng.random())
+                        } else {
+                            set[rng.random_range(0..set.len())]
+                        }
+                    })
                     .collect();
                 scene.drop_objects(&shapes, &mut rng);
             }
