@@ -199,7 +199,10 @@ impl Dqn {
         } else {
             reward
         };
-        let bootstrap = !e.done && (!self.cfg.future_only_on_change || e.change || e.success);
+        let failed_grasp = e.grasp && !e.success;
+        let bootstrap = !e.done
+            && (!self.cfg.future_only_on_change || e.change || e.success)
+            && !(failed_grasp && !self.cfg.failed_grasp_future);
         if !bootstrap {
             return Ok(reward);
         }
@@ -582,6 +585,34 @@ mod tests {
                 .unwrap()
                 .best_value(e.next_mask.as_ref());
         assert!((dqn.target(&e).unwrap() - (-0.5 + future)).abs() < 1e-5);
+    }
+
+    /// A failed grasp that moved blocks bootstraps like any changing step, unless
+    /// `failed_grasp_future` is off: then its label is its reward alone.
+    #[test]
+    fn a_failed_grasp_keeps_its_future_term_only_when_asked() {
+        let mut dqn = tiny();
+        let e = dqn.expand(&item(4, true, 0.0, false)).unwrap();
+        assert!(e.change && !e.success);
+        let future = 0.5
+            * dqn
+                .net
+                .q_maps(&e.next)
+                .unwrap()
+                .best_value(e.next_mask.as_ref());
+        assert!(future.abs() > 1e-6, "the test needs a non-zero future term");
+        assert!((dqn.target(&e).unwrap() - future).abs() < 1e-5);
+        dqn.cfg.failed_grasp_future = false;
+        assert_eq!(dqn.target(&e).unwrap(), 0.0);
+        // A successful grasp still bootstraps.
+        let e = dqn.expand(&item(5, true, 1.0, false)).unwrap();
+        let future = 0.5
+            * dqn
+                .net
+                .q_maps(&e.next)
+                .unwrap()
+                .best_value(e.next_mask.as_ref());
+        assert!((dqn.target(&e).unwrap() - (1.0 + future)).abs() < 1e-5);
     }
 
     /// With a target network the future term is the target's max; with double DQN it

@@ -172,6 +172,12 @@ pub struct DqnConfig {
     /// Drop the future term when a step neither changed the scene nor grasped
     /// (docs/reference.md §5).
     pub future_only_on_change: bool,
+    /// Keep the future term for a failed grasp that moved blocks (docs/reference.md §5:
+    /// every changing step bootstraps). `false` (not in REFERENCE) labels every failed
+    /// grasp with its reward alone: its Q then tracks the chance that the grasp holds
+    /// times what follows, and a grasp that only nudges blocks (a jaw closing on a
+    /// cube's corners) is worth less than a push instead of as much.
+    pub failed_grasp_future: bool,
     /// Compute max Q(s′) with a target network copied every `target_update_every`
     /// updates instead of the current weights (REFERENCE: no target network).
     pub target_network: bool,
@@ -203,6 +209,7 @@ impl Default for DqnConfig {
             push_rewards: false,
             room_reward: 0.5,
             future_only_on_change: true,
+            failed_grasp_future: true,
             target_network: false,
             target_update_every: 100,
             double_dqn: false,
