@@ -202,7 +202,7 @@ impl Dqn {
         let failed_grasp = e.grasp && !e.success;
         let bootstrap = !e.done
             && (!self.cfg.future_only_on_change || e.change || e.success)
-            && !(failed_grasp && !self.cfg.failed_grasp_future);
+            && (!failed_grasp || self.cfg.failed_grasp_future);
         if !bootstrap {
             return Ok(reward);
         }
