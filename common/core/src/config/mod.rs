@@ -105,6 +105,12 @@ pub struct PushGraspSimConfig {
     /// dropped at random around it) instead of a random drop. Not in
     /// docs/reference.md, which trains on random drops only. Training actors only.
     pub structured_scene_fraction: f64,
+    /// Share of those structured groups turned to one of the jaw's angles (a multiple of
+    /// 360°/`num_rotations`, within ±2°) instead of a uniform turn, so that the jaw
+    /// meets packed faces exactly square or exactly across their corners, as it does
+    /// on arrangements laid out square to the workspace. Not in docs/reference.md;
+    /// 0: every turn uniform.
+    pub structured_aligned_fraction: f64,
     /// Share of a training scene's randomly dropped blocks that are generated compounds
     /// of two to four cuboids (bars, L, T and U shapes, crosses; `armada_envs`'
     /// `sim::generated`) instead of the reference meshes. Not in docs/reference.md,
@@ -240,6 +246,7 @@ impl Default for PushGraspSimConfig {
             depth_noise_std: 0.0,
             num_objects: 10,
             structured_scene_fraction: 0.5,
+            structured_aligned_fraction: 0.0,
             generated_shape_fraction: 0.0,
             drop_height: 0.15,
             drop_margin: 0.1,
@@ -400,6 +407,9 @@ impl PushGraspSimConfig {
         }
         if !(0.0..=1.0).contains(&self.structured_scene_fraction) {
             return Err(bad("structured_scene_fraction", "must be in [0, 1]"));
+        }
+        if !(0.0..=1.0).contains(&self.structured_aligned_fraction) {
+            return Err(bad("structured_aligned_fraction", "must be in [0, 1]"));
         }
         if !(0.0..=1.0).contains(&self.generated_shape_fraction) {
             return Err(bad("generated_shape_fraction", "must be in [0, 1]"));

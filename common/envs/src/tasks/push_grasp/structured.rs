@@ -181,10 +181,22 @@ pub fn generate_pattern(
     place(cfg, &local, rng)
 }
 
+/// Largest offset of an aligned group's turn from the jaw's angle, radians (2°).
+const ALIGNED_JITTER_RAD: f64 = 0.035;
+
 /// Turns the group about its centre and moves it to a random point that keeps every
-/// block inside the workspace (the centre of the workspace when none does).
+/// block inside the workspace (the centre of the workspace when none does). With
+/// probability `structured_aligned_fraction` the turn is one of the jaw's angles
+/// (a multiple of 360°/`num_rotations`, within ±2°), otherwise uniform.
 fn place(cfg: &PushGraspSimConfig, local: &[Local], rng: &mut impl Rng) -> Vec<PlacedObject> {
-    let turn = rng.random_range(0.0..std::f64::consts::TAU);
+    let aligned = cfg.structured_aligned_fraction.clamp(0.0, 1.0);
+    let turn = if aligned > 0.0 && rng.random_bool(aligned) {
+        let step = std::f64::consts::TAU / cfg.num_rotations.max(1) as f64;
+        rng.random_range(0..cfg.num_rotations.max(1)) as f64 * step
+            + rng.random_range(-ALIGNED_JITTER_RAD..=ALIGNED_JITTER_RAD)
+    } else {
+        rng.random_range(0.0..std::f64::consts::TAU)
+    };
     let (s, c) = turn.sin_cos();
     let reach = local.iter().map(|o| o.x.hypot(o.y)).fold(0.0f64, f64::max);
     let mut span = |lim: [f64; 2]| {
@@ -241,6 +253,37 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// With `structured_aligned_fraction = 1` every row and grid is turned to one of
+    /// the jaw's angles, within 2°; with 0 the turns spread over the whole circle.
+    #[test]
+    fn aligned_groups_are_turned_to_the_jaws_angles() {
+        let off_grid = |cfg: &PushGraspSimConfig, seed| {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let o = &generate_pattern(cfg, &[BlockShape::Cube], Pattern::Grid, 4, &mut rng)[0];
+            let step = std::f64::consts::TAU / cfg.num_rotations as f64;
+            let r = o.euler[2].rem_euclid(step);
+            r.min(step - r)
+        };
+        let mut cfg = PushGraspSimConfig {
+            structured_aligned_fraction: 1.0,
+            ..Default::default()
+        };
+        for seed in 0..50 {
+            assert!(
+                off_grid(&cfg, seed) <= ALIGNED_JITTER_RAD + 1e-9,
+                "seed {seed}"
+            );
+        }
+        cfg.structured_aligned_fraction = 0.0;
+        let far = (0..50)
+            .filter(|&seed| off_grid(&cfg, seed) > ALIGNED_JITTER_RAD)
+            .count();
+        assert!(
+            far > 25,
+            "only {far} of 50 uniform turns off the jaw's angles"
+        );
     }
 
     /// Rows and grids are packed: some neighbours are closer than a block's width.
