@@ -559,6 +559,15 @@ mod tests {
         assert_eq!(a.td_errors, b.td_errors);
     }
 
+    /// γ·max Q(s′) of an expanded transition with the learner's current weights (γ = 0.5).
+    fn discounted_future(dqn: &Dqn, e: &Expanded) -> f32 {
+        0.5 * dqn
+            .net
+            .q_maps(&e.next)
+            .unwrap()
+            .best_value(e.next_mask.as_ref())
+    }
+
     /// Terminal targets are the reward; bootstrapped ones add γ·max Q(s′). A push's
     /// reward counts with the reference's push rewards only; a push penalty always.
     #[test]
@@ -567,23 +576,13 @@ mod tests {
         let e = dqn.expand(&item(1, true, 1.0, true)).unwrap();
         assert_eq!(dqn.target(&e).unwrap(), 1.0);
         let e = dqn.expand(&item(2, false, 0.5, false)).unwrap();
-        let future = 0.5
-            * dqn
-                .net
-                .q_maps(&e.next)
-                .unwrap()
-                .best_value(e.next_mask.as_ref());
+        let future = discounted_future(&dqn, &e);
         dqn.cfg.push_rewards = true;
         assert!((dqn.target(&e).unwrap() - (0.5 + future)).abs() < 1e-5);
         dqn.cfg.push_rewards = false;
         assert!((dqn.target(&e).unwrap() - future).abs() < 1e-5);
         let e = dqn.expand(&item(3, false, -0.5, false)).unwrap();
-        let future = 0.5
-            * dqn
-                .net
-                .q_maps(&e.next)
-                .unwrap()
-                .best_value(e.next_mask.as_ref());
+        let future = discounted_future(&dqn, &e);
         assert!((dqn.target(&e).unwrap() - (-0.5 + future)).abs() < 1e-5);
     }
 
@@ -594,24 +593,14 @@ mod tests {
         let mut dqn = tiny();
         let e = dqn.expand(&item(4, true, 0.0, false)).unwrap();
         assert!(e.change && !e.success);
-        let future = 0.5
-            * dqn
-                .net
-                .q_maps(&e.next)
-                .unwrap()
-                .best_value(e.next_mask.as_ref());
+        let future = discounted_future(&dqn, &e);
         assert!(future.abs() > 1e-6, "the test needs a non-zero future term");
         assert!((dqn.target(&e).unwrap() - future).abs() < 1e-5);
         dqn.cfg.failed_grasp_future = false;
         assert_eq!(dqn.target(&e).unwrap(), 0.0);
         // A successful grasp still bootstraps.
         let e = dqn.expand(&item(5, true, 1.0, false)).unwrap();
-        let future = 0.5
-            * dqn
-                .net
-                .q_maps(&e.next)
-                .unwrap()
-                .best_value(e.next_mask.as_ref());
+        let future = discounted_future(&dqn, &e);
         assert!((dqn.target(&e).unwrap() - (1.0 + future)).abs() < 1e-5);
     }
 
