@@ -535,6 +535,70 @@ mod tests {
         assert!((out.reward as f64 - expected).abs() < 1e-6, "{out:?}");
     }
 
+    /// Grasps of a cube at its centre, jaw at 0°, 22.5°, 45° and 67.5° to its faces,
+    /// alone, with a neighbour touching one face and in a 2 × 2 grid, each laid turned
+    /// by 0°, 2°, 5° and 10°: prints which hold (`cargo test -p armada-envs --release
+    /// diagonal_grasps_of_packed_cubes -- --ignored --nocapture`).
+    #[test]
+    #[ignore]
+    fn diagonal_grasps_of_packed_cubes() {
+        let cfg = PushGraspSimConfig::default();
+        let cell = |x: f32, y: f32| {
+            (
+                ((y as f64 - cfg.workspace_y[0]) / cfg.heightmap_resolution).round() as usize,
+                ((x as f64 - cfg.workspace_x[0]) / cfg.heightmap_resolution).round() as usize,
+            )
+        };
+        let layouts = [
+            ("alone", vec![(-0.5, 0.0)]),
+            ("a neighbour", vec![(-0.5, 0.0), (-0.5, 0.0502)]),
+            (
+                "2 x 2",
+                vec![
+                    (-0.5, 0.0),
+                    (-0.5, 0.0502),
+                    (-0.4498, 0.0),
+                    (-0.4498, 0.0502),
+                ],
+            ),
+        ];
+        for (name, at) in layouts {
+            for turn_deg in [0.0f64, 2.0, 5.0, 10.0] {
+                let held: Vec<bool> = (0..4u32)
+                    .map(|k| {
+                        let objects = at
+                            .iter()
+                            .map(|&(x, y)| PlacedObject {
+                                shape: BlockShape::Cube,
+                                colour: PALETTE[0],
+                                position: [x, y, 0.0],
+                                euler: [0.0; 3],
+                                world_turn: turn_deg.to_radians(),
+                                lower_to_table: true,
+                            })
+                            .collect();
+                        let scenario = Scenario::Fixed {
+                            name: name.into(),
+                            objects,
+                        };
+                        let mut env = PushGraspEnv::new(&cfg, scenario, 1).unwrap();
+                        let first = env.scene().objects[0].id;
+                        let p = env.scene().pose(first).unwrap().translation;
+                        let (row, col) = cell(p.x, p.y);
+                        let a = PgAction {
+                            primitive: Primitive::Grasp,
+                            rotation: k,
+                            row,
+                            col,
+                        };
+                        env.step(&a).unwrap().grasp_success
+                    })
+                    .collect();
+                eprintln!("{name}, turned {turn_deg}°: held at 0/22.5/45/67.5° {held:?}");
+            }
+        }
+    }
+
     /// The physics lets a ring be grasped by one bar, one finger in its hole: jaws
     /// centred on the bar's outer edge (4 cm from the ring's centre) closing across it
     /// lift the ring, from either side.
