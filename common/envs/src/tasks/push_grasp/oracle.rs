@@ -40,6 +40,12 @@ pub fn grasp_angle(scene: &Scene, id: u32) -> f64 {
         .unwrap_or(0.0)
 }
 
+/// The rotation index (of angle step `step`) nearest block `id`'s [`grasp_angle`],
+/// modulo a half turn.
+fn best_rotation(scene: &Scene, id: u32, step: f64) -> u32 {
+    (grasp_angle(scene, id).rem_euclid(std::f64::consts::PI) / step).round() as u32
+}
+
 /// Margin kept between a finger and any other block on the way down, metres.
 const FINGER_MARGIN: f32 = 0.003;
 /// Widest block the open jaw takes, as a share of the stroke (room for the fingers'
@@ -133,7 +139,7 @@ fn clear_grasp(env: &PushGraspEnv, id: u32) -> Option<(u32, Vector)> {
         (top - cfg.grasp_depth as f32).max((cfg.workspace_z[0] + cfg.grasp_min_height) as f32);
     let n = cfg.num_rotations;
     let step = std::f64::consts::TAU / n as f64;
-    let best = (grasp_angle(scene, id).rem_euclid(std::f64::consts::PI) / step).round() as u32;
+    let best = best_rotation(scene, id, step);
     let open = cfg.gripper_max_opening as f32;
     // The jaw is symmetric: rotations k and k + n/2 are the same grasp.
     let half_turn = (n / 2).max(1);
@@ -212,7 +218,7 @@ fn part_grasp(env: &PushGraspEnv, id: u32) -> Option<(u32, Vector)> {
     // Jaw angles square to the block's faces first (its best angle and the one across
     // it): closing obliquely on a bar's edges lets it turn out of the fingers. Within
     // one angle, points nearest the centre first.
-    let best = (grasp_angle(scene, id).rem_euclid(std::f64::consts::PI) / step).round() as u32;
+    let best = best_rotation(scene, id, step);
     let quarter = (half_turn / 2).max(1);
     let off_square = |k: u32| {
         let d = (k + half_turn - best % half_turn) % quarter;
