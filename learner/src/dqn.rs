@@ -509,6 +509,7 @@ mod tests {
             blocked: armada_core::config::BlockedGrasps::Objects,
             push_edge: None,
             enclosing: true,
+            faces: None,
         };
         Dqn::new(&net, &cfg, Some(mask), (32, 32), 8, 0, &Device::Cpu).unwrap()
     }
@@ -665,6 +666,7 @@ mod tests {
             blocked: BlockedGrasps::Push,
             push_edge: None,
             enclosing: true,
+            faces: None,
         });
         let packed = Arc::new(Observation::PushGrasp(HeightmapObs::pack(
             32,

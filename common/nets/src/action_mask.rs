@@ -8,7 +8,9 @@
 //!   descent stops a few millimetres before a contact), are nowhere higher than
 //!   `clearance_m` above the fingertip's target (surface − grasp depth, at least the
 //!   minimum fingertip height; docs/reference.md §4). A finger that would land on a block is
-//!   the most common failed grasp without this check;
+//!   the most common failed grasp without this check; and, with a [`FaceCheck`], where
+//!   the block edges around p agree on one orientation, the jaw axis lies within its
+//!   largest angle of a face normal ([`crate::face_orientation`]);
 //! - a **push** pixel lies within `push_radius_cells` (Chebyshev distance) of a cell
 //!   on an object, so a 10 cm push from it can reach one; with a [`PushEdge`] the push
 //!   must also end `margin_cells` inside the map (the workspace), so that the block it
@@ -30,7 +32,9 @@
 
 use super::QMaps;
 
-pub use armada_core::config::{ActionMaskParams, BlockedGrasps, FingerCheck, PushEdge};
+pub use armada_core::config::{ActionMaskParams, BlockedGrasps, FaceCheck, FingerCheck, PushEdge};
+
+use crate::face_orientation::FaceOrientation;
 
 /// Valid pixels of each primitive: grasps per rotation (`rotations × rows × cols`),
 /// pushes per rotation with a push edge, else the same for every rotation
@@ -201,6 +205,37 @@ impl FingerRoom {
     }
 }
 
+/// The face check: per cell, the faces' orientation, and the largest jaw angle from it.
+struct SquareToFaces {
+    faces: FaceOrientation,
+    check: FaceCheck,
+    rotations: usize,
+}
+
+impl SquareToFaces {
+    fn new(
+        check: &FaceCheck,
+        height: &impl Fn(i64, i64) -> f32,
+        rows: usize,
+        cols: usize,
+        rotations: usize,
+    ) -> Self {
+        Self {
+            faces: FaceOrientation::new(height, rows, cols, check.window_cells, check.edge_step_m),
+            check: *check,
+            rotations,
+        }
+    }
+
+    /// May a grasp at rotation k close at cell i? The jaw axis at θ_k runs along
+    /// (cos θ, sin θ) in (column, row) cells, as the finger footprints do.
+    fn allows(&self, k: usize, i: usize) -> bool {
+        let theta = k as f32 * std::f32::consts::TAU / self.rotations as f32;
+        self.faces.coherence[i] < self.check.min_coherence
+            || self.faces.jaw_offset(i, theta) <= self.check.max_angle_rad
+    }
+}
+
 impl ActionMask {
     /// The mask of a depth heightmap (metres, `rows × cols`; non-finite = empty).
     pub fn new(depth: &[f32], rows: usize, cols: usize, p: &ActionMaskParams) -> Self {
@@ -228,11 +263,19 @@ impl ActionMask {
             (0..n).map(|i| on_object[i] && counts[i] > full).collect()
         };
         let mut blocked = false;
+        let square = p
+            .faces
+            .map(|f| SquareToFaces::new(&f, &height, rows, cols, rotations));
+        let square_to_faces = |k: usize, i: usize| square.as_ref().is_none_or(|s| s.allows(k, i));
         let grasp = match &p.fingers {
-            None => inside.repeat(rotations),
+            None => (0..rotations * n)
+                .map(|j| inside[j % n] && square_to_faces(j / n, j % n))
+                .collect(),
             Some(f) => {
                 let room = FingerRoom::new(f, rotations);
-                let mut grasp = room.grasps(&height, rows, cols, |_, i| inside[i]);
+                let mut grasp = room.grasps(&height, rows, cols, |k, i| {
+                    inside[i] && square_to_faces(k, i)
+                });
                 if p.enclosing && !grasp.iter().any(|&g| g) {
                     // Nothing to grasp *on* with room for the fingers: grasps at a pixel
                     // off the objects that enclose one between the open fingers (a ring
@@ -416,6 +459,7 @@ mod tests {
         blocked: BlockedGrasps::Objects,
         push_edge: None,
         enclosing: true,
+        faces: None,
     };
 
     /// Fingers 2 cells thick, 3 cells wide, landing 4–6 cells from the grasp point.
@@ -560,6 +604,7 @@ mod tests {
             blocked: BlockedGrasps::Push,
             push_edge: None,
             enclosing: true,
+            faces: None,
             ..P
         };
         let m = ActionMask::new(&vec![0.03f32; rows * cols], rows, cols, &p);
@@ -614,6 +659,7 @@ mod tests {
         assert!(!m.push_only());
         let off = ActionMaskParams {
             enclosing: false,
+            faces: None,
             ..p
         };
         assert!(ActionMask::new(&d, rows, cols, &off).push_only());
@@ -651,6 +697,49 @@ mod tests {
             })
             .collect();
         assert!(ActionMask::new(&pair, rows, cols, &p).push_only());
+    }
+
+    /// With the face check a packed 2 × 2 group of cubes laid square keeps the grasps
+    /// square to its faces and loses those at 45°; a round block keeps every angle.
+    #[test]
+    fn the_face_check_masks_diagonal_grasps_of_square_blocks_only() {
+        let (rows, cols) = (40, 40);
+        let group: Vec<f32> = (0..rows * cols)
+            .map(|i| {
+                let (r, c) = (i / cols, i % cols);
+                if (12..28).contains(&r) && (12..28).contains(&c) {
+                    0.05
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let disc: Vec<f32> = (0..rows * cols)
+            .map(|i| {
+                let (y, x) = ((i / cols) as f32 - 20.0, (i % cols) as f32 - 20.0);
+                if x.hypot(y) < 9.0 { 0.05 } else { 0.0 }
+            })
+            .collect();
+        let p = ActionMaskParams {
+            rotations: 8,
+            faces: Some(FaceCheck {
+                max_angle_rad: 30f32.to_radians(),
+                min_coherence: 0.5,
+                window_cells: 15,
+                edge_step_m: 0.005,
+            }),
+            ..P
+        };
+        let m = ActionMask::new(&group, rows, cols, &p);
+        // The centre of the top-left cube, rotations of 45°.
+        for k in 0..8 {
+            assert_eq!(m.allows(true, k, 16, 16), k % 2 == 0, "rotation {k}");
+        }
+        let m = ActionMask::new(&disc, rows, cols, &p);
+        assert!((0..8).all(|k| m.allows(true, k, 20, 20)));
+        // Off, every angle on the group.
+        let m = ActionMask::new(&group, rows, cols, &ActionMaskParams { faces: None, ..p });
+        assert!((0..8).all(|k| m.allows(true, k, 16, 16)));
     }
 
     #[test]

@@ -5,6 +5,7 @@
 //! - [`densenet`]: DenseNet feature trunks (`reference` = DenseNet-121, `compact`).
 //! - [`push_grasp`]: the two fully convolutional Q-networks of docs/reference.md §6.
 //! - [`action_mask`]: the valid pixels of each primitive (acting and targets).
+//! - [`face_orientation`]: the block faces' orientation around each cell (the mask's face check).
 //! - [`augment`]: label-preserving mirror and shift of a transition (learner).
 //! - [`rotation`]: input/output rotation by precomputed gather indices (no grid_sample).
 //! - [`layers`]: convolution (1×1 as matmul, 3×3 through im2col), normalisation, pooling
@@ -23,6 +24,7 @@ pub mod checkpoint;
 pub mod dense_block;
 pub mod densenet;
 pub mod detector;
+pub mod face_orientation;
 pub mod layers;
 pub mod network_id;
 pub mod push_grasp;

@@ -178,6 +178,7 @@ pub fn build_policy(
                 blocked: armada_core::config::BlockedGrasps::Objects,
                 push_edge: None,
                 enclosing: true,
+                faces: None,
             }),
         }),
     })

@@ -35,6 +35,22 @@ impl FingerCheck {
     }
 }
 
+/// Grasps square to the block faces around the grasp point (the mask's face check,
+/// `armada_nets::face_orientation`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FaceCheck {
+    /// Largest angle between the jaw axis and the nearest face normal (radians).
+    pub max_angle_rad: f32,
+    /// The check applies where the edges in the window agree on one orientation at
+    /// least this much (0–1); elsewhere (round objects, mixed clutter) every angle is
+    /// allowed.
+    pub min_coherence: f32,
+    /// Side of the window around the grasp point (cells).
+    pub window_cells: usize,
+    /// A cell is an edge where the height steps by more than this (metres).
+    pub edge_step_m: f32,
+}
+
 /// Mask parameters in heightmap units.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ActionMaskParams {
@@ -56,6 +72,8 @@ pub struct ActionMaskParams {
     /// When no grasp on an object has room, allow grasps at pixels off the objects that
     /// enclose one between the open fingers (a ring or cup grasped across its hole).
     pub enclosing: bool,
+    /// Grasps square to the faces around the grasp point (None: at every angle).
+    pub faces: Option<FaceCheck>,
 }
 
 /// Where a push may end, in heightmap units: the push runs `length_cells` along

@@ -10,7 +10,7 @@ mod eval;
 mod learning;
 mod pick_place;
 
-pub use action_mask::{ActionMaskParams, BlockedGrasps, FingerCheck, PushEdge};
+pub use action_mask::{ActionMaskParams, BlockedGrasps, FaceCheck, FingerCheck, PushEdge};
 pub use eval::{EvalConfig, PushGraspEvalConfig};
 pub use learning::{
     ActorConfig, BatchNormMode, DqnConfig, EpsilonSchedule, Exploration, LearnerConfig, NetConfig,
@@ -226,6 +226,16 @@ pub struct PushGraspSimConfig {
     /// the masked random grasp also grasp far more often in packed arrangements and
     /// fail (docs/results/push-grasp.md: arrangements' raw grasp success 65.9% → 37.0%).
     pub mask_enclosing_grasps: bool,
+    /// Grasps square to the block faces (not in REFERENCE): where the block edges within
+    /// `mask_face_window` (m, a square around the grasp point) agree on one orientation
+    /// modulo 90° (coherence at least `mask_face_min_coherence`, 0–1), a grasp whose jaw
+    /// axis is more than `mask_face_max_angle_deg` from the nearest face normal is
+    /// masked. Closed at 45° to a block's faces the fingers meet its vertical edges, and
+    /// the grasp holds only when the block can turn square to the jaws, which a touching
+    /// neighbour prevents. 0: off.
+    pub mask_face_max_angle_deg: f64,
+    pub mask_face_min_coherence: f64,
+    pub mask_face_window: f64,
 }
 
 impl Default for PushGraspSimConfig {
@@ -293,6 +303,9 @@ impl Default for PushGraspSimConfig {
             mask_blocked_grasps: BlockedGrasps::Push,
             mask_push_edge_margin: 0.10,
             mask_enclosing_grasps: false,
+            mask_face_max_angle_deg: 0.0,
+            mask_face_min_coherence: 0.5,
+            mask_face_window: 0.06,
         }
     }
 }
@@ -331,6 +344,13 @@ impl PushGraspSimConfig {
             }),
             blocked: self.mask_blocked_grasps,
             enclosing: self.mask_enclosing_grasps,
+            faces: (self.mask_face_max_angle_deg > 0.0).then(|| FaceCheck {
+                max_angle_rad: self.mask_face_max_angle_deg.to_radians() as f32,
+                min_coherence: self.mask_face_min_coherence as f32,
+                window_cells: (self.mask_face_window / self.heightmap_resolution).round() as usize,
+                // Half the lowest block's height above the table mask (1 cm).
+                edge_step_m: (self.mask_grasp_min_height / 2.0) as f32,
+            }),
             push_edge: (self.mask_push_edge_margin > 0.0).then(|| PushEdge {
                 length_cells: (self.push_length / self.heightmap_resolution) as f32,
                 margin_cells: (self.mask_push_edge_margin / self.heightmap_resolution) as f32,
@@ -395,6 +415,18 @@ impl PushGraspSimConfig {
         }
         if !(self.mask_finger_clearance >= 0.0 && self.mask_finger_clearance <= 0.3) {
             return Err(bad("mask_finger_clearance", "must be in [0, 0.3] m"));
+        }
+        if !(self.mask_face_max_angle_deg >= 0.0 && self.mask_face_max_angle_deg <= 45.0) {
+            return Err(bad(
+                "mask_face_max_angle_deg",
+                "must be in [0, 45] degrees (0: off)",
+            ));
+        }
+        if !(self.mask_face_min_coherence >= 0.0 && self.mask_face_min_coherence <= 1.0) {
+            return Err(bad("mask_face_min_coherence", "must be in [0, 1]"));
+        }
+        if !(self.mask_face_window >= 0.004 && self.mask_face_window <= 0.2) {
+            return Err(bad("mask_face_window", "must be in [0.004, 0.2] m"));
         }
         if self.num_rotations == 0
             || self.num_rotations > 64
