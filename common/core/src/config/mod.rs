@@ -232,7 +232,9 @@ pub struct PushGraspSimConfig {
     /// axis is more than `mask_face_max_angle_deg` from the nearest face normal is
     /// masked. Closed at 45° to a block's faces the fingers meet its vertical edges, and
     /// the grasp holds only when the block can turn square to the jaws, which a touching
-    /// neighbour prevents. 0: off.
+    /// neighbour prevents. 0: off. At 30° the trained checkpoints' raw grasp success on
+    /// the hard arrangements rose from 64–72% to 96–97% (docs/results/push-grasp.md,
+    /// "The face check").
     pub mask_face_max_angle_deg: f64,
     pub mask_face_min_coherence: f64,
     pub mask_face_window: f64,
@@ -303,7 +305,7 @@ impl Default for PushGraspSimConfig {
             mask_blocked_grasps: BlockedGrasps::Push,
             mask_push_edge_margin: 0.10,
             mask_enclosing_grasps: false,
-            mask_face_max_angle_deg: 0.0,
+            mask_face_max_angle_deg: 30.0,
             mask_face_min_coherence: 0.5,
             mask_face_window: 0.06,
         }
