@@ -24,8 +24,8 @@
 //! *on* an object leaves room for the fingers, grasps at pixels off the objects that
 //! enclose one between the open fingers are allowed: a ring, cup or frame grasped
 //! across its hole, where the closing span meets an object on both sides of the pixel
-//! and both footprints, without their margin, have room. When no grasp has room the
-//! grasp mask falls back to every cell on an object, and with [`BlockedGrasps::Push`]
+//! and both footprints, without their margin, have room. When no grasp has room (at an
+//! angle the face check allows) the grasp mask falls back to every cell on an object, and with [`BlockedGrasps::Push`]
 //! (the default) the mask is *push-only*: the policy pushes, and the learner's max Q(s′) is the best push,
 //! until a push makes room for a grasp. A primitive with no valid pixel at all falls
 //! back to the whole map.

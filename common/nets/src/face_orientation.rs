@@ -24,7 +24,7 @@ pub struct FaceOrientation {
     /// heightmap's (x = column, y = row) frame.
     pub angle: Vec<f32>,
     /// Agreement of the window's edge normals on that angle, 0–1 (0 where the window
-    /// holds fewer edge cells than its side).
+    /// holds less edge than one full step edge along its side).
     pub coherence: Vec<f32>,
 }
 
@@ -111,7 +111,7 @@ mod tests {
     use super::*;
     use std::f32::consts::PI;
 
-    /// A `size`-cell square block 0.03 m high turned by `turn` about (cx, cy) in a
+    /// A `size`-cell square block 0.03 m high, turned by `turn` about the centre of a
     /// 40 × 40 map.
     fn square(turn: f32, size: f32) -> impl Fn(i64, i64) -> f32 {
         let (s, c) = turn.sin_cos();

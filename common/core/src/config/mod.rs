@@ -350,7 +350,7 @@ impl PushGraspSimConfig {
                 max_angle_rad: self.mask_face_max_angle_deg.to_radians() as f32,
                 min_coherence: self.mask_face_min_coherence as f32,
                 window_cells: (self.mask_face_window / self.heightmap_resolution).round() as usize,
-                // Half the lowest block's height above the table mask (1 cm).
+                // A step of half the grasp mask's object height (`mask_grasp_min_height`).
                 edge_step_m: (self.mask_grasp_min_height / 2.0) as f32,
             }),
             push_edge: (self.mask_push_edge_margin > 0.0).then(|| PushEdge {
