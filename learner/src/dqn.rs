@@ -80,16 +80,26 @@ struct Expanded {
     weight: f32,
 }
 
+/// Colour and depth heightmaps, rows and columns; the depth with NaN where the camera
+/// sees nothing (the action mask's input; the network reads those cells as 0).
 fn heightmaps(o: &Observation) -> Result<(Vec<u8>, Vec<f32>, usize, usize), String> {
     match o {
         Observation::PushGrasp(h) => Ok((
             h.colour()?,
-            h.depth_m()?,
+            h.seen_depth_m()?,
             h.height as usize,
             h.width as usize,
         )),
         Observation::PickPlace(_) => Err("a pick-place observation in the push-grasp table".into()),
     }
+}
+
+/// docs/reference.md §2's valid heightmap: unseen cells read as 0.
+fn valid(depth: &[f32]) -> Vec<f32> {
+    depth
+        .iter()
+        .map(|&v| if v.is_finite() { v } else { 0.0 })
+        .collect()
 }
 
 impl Dqn {
@@ -166,8 +176,8 @@ impl Dqn {
                 .mask
                 .is_some_and(|p| ActionMask::new(&d, rows, cols, &p).push_only());
         Ok(Expanded {
-            obs: self.net.prepare(&c, &d),
-            next: self.net.prepare(&nc, &nd),
+            obs: self.net.prepare(&c, &valid(&d)),
+            next: self.net.prepare(&nc, &valid(&nd)),
             next_mask: self.mask.map(|p| ActionMask::new(&nd, rows, cols, &p)),
             push_only,
             grasp,
@@ -509,6 +519,7 @@ mod tests {
             blocked: armada_core::config::BlockedGrasps::Objects,
             push_edge: None,
             enclosing: true,
+            part_grasps: None,
             faces: None,
         };
         Dqn::new(&net, &cfg, Some(mask), (32, 32), 8, 0, &Device::Cpu).unwrap()
@@ -666,6 +677,7 @@ mod tests {
             blocked: BlockedGrasps::Push,
             push_edge: None,
             enclosing: true,
+            part_grasps: None,
             faces: None,
         });
         let packed = Arc::new(Observation::PushGrasp(HeightmapObs::pack(

@@ -73,7 +73,8 @@ pub fn greedy_decision(
     if let Some(f) = failed {
         f.suppress(&mut maps);
     }
-    let mask = mask.map(|p| ActionMask::new(&depth, h.rows, h.cols, &p));
+    // The mask reads the heightmap with its unseen cells (NaN), as packed.
+    let mask = mask.map(|p| ActionMask::new(&h.height, h.rows, h.cols, &p));
     let choice = QGreedy::choose(&maps, mask.as_ref(), 0.0, Exploration::Primitive, rng);
     Ok(Decision {
         choice,

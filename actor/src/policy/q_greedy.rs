@@ -197,6 +197,7 @@ mod tests {
             blocked: armada_core::config::BlockedGrasps::Objects,
             push_edge: None,
             enclosing: true,
+            part_grasps: None,
             faces: None,
         };
         let mask = ActionMask::new(&depth, rows, cols, &p);
@@ -243,6 +244,7 @@ mod tests {
             blocked: BlockedGrasps::Push,
             push_edge: None,
             enclosing: true,
+            part_grasps: None,
             faces: None,
         };
         let mask = ActionMask::new(&vec![0.03f32; rows * cols], rows, cols, &p);

@@ -194,9 +194,21 @@ fn score(
     let h = heightmap(o)?;
     let c = h.colour().map_err(RolloutError::Observation)?;
     let d = h.depth_m().map_err(RolloutError::Observation)?;
+    let mask = match mask {
+        Some(p) => {
+            let seen = h.seen_depth_m().map_err(RolloutError::Observation)?;
+            Some(ActionMask::new(
+                &seen,
+                h.height as usize,
+                h.width as usize,
+                &p,
+            ))
+        }
+        None => None,
+    };
     Ok(Scored {
         maps: net.q_maps(&net.prepare(&c, &d))?,
-        mask: mask.map(|p| ActionMask::new(&d, h.height as usize, h.width as usize, &p)),
+        mask,
     })
 }
 
@@ -210,7 +222,7 @@ fn heightmap(o: &Observation) -> Result<&HeightmapObs, RolloutError> {
 /// The action mask of an observation alone (an explored action needs no Q maps).
 fn mask_of(o: &Observation, p: &ActionMaskParams) -> Result<ActionMask, RolloutError> {
     let h = heightmap(o)?;
-    let d = h.depth_m().map_err(RolloutError::Observation)?;
+    let d = h.seen_depth_m().map_err(RolloutError::Observation)?;
     Ok(ActionMask::new(&d, h.height as usize, h.width as usize, p))
 }
 

@@ -32,7 +32,9 @@
 
 use super::QMaps;
 
-pub use armada_core::config::{ActionMaskParams, BlockedGrasps, FaceCheck, FingerCheck, PushEdge};
+pub use armada_core::config::{
+    ActionMaskParams, BlockedGrasps, FaceCheck, FingerCheck, PartGrasps, PushEdge,
+};
 
 use crate::face_orientation::FaceOrientation;
 
@@ -230,9 +232,14 @@ impl SquareToFaces {
     /// May a grasp at rotation k close at cell i? The jaw axis at θ_k runs along
     /// (cos θ, sin θ) in (column, row) cells, as the finger footprints do.
     fn allows(&self, k: usize, i: usize) -> bool {
+        self.allows_within(k, i, self.check.max_angle_rad)
+    }
+
+    /// The same with another largest angle (radians).
+    fn allows_within(&self, k: usize, i: usize, max_angle_rad: f32) -> bool {
         let theta = k as f32 * std::f32::consts::TAU / self.rotations as f32;
         self.faces.coherence[i] < self.check.min_coherence
-            || self.faces.jaw_offset(i, theta) <= self.check.max_angle_rad
+            || self.faces.jaw_offset(i, theta) <= max_angle_rad.min(self.check.max_angle_rad)
     }
 }
 
@@ -254,14 +261,16 @@ impl ActionMask {
             .map(|&v| v.is_finite() && v > p.grasp_min_height_m)
             .collect();
         let occupied: Vec<f32> = on_object.iter().map(|&g| g as u8 as f32).collect();
-        let inside: Vec<bool> = if p.grasp_inset_cells == 0 {
-            on_object.clone()
-        } else {
-            let k = 2 * p.grasp_inset_cells + 1;
+        let inside_by = |inset: usize| -> Vec<bool> {
+            if inset == 0 {
+                return on_object.clone();
+            }
+            let k = 2 * inset + 1;
             let full = (k * k) as f32 - 0.5;
             let counts = box_sum(&occupied, rows, cols, k);
             (0..n).map(|i| on_object[i] && counts[i] > full).collect()
         };
+        let inside = inside_by(p.grasp_inset_cells);
         let mut blocked = false;
         let square = p
             .faces
@@ -276,6 +285,33 @@ impl ActionMask {
                 let mut grasp = room.grasps(&height, rows, cols, |k, i| {
                     inside[i] && square_to_faces(k, i)
                 });
+                if let Some(part) = p.part_grasps.filter(|_| !grasp.iter().any(|&g| g)) {
+                    // No room with the full margin and inset: grasps of one part of an
+                    // object (a ring's bar with a finger in its hole, a cup's wall).
+                    // With the small margin a finger fits in a depth shadow (cells the
+                    // camera does not see, read as the table): its footprint must land
+                    // where the camera sees, or next to such a cell (a lone unseen cell
+                    // is a sampling gap, not a shadow).
+                    let finite: Vec<f32> =
+                        depth.iter().map(|v| v.is_finite() as u8 as f32).collect();
+                    let seen = box_sum(&finite, rows, cols, 3);
+                    let height = |r: i64, c: i64| -> f32 {
+                        let inside_map = r >= 0 && c >= 0 && r < rows as i64 && c < cols as i64;
+                        if inside_map && seen[r as usize * cols + c as usize] < 0.5 {
+                            f32::INFINITY
+                        } else {
+                            height(r, c)
+                        }
+                    };
+                    let inside = inside_by(part.inset_cells);
+                    let room = FingerRoom::new(&f.with_margin(part.margin_cells), rotations);
+                    let square = |k: usize, i: usize| {
+                        square
+                            .as_ref()
+                            .is_none_or(|s| s.allows_within(k, i, part.max_angle_rad))
+                    };
+                    grasp = room.grasps(&height, rows, cols, |k, i| inside[i] && square(k, i));
+                }
                 if p.enclosing && !grasp.iter().any(|&g| g) {
                     // Nothing to grasp *on* with room for the fingers: grasps at a pixel
                     // off the objects that enclose one between the open fingers (a ring
@@ -459,6 +495,7 @@ mod tests {
         blocked: BlockedGrasps::Objects,
         push_edge: None,
         enclosing: true,
+        part_grasps: None,
         faces: None,
     };
 
@@ -604,6 +641,7 @@ mod tests {
             blocked: BlockedGrasps::Push,
             push_edge: None,
             enclosing: true,
+            part_grasps: None,
             faces: None,
             ..P
         };
@@ -659,6 +697,7 @@ mod tests {
         assert!(!m.push_only());
         let off = ActionMaskParams {
             enclosing: false,
+            part_grasps: None,
             faces: None,
             ..p
         };
@@ -697,6 +736,66 @@ mod tests {
             })
             .collect();
         assert!(ActionMask::new(&pair, rows, cols, &p).push_only());
+    }
+
+    /// A ring of bars 3 cells thick around a hole 4 cells wide (cols 8–17, rows 3–20):
+    /// with a 1-cell margin no grasp has room, since a finger in the hole would touch
+    /// the far bar; the part-grasp tier (no margin, no inset) allows a grasp at the
+    /// bar's outer edge with one finger in the hole, and only while nothing else has
+    /// room with the full margin.
+    #[test]
+    fn part_grasps_fit_a_finger_in_a_ring_when_nothing_else_has_room() {
+        let (rows, cols) = (24, 34);
+        let mut d = vec![0f32; rows * cols];
+        for r in 3..21 {
+            for c in 8..18 {
+                if !(6..18).contains(&r) || !(11..15).contains(&c) {
+                    d[r * cols + c] = 0.03;
+                }
+            }
+        }
+        let strict = ActionMaskParams {
+            rotations: 4,
+            fingers: Some(F.with_margin(1.0)),
+            blocked: BlockedGrasps::Push,
+            enclosing: false,
+            ..P
+        };
+        assert!(ActionMask::new(&d, rows, cols, &strict).push_only());
+        let parts = ActionMaskParams {
+            part_grasps: Some(PartGrasps {
+                margin_cells: 0.0,
+                inset_cells: 0,
+                max_angle_rad: 0.2,
+            }),
+            ..strict
+        };
+        let m = ActionMask::new(&d, rows, cols, &parts);
+        assert!(!m.push_only());
+        // The left bar's outer edge, jaws along x: the inner finger lands at cols
+        // 12–14, in the hole. One cell further in it would land on the right bar.
+        assert!(m.allows(true, 0, 11, 8) && !m.allows(true, 0, 11, 9));
+        // The hole in a depth shadow (unseen, NaN): what is there is unknown, and no
+        // finger goes into it; a lone unseen cell on the table is a sampling gap.
+        let mut shadowed = d.clone();
+        for r in 6..18 {
+            for c in 11..15 {
+                shadowed[r * cols + c] = f32::NAN;
+            }
+        }
+        shadowed[11 * cols + 3] = f32::NAN;
+        assert!(ActionMask::new(&shadowed, rows, cols, &parts).push_only());
+        let mut speckled = d.clone();
+        speckled[11 * cols + 3] = f32::NAN;
+        speckled[11 * cols + 13] = f32::NAN;
+        assert!(ActionMask::new(&speckled, rows, cols, &parts).allows(true, 0, 11, 8));
+        // A block with room for the fingers elsewhere: the strict mask has a grasp,
+        // and the ring's part grasps are not allowed.
+        for (r, c) in [(10, 28), (10, 29), (11, 28), (11, 29)] {
+            d[r * cols + c] = 0.03;
+        }
+        let m = ActionMask::new(&d, rows, cols, &parts);
+        assert!(m.allows(true, 0, 10, 28) && !m.allows(true, 0, 11, 8));
     }
 
     /// With the face check a packed 2 × 2 group of cubes laid square keeps the grasps

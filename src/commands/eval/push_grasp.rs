@@ -178,6 +178,7 @@ pub fn build_policy(
                 blocked: armada_core::config::BlockedGrasps::Objects,
                 push_edge: None,
                 enclosing: true,
+                part_grasps: None,
                 faces: None,
             }),
         }),

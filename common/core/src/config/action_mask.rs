@@ -25,14 +25,36 @@ pub struct FingerCheck {
 impl FingerCheck {
     /// The same footprint without its margin.
     pub fn without_margin(&self) -> Self {
-        let m = self.margin_cells;
+        self.with_margin(0.0)
+    }
+
+    /// The same footprint grown by `margin_cells` instead of its own margin.
+    pub fn with_margin(&self, margin_cells: f32) -> Self {
+        let d = margin_cells - self.margin_cells;
         Self {
-            along_cells: [self.along_cells[0] + m, self.along_cells[1] - m],
-            half_width_cells: (self.half_width_cells - m).max(0.0),
-            margin_cells: 0.0,
+            along_cells: [(self.along_cells[0] - d).max(0.0), self.along_cells[1] + d],
+            half_width_cells: (self.half_width_cells + d).max(0.0),
+            margin_cells,
             ..*self
         }
     }
+}
+
+/// Grasps of one part of an object (a ring's bar, a cup's wall, a cross's arm), the
+/// tier the mask tries when no grasp has room with the full margin and inset: the
+/// footprints grow by a smaller margin and the grasp pixel may lie nearer an object's
+/// edge, so that a finger fits in a hole or gap narrower than the strict check needs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PartGrasps {
+    /// The finger footprints' margin (cells).
+    pub margin_cells: f32,
+    /// The grasp pixel's inset (cells, as `grasp_inset_cells`).
+    pub inset_cells: usize,
+    /// With a [`FaceCheck`], the largest angle between the jaw axis and the nearest face
+    /// normal (radians; at most the face check's own): with the smaller margin, the
+    /// fingers of an oblique grasp fit beside a packed group's corner and close on its
+    /// edges.
+    pub max_angle_rad: f32,
 }
 
 /// Grasps square to the block faces around the grasp point (the mask's face check,
@@ -72,6 +94,9 @@ pub struct ActionMaskParams {
     /// When no grasp on an object has room, allow grasps at pixels off the objects that
     /// enclose one between the open fingers (a ring or cup grasped across its hole).
     pub enclosing: bool,
+    /// When no grasp on an object has room with the full margin and inset, try these
+    /// smaller ones before the enclosing grasps and a push-only scene (None: don't).
+    pub part_grasps: Option<PartGrasps>,
     /// Grasps square to the faces around the grasp point (None: at every angle).
     pub faces: Option<FaceCheck>,
 }

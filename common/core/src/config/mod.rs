@@ -10,7 +10,9 @@ mod eval;
 mod learning;
 mod pick_place;
 
-pub use action_mask::{ActionMaskParams, BlockedGrasps, FaceCheck, FingerCheck, PushEdge};
+pub use action_mask::{
+    ActionMaskParams, BlockedGrasps, FaceCheck, FingerCheck, PartGrasps, PushEdge,
+};
 pub use eval::{EvalConfig, PushGraspEvalConfig};
 pub use learning::{
     ActorConfig, BatchNormMode, DqnConfig, EpsilonSchedule, Exploration, LearnerConfig, NetConfig,
@@ -226,6 +228,22 @@ pub struct PushGraspSimConfig {
     /// the masked random grasp also grasp far more often in packed arrangements and
     /// fail (docs/results/push-grasp.md: arrangements' raw grasp success 65.9% → 37.0%).
     pub mask_enclosing_grasps: bool,
+    /// When no grasp on an object has room for the fingers with `mask_finger_margin`
+    /// and `mask_grasp_inset`, allow those that have room with the smaller
+    /// `mask_part_grasp_margin` and `mask_part_grasp_inset` (the scripted oracle's
+    /// 3 mm margin) before the scene turns push-only: a grasp of one part of an
+    /// object, a ring's bar with one finger in its hole, a cup's wall, a cross's arm.
+    /// Not in REFERENCE. Without it isolated rings and cups always, and crosses mostly,
+    /// leave a push-only scene, which no push changes (test
+    /// `masked_grasps_of_isolated_novel_shapes`). With the face check on, these grasps
+    /// lie within `mask_part_grasp_max_angle_deg` of a face normal: at 22.5° the fingers
+    /// fit beside a packed group's corner with the smaller margin, and close on its
+    /// edges (the hard arrangements' raw grasp success 96.7% → 54.2% at 30°,
+    /// docs/results/push-grasp.md).
+    pub mask_part_grasps: bool,
+    pub mask_part_grasp_margin: f64,
+    pub mask_part_grasp_inset: f64,
+    pub mask_part_grasp_max_angle_deg: f64,
     /// Grasps square to the block faces (not in REFERENCE): where the block edges within
     /// `mask_face_window` (m, a square around the grasp point) agree on one orientation
     /// modulo 90° (coherence at least `mask_face_min_coherence`, 0–1), a grasp whose jaw
@@ -305,6 +323,10 @@ impl Default for PushGraspSimConfig {
             mask_blocked_grasps: BlockedGrasps::Push,
             mask_push_edge_margin: 0.10,
             mask_enclosing_grasps: false,
+            mask_part_grasps: true,
+            mask_part_grasp_margin: 0.003,
+            mask_part_grasp_inset: 0.002,
+            mask_part_grasp_max_angle_deg: 12.0,
             mask_face_max_angle_deg: 30.0,
             mask_face_min_coherence: 0.5,
             mask_face_window: 0.06,
@@ -346,6 +368,12 @@ impl PushGraspSimConfig {
             }),
             blocked: self.mask_blocked_grasps,
             enclosing: self.mask_enclosing_grasps,
+            part_grasps: self.mask_part_grasps.then(|| PartGrasps {
+                margin_cells: (self.mask_part_grasp_margin / self.heightmap_resolution) as f32,
+                inset_cells: (self.mask_part_grasp_inset / self.heightmap_resolution).round()
+                    as usize,
+                max_angle_rad: self.mask_part_grasp_max_angle_deg.to_radians() as f32,
+            }),
             faces: (self.mask_face_max_angle_deg > 0.0).then(|| FaceCheck {
                 max_angle_rad: self.mask_face_max_angle_deg.to_radians() as f32,
                 min_coherence: self.mask_face_min_coherence as f32,
@@ -411,6 +439,20 @@ impl PushGraspSimConfig {
         }
         if !(self.mask_finger_margin >= 0.0 && self.mask_finger_margin <= 0.05) {
             return Err(bad("mask_finger_margin", "must be in [0, 0.05] m"));
+        }
+        if !(self.mask_part_grasp_margin >= 0.0 && self.mask_part_grasp_margin <= 0.05) {
+            return Err(bad("mask_part_grasp_margin", "must be in [0, 0.05] m"));
+        }
+        if !(self.mask_part_grasp_inset >= 0.0 && self.mask_part_grasp_inset <= 0.05) {
+            return Err(bad("mask_part_grasp_inset", "must be in [0, 0.05] m"));
+        }
+        if !(self.mask_part_grasp_max_angle_deg >= 0.0
+            && self.mask_part_grasp_max_angle_deg <= 90.0)
+        {
+            return Err(bad(
+                "mask_part_grasp_max_angle_deg",
+                "must be in [0, 90] degrees",
+            ));
         }
         if !(self.mask_push_edge_margin >= 0.0 && self.mask_push_edge_margin <= 0.2) {
             return Err(bad("mask_push_edge_margin", "must be in [0, 0.2] m"));

@@ -9,6 +9,10 @@ use serde_bytes::ByteBuf;
 
 /// Depth quantum on the wire: 0.1 mm (so u16 covers 0–6.5535 m).
 pub const DEPTH_UNIT_M: f32 = 1e-4;
+/// The packed depth of a cell no camera pixel sees (a depth shadow): [`HeightmapObs::depth_m`]
+/// reads it as 0 (docs/reference.md §2's valid heightmap), [`HeightmapObs::seen_depth_m`]
+/// as NaN. Data packed before this read 0 there and count as seen.
+pub const DEPTH_UNSEEN: u16 = u16::MAX;
 /// Largest image side accepted on the wire.
 pub const MAX_SIDE: u16 = 4096;
 /// Dimension of the pick-place state vector (seed 001).
@@ -131,16 +135,19 @@ pub struct HeightmapObs {
 }
 
 impl HeightmapObs {
-    /// Packs heightmaps; depth in metres is clamped to the u16 range and rounded.
+    /// Packs heightmaps; depth in metres is clamped to the u16 range and rounded, a
+    /// non-finite depth (an unseen cell) packs as [`DEPTH_UNSEEN`].
     pub fn pack(height: u16, width: u16, colour: &[u8], depth_m: &[f32], compress: bool) -> Self {
         assert_eq!(colour.len(), height as usize * width as usize * 3);
         assert_eq!(depth_m.len(), height as usize * width as usize);
         let mut depth = Vec::with_capacity(depth_m.len() * 2);
         for &d in depth_m {
             let q = if d.is_finite() {
-                (d / DEPTH_UNIT_M).round().clamp(0.0, u16::MAX as f32) as u16
+                (d / DEPTH_UNIT_M)
+                    .round()
+                    .clamp(0.0, (DEPTH_UNSEEN - 1) as f32) as u16
             } else {
-                0
+                DEPTH_UNSEEN
             };
             depth.extend_from_slice(&q.to_le_bytes());
         }
@@ -159,10 +166,22 @@ impl HeightmapObs {
 
     /// The depth heightmap in metres, `H × W`.
     pub fn depth_m(&self) -> Result<Vec<f32>, String> {
+        self.decode_depth(0.0)
+    }
+
+    /// The same with NaN where no camera pixel sees the cell (for the action mask).
+    pub fn seen_depth_m(&self) -> Result<Vec<f32>, String> {
+        self.decode_depth(f32::NAN)
+    }
+
+    fn decode_depth(&self, unseen: f32) -> Result<Vec<f32>, String> {
         let raw = self.depth.expand()?;
         Ok(raw
             .chunks_exact(2)
-            .map(|b| u16::from_le_bytes([b[0], b[1]]) as f32 * DEPTH_UNIT_M)
+            .map(|b| match u16::from_le_bytes([b[0], b[1]]) {
+                DEPTH_UNSEEN => unseen,
+                q => q as f32 * DEPTH_UNIT_M,
+            })
             .collect())
     }
 
@@ -259,6 +278,19 @@ mod tests {
                 assert!((a - b).abs() <= DEPTH_UNIT_M / 2.0 + 1e-7, "{a} vs {b}");
             }
         }
+    }
+
+    /// A cell no camera pixel sees (NaN) packs as unseen: 0 for the network, NaN for
+    /// the action mask; the largest real depths stay below the marker.
+    #[test]
+    fn unseen_cells_read_as_zero_or_nan() {
+        let depth = [0.02, f32::NAN, 1e6, f32::INFINITY];
+        let o = HeightmapObs::pack(2, 2, &[0; 12], &depth, false);
+        let valid = o.depth_m().unwrap();
+        assert!((valid[0] - 0.02).abs() < DEPTH_UNIT_M && valid[1] == 0.0 && valid[3] == 0.0);
+        let seen = o.seen_depth_m().unwrap();
+        assert!((seen[0] - 0.02).abs() < DEPTH_UNIT_M && seen[1].is_nan() && seen[3].is_nan());
+        assert_eq!(seen[2], (DEPTH_UNSEEN - 1) as f32 * DEPTH_UNIT_M);
     }
 
     #[test]

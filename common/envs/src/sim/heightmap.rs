@@ -121,13 +121,13 @@ impl Heightmap {
         self.height.iter().filter(|h| **h > threshold).count()
     }
 
-    /// The wire form (u8 colour, u16 depth in 0.1 mm).
+    /// The wire form (u8 colour, u16 depth in 0.1 mm, unseen cells marked).
     pub fn to_obs(&self, compress: bool) -> HeightmapObs {
         HeightmapObs::pack(
             self.rows as u16,
             self.cols as u16,
             &self.colour,
-            &self.valid_heights(),
+            &self.height,
             compress,
         )
     }

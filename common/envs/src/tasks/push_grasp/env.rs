@@ -370,53 +370,58 @@ mod tests {
         }
     }
 
-    /// Isolated blocks of each novel and two training shapes at random poses: with
-    /// the enclosing grasps (`mask_enclosing_grasps`) the action mask leaves a grasp with room for the fingers on (almost) every one
-    /// (push-only in at most 2 of 20), and a grasp drawn from the mask succeeds this
-    /// often. The figures
-    /// for the notes: `cargo test -p armada-envs --release
+    /// Isolated blocks of each novel and two training shapes at random poses: with the
+    /// part grasps (`mask_part_grasps`, the default) or the enclosing grasps
+    /// (`mask_enclosing_grasps`) the action mask leaves a grasp with room for the
+    /// fingers on (almost) every one (push-only in at most 2 of 20; with neither,
+    /// isolated rings and cups always are), and a grasp drawn from the mask succeeds
+    /// this often. The figures for the notes: `cargo test -p armada-envs --release
     /// masked_grasps_of_isolated_novel_shapes -- --ignored --nocapture`.
     #[test]
     #[ignore]
     fn masked_grasps_of_isolated_novel_shapes() {
         use rand::Rng;
-        let cfg = PushGraspSimConfig {
-            mask_enclosing_grasps: true,
-            ..Default::default()
-        };
-        let params = cfg.action_mask_params().unwrap();
-        let mut rng = ChaCha8Rng::seed_from_u64(5);
-        let trials = 20;
-        for shape in BlockShape::NOVEL
-            .into_iter()
-            .chain([BlockShape::Cube, BlockShape::Arch])
-        {
-            let (mut push_only, mut ok) = (0, 0);
-            for t in 0..trials {
-                let (x, y) = (
-                    rng.random_range(-0.55..-0.45),
-                    rng.random_range(-0.05..0.05),
+        for (parts, enclosing) in [(true, false), (false, true)] {
+            let cfg = PushGraspSimConfig {
+                mask_part_grasps: parts,
+                mask_enclosing_grasps: enclosing,
+                ..Default::default()
+            };
+            eprintln!("part grasps: {parts}, enclosing grasps: {enclosing}");
+            let params = cfg.action_mask_params().unwrap();
+            let mut rng = ChaCha8Rng::seed_from_u64(5);
+            let trials = 20;
+            for shape in BlockShape::NOVEL
+                .into_iter()
+                .chain([BlockShape::Cube, BlockShape::Arch])
+            {
+                let (mut push_only, mut ok) = (0, 0);
+                for t in 0..trials {
+                    let (x, y) = (
+                        rng.random_range(-0.55..-0.45),
+                        rng.random_range(-0.05..0.05),
+                    );
+                    let turn = rng.random_range(0.0..std::f64::consts::TAU);
+                    let mut env = one_block(&cfg, shape, x, y, turn, t);
+                    let h = env.observe();
+                    let mask = ActionMask::new(&h.height, h.rows, h.cols, &params);
+                    push_only += mask.push_only() as u32;
+                    let (k, row, col) = mask.sample(true, &mut rng).expect("a grasp");
+                    let a = PgAction {
+                        primitive: Primitive::Grasp,
+                        rotation: k as u32,
+                        row,
+                        col,
+                    };
+                    ok += env.step(&a).unwrap().grasp_success as u32;
+                }
+                eprintln!("{shape:?}: push-only {push_only}/{trials}, masked grasps {ok}/{trials}");
+                // Without either, most isolated rings, cups and crosses are.
+                assert!(
+                    push_only <= 2,
+                    "{shape:?}: {push_only}/{trials} push-only scenes"
                 );
-                let turn = rng.random_range(0.0..std::f64::consts::TAU);
-                let mut env = one_block(&cfg, shape, x, y, turn, t);
-                let h = env.observe();
-                let mask = ActionMask::new(&h.height, h.rows, h.cols, &params);
-                push_only += mask.push_only() as u32;
-                let (k, row, col) = mask.sample(true, &mut rng).expect("a grasp");
-                let a = PgAction {
-                    primitive: Primitive::Grasp,
-                    rotation: k as u32,
-                    row,
-                    col,
-                };
-                ok += env.step(&a).unwrap().grasp_success as u32;
             }
-            eprintln!("{shape:?}: push-only {push_only}/{trials}, masked grasps {ok}/{trials}");
-            // Before the enclosing grasps most isolated rings, cups and crosses were.
-            assert!(
-                push_only <= 2,
-                "{shape:?}: {push_only}/{trials} push-only scenes"
-            );
         }
     }
 
