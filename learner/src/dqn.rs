@@ -20,7 +20,7 @@ use crate::algorithm::{Algorithm, Batcher, Update};
 pub use crate::error::DqnError;
 use crate::error::LearnerError;
 use armada_core::config::{DqnConfig, PushGraspNetConfig};
-use armada_core::wire::{Action, Observation, Primitive, SampledItem};
+use armada_core::wire::{Action, Observation, Primitive, SampledItem, valid_depth};
 use armada_nets::augment::Augment;
 use armada_nets::checkpoint::{self, CheckpointError};
 use armada_nets::push_grasp::{PixelQuery, PreparedInput};
@@ -92,14 +92,6 @@ fn heightmaps(o: &Observation) -> Result<(Vec<u8>, Vec<f32>, usize, usize), Stri
         )),
         Observation::PickPlace(_) => Err("a pick-place observation in the push-grasp table".into()),
     }
-}
-
-/// docs/reference.md §2's valid heightmap: unseen cells read as 0.
-fn valid(depth: &[f32]) -> Vec<f32> {
-    depth
-        .iter()
-        .map(|&v| if v.is_finite() { v } else { 0.0 })
-        .collect()
 }
 
 impl Dqn {
@@ -176,8 +168,8 @@ impl Dqn {
                 .mask
                 .is_some_and(|p| ActionMask::new(&d, rows, cols, &p).push_only());
         Ok(Expanded {
-            obs: self.net.prepare(&c, &valid(&d)),
-            next: self.net.prepare(&nc, &valid(&nd)),
+            obs: self.net.prepare(&c, &valid_depth(&d)),
+            next: self.net.prepare(&nc, &valid_depth(&nd)),
             next_mask: self.mask.map(|p| ActionMask::new(&nd, rows, cols, &p)),
             push_only,
             grasp,

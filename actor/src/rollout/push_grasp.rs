@@ -14,7 +14,7 @@ use crate::policy::{Heuristic, QGreedy};
 use crate::tasks::push_grasp::{PushGraspEnv, Scenario};
 use armada_bus::Bus;
 use armada_core::config::Exploration;
-use armada_core::wire::{HeightmapObs, Observation, Primitive};
+use armada_core::wire::{HeightmapObs, Observation, Primitive, valid_depth};
 use armada_core::{Config, Task};
 use armada_nets::{ActionMask, ActionMaskParams, PushGraspNet, QMaps};
 use prometheus::{IntCounter, IntGauge};
@@ -193,21 +193,10 @@ fn score(
 ) -> Result<Scored, RolloutError> {
     let h = heightmap(o)?;
     let c = h.colour().map_err(RolloutError::Observation)?;
-    let d = h.depth_m().map_err(RolloutError::Observation)?;
-    let mask = match mask {
-        Some(p) => {
-            let seen = h.seen_depth_m().map_err(RolloutError::Observation)?;
-            Some(ActionMask::new(
-                &seen,
-                h.height as usize,
-                h.width as usize,
-                &p,
-            ))
-        }
-        None => None,
-    };
+    let seen = h.seen_depth_m().map_err(RolloutError::Observation)?;
+    let mask = mask.map(|p| ActionMask::new(&seen, h.height as usize, h.width as usize, &p));
     Ok(Scored {
-        maps: net.q_maps(&net.prepare(&c, &d))?,
+        maps: net.q_maps(&net.prepare(&c, &valid_depth(&seen)))?,
         mask,
     })
 }

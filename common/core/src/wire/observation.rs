@@ -13,6 +13,16 @@ pub const DEPTH_UNIT_M: f32 = 1e-4;
 /// reads it as 0 (docs/reference.md §2's valid heightmap), [`HeightmapObs::seen_depth_m`]
 /// as NaN. Data packed before this read 0 there and count as seen.
 pub const DEPTH_UNSEEN: u16 = u16::MAX;
+/// docs/reference.md §2's valid heightmap of a depth map read with
+/// [`HeightmapObs::seen_depth_m`]: unseen (non-finite) cells read as 0, as
+/// [`HeightmapObs::depth_m`] reads them.
+pub fn valid_depth(seen_m: &[f32]) -> Vec<f32> {
+    seen_m
+        .iter()
+        .map(|&v| if v.is_finite() { v } else { 0.0 })
+        .collect()
+}
+
 /// Largest image side accepted on the wire.
 pub const MAX_SIDE: u16 = 4096;
 /// Dimension of the pick-place state vector (seed 001).
@@ -291,6 +301,7 @@ mod tests {
         let seen = o.seen_depth_m().unwrap();
         assert!((seen[0] - 0.02).abs() < DEPTH_UNIT_M && seen[1].is_nan() && seen[3].is_nan());
         assert_eq!(seen[2], (DEPTH_UNSEEN - 1) as f32 * DEPTH_UNIT_M);
+        assert_eq!(valid_depth(&seen), valid);
     }
 
     #[test]

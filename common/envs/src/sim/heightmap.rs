@@ -99,10 +99,7 @@ impl Heightmap {
 
     /// The "valid" heightmap of docs/reference.md §2: NaN replaced by 0.
     pub fn valid_heights(&self) -> Vec<f32> {
-        self.height
-            .iter()
-            .map(|h| if h.is_nan() { 0.0 } else { *h })
-            .collect()
+        armada_core::wire::valid_depth(&self.height)
     }
 
     /// The (row, col) of the highest cell.
