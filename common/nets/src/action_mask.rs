@@ -33,7 +33,7 @@
 use super::QMaps;
 
 pub use armada_core::config::{
-    ActionMaskParams, BlockedGrasps, FaceCheck, FingerCheck, PartGrasps, PushEdge,
+    ActionMaskParams, BlockedGrasps, FaceCheck, FingerCheck, PartGrasps, PushContact, PushEdge,
 };
 
 use crate::face_orientation::FaceOrientation;
@@ -94,6 +94,103 @@ pub fn box_sum(values: &[f32], rows: usize, cols: usize, k: usize) -> Vec<f32> {
         }
     }
     out
+}
+
+/// Maximum of `values` over the `(2h + 1)²` window centred on each cell (clipped at the
+/// borders): two passes of a running maximum.
+pub fn box_max(values: &[f32], rows: usize, cols: usize, h: usize) -> Vec<f32> {
+    let mut across = vec![0f32; rows * cols];
+    for r in 0..rows {
+        let row = &values[r * cols..(r + 1) * cols];
+        for c in 0..cols {
+            let (c0, c1) = (c.saturating_sub(h), (c + h + 1).min(cols));
+            across[r * cols + c] = row[c0..c1]
+                .iter()
+                .fold(f32::NEG_INFINITY, |m, &v| if v > m { v } else { m });
+        }
+    }
+    let mut out = vec![f32::NEG_INFINITY; rows * cols];
+    for r in 0..rows {
+        let (r0, r1) = (r.saturating_sub(h), (r + h + 1).min(rows));
+        let dst = &mut out[r * cols..(r + 1) * cols];
+        for rr in r0..r1 {
+            for (d, &v) in dst.iter_mut().zip(&across[rr * cols..(rr + 1) * cols]) {
+                if v > *d {
+                    *d = v;
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Where a push's fingertip runs ([`PushContact`]). The window maximum around each cell
+/// is both the fingertip's height at a start cell (plus the clearance) and, sampled
+/// along the path's centre line, the highest cell within the window's half-width of the
+/// path (a Chebyshev window: up to √2 wider at oblique angles). Every object widens by
+/// the window on both sides there, so samples of the centre line one window half-width
+/// apart cannot step over one.
+struct PushRuns {
+    /// The window maximum, padded by `pad` cells of 0 on every side.
+    top: Vec<f32>,
+    pad: usize,
+    padded_cols: usize,
+    cols: usize,
+    /// Per rotation: offsets into `top` along the centre line, a window half-width apart.
+    path: Vec<Vec<isize>>,
+    /// The clearance plus the rise: how much higher than a start's window maximum the
+    /// path must reach.
+    above_m: f32,
+}
+
+impl PushRuns {
+    fn new(p: &PushContact, heights: &[f32], rows: usize, cols: usize, rotations: usize) -> Self {
+        let top = box_max(heights, rows, cols, p.window_half_cells);
+        let pad = p.length_cells.ceil() as usize + 1;
+        let padded_cols = cols + 2 * pad;
+        let mut padded = vec![0f32; (rows + 2 * pad) * padded_cols];
+        for r in 0..rows {
+            let at = (r + pad) * padded_cols + pad;
+            padded[at..at + cols].copy_from_slice(&top[r * cols..(r + 1) * cols]);
+        }
+        let steps = (p.length_cells / p.window_half_cells.max(1) as f32)
+            .ceil()
+            .max(1.0) as usize;
+        let path = (0..rotations)
+            .map(|k| {
+                let th = k as f32 * std::f32::consts::TAU / rotations as f32;
+                let (s, c) = th.sin_cos();
+                let mut offsets: Vec<isize> = Vec::with_capacity(steps);
+                for i in 1..=steps {
+                    let a = p.length_cells * i as f32 / steps as f32;
+                    // Along θ: (row, col) = (a sin θ, a cos θ).
+                    let o =
+                        (a * s).round() as isize * padded_cols as isize + (a * c).round() as isize;
+                    if offsets.last() != Some(&o) {
+                        offsets.push(o);
+                    }
+                }
+                offsets
+            })
+            .collect();
+        Self {
+            top: padded,
+            pad,
+            padded_cols,
+            cols,
+            path,
+            above_m: p.clearance_m + p.rise_m,
+        }
+    }
+
+    /// Does the push at rotation k from cell i meet a cell `rise_m` above its fingertip?
+    fn meets(&self, k: usize, i: usize) -> bool {
+        let at = (i / self.cols + self.pad) * self.padded_cols + i % self.cols + self.pad;
+        let limit = self.top[at] + self.above_m;
+        self.path[k]
+            .iter()
+            .any(|&o| self.top[(at as isize + o) as usize] > limit)
+    }
 }
 
 /// The finger check's cell offsets per rotation.
@@ -355,6 +452,19 @@ impl ActionMask {
                 push
             }
         };
+        let push = match &p.push_contact {
+            None => push,
+            Some(contact) => {
+                let per_rotation = push.len() == rotations * n;
+                let heights: Vec<f32> = (0..n)
+                    .map(|i| height((i / cols) as i64, (i % cols) as i64))
+                    .collect();
+                let runs = PushRuns::new(contact, &heights, rows, cols, rotations);
+                (0..rotations * n)
+                    .map(|j| push[if per_rotation { j } else { j % n }] && runs.meets(j / n, j % n))
+                    .collect()
+            }
+        };
         let any_push = push.iter().any(|&g| g);
         Self {
             rotations,
@@ -494,6 +604,7 @@ mod tests {
         fingers: None,
         blocked: BlockedGrasps::Objects,
         push_edge: None,
+        push_contact: None,
         enclosing: true,
         part_grasps: None,
         faces: None,
@@ -530,6 +641,58 @@ mod tests {
         assert!(m.allows(true, 0, 4, 6) && m.allows(true, 1, 4, 6) && !m.allows(true, 0, 3, 6));
         assert!(m.allows(false, 0, 2, 4) && m.allows(false, 1, 7, 9));
         assert!(!m.allows(false, 0, 1, 6) && !m.allows(false, 1, 4, 10));
+    }
+
+    /// With a push contact a push must run into the block: one that starts beside it
+    /// (its window reaches the block, so the fingertip rides at the block's top) or
+    /// heads away from it does not.
+    #[test]
+    fn pushes_must_run_into_an_object_with_a_push_contact() {
+        let p = ActionMaskParams {
+            rotations: 4,
+            push_radius_cells: 4,
+            push_contact: Some(PushContact {
+                window_half_cells: 1,
+                clearance_m: 0.004,
+                length_cells: 4.0,
+                rise_m: 0.01,
+            }),
+            ..P
+        };
+        let m = ActionMask::new(&block(), 10, 12, &p);
+        // θ = 0 is +x (towards higher columns), θ = π/2 is +y (higher rows).
+        assert!(
+            m.allows(false, 0, 4, 3),
+            "from 3 cells left of the block, towards it"
+        );
+        assert!(!m.allows(false, 2, 4, 3), "the same cell, away from it");
+        assert!(
+            !m.allows(false, 0, 4, 5),
+            "from beside it: the fingertip rides over it"
+        );
+        assert!(m.allows(false, 1, 1, 7), "from above it, towards +y");
+        assert!(!m.allows(false, 1, 6, 7), "below it, away from it");
+        // Without the contact check every rotation of a near pixel is allowed.
+        let open = ActionMask::new(
+            &block(),
+            10,
+            12,
+            &ActionMaskParams {
+                push_contact: None,
+                ..p
+            },
+        );
+        assert!(open.allows(false, 2, 4, 3) && open.allows(false, 0, 4, 5));
+        assert!(m.push_cells() < 4 * open.push_cells());
+    }
+
+    #[test]
+    fn box_max_is_the_clipped_window_maximum() {
+        let v = [1.0, 5.0, 2.0, 0.0, 3.0, 4.0];
+        // 2 × 3; h = 1 covers the whole map from the middle column.
+        assert_eq!(box_max(&v, 2, 3, 1), vec![5.0, 5.0, 5.0, 5.0, 5.0, 5.0]);
+        assert_eq!(box_max(&v, 2, 3, 0), v.to_vec());
+        assert_eq!(box_max(&v, 1, 6, 1), vec![5.0, 5.0, 5.0, 3.0, 4.0, 4.0]);
     }
 
     /// With a push edge a push must end inside the map: from a pixel near the left
@@ -640,6 +803,7 @@ mod tests {
             fingers: Some(F),
             blocked: BlockedGrasps::Push,
             push_edge: None,
+            push_contact: None,
             enclosing: true,
             part_grasps: None,
             faces: None,

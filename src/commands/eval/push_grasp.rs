@@ -177,6 +177,7 @@ pub fn build_policy(
                 fingers: None,
                 blocked: armada_core::config::BlockedGrasps::Objects,
                 push_edge: None,
+                push_contact: None,
                 enclosing: true,
                 part_grasps: None,
                 faces: None,

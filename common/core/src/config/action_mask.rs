@@ -91,6 +91,8 @@ pub struct ActionMaskParams {
     pub blocked: BlockedGrasps,
     /// Pushes must end inside the workspace (None: any push near an object).
     pub push_edge: Option<PushEdge>,
+    /// Pushes must run into an object (None: any push near an object).
+    pub push_contact: Option<PushContact>,
     /// When no grasp on an object has room, allow grasps at pixels off the objects that
     /// enclose one between the open fingers (a ring or cup grasped across its hole).
     pub enclosing: bool,
@@ -108,6 +110,20 @@ pub struct ActionMaskParams {
 pub struct PushEdge {
     pub length_cells: f32,
     pub margin_cells: f32,
+}
+
+/// Pushes that run into an object, in heightmap units. The push primitive's closed
+/// fingertip starts at the highest cell of the `window_half_cells` window around its
+/// pixel plus `clearance_m`, and runs `length_cells` along (cos θ, sin θ) at that
+/// height: a push starting on or beside an object rides over it. The mask keeps the
+/// pushes whose path (the window's width across it) meets a cell at least `rise_m`
+/// above the fingertip.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PushContact {
+    pub window_half_cells: usize,
+    pub clearance_m: f32,
+    pub length_cells: f32,
+    pub rise_m: f32,
 }
 
 /// What the action mask allows when the finger check leaves no grasp at all (tight

@@ -11,7 +11,7 @@ mod learning;
 mod pick_place;
 
 pub use action_mask::{
-    ActionMaskParams, BlockedGrasps, FaceCheck, FingerCheck, PartGrasps, PushEdge,
+    ActionMaskParams, BlockedGrasps, FaceCheck, FingerCheck, PartGrasps, PushContact, PushEdge,
 };
 pub use eval::{EvalConfig, PushGraspEvalConfig};
 pub use learning::{
@@ -220,6 +220,13 @@ pub struct PushGraspSimConfig {
     /// `a_pushed_block_stays_inside_the_push_edge_margin`), so the margin covers that
     /// and the block's own half size.
     pub mask_push_edge_margin: f64,
+    /// A push must run into an object at least this much higher than its fingertip (m;
+    /// 0: off; not in REFERENCE). The fingertip moves at the highest cell within
+    /// `push_window_half_cells` of the push pixel plus `push_clearance`, so a push that
+    /// starts on an object, or within the window of one, rides over it. The trained
+    /// network's failed novel-object runs ended repeating such a push, which changes
+    /// nothing, at a ring it started on.
+    pub mask_push_min_contact: f64,
     /// When no grasp on an object has room for the fingers, allow grasps at pixels off
     /// the objects whose closing span meets an object on both sides of the pixel and
     /// whose fingers (without the margin) land free: a ring, cup or cross grasped
@@ -322,6 +329,7 @@ impl Default for PushGraspSimConfig {
             mask_finger_clearance: 0.01,
             mask_blocked_grasps: BlockedGrasps::Push,
             mask_push_edge_margin: 0.10,
+            mask_push_min_contact: 0.01,
             mask_enclosing_grasps: false,
             mask_part_grasps: true,
             mask_part_grasp_margin: 0.003,
@@ -384,6 +392,12 @@ impl PushGraspSimConfig {
             push_edge: (self.mask_push_edge_margin > 0.0).then(|| PushEdge {
                 length_cells: (self.push_length / self.heightmap_resolution) as f32,
                 margin_cells: (self.mask_push_edge_margin / self.heightmap_resolution) as f32,
+            }),
+            push_contact: (self.mask_push_min_contact > 0.0).then(|| PushContact {
+                window_half_cells: self.push_window_half_cells,
+                clearance_m: self.push_clearance as f32,
+                length_cells: (self.push_length / self.heightmap_resolution) as f32,
+                rise_m: self.mask_push_min_contact as f32,
             }),
         })
     }
@@ -456,6 +470,9 @@ impl PushGraspSimConfig {
         }
         if !(self.mask_push_edge_margin >= 0.0 && self.mask_push_edge_margin <= 0.2) {
             return Err(bad("mask_push_edge_margin", "must be in [0, 0.2] m"));
+        }
+        if !(self.mask_push_min_contact >= 0.0 && self.mask_push_min_contact <= 0.2) {
+            return Err(bad("mask_push_min_contact", "must be in [0, 0.2] m"));
         }
         if !(self.mask_finger_clearance >= 0.0 && self.mask_finger_clearance <= 0.3) {
             return Err(bad("mask_finger_clearance", "must be in [0, 0.3] m"));
