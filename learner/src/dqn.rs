@@ -666,6 +666,7 @@ mod tests {
                 min_tip_m: 0.005,
                 clearance_m: 0.01,
                 margin_cells: 0.0,
+                palm: None,
             }),
             blocked: BlockedGrasps::Push,
             push_edge: None,

@@ -33,7 +33,8 @@
 use super::QMaps;
 
 pub use armada_core::config::{
-    ActionMaskParams, BlockedGrasps, FaceCheck, FingerCheck, PartGrasps, PushContact, PushEdge,
+    ActionMaskParams, BlockedGrasps, FaceCheck, FingerCheck, PalmCheck, PartGrasps, PushContact,
+    PushEdge,
 };
 
 use crate::face_orientation::FaceOrientation;
@@ -205,6 +206,11 @@ struct FingerRoom {
     depth_m: f32,
     min_tip_m: f32,
     clearance_m: f32,
+    /// Per rotation: the palm's footprint samples (empty without a palm check), and the
+    /// palm's reach (Chebyshev cells) and height above the fingertips.
+    palm: Vec<Vec<(i64, i64)>>,
+    palm_reach: usize,
+    finger_length_m: f32,
 }
 
 impl FingerRoom {
@@ -214,6 +220,7 @@ impl FingerRoom {
         let steps = (inner.ceil() as i64).max(1);
         let mut fingers = Vec::with_capacity(rotations);
         let mut between = Vec::with_capacity(rotations);
+        let mut palm = Vec::with_capacity(rotations);
         for k in 0..rotations {
             let th = k as f32 * std::f32::consts::TAU / rotations as f32;
             let (s, c) = th.sin_cos();
@@ -237,7 +244,32 @@ impl FingerRoom {
                     .collect()
             };
             between.push([side(1.0), side(-1.0)]);
+            // The palm, sampled 3 cells apart: anything tall enough to reach it is a
+            // block at least 25 mm (12 cells) wide.
+            palm.push(match f.palm {
+                None => vec![],
+                Some(p) => {
+                    let grid = |h: f32| -> Vec<f32> {
+                        let n = (2.0 * h / 3.0).ceil().max(1.0) as usize;
+                        (0..=n)
+                            .map(|i| -h + 2.0 * h * i as f32 / n as f32)
+                            .collect()
+                    };
+                    let across = grid(p.half_cells[1]);
+                    grid(p.half_cells[0])
+                        .into_iter()
+                        .flat_map(|a| across.iter().map(move |&w| (a, w)))
+                        .map(|(a, w)| cell(a, w))
+                        .collect()
+                }
+            });
         }
+        let (palm_reach, finger_length_m) = f.palm.map_or((0, 0.0), |p| {
+            (
+                p.half_cells[0].hypot(p.half_cells[1]).ceil() as usize,
+                p.finger_length_m,
+            )
+        });
         Self {
             fingers,
             between,
@@ -245,6 +277,9 @@ impl FingerRoom {
             depth_m: f.depth_m,
             min_tip_m: f.min_tip_m,
             clearance_m: f.clearance_m,
+            palm,
+            palm_reach,
+            finger_length_m,
         }
     }
 
@@ -263,14 +298,36 @@ impl FingerRoom {
         candidate: impl Fn(usize, usize) -> bool,
     ) -> Vec<bool> {
         let n = rows * cols;
+        // Cells that can reach the palm of the lowest grasp, and the pixels within the
+        // palm's reach of one: only those check the palm.
+        let cell = |i: usize| height((i / cols) as i64, (i % cols) as i64);
+        let palm_floor = self.min_tip_m + self.finger_length_m;
+        let tall: Vec<f32> = (0..n)
+            .map(|i| {
+                let h = cell(i);
+                // The part tier reads depth shadows as infinitely high, for the fingers.
+                (!self.palm[0].is_empty() && h.is_finite() && h > palm_floor) as u8 as f32
+            })
+            .collect();
+        let near_tall = if tall.iter().any(|&t| t > 0.0) {
+            box_sum(&tall, rows, cols, 2 * self.palm_reach + 1)
+        } else {
+            vec![0.0; n]
+        };
         let mut out = vec![false; self.fingers.len() * n];
         for (k, offsets) in self.fingers.iter().enumerate() {
             for i in (0..n).filter(|&i| candidate(k, i)) {
                 let (r, c) = ((i / cols) as i64, (i % cols) as i64);
-                let limit = self.tip(height(r, c)) + self.clearance_m;
+                let tip = self.tip(height(r, c));
+                let limit = tip + self.clearance_m;
                 out[k * n + i] = offsets
                     .iter()
-                    .all(|&(dr, dc)| height(r + dr, c + dc) <= limit);
+                    .all(|&(dr, dc)| height(r + dr, c + dc) <= limit)
+                    && (near_tall[i] < 0.5
+                        || self.palm[k].iter().all(|&(dr, dc)| {
+                            let h = height(r + dr, c + dc);
+                            !h.is_finite() || h < tip + self.finger_length_m
+                        }));
             }
         }
         out
@@ -618,6 +675,7 @@ mod tests {
         min_tip_m: 0.005,
         clearance_m: 0.01,
         margin_cells: 0.0,
+        palm: None,
     };
 
     /// A 2 × 2 block at rows 4–5, cols 6–7 of a 10 × 12 map.
@@ -684,6 +742,46 @@ mod tests {
         );
         assert!(open.allows(false, 2, 4, 3) && open.allows(false, 0, 4, 5));
         assert!(m.push_cells() < 4 * open.push_cells());
+    }
+
+    /// A tall block beside a grasp stops the palm: with the palm check, the grasps whose
+    /// palm footprint covers it go; the fingers' footprints alone allow them.
+    #[test]
+    fn the_palm_must_clear_a_tall_neighbour() {
+        let (rows, cols) = (24, 24);
+        let mut d = vec![0f32; rows * cols];
+        for r in 10..14 {
+            for c in 10..14 {
+                d[r * cols + c] = 0.03; // the block to grasp
+            }
+            for c in 20..24 {
+                d[r * cols + c] = 0.10; // a standing long block 6 cells to its right
+            }
+        }
+        let fingers_only = ActionMaskParams {
+            rotations: 4,
+            fingers: Some(F),
+            ..P
+        };
+        let with_palm = ActionMaskParams {
+            fingers: Some(FingerCheck {
+                palm: Some(PalmCheck {
+                    half_cells: [9.0, 2.0],
+                    finger_length_m: 0.05,
+                }),
+                ..F
+            }),
+            ..fingers_only
+        };
+        let open = ActionMask::new(&d, rows, cols, &fingers_only);
+        let m = ActionMask::new(&d, rows, cols, &with_palm);
+        // Jaw along x (k = 0): the fingers land at cols 16–18 and 6–8, between the
+        // blocks, but the palm reaches col 21.
+        assert!(open.allows(true, 0, 12, 12) && !m.allows(true, 0, 12, 12));
+        // Jaw along y (k = 1): the palm spans cols 10–14, clear of the tall block.
+        assert!(m.allows(true, 1, 12, 12));
+        // The tall block itself is grasped: its own palm clears it.
+        assert!(m.allows(true, 1, 12, 21));
     }
 
     #[test]

@@ -20,6 +20,19 @@ pub struct FingerCheck {
     /// enclose a hollow object, the last resort before a push-only scene, check the
     /// footprints without it.
     pub margin_cells: f32,
+    /// The palm above the fingers (None: not checked).
+    pub palm: Option<PalmCheck>,
+}
+
+/// The palm's footprint, in heightmap units: no cell under it may reach the palm's
+/// underside, the fingertips' target plus the finger length (a standing long block or a
+/// stack beside the grasped block stops the descent there).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PalmCheck {
+    /// Half the palm's extent along the jaw axis and across it (cells).
+    pub half_cells: [f32; 2],
+    /// From the fingertips to the palm's underside (metres).
+    pub finger_length_m: f32,
 }
 
 impl FingerCheck {

@@ -11,7 +11,8 @@ mod learning;
 mod pick_place;
 
 pub use action_mask::{
-    ActionMaskParams, BlockedGrasps, FaceCheck, FingerCheck, PartGrasps, PushContact, PushEdge,
+    ActionMaskParams, BlockedGrasps, FaceCheck, FingerCheck, PalmCheck, PartGrasps, PushContact,
+    PushEdge,
 };
 pub use eval::{EvalConfig, PushGraspEvalConfig};
 pub use learning::{
@@ -206,6 +207,13 @@ pub struct PushGraspSimConfig {
     /// The footprint grows by this on every side (m).
     pub mask_finger_margin: f64,
     pub mask_finger_clearance: f64,
+    /// With the finger check, no cell under the palm (`mask_palm_size`: along the jaw
+    /// axis, across it; the actor's gripper) may reach its underside, the fingertip's
+    /// target plus `mask_finger_length` (m; 0: off; not in REFERENCE). Without it a
+    /// grasp beside a standing long block (10 cm) stops with the palm on that block, and
+    /// the trained network repeated such a grasp to the end of a random-clutter run.
+    pub mask_palm_size: [f64; 2],
+    pub mask_finger_length: f64,
     /// When the finger check leaves no grasp: `"push"` (the policy pushes until a push
     /// makes room; its explored actions are pushes and the learner's max Q(s′) is over
     /// pushes) or `"objects"` (grasps anywhere on an object; the network decides). Not
@@ -327,6 +335,8 @@ impl Default for PushGraspSimConfig {
             mask_finger_size: [0.01, 0.02],
             mask_finger_margin: 0.008,
             mask_finger_clearance: 0.01,
+            mask_palm_size: [0.115, 0.04],
+            mask_finger_length: 0.05,
             mask_blocked_grasps: BlockedGrasps::Push,
             mask_push_edge_margin: 0.10,
             mask_push_min_contact: 0.01,
@@ -372,6 +382,15 @@ impl PushGraspSimConfig {
                     min_tip_m: self.grasp_min_height as f32,
                     clearance_m: self.mask_finger_clearance as f32,
                     margin_cells: (m / res) as f32,
+                    palm: (self.mask_palm_size[0] > 0.0 && self.mask_palm_size[1] > 0.0).then(
+                        || PalmCheck {
+                            half_cells: [
+                                (self.mask_palm_size[0] / 2.0 / res) as f32,
+                                (self.mask_palm_size[1] / 2.0 / res) as f32,
+                            ],
+                            finger_length_m: self.mask_finger_length as f32,
+                        },
+                    ),
                 }
             }),
             blocked: self.mask_blocked_grasps,
@@ -473,6 +492,12 @@ impl PushGraspSimConfig {
         }
         if !(self.mask_push_min_contact >= 0.0 && self.mask_push_min_contact <= 0.2) {
             return Err(bad("mask_push_min_contact", "must be in [0, 0.2] m"));
+        }
+        if !self.mask_palm_size.iter().all(|v| (0.0..=0.5).contains(v)) {
+            return Err(bad("mask_palm_size", "sides must be in [0, 0.5] m"));
+        }
+        if !(self.mask_finger_length > 0.0 && self.mask_finger_length <= 0.3) {
+            return Err(bad("mask_finger_length", "must be in (0, 0.3] m"));
         }
         if !(self.mask_finger_clearance >= 0.0 && self.mask_finger_clearance <= 0.3) {
             return Err(bad("mask_finger_clearance", "must be in [0, 0.3] m"));
