@@ -180,6 +180,22 @@ pub fn bench(
         t0.elapsed().as_secs_f64() * 1e3 / reps as f64,
         "ms",
     );
+    // The action mask of that heightmap with the configured checks (the actor computes
+    // one per action, the learner one per sampled next state).
+    if let Some(p) = sim.action_mask_params() {
+        let h = Heightmap::from_camera(&frame, &cam, sim);
+        let t0 = Instant::now();
+        let mut allowed = 0;
+        for _ in 0..reps {
+            allowed += armada_nets::ActionMask::new(&h.height, h.rows, h.cols, &p).grasp_cells();
+        }
+        std::hint::black_box(allowed);
+        emit(
+            "pg_action_mask_ms",
+            t0.elapsed().as_secs_f64() * 1e3 / reps as f64,
+            "ms",
+        );
+    }
 
     // Whole actions (motion, settling, render, heightmap, change detection) on a
     // 10-block scene, aimed at the highest cells, on one core: the renderer's rayon
