@@ -98,7 +98,7 @@ pub fn box_sum(values: &[f32], rows: usize, cols: usize, k: usize) -> Vec<f32> {
 }
 
 /// Maximum of `values` over the `(2h + 1)²` window centred on each cell (clipped at the
-/// borders): two passes of a running maximum.
+/// borders), as two separable passes: across each row, then down each column.
 pub fn box_max(values: &[f32], rows: usize, cols: usize, h: usize) -> Vec<f32> {
     let mut across = vec![0f32; rows * cols];
     for r in 0..rows {
@@ -300,15 +300,18 @@ impl FingerRoom {
         let n = rows * cols;
         // Cells that can reach the palm of the lowest grasp, and the pixels within the
         // palm's reach of one: only those check the palm.
-        let cell = |i: usize| height((i / cols) as i64, (i % cols) as i64);
         let palm_floor = self.min_tip_m + self.finger_length_m;
-        let tall: Vec<f32> = (0..n)
-            .map(|i| {
-                let h = cell(i);
-                // The part tier reads depth shadows as infinitely high, for the fingers.
-                (!self.palm[0].is_empty() && h.is_finite() && h > palm_floor) as u8 as f32
-            })
-            .collect();
+        let tall: Vec<f32> = if self.palm[0].is_empty() {
+            vec![]
+        } else {
+            (0..n)
+                .map(|i| {
+                    let h = height((i / cols) as i64, (i % cols) as i64);
+                    // The part tier reads depth shadows as infinitely high, for the fingers.
+                    (h.is_finite() && h > palm_floor) as u8 as f32
+                })
+                .collect()
+        };
         let near_tall = if tall.iter().any(|&t| t > 0.0) {
             box_sum(&tall, rows, cols, 2 * self.palm_reach + 1)
         } else {
@@ -513,9 +516,7 @@ impl ActionMask {
             None => push,
             Some(contact) => {
                 let per_rotation = push.len() == rotations * n;
-                let heights: Vec<f32> = (0..n)
-                    .map(|i| height((i / cols) as i64, (i % cols) as i64))
-                    .collect();
+                let heights = armada_core::wire::valid_depth(depth);
                 let runs = PushRuns::new(contact, &heights, rows, cols, rotations);
                 (0..rotations * n)
                     .map(|j| push[if per_rotation { j } else { j % n }] && runs.meets(j / n, j % n))
