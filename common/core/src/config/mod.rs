@@ -99,6 +99,12 @@ pub struct PushGraspSimConfig {
     /// the −x side, 0.5 m up, pitched 45° down to meet the table at x ≈ −0.5).
     pub camera_eye: [f64; 3],
     pub camera_target: [f64; 3],
+    /// Positions of further cameras with the same intrinsics, each looking at
+    /// `camera_target`; their point clouds join the first camera's before the
+    /// max-height projection, so a cell that one camera cannot see (the shadow behind a
+    /// block) is measured by another. Not in docs/reference.md, which uses one camera;
+    /// seed 001 locates objects with two. Empty: the reference's single camera.
+    pub extra_camera_eyes: Vec<[f64; 3]>,
     /// Standard deviation of Gaussian depth noise, metres (0: none).
     pub depth_noise_std: f64,
     /// Objects dropped per scene (docs/reference.md §3: `--num_obj` 10).
@@ -288,6 +294,7 @@ impl Default for PushGraspSimConfig {
             camera_cy: 240.0,
             camera_eye: [-1.0, 0.0, 0.5],
             camera_target: [-0.5, 0.0, 0.0],
+            extra_camera_eyes: vec![[-0.4, 0.0, 0.8]],
             depth_noise_std: 0.0,
             num_objects: 10,
             structured_scene_fraction: 0.5,
@@ -450,6 +457,17 @@ impl PushGraspSimConfig {
         }
         if self.camera_eye == self.camera_target {
             return Err(bad("camera_target", "must differ from camera_eye"));
+        }
+        if self.extra_camera_eyes.len() > 4 {
+            return Err(bad("extra_camera_eyes", "at most 4 further cameras"));
+        }
+        for eye in &self.extra_camera_eyes {
+            if !eye.iter().all(|x| x.is_finite()) || *eye == self.camera_target {
+                return Err(bad(
+                    "extra_camera_eyes",
+                    "each eye must be finite and differ from camera_target",
+                ));
+            }
         }
         if !(self.depth_noise_std >= 0.0 && self.depth_noise_std < 0.1) {
             return Err(bad("depth_noise_std", "must be in [0, 0.1) m"));

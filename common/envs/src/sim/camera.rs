@@ -62,6 +62,19 @@ impl Camera {
         }
     }
 
+    /// Every camera of the push-grasp configuration: the reference's first, then one per
+    /// `extra_camera_eyes` entry with the same intrinsics, looking at `camera_target`.
+    pub fn all_from_config(c: &PushGraspSimConfig) -> Vec<Self> {
+        let v = |a: [f64; 3]| Vector::new(a[0] as f32, a[1] as f32, a[2] as f32);
+        let first = Self::from_config(c);
+        let extras = c.extra_camera_eyes.iter().map(|&eye| Self {
+            pose: look_at(v(eye), v(c.camera_target)),
+            background: Default::default(),
+            ..first.clone()
+        });
+        std::iter::once(first.clone()).chain(extras).collect()
+    }
+
     /// The pixel (u, v) a world point projects to; `None` at or behind the camera plane.
     pub fn project(&self, p: Vector) -> Option<(f32, f32)> {
         let c = self.pose.inverse_transform_point(p);

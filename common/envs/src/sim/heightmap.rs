@@ -71,6 +71,20 @@ impl Heightmap {
         hm
     }
 
+    /// Joins another camera's heightmap of the same workspace: each cell keeps the higher
+    /// of the two points (the max-height projection of both point clouds together), and
+    /// a cell one camera could not see takes the other's.
+    pub fn fuse(&mut self, other: &Heightmap) {
+        debug_assert_eq!((self.rows, self.cols), (other.rows, other.cols));
+        for (cell, (h, &o)) in self.height.iter_mut().zip(&other.height).enumerate() {
+            if o.is_finite() && !(*h >= o) {
+                *h = o;
+                self.colour[cell * 3..cell * 3 + 3]
+                    .copy_from_slice(&other.colour[cell * 3..cell * 3 + 3]);
+            }
+        }
+    }
+
     /// A heightmap by casting one ray straight down through each cell centre.
     pub fn top_down(scene: &Scene, cfg: &PushGraspSimConfig) -> Self {
         let mut hm = Self::empty(cfg);
@@ -175,6 +189,43 @@ mod tests {
         assert!(seen > 224 * 224 / 2, "camera sees only {seen} cells");
         assert!(frac >= 0.90, "agreement {frac:.3} over {seen} cells");
         assert!(hm.cells_above(0.02) > 300, "the blocks show up");
+    }
+
+    /// The default second camera measures most of the cells in the first one's shadows,
+    /// and the fused map still agrees with the top-down cast.
+    #[test]
+    fn a_second_camera_fills_the_first_ones_shadows() {
+        let (s, cfg) = scene(11);
+        let cams = Camera::all_from_config(&cfg);
+        assert_eq!(cams.len(), 2);
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let mut maps = cams
+            .iter()
+            .map(|c| Heightmap::from_camera(&c.render(&s, 0.0, &mut rng), c, &cfg));
+        let first = maps.next().expect("first camera");
+        let mut fused = first.clone();
+        fused.fuse(&maps.next().expect("second camera"));
+        let unseen = |h: &Heightmap| h.height.iter().filter(|v| v.is_nan()).count();
+        assert!(unseen(&first) > 500, "the blocks cast shadows");
+        assert!(
+            unseen(&fused) * 10 < unseen(&first),
+            "unseen cells {} fused, {} with one camera",
+            unseen(&fused),
+            unseen(&first)
+        );
+        // The fused map keeps the higher point of each cell.
+        for (a, b) in first.height.iter().zip(&fused.height) {
+            assert!(a.is_nan() || b >= a);
+        }
+        let top = Heightmap::top_down(&s, &cfg);
+        let (mut seen, mut agree) = (0, 0);
+        for (a, b) in fused.height.iter().zip(&top.height) {
+            if !a.is_nan() {
+                seen += 1;
+                agree += usize::from(!b.is_nan() && (a - b).abs() <= 0.004);
+            }
+        }
+        assert!(agree as f64 >= 0.9 * seen as f64, "{agree} of {seen} agree");
     }
 
     #[test]

@@ -79,7 +79,8 @@ pub struct PushGraspEnv {
     seed: u64,
     scene: Scene,
     rig: ArmRig,
-    camera: Camera,
+    /// The reference's camera first, then `extra_camera_eyes`.
+    cameras: Vec<Camera>,
     rng: ChaCha8Rng,
     heightmap: Heightmap,
     /// Consecutive no-change outcomes per primitive [push, grasp] (docs/reference.md §10).
@@ -91,7 +92,7 @@ pub struct PushGraspEnv {
 impl PushGraspEnv {
     pub fn new(cfg: &PushGraspSimConfig, scenario: Scenario, seed: u64) -> Result<Self, EnvError> {
         let (scene, rig) = Self::build(cfg, &scenario, seed)?;
-        let camera = Camera::from_config(cfg);
+        let cameras = Camera::all_from_config(cfg);
         let mut env = Self {
             cfg: cfg.clone(),
             scenario,
@@ -99,7 +100,7 @@ impl PushGraspEnv {
             heightmap: Heightmap::top_down(&scene, cfg),
             scene,
             rig,
-            camera,
+            cameras,
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0xca3e_5eed),
             no_change: [0, 0],
             restarts: 0,
@@ -127,7 +128,7 @@ impl PushGraspEnv {
         let top = self.scene.top_height().max(0.0) + REGION_MARGIN_M;
         let v =
             |x: f64, y: f64, z: f64| rapier3d::prelude::Vector::new(x as f32, y as f32, z as f32);
-        let region = self.camera.region_of(
+        let (lo, hi) = (
             v(c.workspace_x[0], c.workspace_y[0], c.workspace_z[0]),
             v(
                 c.workspace_x[1],
@@ -135,10 +136,20 @@ impl PushGraspEnv {
                 top.min(c.workspace_z[1]),
             ),
         );
-        let frame =
-            self.camera
-                .render_region(&self.scene, c.depth_noise_std as f32, &mut self.rng, region);
-        self.heightmap = Heightmap::from_camera(&frame, &self.camera, &self.cfg);
+        let noise = c.depth_noise_std as f32;
+        let mut fused: Option<Heightmap> = None;
+        for camera in &self.cameras {
+            let frame =
+                camera.render_region(&self.scene, noise, &mut self.rng, camera.region_of(lo, hi));
+            let hm = Heightmap::from_camera(&frame, camera, &self.cfg);
+            match fused.as_mut() {
+                Some(f) => f.fuse(&hm),
+                None => fused = Some(hm),
+            }
+        }
+        if let Some(f) = fused {
+            self.heightmap = f;
+        }
     }
 
     /// Rebuilds the scene from the scenario with a new seed.
@@ -314,10 +325,20 @@ mod tests {
             novel: false,
         };
         let env = PushGraspEnv::new(&cfg, scenario, 2).expect("env");
-        let full = env
-            .camera
-            .render(&env.scene, 0.0, &mut ChaCha8Rng::seed_from_u64(0));
-        let hm = Heightmap::from_camera(&full, &env.camera, &cfg);
+        assert_eq!(env.cameras.len(), 2, "the defaults fuse two cameras");
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let mut hm = Heightmap::from_camera(
+            &env.cameras[0].render(&env.scene, 0.0, &mut rng),
+            &env.cameras[0],
+            &cfg,
+        );
+        for cam in &env.cameras[1..] {
+            hm.fuse(&Heightmap::from_camera(
+                &cam.render(&env.scene, 0.0, &mut rng),
+                cam,
+                &cfg,
+            ));
+        }
         // Bit patterns: empty cells are NaN.
         let bits = |h: &Heightmap| h.height.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
         assert!(bits(&hm) == bits(env.observe()), "heights differ");
