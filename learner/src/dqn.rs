@@ -667,6 +667,7 @@ mod tests {
                 clearance_m: 0.01,
                 margin_cells: 0.0,
                 palm: None,
+                steep_contact: None,
             }),
             blocked: BlockedGrasps::Push,
             push_edge: None,

@@ -34,7 +34,7 @@ use super::QMaps;
 
 pub use armada_core::config::{
     ActionMaskParams, BlockedGrasps, FaceCheck, FingerCheck, PalmCheck, PartGrasps, PushContact,
-    PushEdge,
+    PushEdge, SteepContact,
 };
 
 use crate::face_orientation::FaceOrientation;
@@ -211,6 +211,10 @@ struct FingerRoom {
     palm: Vec<Vec<(i64, i64)>>,
     palm_reach: usize,
     finger_length_m: f32,
+    /// Per rotation and finger: the line from that finger's outer edge to the grasp
+    /// point, for the steep-contact check.
+    closing: Vec<[Vec<(i64, i64)>; 2]>,
+    steep: Option<SteepContact>,
 }
 
 impl FingerRoom {
@@ -221,6 +225,7 @@ impl FingerRoom {
         let mut fingers = Vec::with_capacity(rotations);
         let mut between = Vec::with_capacity(rotations);
         let mut palm = Vec::with_capacity(rotations);
+        let mut closing = Vec::with_capacity(rotations);
         for k in 0..rotations {
             let th = k as f32 * std::f32::consts::TAU / rotations as f32;
             let (s, c) = th.sin_cos();
@@ -243,7 +248,18 @@ impl FingerRoom {
                     .map(|i| cell(sign * inner * i as f32 / steps as f32, 0.0))
                     .collect()
             };
-            between.push([side(1.0), side(-1.0)]);
+            let (plus, minus) = (side(1.0), side(-1.0));
+            // Each finger's closing line: from its footprint's outer edge to the grasp
+            // point, a cell apart at most.
+            let outer = f.along_cells[1];
+            let n_line = (outer.ceil() as usize).max(1);
+            let line = |sign: f32| -> Vec<(i64, i64)> {
+                (0..=n_line)
+                    .map(|i| cell(sign * outer * (n_line - i) as f32 / n_line as f32, 0.0))
+                    .collect()
+            };
+            closing.push([line(1.0), line(-1.0)]);
+            between.push([plus, minus]);
             // The palm, sampled 3 cells apart: anything tall enough to reach it is a
             // block at least 25 mm (12 cells) wide.
             palm.push(match f.palm {
@@ -280,7 +296,38 @@ impl FingerRoom {
             palm,
             palm_reach,
             finger_length_m,
+            closing,
+            steep: f.steep_contact,
         }
+    }
+
+    /// Does each finger of a grasp at rotation k, cell (r, c) and this fingertip target
+    /// meet a steep face ([`SteepContact`]) as the jaw closes?
+    fn meets_faces(
+        &self,
+        height: &impl Fn(i64, i64) -> f32,
+        k: usize,
+        r: i64,
+        c: i64,
+        tip: f32,
+    ) -> bool {
+        let Some(steep) = self.steep else {
+            return true;
+        };
+        let run = steep.run_cells.ceil() as usize;
+        self.closing[k].iter().all(|line| {
+            let h: Vec<f32> = line
+                .iter()
+                .map(|&(dr, dc)| height(r + dr, c + dc))
+                .collect();
+            match h.iter().position(|&v| v > tip + steep.touch_m) {
+                // Nothing stands above the fingertips: the jaw closes on nothing.
+                None => true,
+                Some(j) => h[j..(j + run + 1).min(h.len())]
+                    .iter()
+                    .any(|&v| v >= tip + steep.rise_m),
+            }
+        })
     }
 
     /// The fingertips' target height for a grasp at a cell of this height.
@@ -326,6 +373,7 @@ impl FingerRoom {
                 out[k * n + i] = offsets
                     .iter()
                     .all(|&(dr, dc)| height(r + dr, c + dc) <= limit)
+                    && self.meets_faces(height, k, r, c, tip)
                     && (near_tall[i] < 0.5
                         || self.palm[k].iter().all(|&(dr, dc)| {
                             let h = height(r + dr, c + dc);
@@ -406,11 +454,15 @@ impl ActionMask {
         assert_eq!(depth.len(), rows * cols, "depth heightmap size");
         let n = rows * cols;
         let rotations = p.rotations.max(1);
+        // Beyond the map's edge the nearest edge cell continues: a block that lies across
+        // the edge goes on under a finger placed past it.
         let height = |r: i64, c: i64| -> f32 {
-            if r < 0 || c < 0 || r >= rows as i64 || c >= cols as i64 {
+            if n == 0 {
                 return 0.0;
             }
-            let v = depth[r as usize * cols + c as usize];
+            let r = r.clamp(0, rows as i64 - 1) as usize;
+            let c = c.clamp(0, cols as i64 - 1) as usize;
+            let v = depth[r * cols + c];
             if v.is_finite() { v } else { 0.0 }
         };
         let on_object: Vec<bool> = depth
@@ -677,6 +729,7 @@ mod tests {
         clearance_m: 0.01,
         margin_cells: 0.0,
         palm: None,
+        steep_contact: None,
     };
 
     /// A 2 × 2 block at rows 4–5, cols 6–7 of a 10 × 12 map.
@@ -874,6 +927,67 @@ mod tests {
             }
         }
         assert!(ActionMask::new(&tall, rows, cols, &p).allows(true, 2, 7, 21));
+    }
+
+    /// A wedge (rows 6–13, cols 10–49) whose top rises 1 mm per cell (26.6° at 2 mm
+    /// cells) to a 40 mm end face, and fingers 44 cells apart, so that both land on the
+    /// table at col 30: a jaw along the ramp there (21 mm high, fingertips at 5 mm) meets the
+    /// ramp on one side, where the surface climbs too slowly; across it both fingers
+    /// meet the wedge's vertical sides.
+    #[test]
+    fn fingers_must_meet_faces_not_ramps() {
+        let (rows, cols) = (40, 60);
+        let mut d = vec![0f32; rows * cols];
+        for r in 6..14 {
+            for c in 10..50 {
+                d[r * cols + c] = 0.001 * (c as f32 - 9.0);
+            }
+        }
+        let steep = SteepContact {
+            run_cells: 2.0,
+            touch_m: 0.001,
+            rise_m: 0.005,
+        };
+        let with = |steep_contact| ActionMaskParams {
+            rotations: 4,
+            fingers: Some(FingerCheck {
+                along_cells: [22.0, 24.0],
+                steep_contact,
+                ..F
+            }),
+            ..P
+        };
+        // k = 0 and 2: the jaw along the columns; 1 and 3: along the rows.
+        let m = ActionMask::new(&d, rows, cols, &with(Some(steep)));
+        let open = ActionMask::new(&d, rows, cols, &with(None));
+        assert!(!m.allows(true, 0, 10, 30) && !m.allows(true, 2, 10, 30));
+        // At col 40 one finger's footprint (cols 16–18, 7–9 mm) lies on the ramp's low
+        // end, within the footprint clearance: it meets the ramp there.
+        assert!(!m.allows(true, 0, 10, 40) && open.allows(true, 0, 10, 40));
+        assert!(m.allows(true, 1, 10, 30) && m.allows(true, 3, 10, 30));
+        assert!(open.allows(true, 0, 10, 30) && open.allows(true, 1, 10, 30));
+    }
+
+    /// A bar that runs off the map's bottom edge (rows 21–23 of 24, cols 14–15): a jaw
+    /// along the rows would put a finger past the edge, where the bar goes on; across
+    /// it both fingers land on the table.
+    #[test]
+    fn a_block_across_the_map_edge_goes_on_past_it() {
+        let (rows, cols) = (24, 30);
+        let mut d = vec![0f32; rows * cols];
+        for r in 21..24 {
+            for c in 14..16 {
+                d[r * cols + c] = 0.04;
+            }
+        }
+        let p = ActionMaskParams {
+            rotations: 4,
+            fingers: Some(F),
+            ..P
+        };
+        let m = ActionMask::new(&d, rows, cols, &p);
+        assert!(m.allows(true, 0, 22, 14) && m.allows(true, 2, 22, 15));
+        assert!(!m.allows(true, 1, 22, 14) && !m.allows(true, 3, 22, 15));
     }
 
     /// No grasp with room for the fingers: the mask falls back to the object cells.

@@ -22,6 +22,20 @@ pub struct FingerCheck {
     pub margin_cells: f32,
     /// The palm above the fingers (None: not checked).
     pub palm: Option<PalmCheck>,
+    /// How steep the faces the closing fingers meet must be (None: not checked).
+    pub steep_contact: Option<SteepContact>,
+}
+
+/// Each closing finger must meet a face, not a ramp: along the line from the finger's
+/// outer edge to the grasp point, within `run_cells` of where the surface first rises
+/// `touch_m` above the fingertips' target, it must reach `rise_m` above them (a finger
+/// whose footprint overlaps a ramp's low end meets the ramp there). A finger pressing on a slope flatter than the
+/// friction cone pushes the block down out of the jaw as it lifts (a wedge's ramp).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SteepContact {
+    pub run_cells: f32,
+    pub touch_m: f32,
+    pub rise_m: f32,
 }
 
 /// The palm's footprint, in heightmap units: no cell under it may reach the palm's

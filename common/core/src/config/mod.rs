@@ -12,7 +12,7 @@ mod pick_place;
 
 pub use action_mask::{
     ActionMaskParams, BlockedGrasps, FaceCheck, FingerCheck, PalmCheck, PartGrasps, PushContact,
-    PushEdge,
+    PushEdge, SteepContact,
 };
 pub use eval::{EvalConfig, PushGraspEvalConfig};
 pub use learning::{
@@ -220,6 +220,14 @@ pub struct PushGraspSimConfig {
     /// the trained network repeated such a grasp to the end of a random-clutter run.
     pub mask_palm_size: [f64; 2],
     pub mask_finger_length: f64,
+    /// With the finger check, each closing finger must meet a face that rises at least
+    /// `mask_contact_min_rise` above the fingertips within `mask_contact_run` of where
+    /// the surface first rises 1 mm above them (m; 0: off; not in REFERENCE): a face
+    /// steeper than about 45°. With `friction` 0.8 a finger on a flatter slope presses
+    /// the block down out of the jaw as it lifts; the trained network repeated a grasp
+    /// along a novel wedge, one finger on its ramp, twenty times, each dropped.
+    pub mask_contact_min_rise: f64,
+    pub mask_contact_run: f64,
     /// When the finger check leaves no grasp: `"push"` (the policy pushes until a push
     /// makes room; its explored actions are pushes and the learner's max Q(s′) is over
     /// pushes) or `"objects"` (grasps anywhere on an object; the network decides). Not
@@ -344,6 +352,8 @@ impl Default for PushGraspSimConfig {
             mask_finger_clearance: 0.01,
             mask_palm_size: [0.115, 0.04],
             mask_finger_length: 0.05,
+            mask_contact_min_rise: 0.005,
+            mask_contact_run: 0.004,
             mask_blocked_grasps: BlockedGrasps::Push,
             mask_push_edge_margin: 0.10,
             mask_push_min_contact: 0.01,
@@ -398,6 +408,12 @@ impl PushGraspSimConfig {
                             finger_length_m: self.mask_finger_length as f32,
                         },
                     ),
+                    steep_contact: (self.mask_contact_min_rise > 0.0).then(|| SteepContact {
+                        run_cells: (self.mask_contact_run / res) as f32,
+                        // One millimetre: the depth noise of the evaluation captures.
+                        touch_m: 0.001,
+                        rise_m: self.mask_contact_min_rise as f32,
+                    }),
                 }
             }),
             blocked: self.mask_blocked_grasps,
@@ -516,6 +532,13 @@ impl PushGraspSimConfig {
         }
         if !(self.mask_finger_length > 0.0 && self.mask_finger_length <= 0.3) {
             return Err(bad("mask_finger_length", "must be in (0, 0.3] m"));
+        }
+        let run_ok = self.mask_contact_run > 0.0 && self.mask_contact_run <= 0.05;
+        if !((0.0..=0.1).contains(&self.mask_contact_min_rise) && run_ok) {
+            return Err(bad(
+                "mask_contact_min_rise",
+                "rise must be in [0, 0.1] m and mask_contact_run in (0, 0.05] m",
+            ));
         }
         if !(self.mask_finger_clearance >= 0.0 && self.mask_finger_clearance <= 0.3) {
             return Err(bad("mask_finger_clearance", "must be in [0, 0.3] m"));

@@ -77,7 +77,7 @@ impl Heightmap {
     pub fn fuse(&mut self, other: &Heightmap) {
         debug_assert_eq!((self.rows, self.cols), (other.rows, other.cols));
         for (cell, (h, &o)) in self.height.iter_mut().zip(&other.height).enumerate() {
-            if o.is_finite() && !(*h >= o) {
+            if o.is_finite() && (h.is_nan() || *h < o) {
                 *h = o;
                 self.colour[cell * 3..cell * 3 + 3]
                     .copy_from_slice(&other.colour[cell * 3..cell * 3 + 3]);
