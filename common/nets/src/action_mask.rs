@@ -33,8 +33,8 @@
 use super::QMaps;
 
 pub use armada_core::config::{
-    ActionMaskParams, BlockedGrasps, FaceCheck, FingerCheck, PalmCheck, PartGrasps, PushContact,
-    PushEdge, SteepContact,
+    ActionMaskParams, BlockedGrasps, FaceCheck, FingerCheck, PalmCheck, PartGrasps, PushChain,
+    PushContact, PushEdge, SteepContact,
 };
 
 use crate::face_orientation::FaceOrientation;
@@ -191,6 +191,52 @@ impl PushRuns {
         self.path[k]
             .iter()
             .any(|&o| self.top[(at as isize + o) as usize] > limit)
+    }
+}
+
+/// What a push drives ahead of it ([`PushChain`]).
+struct DrivenObjects<'a> {
+    /// Cells an object occupies, widened by the fingertip's window.
+    occupied: &'a [bool],
+    rows: usize,
+    cols: usize,
+    length_cells: f32,
+    rotations: usize,
+}
+
+impl DrivenObjects<'_> {
+    /// Do the objects on the path of the push at rotation k from cell i, and those
+    /// touching them ahead of its end, fit between its end and the map's edge? Walks the
+    /// centre line a cell at a time.
+    fn fit(&self, k: usize, i: usize) -> bool {
+        let th = k as f32 * std::f32::consts::TAU / self.rotations as f32;
+        let (s, c) = th.sin_cos();
+        let (r0, c0) = ((i / self.cols) as f32, (i % self.cols) as f32);
+        let at = |a: f32| -> Option<usize> {
+            let (r, col) = ((r0 + a * s).round(), (c0 + a * c).round());
+            let inside = r >= 0.0 && col >= 0.0 && r < self.rows as f32 && col < self.cols as f32;
+            inside.then(|| r as usize * self.cols + col as usize)
+        };
+        let mut driven = 0usize;
+        let mut a = 0usize;
+        loop {
+            let Some(cell) = at(a as f32) else {
+                // The objects ahead already reach the edge (or the push ends past it).
+                return false;
+            };
+            let occupied = self.occupied[cell];
+            if a as f32 > self.length_cells && !occupied {
+                break;
+            }
+            driven += usize::from(occupied);
+            a += 1;
+        }
+        // From the push's end to the edge along the centre line.
+        let mut room = 0usize;
+        while room < driven && at(self.length_cells + 1.0 + room as f32).is_some() {
+            room += 1;
+        }
+        room >= driven
     }
 }
 
@@ -575,6 +621,28 @@ impl ActionMask {
                     .collect()
             }
         };
+        let push = match p
+            .push_edge
+            .and_then(|e| e.chain.map(|c| (e.length_cells, c)))
+        {
+            None => push,
+            Some((length_cells, chain)) => {
+                let per_rotation = push.len() == rotations * n;
+                let heights = armada_core::wire::valid_depth(depth);
+                let top = box_max(&heights, rows, cols, chain.window_half_cells);
+                let occupied: Vec<bool> = top.iter().map(|&h| h > chain.min_height_m).collect();
+                let driven = DrivenObjects {
+                    occupied: &occupied,
+                    rows,
+                    cols,
+                    length_cells,
+                    rotations,
+                };
+                (0..rotations * n)
+                    .map(|j| push[if per_rotation { j } else { j % n }] && driven.fit(j / n, j % n))
+                    .collect()
+            }
+        };
         let any_push = push.iter().any(|&g| g);
         Self {
             rotations,
@@ -856,6 +924,7 @@ mod tests {
             push_edge: Some(PushEdge {
                 length_cells: 3.0,
                 margin_cells: 1.0,
+                chain: None,
             }),
             ..P
         };
@@ -875,6 +944,42 @@ mod tests {
             let (k, r, c) = m.sample(false, &mut rng).unwrap();
             assert!(m.allows(false, k, r, c));
         }
+    }
+
+    /// Three 3-cell blocks in a row along x (cols 28–36 of 40) and a push towards +x
+    /// from col 26 that ends at col 32, inside the margin: it drives 9 cells of blocks,
+    /// and only 7 are left between its end and the edge. A lone block fits.
+    #[test]
+    fn a_push_keeps_the_row_it_drives_inside() {
+        let (rows, cols) = (10, 40);
+        let row_of = |blocks: usize| {
+            let mut d = vec![0f32; rows * cols];
+            for r in 4..6 {
+                for c in 28..28 + 3 * blocks {
+                    d[r * cols + c] = 0.03;
+                }
+            }
+            d
+        };
+        let with = |chain| ActionMaskParams {
+            rotations: 4,
+            push_edge: Some(PushEdge {
+                length_cells: 6.0,
+                margin_cells: 2.0,
+                chain,
+            }),
+            ..P
+        };
+        let chain = Some(PushChain {
+            window_half_cells: 0,
+            min_height_m: 0.01,
+        });
+        let three = row_of(3);
+        assert!(!ActionMask::new(&three, rows, cols, &with(chain)).allows(false, 0, 4, 26));
+        assert!(ActionMask::new(&three, rows, cols, &with(None)).allows(false, 0, 4, 26));
+        assert!(ActionMask::new(&row_of(1), rows, cols, &with(chain)).allows(false, 0, 4, 26));
+        // Towards −x, away from the edge, the row stays.
+        assert!(ActionMask::new(&three, rows, cols, &with(chain)).allows(false, 2, 4, 38));
     }
 
     #[test]

@@ -137,6 +137,18 @@ pub struct ActionMaskParams {
 pub struct PushEdge {
     pub length_cells: f32,
     pub margin_cells: f32,
+    /// Also keep the objects the push drives ahead of it inside (None: only the margin).
+    pub chain: Option<PushChain>,
+}
+
+/// The objects a push drives: every cell of its path that an object occupies, and the
+/// objects touching them ahead of its end, end up packed in front of the fingertip; they
+/// must fit between the push's end and the heightmap's edge. Occupied: the maximum over
+/// the `window_half_cells` window (the fingertip's width) is above `min_height_m`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PushChain {
+    pub window_half_cells: usize,
+    pub min_height_m: f32,
 }
 
 /// Pushes that run into an object, in heightmap units. The push primitive's closed

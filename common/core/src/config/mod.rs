@@ -11,8 +11,8 @@ mod learning;
 mod pick_place;
 
 pub use action_mask::{
-    ActionMaskParams, BlockedGrasps, FaceCheck, FingerCheck, PalmCheck, PartGrasps, PushContact,
-    PushEdge, SteepContact,
+    ActionMaskParams, BlockedGrasps, FaceCheck, FingerCheck, PalmCheck, PartGrasps, PushChain,
+    PushContact, PushEdge, SteepContact,
 };
 pub use eval::{EvalConfig, PushGraspEvalConfig};
 pub use learning::{
@@ -242,6 +242,11 @@ pub struct PushGraspSimConfig {
     /// `a_pushed_block_stays_inside_the_push_edge_margin`), so the margin covers that
     /// and the block's own half size.
     pub mask_push_edge_margin: f64,
+    /// With `mask_push_edge_margin`, a push must also leave room between its end and the
+    /// workspace edge for every object it drives: the objects on its path and those
+    /// touching them ahead, packed in front of the fingertip (not in REFERENCE). Without
+    /// it the trained network pushed rows of arches and slabs out over the edge.
+    pub mask_push_edge_chain: bool,
     /// A push must run into an object at least this much higher than its fingertip (m;
     /// 0: off; not in REFERENCE). The fingertip moves at the highest cell within
     /// `push_window_half_cells` of the push pixel plus `push_clearance`, so a push that
@@ -356,6 +361,7 @@ impl Default for PushGraspSimConfig {
             mask_contact_run: 0.004,
             mask_blocked_grasps: BlockedGrasps::Push,
             mask_push_edge_margin: 0.10,
+            mask_push_edge_chain: true,
             mask_push_min_contact: 0.01,
             mask_enclosing_grasps: false,
             mask_part_grasps: true,
@@ -434,6 +440,10 @@ impl PushGraspSimConfig {
             push_edge: (self.mask_push_edge_margin > 0.0).then(|| PushEdge {
                 length_cells: (self.push_length / self.heightmap_resolution) as f32,
                 margin_cells: (self.mask_push_edge_margin / self.heightmap_resolution) as f32,
+                chain: self.mask_push_edge_chain.then_some(PushChain {
+                    window_half_cells: self.push_window_half_cells,
+                    min_height_m: self.mask_grasp_min_height as f32,
+                }),
             }),
             push_contact: (self.mask_push_min_contact > 0.0).then(|| PushContact {
                 window_half_cells: self.push_window_half_cells,
