@@ -195,48 +195,137 @@ impl PushRuns {
 }
 
 /// What a push drives ahead of it ([`PushChain`]).
-struct DrivenObjects<'a> {
-    /// Cells an object occupies, widened by the fingertip's window.
-    occupied: &'a [bool],
+struct DrivenObjects {
+    /// Cells an object occupies (widened by the fingertip's window), padded by `pad`
+    /// free cells on every side.
+    occupied: Vec<bool>,
+    pad: usize,
+    padded_cols: usize,
     rows: usize,
     cols: usize,
-    length_cells: f32,
-    rotations: usize,
+    /// Per rotation: the push's path, a cell apart, as offsets into `occupied`; and the
+    /// offset of its end cell.
+    path: Vec<Vec<isize>>,
+    end: Vec<isize>,
+    /// Per rotation: the unit direction (row, col).
+    dir: Vec<(f32, f32)>,
+    /// Sampling step of the objects ahead (cells).
+    stride: i32,
+    /// Per rotation: offsets of the cells 1, 2, … steps ahead along the direction, as
+    /// far as the map reaches.
+    ahead: Vec<Vec<isize>>,
 }
 
-impl DrivenObjects<'_> {
-    /// Do the objects on the path of the push at rotation k from cell i, and those
-    /// touching them ahead of its end, fit between its end and the map's edge? Walks the
-    /// centre line a cell at a time.
-    fn fit(&self, k: usize, i: usize) -> bool {
-        let th = k as f32 * std::f32::consts::TAU / self.rotations as f32;
-        let (s, c) = th.sin_cos();
-        let (r0, c0) = ((i / self.cols) as f32, (i % self.cols) as f32);
-        let at = |a: f32| -> Option<usize> {
-            let (r, col) = ((r0 + a * s).round(), (c0 + a * c).round());
-            let inside = r >= 0.0 && col >= 0.0 && r < self.rows as f32 && col < self.cols as f32;
-            inside.then(|| r as usize * self.cols + col as usize)
+impl DrivenObjects {
+    fn new(
+        occupied: &[bool],
+        rows: usize,
+        cols: usize,
+        length_cells: f32,
+        rotations: usize,
+        window_half_cells: usize,
+    ) -> Self {
+        let pad = length_cells.ceil() as usize + 2;
+        let padded_cols = cols + 2 * pad;
+        let mut padded = vec![false; (rows + 2 * pad) * padded_cols];
+        for r in 0..rows {
+            let at = (r + pad) * padded_cols + pad;
+            padded[at..at + cols].copy_from_slice(&occupied[r * cols..(r + 1) * cols]);
+        }
+        let offset = |a: f32, s: f32, c: f32| {
+            (a * s).round() as isize * padded_cols as isize + (a * c).round() as isize
         };
-        let mut driven = 0usize;
-        let mut a = 0usize;
-        loop {
-            let Some(cell) = at(a as f32) else {
-                // The objects ahead already reach the edge (or the push ends past it).
+        let dir: Vec<(f32, f32)> = (0..rotations)
+            .map(|k| (k as f32 * std::f32::consts::TAU / rotations as f32).sin_cos())
+            .collect();
+        let steps = length_cells.round() as usize;
+        Self {
+            occupied: padded,
+            pad,
+            padded_cols,
+            rows,
+            cols,
+            path: dir
+                .iter()
+                .map(|&(s, c)| (0..=steps).map(|a| offset(a as f32, s, c)).collect())
+                .collect(),
+            end: dir
+                .iter()
+                .map(|&(s, c)| offset(length_cells, s, c))
+                .collect(),
+            ahead: dir
+                .iter()
+                .map(|&(s, c)| (1..=rows + cols).map(|a| offset(a as f32, s, c)).collect())
+                .collect(),
+            dir,
+            stride: window_half_cells.max(1) as i32,
+        }
+    }
+
+    /// Do the objects on the path of the push at rotation k from cell i, and those
+    /// touching them ahead of its end, fit between its end and the map's edge?
+    fn fit(&self, k: usize, i: usize) -> bool {
+        let at = (i / self.cols + self.pad) * self.padded_cols + i % self.cols + self.pad;
+        let end = (at as isize + self.end[k]) as usize;
+        let (er, ec) = (end / self.padded_cols, end % self.padded_cols);
+        let inside = |r: usize, c: usize| {
+            (self.pad..self.pad + self.rows).contains(&r)
+                && (self.pad..self.pad + self.cols).contains(&c)
+        };
+        if !inside(er, ec) {
+            return false;
+        }
+        let slack = self.slack_after(k, er, ec);
+        // The path holds at most its own length of objects.
+        if slack >= self.path[k].len() as i32 {
+            return true;
+        }
+        if slack < 0 {
+            return false;
+        }
+        let mut on_path = 0;
+        for &o in &self.path[k] {
+            on_path += i32::from(self.occupied[(at as isize + o) as usize]);
+            if on_path > slack {
                 return false;
-            };
-            let occupied = self.occupied[cell];
-            if a as f32 > self.length_cells && !occupied {
+            }
+        }
+        true
+    }
+
+    /// From the end cell (padded row, col) along rotation k: the cells between the
+    /// objects touching the end ahead and the edge, free or not (the objects on the path
+    /// pack into them); -1 when those objects reach the edge.
+    fn slack_after(&self, k: usize, er: usize, ec: usize) -> i32 {
+        let (s, c) = self.dir[k];
+        let (r0, c0) = ((er - self.pad) as f32, (ec - self.pad) as f32);
+        // Steps a ≥ 1 whose rounded cell stays inside, along each axis.
+        let steps = |x0: f32, d: f32, n: usize| -> i32 {
+            if d > 1e-6 {
+                ((n as f32 - 0.5 - x0) / d - 1e-4).floor() as i32
+            } else if d < -1e-6 {
+                ((x0 + 0.5) / -d - 1e-4).floor() as i32
+            } else {
+                i32::MAX
+            }
+        };
+        let room = steps(r0, s, self.rows).min(steps(c0, c, self.cols)).max(0);
+        // The objects ahead, sampled `stride` cells apart: the occupancy is widened by
+        // the fingertip's window, so a gap it shows is at least twice that wide.
+        let end = (er * self.padded_cols + ec) as isize;
+        let mut chain = 0i32;
+        while chain < room {
+            let a = (chain + self.stride).min(room);
+            if !self.occupied[(end + self.ahead[k][a as usize - 1]) as usize] {
                 break;
             }
-            driven += usize::from(occupied);
-            a += 1;
+            chain = a;
         }
-        // From the push's end to the edge along the centre line.
-        let mut room = 0usize;
-        while room < driven && at(self.length_cells + 1.0 + room as f32).is_some() {
-            room += 1;
+        if chain > 0 && chain == room {
+            -1
+        } else {
+            room - chain
         }
-        room >= driven
     }
 }
 
@@ -631,13 +720,14 @@ impl ActionMask {
                 let heights = armada_core::wire::valid_depth(depth);
                 let top = box_max(&heights, rows, cols, chain.window_half_cells);
                 let occupied: Vec<bool> = top.iter().map(|&h| h > chain.min_height_m).collect();
-                let driven = DrivenObjects {
-                    occupied: &occupied,
+                let driven = DrivenObjects::new(
+                    &occupied,
                     rows,
                     cols,
                     length_cells,
                     rotations,
-                };
+                    chain.window_half_cells,
+                );
                 (0..rotations * n)
                     .map(|j| push[if per_rotation { j } else { j % n }] && driven.fit(j / n, j % n))
                     .collect()
