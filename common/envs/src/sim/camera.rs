@@ -132,7 +132,48 @@ impl Camera {
         rng: &mut impl Rng,
         region: [u32; 4],
     ) -> RgbdFrame {
+        self.render_pixels(scene, depth_noise_std, rng, region, None)
+    }
+
+    /// The pixels (row-major, `height × width`) that see some point of the vertical
+    /// prism over each of `cells` (x, y centres, `half` the cell's side) between heights
+    /// `z[0]` and `z[1]`: the bounding rectangle of its 8 projected corners, one pixel
+    /// wider on each side.
+    pub fn pixels_seeing(&self, cells: &[(f32, f32)], half: f32, z: [f32; 2]) -> Vec<bool> {
         let (w, h) = (self.width as usize, self.height as usize);
+        let mut wanted = vec![false; w * h];
+        for &(x, y) in cells {
+            let (lo, hi) = (
+                Vector::new(x - half, y - half, z[0]),
+                Vector::new(x + half, y + half, z[1]),
+            );
+            let Some(r) = self.box_rect(lo, hi) else {
+                continue;
+            };
+            let clamp = |v: f32, n: usize| (v.max(0.0) as usize).min(n);
+            let (u0, u1) = (clamp(r[0].floor() - 1.0, w), clamp(r[1].ceil() + 2.0, w));
+            let (v0, v1) = (clamp(r[2].floor() - 1.0, h), clamp(r[3].ceil() + 2.0, h));
+            for v in v0..v1 {
+                wanted[v * w + u0..v * w + u1].fill(true);
+            }
+        }
+        wanted
+    }
+
+    /// [`Self::render_region`], and within it, with `wanted` (row-major, `height ×
+    /// width`), only the pixels it marks.
+    pub fn render_pixels(
+        &self,
+        scene: &Scene,
+        depth_noise_std: f32,
+        rng: &mut impl Rng,
+        region: [u32; 4],
+        wanted: Option<&[bool]>,
+    ) -> RgbdFrame {
+        let (w, h) = (self.width as usize, self.height as usize);
+        if let Some(m) = wanted {
+            assert_eq!(m.len(), w * h, "one flag per pixel");
+        }
         let [u0, u1, v0, v1] = region.map(|x| x as usize);
         let rays = RayScene::new(scene);
         // Each piece is tested only on the pixels its bounding box can cover (one pixel
@@ -185,6 +226,9 @@ impl Camera {
                     .filter(|&i| rects[i][2] - 1.0 <= vf && vf <= rects[i][3] + 1.0)
                     .collect();
                 for u in u0..u1 {
+                    if wanted.is_some_and(|m| !m[v * w + u]) {
+                        continue;
+                    }
                     let uf = u as f32;
                     let here = in_row
                         .iter()

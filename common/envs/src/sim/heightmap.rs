@@ -85,6 +85,22 @@ impl Heightmap {
         }
     }
 
+    /// The world (x, y) centres of the cells no point fell in.
+    pub fn unseen_cell_centres(&self, cfg: &PushGraspSimConfig) -> Vec<(f32, f32)> {
+        let centre = |i: usize, x0: f64| (x0 + (i as f64 + 0.5) * self.resolution) as f32;
+        self.height
+            .iter()
+            .enumerate()
+            .filter(|(_, h)| h.is_nan())
+            .map(|(k, _)| {
+                (
+                    centre(k % self.cols, cfg.workspace_x[0]),
+                    centre(k / self.cols, cfg.workspace_y[0]),
+                )
+            })
+            .collect()
+    }
+
     /// A heightmap by casting one ray straight down through each cell centre.
     pub fn top_down(scene: &Scene, cfg: &PushGraspSimConfig) -> Self {
         let mut hm = Self::empty(cfg);

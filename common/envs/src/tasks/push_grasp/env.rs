@@ -137,19 +137,24 @@ impl PushGraspEnv {
             ),
         );
         let noise = c.depth_noise_std as f32;
-        let mut fused: Option<Heightmap> = None;
-        for camera in &self.cameras {
-            let frame =
-                camera.render_region(&self.scene, noise, &mut self.rng, camera.region_of(lo, hi));
-            let hm = Heightmap::from_camera(&frame, camera, &self.cfg);
-            match fused.as_mut() {
-                Some(f) => f.fuse(&hm),
-                None => fused = Some(hm),
+        let first = &self.cameras[0];
+        let frame = first.render_region(&self.scene, noise, &mut self.rng, first.region_of(lo, hi));
+        let mut hm = Heightmap::from_camera(&frame, first, &self.cfg);
+        // Each further camera renders only the pixels that can see a cell no camera
+        // before it saw (from the table up to the highest block top).
+        let half = (c.heightmap_resolution / 2.0) as f32;
+        for camera in &self.cameras[1..] {
+            let unseen = hm.unseen_cell_centres(c);
+            if unseen.is_empty() {
+                break;
             }
+            let wanted = camera.pixels_seeing(&unseen, half, [c.workspace_z[0] as f32, hi.z]);
+            let region = camera.region_of(lo, hi);
+            let frame =
+                camera.render_pixels(&self.scene, noise, &mut self.rng, region, Some(&wanted));
+            hm.fuse(&Heightmap::from_camera(&frame, camera, &self.cfg));
         }
-        if let Some(f) = fused {
-            self.heightmap = f;
-        }
+        self.heightmap = hm;
     }
 
     /// Rebuilds the scene from the scenario with a new seed.
@@ -316,7 +321,9 @@ mod tests {
     }
 
     /// The environment renders only the pixels that can see the workspace up to the
-    /// highest block: its heightmap equals the one from a full frame.
+    /// highest block, and with the second camera only those that can see a cell the
+    /// first did not: its heightmap equals the one from full frames, and the second
+    /// camera measures almost every cell the first could not see.
     #[test]
     fn region_render_gives_the_full_frame_heightmap() {
         let cfg = PushGraspSimConfig::default();
@@ -327,22 +334,38 @@ mod tests {
         let env = PushGraspEnv::new(&cfg, scenario, 2).expect("env");
         assert_eq!(env.cameras.len(), 2, "the defaults fuse two cameras");
         let mut rng = ChaCha8Rng::seed_from_u64(0);
-        let mut hm = Heightmap::from_camera(
+        let first = Heightmap::from_camera(
             &env.cameras[0].render(&env.scene, 0.0, &mut rng),
             &env.cameras[0],
             &cfg,
         );
-        for cam in &env.cameras[1..] {
-            hm.fuse(&Heightmap::from_camera(
-                &cam.render(&env.scene, 0.0, &mut rng),
-                cam,
-                &cfg,
-            ));
-        }
+        let (cam, half) = (&env.cameras[1], (cfg.heightmap_resolution / 2.0) as f32);
+        let top = (env.scene.top_height().max(0.0) + REGION_MARGIN_M) as f32;
+        let wanted = cam.pixels_seeing(
+            &first.unseen_cell_centres(&cfg),
+            half,
+            [cfg.workspace_z[0] as f32, top],
+        );
+        let whole = [0, cam.width, 0, cam.height];
+        let mut hm = first.clone();
+        hm.fuse(&Heightmap::from_camera(
+            &cam.render_pixels(&env.scene, 0.0, &mut rng, whole, Some(&wanted)),
+            cam,
+            &cfg,
+        ));
         // Bit patterns: empty cells are NaN.
         let bits = |h: &Heightmap| h.height.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
         assert!(bits(&hm) == bits(env.observe()), "heights differ");
         assert!(hm.colour == env.observe().colour, "colours differ");
+        let unseen = |h: &Heightmap| h.height.iter().filter(|v| v.is_nan()).count();
+        assert!(
+            unseen(&hm) * 10 < unseen(&first),
+            "unseen cells: {} of the first camera's {}",
+            unseen(&hm),
+            unseen(&first)
+        );
+        // The second camera rendered a small share of its pixels.
+        assert!(wanted.iter().filter(|&&w| w).count() * 3 < wanted.len());
     }
 
     /// A push moves the block ahead of the finger past the push's end: half its size
