@@ -890,6 +890,21 @@ mod tests {
         steep_contact: None,
     };
 
+    /// A `rows × cols` map of table with boxes of the given rows, columns and height.
+    fn boxes(
+        rows: usize,
+        cols: usize,
+        parts: &[(std::ops::Range<usize>, std::ops::Range<usize>, f32)],
+    ) -> Vec<f32> {
+        let mut d = vec![0f32; rows * cols];
+        for (rs, cs, h) in parts {
+            for r in rs.clone() {
+                d[r * cols + cs.start..r * cols + cs.end].fill(*h);
+            }
+        }
+        d
+    }
+
     /// A 2 × 2 block at rows 4–5, cols 6–7 of a 10 × 12 map.
     fn block() -> Vec<f32> {
         let mut d = vec![0f32; 10 * 12];
@@ -1042,15 +1057,7 @@ mod tests {
     #[test]
     fn a_push_keeps_the_row_it_drives_inside() {
         let (rows, cols) = (10, 40);
-        let row_of = |blocks: usize| {
-            let mut d = vec![0f32; rows * cols];
-            for r in 4..6 {
-                for c in 28..28 + 3 * blocks {
-                    d[r * cols + c] = 0.03;
-                }
-            }
-            d
-        };
+        let row_of = |blocks: usize| boxes(rows, cols, &[(4..6, 28..28 + 3 * blocks, 0.03)]);
         let with = |chain| ActionMaskParams {
             rotations: 4,
             push_edge: Some(PushEdge {
@@ -1084,17 +1091,7 @@ mod tests {
     #[test]
     fn grasps_need_room_for_both_fingers() {
         let (rows, cols) = (24, 30);
-        let mut d = vec![0f32; rows * cols];
-        for r in 6..18 {
-            for c in 14..16 {
-                d[r * cols + c] = 0.04;
-            }
-        }
-        for r in 6..9 {
-            for c in 20..23 {
-                d[r * cols + c] = 0.03;
-            }
-        }
+        let d = boxes(rows, cols, &[(6..18, 14..16, 0.04), (6..9, 20..23, 0.03)]);
         let p = ActionMaskParams {
             rotations: 4,
             fingers: Some(F),
@@ -1169,12 +1166,7 @@ mod tests {
     #[test]
     fn a_block_across_the_map_edge_goes_on_past_it() {
         let (rows, cols) = (24, 30);
-        let mut d = vec![0f32; rows * cols];
-        for r in 21..24 {
-            for c in 14..16 {
-                d[r * cols + c] = 0.04;
-            }
-        }
+        let d = boxes(rows, cols, &[(21..24, 14..16, 0.04)]);
         let p = ActionMaskParams {
             rotations: 4,
             fingers: Some(F),
