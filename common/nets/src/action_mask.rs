@@ -145,8 +145,8 @@ struct PushRuns {
 }
 
 impl PushRuns {
-    fn new(p: &PushContact, heights: &[f32], rows: usize, cols: usize, rotations: usize) -> Self {
-        let top = box_max(heights, rows, cols, p.window_half_cells);
+    /// `top`: the heights' maximum over the `p.window_half_cells` window ([`box_max`]).
+    fn new(p: &PushContact, top: &[f32], rows: usize, cols: usize, rotations: usize) -> Self {
         let pad = p.length_cells.ceil() as usize + 1;
         let padded_cols = cols + 2 * pad;
         let mut padded = vec![0f32; (rows + 2 * pad) * padded_cols];
@@ -451,17 +451,15 @@ impl FingerRoom {
         };
         let run = steep.run_cells.ceil() as usize;
         self.closing[k].iter().all(|line| {
-            let h: Vec<f32> = line
-                .iter()
-                .map(|&(dr, dc)| height(r + dr, c + dc))
-                .collect();
-            match h.iter().position(|&v| v > tip + steep.touch_m) {
-                // Nothing stands above the fingertips: the jaw closes on nothing.
-                None => true,
-                Some(j) => h[j..(j + run + 1).min(h.len())]
-                    .iter()
-                    .any(|&v| v >= tip + steep.rise_m),
-            }
+            let mut heights = line.iter().map(|&(dr, dc)| height(r + dr, c + dc));
+            // Nothing stands above the fingertips: the jaw closes on nothing.
+            heights
+                .by_ref()
+                .find(|&v| v > tip + steep.touch_m)
+                .is_none_or(|first| {
+                    first >= tip + steep.rise_m
+                        || heights.take(run).any(|v| v >= tip + steep.rise_m)
+                })
         })
     }
 
@@ -699,26 +697,42 @@ impl ActionMask {
                 push
             }
         };
-        let push = match &p.push_contact {
-            None => push,
-            Some(contact) => {
+        // The push-contact and driven-objects rules both read the valid heights' window
+        // maximum; with the same window it is computed once.
+        let chain = p
+            .push_edge
+            .and_then(|e| e.chain.map(|c| (e.length_cells, c)));
+        let heights = (p.push_contact.is_some() || chain.is_some())
+            .then(|| armada_core::wire::valid_depth(depth));
+        let contact_top = p
+            .push_contact
+            .zip(heights.as_ref())
+            .map(|(c, h)| box_max(h, rows, cols, c.window_half_cells));
+        let push = match (&p.push_contact, &contact_top) {
+            (Some(contact), Some(top)) => {
                 let per_rotation = push.len() == rotations * n;
-                let heights = armada_core::wire::valid_depth(depth);
-                let runs = PushRuns::new(contact, &heights, rows, cols, rotations);
+                let runs = PushRuns::new(contact, top, rows, cols, rotations);
                 (0..rotations * n)
                     .map(|j| push[if per_rotation { j } else { j % n }] && runs.meets(j / n, j % n))
                     .collect()
             }
+            _ => push,
         };
-        let push = match p
-            .push_edge
-            .and_then(|e| e.chain.map(|c| (e.length_cells, c)))
-        {
+        let push = match chain.zip(heights.as_ref()) {
             None => push,
-            Some((length_cells, chain)) => {
+            Some(((length_cells, chain), heights)) => {
                 let per_rotation = push.len() == rotations * n;
-                let heights = armada_core::wire::valid_depth(depth);
-                let top = box_max(&heights, rows, cols, chain.window_half_cells);
+                let same_window = p
+                    .push_contact
+                    .is_some_and(|c| c.window_half_cells == chain.window_half_cells);
+                let own_top;
+                let top = match &contact_top {
+                    Some(top) if same_window => top,
+                    _ => {
+                        own_top = box_max(heights, rows, cols, chain.window_half_cells);
+                        &own_top
+                    }
+                };
                 let occupied: Vec<bool> = top.iter().map(|&h| h > chain.min_height_m).collect();
                 let driven = DrivenObjects::new(
                     &occupied,

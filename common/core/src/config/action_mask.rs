@@ -29,8 +29,9 @@ pub struct FingerCheck {
 /// Each closing finger must meet a face, not a ramp: along the line from the finger's
 /// outer edge to the grasp point, within `run_cells` of where the surface first rises
 /// `touch_m` above the fingertips' target, it must reach `rise_m` above them (a finger
-/// whose footprint overlaps a ramp's low end meets the ramp there). A finger pressing on a slope flatter than the
-/// friction cone pushes the block down out of the jaw as it lifts (a wedge's ramp).
+/// whose footprint overlaps a ramp's low end meets the ramp there). A finger pressing
+/// on a slope flatter than the friction cone pushes the block down out of the jaw as it
+/// lifts (a wedge's ramp).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SteepContact {
     pub run_cells: f32,

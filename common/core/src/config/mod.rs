@@ -102,8 +102,9 @@ pub struct PushGraspSimConfig {
     /// Positions of further cameras with the same intrinsics, each looking at
     /// `camera_target` and rendered only at the pixels that can see a cell the cameras
     /// before it left unseen; their points join the max-height projection, so a cell
-    /// that one camera cannot see (the shadow behind a block) is measured by another. Not in docs/reference.md, which uses one camera;
-    /// seed 001 locates objects with two. Empty: the reference's single camera.
+    /// that one camera cannot see (the shadow behind a block) is measured by another.
+    /// Not in docs/reference.md, which uses one camera; seed 001 locates objects with
+    /// two. Empty: the reference's single camera.
     pub extra_camera_eyes: Vec<[f64; 3]>,
     /// Standard deviation of Gaussian depth noise, metres (0: none).
     pub depth_noise_std: f64,
