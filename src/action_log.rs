@@ -11,6 +11,20 @@ use std::io::{BufRead, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+/// The time `remaining` actions take at `per_s` actions per second, as "1 h 05 min" or
+/// "12 min"; None before any rate is known.
+fn eta(remaining: u64, per_s: f64) -> Option<String> {
+    if !(per_s.is_finite() && per_s > 0.0) {
+        return None;
+    }
+    let minutes = (remaining as f64 / per_s / 60.0).ceil() as u64;
+    Some(if minutes >= 60 {
+        format!("{} h {:02} min", minutes / 60, minutes % 60)
+    } else {
+        format!("{minutes} min")
+    })
+}
+
 pub struct ActionLog {
     path: PathBuf,
     file: std::fs::File,
@@ -168,8 +182,12 @@ impl ActionLog {
         } else {
             String::new()
         };
+        let per_s = self.actions_per_s();
+        let left = eta(max_actions.saturating_sub(s.actions), per_s)
+            .filter(|_| max_actions > 0)
+            .map_or(String::new(), |t| format!(" (about {t} left)"));
         format!(
-            "[{}{of}]{prior} grasp {:5.1}% (last {} grasps)  push→grasp {:5.1}%  ε {:.3}  episodes {} (cleared {})  {:.2} actions/s{learner}",
+            "[{}{of}]{prior} grasp {:5.1}% (last {} grasps)  push→grasp {:5.1}%  ε {:.3}  episodes {} (cleared {})  {per_s:.2} actions/s{left}{learner}",
             s.actions,
             100.0 * s.grasp_success(),
             s.grasps_in_window(),
@@ -177,12 +195,27 @@ impl ActionLog {
             s.epsilon,
             s.episodes,
             s.clears,
-            self.actions_per_s(),
         )
     }
 
     /// Draws the learning curve (grasp success, push-then-grasp success, ε) as PNG.
     pub fn plot(&self, path: &Path, window: usize) -> anyhow::Result<()> {
         plot_curve(&self.stats, path, window)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::eta;
+
+    #[test]
+    fn the_time_left_reads_in_minutes_and_hours() {
+        assert_eq!(eta(600, 0.0), None);
+        assert_eq!(eta(600, f64::NAN), None);
+        assert_eq!(eta(0, 3.0).as_deref(), Some("0 min"));
+        // 600 actions at 2 per second: 5 minutes.
+        assert_eq!(eta(600, 2.0).as_deref(), Some("5 min"));
+        // 14 250 actions at 2.7 per second: 87.96 minutes, rounded up.
+        assert_eq!(eta(14_250, 2.7).as_deref(), Some("1 h 28 min"));
     }
 }

@@ -202,6 +202,23 @@ fn single_process_training_runs_and_resumes() {
     assert!(err4.contains("model.safetensors"), "{err4}");
 }
 
+/// `train.max_minutes` ends a run that has no action target (`--max-actions 0`: until
+/// Ctrl-C) on its own, with a checkpoint, and says how to go on.
+#[test]
+fn a_time_budget_ends_a_run_with_no_action_target() {
+    let dir = tempfile::tempdir().unwrap();
+    let (ok, err) = train(
+        dir.path(),
+        &["--max-actions", "0", "--set", "train.max_minutes=0.05"],
+    );
+    assert!(ok, "{err}");
+    assert!(err.contains("train.max_minutes = 0.05 reached"), "{err}");
+    assert!(err.contains("--resume"), "{err}");
+    let run = dir.path().join("t");
+    assert!(lines(&run.join("actions.jsonl")) >= 1, "{err}");
+    assert!(run.join("checkpoints").join("latest").is_file(), "{err}");
+}
+
 fn image_size(p: &std::path::Path) -> (u32, u32) {
     let bytes = std::fs::read(p).unwrap_or_default();
     // PNG IHDR: width and height at bytes 16..24.

@@ -13,7 +13,7 @@ use armada_core::Task;
 use run_log::{LearnerProgress, RunLog};
 use std::sync::atomic::Ordering;
 use std::sync::mpsc::Receiver;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 pub fn run(common: &CommonArgs, args: &TrainArgs) -> anyhow::Result<()> {
     let mut cfg = common.load_config()?;
@@ -47,6 +47,9 @@ fn drive<L: RunLog>(run: InProcessRun, rx: Receiver<L::Record>, mut log: L) -> a
     }
     let lm = run.learner_metrics.clone();
     let started = Instant::now();
+    let minutes = run.cfg.train.max_minutes;
+    let budget = (minutes > 0.0).then(|| Duration::from_secs_f64(minutes * 60.0));
+    let mut out_of_time = false;
     let mut updates_before = None;
     let mut session_records = 0u64;
     run.follow(rx, |r| {
@@ -62,7 +65,11 @@ fn drive<L: RunLog>(run: InProcessRun, rx: Receiver<L::Record>, mut log: L) -> a
         if let Some(line) = log.progress(&progress) {
             eprintln!("{line}");
         }
-        Ok(done)
+        if !done && !out_of_time && budget.is_some_and(|b| started.elapsed() >= b) {
+            out_of_time = true;
+            eprintln!("train.max_minutes = {minutes} reached: stopping");
+        }
+        Ok(done || out_of_time)
     })?;
     let done = run.finish();
     eprintln!(
@@ -79,8 +86,8 @@ fn drive<L: RunLog>(run: InProcessRun, rx: Receiver<L::Record>, mut log: L) -> a
             .map(|u| format!(", resumed from update {u}"))
             .unwrap_or_default()
     );
-    if done.interrupted {
-        eprintln!("interrupted; continue with the same command and --resume");
+    if done.interrupted || out_of_time {
+        eprintln!("continue with the same command and --resume");
     }
     match done.failure {
         Some(e) => Err(e),

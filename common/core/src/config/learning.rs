@@ -432,6 +432,10 @@ pub struct TrainConfig {
     /// Stop after this many actions over all actors (0: run until Ctrl-C). Default
     /// 20 000: about half of them the prior actor's, within an hour on 2 cores.
     pub max_actions: u64,
+    /// Also stop after this many minutes of this session, whichever comes first, with a
+    /// checkpoint that `--resume` continues from (0: no time limit). For machines slower
+    /// than the one the defaults were measured on (`docs/results/push-grasp.md`).
+    pub max_minutes: f64,
     /// Print a progress line every this many actions.
     pub progress_every: u64,
     /// Window of the grasp success rate (docs/reference.md §10 plots: 200).
@@ -453,6 +457,7 @@ impl Default for TrainConfig {
             actors: 1,
             prior_actors: 1,
             max_actions: 20_000,
+            max_minutes: 0.0,
             progress_every: 10,
             success_window: 200,
             max_env_steps: 40_000,
@@ -481,6 +486,12 @@ pub(super) fn validate(
         return Err(ConfigError::Invalid {
             key: "train.prior_actors".into(),
             reason: "must be in 0..=64".into(),
+        });
+    }
+    if !(train.max_minutes.is_finite() && train.max_minutes >= 0.0) {
+        return Err(ConfigError::Invalid {
+            key: "train.max_minutes".into(),
+            reason: "must be a finite number ≥ 0".into(),
         });
     }
     if train.success_window == 0 || train.progress_every == 0 {

@@ -1302,6 +1302,8 @@ mod tests {
                 "bus.reassembly_budget_bytes",
             ),
             ("replay.max_senders=0", "replay.max_senders"),
+            ("train.max_minutes=-1", "train.max_minutes"),
+            ("train.max_minutes=inf", "train.max_minutes"),
         ] {
             let err = Config::default()
                 .with_overrides(&[set.to_string()])
