@@ -263,6 +263,65 @@ mod tests {
         );
     }
 
+    /// The training prism grasped at its centre, `trials` random poses: closing along
+    /// its ridge (onto the vertical triangular ends) and across it (onto the two 46°
+    /// faces). Returns the successes of each.
+    fn prism_grasps(trials: usize, seed: u64) -> (usize, usize) {
+        let cfg = PushGraspSimConfig::default();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let (mut along, mut across) = (0, 0);
+        for n in 0..2 * trials {
+            let mut scene = Scene::new(&cfg);
+            let x = rng.random_range(-0.58..-0.42);
+            let y = rng.random_range(-0.08..0.08);
+            let yaw = rng.random_range(0.0..std::f32::consts::PI);
+            let id = scene.add_object(
+                BlockShape::Prism,
+                PALETTE[n % 10],
+                Pose::from_parts(Vector::new(x, y, 0.03), Rotation::from_rotation_z(yaw)),
+            );
+            scene.settle();
+            let mut rig = ArmRig::new(&mut scene, &cfg, nalgebra::Vector3::from(HOME))
+                .expect("home reachable");
+            scene.update_queries();
+            let cam = Camera::from_config(&cfg);
+            let frame = cam.render(&scene, 0.0, &mut rng);
+            let hm = Heightmap::from_camera(&frame, &cam, &cfg);
+            let p = scene.pose(id).unwrap().translation;
+            let col = ((p.x as f64 - cfg.workspace_x[0]) / cfg.heightmap_resolution) as usize;
+            let row = ((p.y as f64 - cfg.workspace_y[0]) / cfg.heightmap_resolution) as usize;
+            // The prism's local x (its base) runs across the sloped faces.
+            let ridge = n % 2 == 0;
+            let theta = yaw as f64
+                + if ridge {
+                    std::f64::consts::FRAC_PI_2
+                } else {
+                    0.0
+                };
+            let r = grasp(&mut rig, &mut scene, &hm, &cfg, row, col, theta);
+            let held = r.success && r.removed == Some(id);
+            if ridge {
+                along += held as usize;
+            } else {
+                across += held as usize;
+            }
+        }
+        (along, across)
+    }
+
+    /// The figure for the notes: `cargo test -p armada-envs --release
+    /// prism_grasps_along_and_across -- --ignored --nocapture`. Grasps along the ridge
+    /// must hold; the rate across the sloped faces is printed.
+    #[test]
+    #[ignore]
+    fn prism_grasps_along_and_across() {
+        let (along, across) = prism_grasps(20, 46);
+        eprintln!(
+            "prism grasps at the centre: along the ridge {along}/20, across the 46° faces {across}/20"
+        );
+        assert!(along >= 18, "along the ridge only {along}/20 held");
+    }
+
     /// A push moves the block it meets along (cos θ, sin θ), waking it from sleep.
     #[test]
     fn push_moves_a_block_along_the_push_direction() {
