@@ -191,6 +191,30 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
     use rapier3d::prelude::*;
 
+    /// A grasp at the heightmap cell under block `id`'s centre, jaw at `theta`, from the
+    /// home pose with one camera render.
+    fn grasp_at_centre(
+        scene: &mut Scene,
+        cfg: &PushGraspSimConfig,
+        id: u32,
+        theta: f64,
+        rng: &mut ChaCha8Rng,
+    ) -> PrimitiveResult {
+        let mut rig =
+            ArmRig::new(scene, cfg, nalgebra::Vector3::from(HOME)).expect("home reachable");
+        scene.update_queries();
+        let cam = Camera::from_config(cfg);
+        let frame = cam.render(scene, 0.0, rng);
+        let hm = Heightmap::from_camera(&frame, &cam, cfg);
+        let p = scene
+            .pose(id)
+            .expect("the block is in the scene")
+            .translation;
+        let col = ((p.x as f64 - cfg.workspace_x[0]) / cfg.heightmap_resolution) as usize;
+        let row = ((p.y as f64 - cfg.workspace_y[0]) / cfg.heightmap_resolution) as usize;
+        grasp(&mut rig, scene, &hm, cfg, row, col, theta)
+    }
+
     /// Runs `trials` oracle grasps of isolated blocks (every training shape in turn, random
     /// position and yaw); returns the successes and the failures.
     fn oracle_grasps(trials: usize, seed: u64) -> (usize, Vec<(BlockShape, &'static str)>) {
@@ -217,17 +241,8 @@ mod tests {
                 continue; // it rolled out of the workspace while settling: place another
             }
             done += 1;
-            let mut rig = ArmRig::new(&mut scene, &cfg, nalgebra::Vector3::from(HOME))
-                .expect("home reachable");
-            scene.update_queries();
-            let cam = Camera::from_config(&cfg);
-            let frame = cam.render(&scene, 0.0, &mut rng);
-            let hm = Heightmap::from_camera(&frame, &cam, &cfg);
-            let p = scene.pose(id).unwrap().translation;
-            let col = ((p.x as f64 - cfg.workspace_x[0]) / cfg.heightmap_resolution) as usize;
-            let row = ((p.y as f64 - cfg.workspace_y[0]) / cfg.heightmap_resolution) as usize;
             let theta = super::super::oracle::grasp_angle(&scene, id);
-            let r = grasp(&mut rig, &mut scene, &hm, &cfg, row, col, theta);
+            let r = grasp_at_centre(&mut scene, &cfg, id, theta, &mut rng);
             if r.success && r.removed == Some(id) && scene.object(id).is_none() {
                 ok += 1;
             } else {
@@ -281,24 +296,14 @@ mod tests {
                 Pose::from_parts(Vector::new(x, y, 0.03), Rotation::from_rotation_z(yaw)),
             );
             scene.settle();
-            let mut rig = ArmRig::new(&mut scene, &cfg, nalgebra::Vector3::from(HOME))
-                .expect("home reachable");
-            scene.update_queries();
-            let cam = Camera::from_config(&cfg);
-            let frame = cam.render(&scene, 0.0, &mut rng);
-            let hm = Heightmap::from_camera(&frame, &cam, &cfg);
-            let p = scene.pose(id).unwrap().translation;
-            let col = ((p.x as f64 - cfg.workspace_x[0]) / cfg.heightmap_resolution) as usize;
-            let row = ((p.y as f64 - cfg.workspace_y[0]) / cfg.heightmap_resolution) as usize;
             // The prism's local x (its base) runs across the sloped faces.
             let ridge = n % 2 == 0;
-            let theta = yaw as f64
-                + if ridge {
-                    std::f64::consts::FRAC_PI_2
-                } else {
-                    0.0
-                };
-            let r = grasp(&mut rig, &mut scene, &hm, &cfg, row, col, theta);
+            let turn = if ridge {
+                std::f64::consts::FRAC_PI_2
+            } else {
+                0.0
+            };
+            let r = grasp_at_centre(&mut scene, &cfg, id, yaw as f64 + turn, &mut rng);
             let held = r.success && r.removed == Some(id);
             if ridge {
                 along += held as usize;
