@@ -183,8 +183,9 @@ impl ActionLog {
             String::new()
         };
         let per_s = self.actions_per_s();
-        let left = eta(max_actions.saturating_sub(s.actions), per_s)
-            .filter(|_| max_actions > 0)
+        let left = (max_actions > 0)
+            .then(|| eta(max_actions.saturating_sub(s.actions), per_s))
+            .flatten()
             .map_or(String::new(), |t| format!(" (about {t} left)"));
         format!(
             "[{}{of}]{prior} grasp {:5.1}% (last {} grasps)  push→grasp {:5.1}%  ε {:.3}  episodes {} (cleared {})  {per_s:.2} actions/s{left}{learner}",

@@ -86,8 +86,10 @@ fn drive<L: RunLog>(run: InProcessRun, rx: Receiver<L::Record>, mut log: L) -> a
             .map(|u| format!(", resumed from update {u}"))
             .unwrap_or_default()
     );
-    if done.interrupted || out_of_time {
-        eprintln!("continue with the same command and --resume");
+    if done.interrupted {
+        eprintln!("interrupted; continue with the same command and --resume");
+    } else if out_of_time {
+        eprintln!("out of time; continue with the same command and --resume");
     }
     match done.failure {
         Some(e) => Err(e),
