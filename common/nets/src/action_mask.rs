@@ -457,8 +457,10 @@ impl FingerRoom {
                 .by_ref()
                 .find(|&v| v > tip + steep.touch_m)
                 .is_none_or(|first| {
+                    // A face from the fingertips up, or a slope that climbs `rise_m` from
+                    // where the finger first touches within `run_cells`.
                     first >= tip + steep.rise_m
-                        || heights.take(run).any(|v| v >= tip + steep.rise_m)
+                        || heights.take(run).any(|v| v >= first + steep.rise_m)
                 })
         })
     }
@@ -1172,6 +1174,46 @@ mod tests {
         assert!(!m.allows(true, 0, 10, 40) && open.allows(true, 0, 10, 40));
         assert!(m.allows(true, 1, 10, 30) && m.allows(true, 3, 10, 30));
         assert!(open.allows(true, 0, 10, 30) && open.allows(true, 1, 10, 30));
+    }
+
+    /// A roof-shaped prism (rows 10–34, ridge along the rows at col 30, 48 mm high) with
+    /// faces of `slope` metres per cell, and fingers 44 cells apart that land on the
+    /// table: a jaw across the ridge (k = 0) meets the faces, a jaw along it (k = 1) the
+    /// vertical ends. A slope of 2.09 mm per 2 mm cell (46°, the training prism's faces)
+    /// is too flat for the 5 mm in 2 cells (1.25 = 1/friction), even though, measured
+    /// from 1 mm above the fingertips (8 mm), it climbs 5 mm above them in 2 cells; a 60°
+    /// face (3.46 mm per cell) is steep enough.
+    #[test]
+    fn fingers_across_a_prism_need_faces_steeper_than_the_friction_cone() {
+        let (rows, cols) = (48, 60);
+        let roof = |slope: f32| {
+            let mut d = vec![0f32; rows * cols];
+            for r in 10..35 {
+                for c in 0..cols {
+                    let h = 0.048 - slope * (c as f32 - 30.0).abs();
+                    d[r * cols + c] = h.max(0.0);
+                }
+            }
+            d
+        };
+        let p = ActionMaskParams {
+            rotations: 4,
+            fingers: Some(FingerCheck {
+                along_cells: [22.0, 24.0],
+                steep_contact: Some(SteepContact {
+                    run_cells: 2.0,
+                    touch_m: 0.001,
+                    rise_m: 0.005,
+                }),
+                ..F
+            }),
+            ..P
+        };
+        let flat = ActionMask::new(&roof(0.00209), rows, cols, &p);
+        assert!(!flat.allows(true, 0, 22, 30) && !flat.allows(true, 2, 22, 30));
+        assert!(flat.allows(true, 1, 22, 30) && flat.allows(true, 3, 22, 30));
+        let steep = ActionMask::new(&roof(0.00346), rows, cols, &p);
+        assert!(steep.allows(true, 0, 22, 30) && steep.allows(true, 2, 22, 30));
     }
 
     /// A bar that runs off the map's bottom edge (rows 21–23 of 24, cols 14–15): a jaw

@@ -355,6 +355,7 @@ pub fn evaluate(
             "grasp_success": outcome.grasp_success, "change": outcome.change,
             "objects_left": outcome.objects_left, "outcome": outcome.note,
             "sim_restarted": outcome.restarted,
+            "target": outcome.target,
         });
         writeln!(steps, "{line}")?;
         Ok(())

@@ -27,11 +27,13 @@ pub struct FingerCheck {
 }
 
 /// Each closing finger must meet a face, not a ramp: along the line from the finger's
-/// outer edge to the grasp point, within `run_cells` of where the surface first rises
-/// `touch_m` above the fingertips' target, it must reach `rise_m` above them (a finger
-/// whose footprint overlaps a ramp's low end meets the ramp there). A finger pressing
-/// on a slope flatter than the friction cone pushes the block down out of the jaw as it
-/// lifts (a wedge's ramp).
+/// outer edge to the grasp point, the surface first rises `touch_m` above the
+/// fingertips' target at some cell; that cell must stand `rise_m` above the target (a
+/// face from the fingertips up), or within `run_cells` after it the surface must climb
+/// `rise_m` above that cell (a slope of at least `rise_m / run_cells`; a finger whose
+/// footprint overlaps a ramp's low end meets the ramp there). A finger pressing on a
+/// slope flatter than the friction cone pushes the block down out of the jaw as it
+/// lifts (a wedge's ramp, a prism's 46° faces).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SteepContact {
     pub run_cells: f32,

@@ -221,12 +221,13 @@ pub struct PushGraspSimConfig {
     /// the trained network repeated such a grasp to the end of a random-clutter run.
     pub mask_palm_size: [f64; 2],
     pub mask_finger_length: f64,
-    /// With the finger check, each closing finger must meet a face that rises at least
-    /// `mask_contact_min_rise` above the fingertips within `mask_contact_run` of where
-    /// the surface first rises 1 mm above them (m; 0: off; not in REFERENCE): a face
-    /// steeper than about 45°. With `friction` 0.8 a finger on a flatter slope presses
-    /// the block down out of the jaw as it lifts; the trained network repeated a grasp
-    /// along a novel wedge, one finger on its ramp, twenty times, each dropped.
+    /// With the finger check, each closing finger must meet a face: where the surface
+    /// first rises 1 mm above the fingertips, it stands `mask_contact_min_rise` above
+    /// them, or climbs that much more within `mask_contact_run` (m; 0: off; not in
+    /// REFERENCE). The defaults ask for a slope of 5/4 = 1/`friction` (51°): two level
+    /// fingers squeezing flatter faces press the block down out of the jaw as it lifts.
+    /// The trained network repeated a grasp along a novel wedge, one finger on its ramp,
+    /// twenty times, and grasps across a prism's 46° faces, each dropped.
     pub mask_contact_min_rise: f64,
     pub mask_contact_run: f64,
     /// When the finger check leaves no grasp: `"push"` (the policy pushes until a push

@@ -2,10 +2,10 @@
 //! `observe()`, `step(action) -> Outcome`, executed physically.
 
 use super::change::scene_changed;
-use super::primitives::{HOME, grasp, push};
+use super::primitives::{HOME, cell_point, grasp, push};
 use super::scenario::Scenario;
 use crate::sim::arm::ArmRig;
-use crate::sim::{Camera, Heightmap, Scene};
+use crate::sim::{BlockShape, Camera, Heightmap, Scene};
 use armada_core::config::PushGraspSimConfig;
 use armada_core::wire::Primitive;
 use rand::SeedableRng;
@@ -54,6 +54,9 @@ pub struct Outcome {
     pub needs_reset: bool,
     /// How the primitive went, for logs ("grasped", "closed on nothing", "pushed", …).
     pub note: &'static str,
+    /// The block under the action's pixel before it ran (`None`: the table), for logs
+    /// that tally outcomes by shape.
+    pub target: Option<BlockShape>,
 }
 
 impl Outcome {
@@ -191,6 +194,7 @@ impl PushGraspEnv {
             });
         }
         let theta = a.rotation as f64 * std::f64::consts::TAU / self.cfg.num_rotations as f64;
+        let target = self.shape_at(a.row, a.col);
         let before = self.heightmap.height.clone();
         let left_before = self.scene.left.len();
         let primitive = match a.primitive {
@@ -250,7 +254,23 @@ impl PushGraspEnv {
             restarted,
             needs_reset,
             note: result.note,
+            target,
         })
+    }
+
+    /// The block seen at heightmap cell (row, col): the first one a vertical ray from
+    /// above the workspace meets there (`None`: the table, or the cell is out of range).
+    pub fn shape_at(&self, row: usize, col: usize) -> Option<BlockShape> {
+        use rapier3d::prelude::{Ray, Vector};
+        if row >= self.heightmap.rows || col >= self.heightmap.cols {
+            return None;
+        }
+        let p = cell_point(&self.heightmap, &self.cfg, row, col);
+        let top = self.cfg.workspace_z[1] as f32 + 0.1;
+        let ray = Ray::new(Vector::new(p.x as f32, p.y as f32, top), -Vector::Z);
+        let (collider, _) = self.scene.query_pipeline().cast_ray(&ray, 10.0, true)?;
+        let id = self.scene.object_of(collider)?;
+        Some(self.scene.object(id)?.shape)
     }
 }
 
@@ -466,6 +486,72 @@ mod tests {
                     "{shape:?}: {push_only}/{trials} push-only scenes"
                 );
             }
+        }
+    }
+
+    /// The step log's `target`: the block under a cell, none off it.
+    #[test]
+    fn shape_at_names_the_block_under_a_cell() {
+        let cfg = PushGraspSimConfig::default();
+        let env = one_block(&cfg, BlockShape::Cylinder, -0.5, 0.05, 0.0, 1);
+        let cell = |x: f64, y: f64| {
+            (
+                ((y - cfg.workspace_y[0]) / cfg.heightmap_resolution) as usize,
+                ((x - cfg.workspace_x[0]) / cfg.heightmap_resolution) as usize,
+            )
+        };
+        let (r, c) = cell(-0.5, 0.05);
+        assert_eq!(env.shape_at(r, c), Some(BlockShape::Cylinder));
+        let (r, c) = cell(-0.5, -0.1);
+        assert_eq!(env.shape_at(r, c), None);
+        assert_eq!(env.shape_at(10_000, 0), None);
+    }
+
+    /// One isolated block of every training and novel shape at 40 random poses each: how
+    /// often a grasp drawn at random from the action mask succeeds, without and with the
+    /// evaluation's 1 mm depth noise. The figures for the notes on the mask's rules:
+    /// `cargo test -p armada-envs --release masked_grasps_of_every_isolated_shape --
+    /// --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn masked_grasps_of_every_isolated_shape() {
+        use rand::Rng;
+        let trials = 40;
+        for noise in [0.0, 0.001] {
+            let cfg = PushGraspSimConfig {
+                depth_noise_std: noise,
+                ..Default::default()
+            };
+            let params = cfg.action_mask_params().unwrap();
+            let mut rng = ChaCha8Rng::seed_from_u64(9);
+            let (mut all_ok, mut all) = (0, 0);
+            for shape in BlockShape::TRAINING.into_iter().chain(BlockShape::NOVEL) {
+                let (mut ok, mut push_only) = (0, 0);
+                for t in 0..trials {
+                    let (x, y) = (
+                        rng.random_range(-0.55..-0.45),
+                        rng.random_range(-0.05..0.05),
+                    );
+                    let turn = rng.random_range(0.0..std::f64::consts::TAU);
+                    let mut env = one_block(&cfg, shape, x, y, turn, t);
+                    let h = env.observe();
+                    let mask = ActionMask::new(&h.height, h.rows, h.cols, &params);
+                    push_only += mask.push_only() as u32;
+                    let (k, row, col) = mask.sample(true, &mut rng).expect("a grasp");
+                    let a = PgAction {
+                        primitive: Primitive::Grasp,
+                        rotation: k as u32,
+                        row,
+                        col,
+                    };
+                    ok += env.step(&a).unwrap().grasp_success as u32;
+                }
+                eprintln!(
+                    "noise {noise}: {shape:?}: masked grasps {ok}/{trials}, push-only {push_only}"
+                );
+                (all_ok, all) = (all_ok + ok, all + trials);
+            }
+            eprintln!("noise {noise}: all shapes: masked grasps {all_ok}/{all}");
         }
     }
 
