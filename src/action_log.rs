@@ -11,13 +11,18 @@ use std::io::{BufRead, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-/// The time `remaining` actions take at `per_s` actions per second, as "1 h 05 min" or
-/// "12 min"; None before any rate is known.
-fn eta(remaining: u64, per_s: f64) -> Option<String> {
-    if !(per_s.is_finite() && per_s > 0.0) {
-        return None;
-    }
-    let minutes = (remaining as f64 / per_s / 60.0).ceil() as u64;
+/// The time `remaining` actions take at `per_s` actions per second, or the time budget
+/// left (`budget_s`) where that is shorter, as "1 h 05 min" or "12 min"; None before any
+/// rate is known and with no budget.
+fn eta(remaining: Option<u64>, per_s: f64, budget_s: Option<f64>) -> Option<String> {
+    let by_actions = remaining
+        .filter(|_| per_s.is_finite() && per_s > 0.0)
+        .map(|n| n as f64 / per_s);
+    let secs = match (by_actions, budget_s.map(|b| b.max(0.0))) {
+        (Some(a), Some(b)) => a.min(b),
+        (a, b) => a.or(b)?,
+    };
+    let minutes = (secs / 60.0).ceil() as u64;
     Some(if minutes >= 60 {
         format!("{} h {:02} min", minutes / 60, minutes % 60)
     } else {
@@ -167,7 +172,14 @@ impl ActionLog {
 
     /// One progress line; the learner's figures (updates, updates/s, loss) only where
     /// this process has them (an actor process does not: the learner prints its own).
-    pub fn progress(&self, max_actions: u64, learner: Option<(u64, f64, f64)>) -> String {
+    /// The time left counts to the action target or the time budget (`budget_s`, seconds
+    /// left of `train.max_minutes`), whichever comes first.
+    pub fn progress(
+        &self,
+        max_actions: u64,
+        budget_s: Option<f64>,
+        learner: Option<(u64, f64, f64)>,
+    ) -> String {
         let s = &self.stats;
         let of = if max_actions > 0 {
             format!("/{max_actions}")
@@ -183,10 +195,9 @@ impl ActionLog {
             String::new()
         };
         let per_s = self.actions_per_s();
-        let left = (max_actions > 0)
-            .then(|| eta(max_actions.saturating_sub(s.actions), per_s))
-            .flatten()
-            .map_or(String::new(), |t| format!(" (about {t} left)"));
+        let remaining = (max_actions > 0).then(|| max_actions.saturating_sub(s.actions));
+        let left =
+            eta(remaining, per_s, budget_s).map_or(String::new(), |t| format!(" (about {t} left)"));
         format!(
             "[{}{of}]{prior} grasp {:5.1}% (last {} grasps)  push→grasp {:5.1}%  ε {:.3}  episodes {} (cleared {})  {per_s:.2} actions/s{left}{learner}",
             s.actions,
@@ -211,12 +222,27 @@ mod tests {
 
     #[test]
     fn the_time_left_reads_in_minutes_and_hours() {
-        assert_eq!(eta(600, 0.0), None);
-        assert_eq!(eta(600, f64::NAN), None);
-        assert_eq!(eta(0, 3.0).as_deref(), Some("0 min"));
+        assert_eq!(eta(Some(600), 0.0, None), None);
+        assert_eq!(eta(Some(600), f64::NAN, None), None);
+        assert_eq!(eta(None, 3.0, None), None);
+        assert_eq!(eta(Some(0), 3.0, None).as_deref(), Some("0 min"));
         // 600 actions at 2 per second: 5 minutes.
-        assert_eq!(eta(600, 2.0).as_deref(), Some("5 min"));
+        assert_eq!(eta(Some(600), 2.0, None).as_deref(), Some("5 min"));
         // 14 250 actions at 2.7 per second: 87.96 minutes, rounded up.
-        assert_eq!(eta(14_250, 2.7).as_deref(), Some("1 h 28 min"));
+        assert_eq!(eta(Some(14_250), 2.7, None).as_deref(), Some("1 h 28 min"));
+    }
+
+    /// With `train.max_minutes` the time left is the budget's where it ends first, and
+    /// the budget's alone with no action target or no rate yet.
+    #[test]
+    fn the_time_left_stops_at_the_time_budget() {
+        assert_eq!(
+            eta(Some(14_250), 2.7, Some(1200.0)).as_deref(),
+            Some("20 min")
+        );
+        assert_eq!(eta(Some(600), 2.0, Some(3600.0)).as_deref(), Some("5 min"));
+        assert_eq!(eta(None, 2.0, Some(90.0)).as_deref(), Some("2 min"));
+        assert_eq!(eta(Some(600), 0.0, Some(90.0)).as_deref(), Some("2 min"));
+        assert_eq!(eta(None, 2.0, Some(-5.0)).as_deref(), Some("0 min"));
     }
 }

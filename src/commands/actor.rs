@@ -57,7 +57,7 @@ pub fn run(common: &CommonArgs, args: &ActorArgs) -> anyhow::Result<()> {
         log.record(&r)?;
         session += 1;
         if log.stats.actions.is_multiple_of(cfg.train.progress_every) {
-            eprintln!("{id} {}", log.progress(0, None));
+            eprintln!("{id} {}", log.progress(0, None, None));
         }
         if args.max_actions > 0 && session >= args.max_actions {
             stop.store(true, Ordering::Relaxed);

@@ -61,6 +61,7 @@ fn drive<L: RunLog>(run: InProcessRun, rx: Receiver<L::Record>, mut log: L) -> a
             updates_per_s: lm.updates.get().saturating_sub(before) as f64
                 / started.elapsed().as_secs_f64().max(1e-9),
             loss: lm.loss.get(),
+            budget_left_s: budget.map(|b| b.as_secs_f64() - started.elapsed().as_secs_f64()),
         };
         if let Some(line) = log.progress(&progress) {
             eprintln!("{line}");

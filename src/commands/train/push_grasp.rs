@@ -117,8 +117,11 @@ impl RunLog for PushGraspLog {
             .actions
             .is_multiple_of(self.progress_every)
             .then(|| {
-                self.log
-                    .progress(self.target, Some((l.updates, l.updates_per_s, l.loss)))
+                self.log.progress(
+                    self.target,
+                    l.budget_left_s,
+                    Some((l.updates, l.updates_per_s, l.loss)),
+                )
             })
     }
 

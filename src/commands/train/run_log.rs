@@ -5,6 +5,8 @@ pub struct LearnerProgress {
     pub updates: u64,
     pub updates_per_s: f64,
     pub loss: f64,
+    /// Seconds left of the time budget (`train.max_minutes`), if there is one.
+    pub budget_left_s: Option<f64>,
 }
 
 /// A task's record log during `armada train`.
