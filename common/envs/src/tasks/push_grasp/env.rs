@@ -444,7 +444,6 @@ mod tests {
     #[test]
     #[ignore]
     fn masked_grasps_of_isolated_novel_shapes() {
-        use rand::Rng;
         for (parts, enclosing) in [(true, false), (false, true)] {
             let cfg = PushGraspSimConfig {
                 mask_part_grasps: parts,
@@ -459,26 +458,8 @@ mod tests {
                 .into_iter()
                 .chain([BlockShape::Cube, BlockShape::Arch])
             {
-                let (mut push_only, mut ok) = (0, 0);
-                for t in 0..trials {
-                    let (x, y) = (
-                        rng.random_range(-0.55..-0.45),
-                        rng.random_range(-0.05..0.05),
-                    );
-                    let turn = rng.random_range(0.0..std::f64::consts::TAU);
-                    let mut env = one_block(&cfg, shape, x, y, turn, t);
-                    let h = env.observe();
-                    let mask = ActionMask::new(&h.height, h.rows, h.cols, &params);
-                    push_only += mask.push_only() as u32;
-                    let (k, row, col) = mask.sample(true, &mut rng).expect("a grasp");
-                    let a = PgAction {
-                        primitive: Primitive::Grasp,
-                        rotation: k as u32,
-                        row,
-                        col,
-                    };
-                    ok += env.step(&a).unwrap().grasp_success as u32;
-                }
+                let (push_only, ok) =
+                    masked_grasps_of_one_shape(&cfg, &params, shape, trials, &mut rng);
                 eprintln!("{shape:?}: push-only {push_only}/{trials}, masked grasps {ok}/{trials}");
                 // Without either, most isolated rings, cups and crosses are.
                 assert!(
@@ -487,6 +468,40 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// `trials` blocks of `shape`, one at a time, each dropped at a random pose near the
+    /// workspace's centre and grasped once where the action mask draws a grasp: (scenes
+    /// where the mask allowed pushes only, grasps that held).
+    fn masked_grasps_of_one_shape(
+        cfg: &PushGraspSimConfig,
+        params: &armada_nets::ActionMaskParams,
+        shape: BlockShape,
+        trials: u64,
+        rng: &mut ChaCha8Rng,
+    ) -> (u32, u32) {
+        use rand::Rng;
+        let (mut push_only, mut held) = (0, 0);
+        for t in 0..trials {
+            let (x, y) = (
+                rng.random_range(-0.55..-0.45),
+                rng.random_range(-0.05..0.05),
+            );
+            let turn = rng.random_range(0.0..std::f64::consts::TAU);
+            let mut env = one_block(cfg, shape, x, y, turn, t);
+            let h = env.observe();
+            let mask = ActionMask::new(&h.height, h.rows, h.cols, params);
+            push_only += mask.push_only() as u32;
+            let (k, row, col) = mask.sample(true, rng).expect("a grasp");
+            let a = PgAction {
+                primitive: Primitive::Grasp,
+                rotation: k as u32,
+                row,
+                col,
+            };
+            held += env.step(&a).unwrap().grasp_success as u32;
+        }
+        (push_only, held)
     }
 
     /// The step log's `target`: the block under a cell, none off it.
@@ -515,7 +530,6 @@ mod tests {
     #[test]
     #[ignore]
     fn masked_grasps_of_every_isolated_shape() {
-        use rand::Rng;
         let trials = 40;
         for noise in [0.0, 0.001] {
             let cfg = PushGraspSimConfig {
@@ -526,26 +540,8 @@ mod tests {
             let mut rng = ChaCha8Rng::seed_from_u64(9);
             let (mut all_ok, mut all) = (0, 0);
             for shape in BlockShape::TRAINING.into_iter().chain(BlockShape::NOVEL) {
-                let (mut ok, mut push_only) = (0, 0);
-                for t in 0..trials {
-                    let (x, y) = (
-                        rng.random_range(-0.55..-0.45),
-                        rng.random_range(-0.05..0.05),
-                    );
-                    let turn = rng.random_range(0.0..std::f64::consts::TAU);
-                    let mut env = one_block(&cfg, shape, x, y, turn, t);
-                    let h = env.observe();
-                    let mask = ActionMask::new(&h.height, h.rows, h.cols, &params);
-                    push_only += mask.push_only() as u32;
-                    let (k, row, col) = mask.sample(true, &mut rng).expect("a grasp");
-                    let a = PgAction {
-                        primitive: Primitive::Grasp,
-                        rotation: k as u32,
-                        row,
-                        col,
-                    };
-                    ok += env.step(&a).unwrap().grasp_success as u32;
-                }
+                let (push_only, ok) =
+                    masked_grasps_of_one_shape(&cfg, &params, shape, trials, &mut rng);
                 eprintln!(
                     "noise {noise}: {shape:?}: masked grasps {ok}/{trials}, push-only {push_only}"
                 );
