@@ -579,6 +579,7 @@ fn measure_loss(hosts: &Hosts, host: char) -> f64 {
     // however long the sender takes to start.
     let sent = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let done = sent.clone();
+    let overflowed_before = udp_receive_buffer_errors();
     let counter = std::thread::spawn(move || {
         let mut buf = [0u8; 64];
         let (mut n, mut quiet) = (0usize, 0);
@@ -603,7 +604,29 @@ fn measure_loss(hosts: &Hosts, host: char) -> f64 {
     );
     sent.store(true, std::sync::atomic::Ordering::Release);
     let received = counter.join().expect("udp counter");
-    1.0 - received as f64 / SENT as f64
+    // Datagrams that crossed the link but found the counter's socket buffer full (the
+    // counter thread waiting for a core on a busy machine) are not the link's loss.
+    let overflowed = udp_receive_buffer_errors().saturating_sub(overflowed_before);
+    1.0 - (received as u64 + overflowed).min(SENT as u64) as f64 / SENT as f64
+}
+
+/// This network namespace's count of UDP datagrams dropped because a socket's receive
+/// buffer was full (`RcvbufErrors` in /proc/net/snmp).
+fn udp_receive_buffer_errors() -> u64 {
+    let snmp = std::fs::read_to_string("/proc/net/snmp").expect("read /proc/net/snmp");
+    let mut udp = snmp.lines().filter(|l| l.starts_with("Udp: "));
+    let (Some(names), Some(values)) = (udp.next(), udp.next()) else {
+        panic!("no Udp lines in /proc/net/snmp");
+    };
+    let column = names
+        .split_whitespace()
+        .position(|n| n == "RcvbufErrors")
+        .expect("RcvbufErrors in /proc/net/snmp");
+    values
+        .split_whitespace()
+        .nth(column)
+        .and_then(|v| v.parse().ok())
+        .expect("a RcvbufErrors count")
 }
 
 /// What the links do, measured from host c: the round trip of one line through a
