@@ -459,7 +459,7 @@ impl FingerRoom {
                 .is_none_or(|first| {
                     // A face from the fingertips up, or a slope that climbs `rise_m` from
                     // where the finger first touches within `run_cells`.
-                    first >= tip + steep.rise_m
+                    first >= tip + steep.face_m
                         || heights.take(run).any(|v| v >= first + steep.rise_m)
                 })
         })
@@ -494,10 +494,27 @@ impl FingerRoom {
                 })
                 .collect()
         };
-        let near_tall = if tall.iter().any(|&t| t > 0.0) {
+        let any_tall = tall.iter().any(|&t| t > 0.0);
+        let near_tall = if any_tall {
             box_sum(&tall, rows, cols, 2 * self.palm_reach + 1)
         } else {
             vec![0.0; n]
+        };
+        // The palm's samples lie up to 3 cells apart: each reads the highest cell within
+        // one cell of it, so a narrow peak between them (a tilted block's corner or
+        // ridge) still stops the palm.
+        let palm_top = if any_tall {
+            let heights: Vec<f32> = (0..n)
+                .map(|i| height((i / cols) as i64, (i % cols) as i64))
+                .collect();
+            box_max(&heights, rows, cols, 1)
+        } else {
+            vec![]
+        };
+        let palm_height = |r: i64, c: i64| -> f32 {
+            let r = r.clamp(0, rows as i64 - 1) as usize;
+            let c = c.clamp(0, cols as i64 - 1) as usize;
+            palm_top[r * cols + c]
         };
         let mut out = vec![false; self.fingers.len() * n];
         for (k, offsets) in self.fingers.iter().enumerate() {
@@ -511,7 +528,7 @@ impl FingerRoom {
                     && self.meets_faces(height, k, r, c, tip)
                     && (near_tall[i] < 0.5
                         || self.palm[k].iter().all(|&(dr, dc)| {
-                            let h = height(r + dr, c + dc);
+                            let h = palm_height(r + dr, c + dc);
                             !h.is_finite() || h < tip + self.finger_length_m
                         }));
             }
@@ -1027,6 +1044,40 @@ mod tests {
         assert!(m.allows(true, 1, 12, 21));
     }
 
+    /// The palm reads the highest cell within one cell of each of its samples (3 cells
+    /// apart): a one-cell ridge between two samples (a tilted block's edge pointing up)
+    /// stops it too.
+    #[test]
+    fn a_narrow_ridge_between_the_palm_samples_stops_the_palm() {
+        let (rows, cols) = (24, 28);
+        let mut d = vec![0f32; rows * cols];
+        for r in 10..14 {
+            for c in 10..14 {
+                d[r * cols + c] = 0.03; // the block to grasp
+            }
+        }
+        for r in 8..16 {
+            d[r * cols + 20] = 0.10; // the ridge, between the samples at cols 18 and 21
+        }
+        let p = ActionMaskParams {
+            rotations: 4,
+            fingers: Some(FingerCheck {
+                palm: Some(PalmCheck {
+                    half_cells: [9.0, 2.0],
+                    finger_length_m: 0.05,
+                }),
+                ..F
+            }),
+            ..P
+        };
+        let m = ActionMask::new(&d, rows, cols, &p);
+        // Jaw along x (k = 0): the fingers land at cols 16–18 and 6–8, the palm spans
+        // cols 3–21.
+        assert!(!m.allows(true, 0, 12, 12));
+        // Jaw along y (k = 1): the palm spans cols 10–14, clear of the ridge.
+        assert!(m.allows(true, 1, 12, 12));
+    }
+
     #[test]
     fn box_max_is_the_clipped_window_maximum() {
         let v = [1.0, 5.0, 2.0, 0.0, 3.0, 4.0];
@@ -1155,6 +1206,7 @@ mod tests {
             run_cells: 2.0,
             touch_m: 0.001,
             rise_m: 0.005,
+            face_m: 0.005,
         };
         let with = |steep_contact| ActionMaskParams {
             rotations: 4,
@@ -1174,6 +1226,41 @@ mod tests {
         assert!(!m.allows(true, 0, 10, 40) && open.allows(true, 0, 10, 40));
         assert!(m.allows(true, 1, 10, 30) && m.allows(true, 3, 10, 30));
         assert!(open.allows(true, 0, 10, 30) && open.allows(true, 1, 10, 30));
+    }
+
+    /// A ramp raised 10 mm at its low end (rows 6–13, 11 mm at col 10 rising 1 mm per
+    /// cell to 50 mm at col 49), as a block lying on another: along the ramp the low
+    /// finger meets a 6 mm step and then the ramp. Counted as a face from the
+    /// fingertips up (`face_m` 5 mm) the grasp passes; with 10 mm it must climb like a
+    /// slope and fails. Across the ramp both fingers meet its sides, 31 mm high.
+    #[test]
+    fn a_low_step_under_a_ramp_is_not_a_face() {
+        let (rows, cols) = (40, 60);
+        let mut d = vec![0f32; rows * cols];
+        for r in 6..14 {
+            for c in 10..50 {
+                d[r * cols + c] = 0.010 + 0.001 * (c as f32 - 9.0);
+            }
+        }
+        let with = |face_m| ActionMaskParams {
+            rotations: 4,
+            fingers: Some(FingerCheck {
+                along_cells: [22.0, 24.0],
+                steep_contact: Some(SteepContact {
+                    run_cells: 2.0,
+                    touch_m: 0.001,
+                    rise_m: 0.005,
+                    face_m,
+                }),
+                ..F
+            }),
+            ..P
+        };
+        let low = ActionMask::new(&d, rows, cols, &with(0.005));
+        let m = ActionMask::new(&d, rows, cols, &with(0.01));
+        assert!(low.allows(true, 0, 10, 30) && low.allows(true, 2, 10, 30));
+        assert!(!m.allows(true, 0, 10, 30) && !m.allows(true, 2, 10, 30));
+        assert!(m.allows(true, 1, 10, 30) && m.allows(true, 3, 10, 30));
     }
 
     /// A roof-shaped prism (rows 10–34, ridge along the rows at col 30, 48 mm high) with
@@ -1204,6 +1291,7 @@ mod tests {
                     run_cells: 2.0,
                     touch_m: 0.001,
                     rise_m: 0.005,
+                    face_m: 0.005,
                 }),
                 ..F
             }),

@@ -28,9 +28,10 @@ pub struct FingerCheck {
 
 /// Each closing finger must meet a face, not a ramp: along the line from the finger's
 /// outer edge to the grasp point, the surface first rises `touch_m` above the
-/// fingertips' target at some cell; that cell must stand `rise_m` above the target (a
-/// face from the fingertips up), or within `run_cells` after it the surface must climb
-/// `rise_m` above that cell (a slope of at least `rise_m / run_cells`; a finger whose
+/// fingertips' target at some cell; that cell must stand `face_m` above the target (a
+/// face from the fingertips up; a lower step may be the edge of a block raised on
+/// another, with nothing under it that the heightmap can see), or within `run_cells`
+/// after it the surface must climb `rise_m` above that cell (a slope of at least `rise_m / run_cells`; a finger whose
 /// footprint overlaps a ramp's low end meets the ramp there). A finger pressing on a
 /// slope flatter than the friction cone pushes the block down out of the jaw as it
 /// lifts (a wedge's ramp, a prism's 46° faces).
@@ -39,6 +40,7 @@ pub struct SteepContact {
     pub run_cells: f32,
     pub touch_m: f32,
     pub rise_m: f32,
+    pub face_m: f32,
 }
 
 /// The palm's footprint, in heightmap units: no cell under it may reach the palm's

@@ -222,14 +222,20 @@ pub struct PushGraspSimConfig {
     pub mask_palm_size: [f64; 2],
     pub mask_finger_length: f64,
     /// With the finger check, each closing finger must meet a face: where the surface
-    /// first rises 1 mm above the fingertips, it stands `mask_contact_min_rise` above
-    /// them, or climbs that much more within `mask_contact_run` (m; 0: off; not in
+    /// first rises 1 mm above the fingertips, it stands `mask_contact_min_face` above
+    /// them, or climbs `mask_contact_min_rise` more within `mask_contact_run` (m; 0: off; not in
     /// REFERENCE). The defaults ask for a slope of 5/4 = 1/`friction` (51°): two level
     /// fingers squeezing flatter faces press the block down out of the jaw as it lifts.
     /// The trained network repeated a grasp along a novel wedge, one finger on its ramp,
     /// twenty times, and grasps across a prism's 46° faces, each dropped.
     pub mask_contact_min_rise: f64,
     pub mask_contact_run: f64,
+    /// With the steep-contact check, how far above the fingertips the cell where a
+    /// finger first touches must stand to count as a face from the fingertips up
+    /// (m; not in REFERENCE); a lower step must climb like a slope. A novel wedge
+    /// raised 11 mm on another block at its low end showed a 6 mm step and then its
+    /// ramp: the fingers closed under the raised end and dropped it, eleven times.
+    pub mask_contact_min_face: f64,
     /// When the finger check leaves no grasp: `"push"` (the policy pushes until a push
     /// makes room; its explored actions are pushes and the learner's max Q(s′) is over
     /// pushes) or `"objects"` (grasps anywhere on an object; the network decides). Not
@@ -361,6 +367,7 @@ impl Default for PushGraspSimConfig {
             mask_finger_length: 0.05,
             mask_contact_min_rise: 0.005,
             mask_contact_run: 0.004,
+            mask_contact_min_face: 0.01,
             mask_blocked_grasps: BlockedGrasps::Push,
             mask_push_edge_margin: 0.10,
             mask_push_edge_chain: true,
@@ -421,6 +428,7 @@ impl PushGraspSimConfig {
                         // One millimetre: the depth noise of the evaluation captures.
                         touch_m: 0.001,
                         rise_m: self.mask_contact_min_rise as f32,
+                        face_m: self.mask_contact_min_face as f32,
                     }),
                 }
             }),
@@ -551,6 +559,9 @@ impl PushGraspSimConfig {
                 "mask_contact_min_rise",
                 "rise must be in [0, 0.1] m and mask_contact_run in (0, 0.05] m",
             ));
+        }
+        if !(0.0..=0.1).contains(&self.mask_contact_min_face) {
+            return Err(bad("mask_contact_min_face", "must be in [0, 0.1] m"));
         }
         if !(self.mask_finger_clearance >= 0.0 && self.mask_finger_clearance <= 0.3) {
             return Err(bad("mask_finger_clearance", "must be in [0, 0.3] m"));
