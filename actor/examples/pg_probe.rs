@@ -4,7 +4,8 @@
 //! `armada eval --seed SEED --random 10 --runs 1` (`--novel 10` with `novel`), whose
 //! actions are replayed; run r of `--seed S --runs N` is that with SEED = S + r. Before
 //! the 1-based ACTION runs it prints the heights along its axis through its pixel,
-//! ±6 cm, with the lines 6 mm to either side, and the action mask's verdict.
+//! ±6 cm, with the lines 6 mm to either side, and the action mask's verdict
+//! (`ANGLE=DEG`: also the grasps allowed with `mask_contact_max_angle_deg = DEG`).
 use armada_actor::eval::test_sim;
 use armada_actor::tasks::push_grasp::{PgAction, PushGraspEnv, Scenario};
 use armada_core::config::{PushGraspEvalConfig, PushGraspSimConfig};
@@ -74,6 +75,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     };
                 }
                 println!("  side {side:+} cells, mm every 2 mm along the jaw:\n {s}");
+            }
+            if let Ok(deg) = std::env::var("ANGLE") {
+                let mut other = sim.clone();
+                other.mask_contact_max_angle_deg = deg.parse()?;
+                if let Some(p) = other.action_mask_params() {
+                    let m = ActionMask::new(&h.height, h.rows, h.cols, &p);
+                    println!("  ANGLE {deg}: grasps allowed {}", m.grasp_cells());
+                }
             }
             if let Some(p) = sim.action_mask_params() {
                 let m = ActionMask::new(&h.height, h.rows, h.cols, &p);

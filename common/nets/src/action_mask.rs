@@ -125,19 +125,51 @@ pub fn box_max(values: &[f32], rows: usize, cols: usize, h: usize) -> Vec<f32> {
     out
 }
 
+/// Does the surface at cell (r, c) face a finger closing along `dir` (row, col, unit)?
+/// The face's normal is the height gradient there (a 3 × 3 Sobel); it must lie within
+/// `max_angle_rad` of the closing direction. A finger meeting a face obliquely, past
+/// the friction cone, slides along it: a wedge grasped across one corner, a finger on
+/// its side face and the other on its back. A cell without a gradient passes.
+fn faces_the_finger(
+    height: &impl Fn(i64, i64) -> f32,
+    r: i64,
+    c: i64,
+    dir: (f32, f32),
+    max_angle_rad: f32,
+) -> bool {
+    let h = |dr: i64, dc: i64| height(r + dr, c + dc);
+    let g_col = (h(-1, 1) + 2.0 * h(0, 1) + h(1, 1)) - (h(-1, -1) + 2.0 * h(0, -1) + h(1, -1));
+    let g_row = (h(1, -1) + 2.0 * h(1, 0) + h(1, 1)) - (h(-1, -1) + 2.0 * h(-1, 0) + h(-1, 1));
+    let norm = g_row.hypot(g_col);
+    if !(norm.is_finite() && norm > 0.0) {
+        return true;
+    }
+    // The surface rises into the block: the gradient points the way the finger closes.
+    (g_row * dir.0 + g_col * dir.1) / norm >= max_angle_rad.cos()
+}
+
 /// Where a push's fingertip runs ([`PushContact`]). The window maximum around each cell
-/// is both the fingertip's height at a start cell (plus the clearance) and, sampled
-/// along the path's centre line, the highest cell within the window's half-width of the
-/// path (a Chebyshev window: up to √2 wider at oblique angles). Every object widens by
-/// the window on both sides there, so samples of the centre line one window half-width
-/// apart cannot step over one.
+/// is the fingertip's height at a start cell (plus the clearance). Along the path's
+/// centre line, the maximum over a smaller square window per rotation gives the highest
+/// cell within the fingertip's half-width of the path: a square's reach across an
+/// oblique path is its half-side times |cos θ| + |sin θ|, up to √2 at 45°, so at
+/// oblique angles the square shrinks until its reach across the path is the window's
+/// half-width again (5 cells: 4 at 22.5° and 45°). Oblique pushes had been allowed that
+/// only grazed a block 7 cells off their line, and changed nothing: 54% of the tested
+/// pushes at 45° against 22% of those along the axes. Every object widens by the
+/// square on both sides, so samples of the centre line one half-side apart cannot step
+/// over one.
 struct PushRuns {
     /// The window maximum, padded by `pad` cells of 0 on every side.
     top: Vec<f32>,
+    /// The maxima over each rotation's smaller square (indexed by `square_of`), padded
+    /// the same way.
+    reach: Vec<Vec<f32>>,
+    square_of: Vec<usize>,
     pad: usize,
     padded_cols: usize,
     cols: usize,
-    /// Per rotation: offsets into `top` along the centre line, a window half-width apart.
+    /// Per rotation: offsets along the centre line, one square half-side apart.
     path: Vec<Vec<isize>>,
     /// The clearance plus the rise: how much higher than a start's window maximum the
     /// path must reach.
@@ -145,20 +177,56 @@ struct PushRuns {
 }
 
 impl PushRuns {
-    /// `top`: the heights' maximum over the `p.window_half_cells` window ([`box_max`]).
-    fn new(p: &PushContact, top: &[f32], rows: usize, cols: usize, rotations: usize) -> Self {
+    /// The half-side of rotation k's square: the window's half-width across the path.
+    fn square_half(p: &PushContact, k: usize, rotations: usize) -> usize {
+        let th = k as f32 * std::f32::consts::TAU / rotations as f32;
+        let across = th.sin().abs() + th.cos().abs();
+        ((p.window_half_cells as f32 / across).round() as usize).max(1)
+    }
+
+    /// `top`: the heights' maximum over the `p.window_half_cells` window ([`box_max`]);
+    /// `heights`: the heights themselves.
+    fn new(
+        p: &PushContact,
+        top: &[f32],
+        heights: &[f32],
+        rows: usize,
+        cols: usize,
+        rotations: usize,
+    ) -> Self {
         let pad = p.length_cells.ceil() as usize + 1;
         let padded_cols = cols + 2 * pad;
-        let mut padded = vec![0f32; (rows + 2 * pad) * padded_cols];
-        for r in 0..rows {
-            let at = (r + pad) * padded_cols + pad;
-            padded[at..at + cols].copy_from_slice(&top[r * cols..(r + 1) * cols]);
-        }
-        let steps = (p.length_cells / p.window_half_cells.max(1) as f32)
-            .ceil()
-            .max(1.0) as usize;
+        let padded = |v: &[f32]| {
+            let mut out = vec![0f32; (rows + 2 * pad) * padded_cols];
+            for r in 0..rows {
+                let at = (r + pad) * padded_cols + pad;
+                out[at..at + cols].copy_from_slice(&v[r * cols..(r + 1) * cols]);
+            }
+            out
+        };
+        let halves: Vec<usize> = (0..rotations)
+            .map(|k| Self::square_half(p, k, rotations))
+            .collect();
+        let mut sizes = halves.clone();
+        sizes.sort_unstable();
+        sizes.dedup();
+        let square_of = halves
+            .iter()
+            .map(|h| sizes.iter().position(|s| s == h).unwrap_or(0))
+            .collect();
+        let reach = sizes
+            .iter()
+            .map(|&h| {
+                if h == p.window_half_cells {
+                    padded(top)
+                } else {
+                    padded(&box_max(heights, rows, cols, h))
+                }
+            })
+            .collect();
         let path = (0..rotations)
             .map(|k| {
+                let steps = (p.length_cells / halves[k] as f32).ceil().max(1.0) as usize;
                 let th = k as f32 * std::f32::consts::TAU / rotations as f32;
                 let (s, c) = th.sin_cos();
                 let mut offsets: Vec<isize> = Vec::with_capacity(steps);
@@ -175,7 +243,9 @@ impl PushRuns {
             })
             .collect();
         Self {
-            top: padded,
+            top: padded(top),
+            reach,
+            square_of,
             pad,
             padded_cols,
             cols,
@@ -188,9 +258,10 @@ impl PushRuns {
     fn meets(&self, k: usize, i: usize) -> bool {
         let at = (i / self.cols + self.pad) * self.padded_cols + i % self.cols + self.pad;
         let limit = self.top[at] + self.above_m;
+        let reach = &self.reach[self.square_of[k]];
         self.path[k]
             .iter()
-            .any(|&o| self.top[(at as isize + o) as usize] > limit)
+            .any(|&o| reach[(at as isize + o) as usize] > limit)
     }
 }
 
@@ -347,8 +418,9 @@ struct FingerRoom {
     palm_reach: usize,
     finger_length_m: f32,
     /// Per rotation and finger: the line from that finger's outer edge to the grasp
-    /// point, for the steep-contact check.
+    /// point, for the steep-contact check, and its direction (row, col).
     closing: Vec<[Vec<(i64, i64)>; 2]>,
+    closing_dirs: Vec<[(f32, f32); 2]>,
     steep: Option<SteepContact>,
 }
 
@@ -361,6 +433,7 @@ impl FingerRoom {
         let mut between = Vec::with_capacity(rotations);
         let mut palm = Vec::with_capacity(rotations);
         let mut closing = Vec::with_capacity(rotations);
+        let mut closing_dirs = Vec::with_capacity(rotations);
         for k in 0..rotations {
             let th = k as f32 * std::f32::consts::TAU / rotations as f32;
             let (s, c) = th.sin_cos();
@@ -394,6 +467,8 @@ impl FingerRoom {
                     .collect()
             };
             closing.push([line(1.0), line(-1.0)]);
+            // The line from +along closes towards -along, and the other way round.
+            closing_dirs.push([(-s, -c), (s, c)]);
             between.push([plus, minus]);
             // The palm, sampled 3 cells apart: anything tall enough to reach it is a
             // block at least 25 mm (12 cells) wide.
@@ -432,6 +507,7 @@ impl FingerRoom {
             palm_reach,
             finger_length_m,
             closing,
+            closing_dirs,
             steep: f.steep_contact,
         }
     }
@@ -450,19 +526,29 @@ impl FingerRoom {
             return true;
         };
         let run = steep.run_cells.ceil() as usize;
-        self.closing[k].iter().all(|line| {
-            let mut heights = line.iter().map(|&(dr, dc)| height(r + dr, c + dc));
-            // Nothing stands above the fingertips: the jaw closes on nothing.
-            heights
-                .by_ref()
-                .find(|&v| v > tip + steep.touch_m)
-                .is_none_or(|first| {
-                    // A face from the fingertips up, or a slope that climbs `rise_m` from
-                    // where the finger first touches within `run_cells`.
-                    first >= tip + steep.face_m
-                        || heights.take(run).any(|v| v >= first + steep.rise_m)
-                })
-        })
+        self.closing[k]
+            .iter()
+            .zip(&self.closing_dirs[k])
+            .all(|(line, &dir)| {
+                let mut cells = line.iter().map(|&(dr, dc)| (r + dr, c + dc));
+                // Nothing stands above the fingertips: the jaw closes on nothing.
+                cells
+                    .by_ref()
+                    .find(|&(rr, cc)| height(rr, cc) > tip + steep.touch_m)
+                    .is_none_or(|(fr, fc)| {
+                        let first = height(fr, fc);
+                        // A face from the fingertips up, or a slope that climbs `rise_m` from
+                        // where the finger first touches within `run_cells`.
+                        let steep_enough = first >= tip + steep.face_m
+                            || cells
+                                .take(run)
+                                .any(|(rr, cc)| height(rr, cc) >= first + steep.rise_m);
+                        steep_enough
+                            && steep
+                                .max_normal_angle_rad
+                                .is_none_or(|a| faces_the_finger(height, fr, fc, dir, a))
+                    })
+            })
     }
 
     /// The fingertips' target height for a grasp at a cell of this height.
@@ -727,10 +813,10 @@ impl ActionMask {
             .push_contact
             .zip(heights.as_ref())
             .map(|(c, h)| box_max(h, rows, cols, c.window_half_cells));
-        let push = match (&p.push_contact, &contact_top) {
-            (Some(contact), Some(top)) => {
+        let push = match (&p.push_contact, &contact_top, &heights) {
+            (Some(contact), Some(top), Some(heights)) => {
                 let per_rotation = push.len() == rotations * n;
-                let runs = PushRuns::new(contact, top, rows, cols, rotations);
+                let runs = PushRuns::new(contact, top, heights, rows, cols, rotations);
                 (0..rotations * n)
                     .map(|j| push[if per_rotation { j } else { j % n }] && runs.meets(j / n, j % n))
                     .collect()
@@ -1004,6 +1090,34 @@ mod tests {
         assert!(m.push_cells() < 4 * open.push_cells());
     }
 
+    /// A push at 45° meets a block only within the fingertip's half-width (5 cells) of
+    /// its line: one passing 4.2 cells from the block's corner meets it, one passing
+    /// 6.4 cells off does not, though a 5-cell square around its line reaches 7.1 cells
+    /// across it.
+    #[test]
+    fn an_oblique_push_meets_only_what_lies_within_its_width() {
+        let (rows, cols) = (40, 40);
+        let d = boxes(rows, cols, &[(20..23, 20..23, 0.03)]);
+        let p = ActionMaskParams {
+            rotations: 8,
+            push_radius_cells: 20,
+            push_contact: Some(PushContact {
+                window_half_cells: 5,
+                clearance_m: 0.004,
+                length_cells: 20.0,
+                rise_m: 0.01,
+            }),
+            ..P
+        };
+        let m = ActionMask::new(&d, rows, cols, &p);
+        // k = 1: along (row, col) = (1, 1)/√2. From (8, 16) the line r − c = −8 passes the
+        // corner (20, 22) 4.2 cells off; from (8, 19), r − c = −11, 6.4 cells off.
+        assert!(m.allows(false, 1, 8, 16));
+        assert!(!m.allows(false, 1, 8, 19));
+        // Straight at it.
+        assert!(m.allows(false, 1, 10, 10));
+    }
+
     /// A tall block beside a grasp stops the palm: with the palm check, the grasps whose
     /// palm footprint covers it go; the fingers' footprints alone allow them.
     #[test]
@@ -1076,6 +1190,25 @@ mod tests {
         assert!(!m.allows(true, 0, 12, 12));
         // Jaw along y (k = 1): the palm spans cols 10–14, clear of the ridge.
         assert!(m.allows(true, 1, 12, 12));
+    }
+
+    /// A finger closing square onto a face meets it within the angle; one closing at 60°
+    /// to its normal, or away from it, does not; a cell without a gradient passes.
+    #[test]
+    fn a_finger_must_close_onto_a_face_not_along_it() {
+        // A 30 mm step whose face normal runs along +col: the block covers col ≥ 10.
+        let step = |_: i64, c: i64| if c >= 10 { 0.03f32 } else { 0.0 };
+        let max = 45f32.to_radians();
+        let at = |deg: f32| {
+            let a = deg.to_radians();
+            (a.sin(), a.cos())
+        };
+        assert!(faces_the_finger(&step, 5, 10, at(0.0), max));
+        assert!(faces_the_finger(&step, 5, 10, at(30.0), max));
+        assert!(!faces_the_finger(&step, 5, 10, at(60.0), max));
+        assert!(!faces_the_finger(&step, 5, 10, at(180.0), max));
+        let flat = |_: i64, _: i64| 0.02f32;
+        assert!(faces_the_finger(&flat, 5, 10, at(90.0), max));
     }
 
     #[test]
@@ -1207,6 +1340,7 @@ mod tests {
             touch_m: 0.001,
             rise_m: 0.005,
             face_m: 0.005,
+            max_normal_angle_rad: None,
         };
         let with = |steep_contact| ActionMaskParams {
             rotations: 4,
@@ -1251,6 +1385,7 @@ mod tests {
                     touch_m: 0.001,
                     rise_m: 0.005,
                     face_m,
+                    max_normal_angle_rad: None,
                 }),
                 ..F
             }),
@@ -1292,6 +1427,7 @@ mod tests {
                     touch_m: 0.001,
                     rise_m: 0.005,
                     face_m: 0.005,
+                    max_normal_angle_rad: None,
                 }),
                 ..F
             }),

@@ -41,6 +41,9 @@ pub struct SteepContact {
     pub touch_m: f32,
     pub rise_m: f32,
     pub face_m: f32,
+    /// Where the finger first touches, the surface's normal (its height gradient) must
+    /// lie within this angle of the closing direction (None: not checked).
+    pub max_normal_angle_rad: Option<f32>,
 }
 
 /// The palm's footprint, in heightmap units: no cell under it may reach the palm's

@@ -236,6 +236,13 @@ pub struct PushGraspSimConfig {
     /// raised 11 mm on another block at its low end showed a 6 mm step and then its
     /// ramp: the fingers closed under the raised end and dropped it, eleven times.
     pub mask_contact_min_face: f64,
+    /// With the steep-contact check, where a finger first touches, the surface's normal
+    /// (the heightmap's gradient) must lie within this angle of the direction the
+    /// finger closes in (degrees; 0: off; not in REFERENCE). Past the friction cone
+    /// (atan 0.8 = 39°) a finger slides along the face it meets: a wedge grasped across
+    /// one corner, one finger on its side face and the other on its back, was dropped
+    /// during the lift 25 times in 30 novel runs.
+    pub mask_contact_max_angle_deg: f64,
     /// When the finger check leaves no grasp: `"push"` (the policy pushes until a push
     /// makes room; its explored actions are pushes and the learner's max Q(s′) is over
     /// pushes) or `"objects"` (grasps anywhere on an object; the network decides). Not
@@ -260,7 +267,10 @@ pub struct PushGraspSimConfig {
     /// `push_window_half_cells` of the push pixel plus `push_clearance`, so a push that
     /// starts on an object, or within the window of one, rides over it. The trained
     /// network's failed novel-object runs ended repeating such a push, which changes
-    /// nothing, at a ring it started on.
+    /// nothing, at a ring it started on. Along its path a push meets what lies within
+    /// the window's half-width of its line, at every angle (a square window's reach
+    /// across an oblique line is up to √2 wider; 54% of the tested pushes at 45° had
+    /// changed nothing, against 22% along the axes).
     pub mask_push_min_contact: f64,
     /// When no grasp on an object has room for the fingers, allow grasps at pixels off
     /// the objects whose closing span meets an object on both sides of the pixel and
@@ -368,6 +378,7 @@ impl Default for PushGraspSimConfig {
             mask_contact_min_rise: 0.005,
             mask_contact_run: 0.004,
             mask_contact_min_face: 0.01,
+            mask_contact_max_angle_deg: 45.0,
             mask_blocked_grasps: BlockedGrasps::Push,
             mask_push_edge_margin: 0.10,
             mask_push_edge_chain: true,
@@ -429,6 +440,8 @@ impl PushGraspSimConfig {
                         touch_m: 0.001,
                         rise_m: self.mask_contact_min_rise as f32,
                         face_m: self.mask_contact_min_face as f32,
+                        max_normal_angle_rad: (self.mask_contact_max_angle_deg > 0.0)
+                            .then(|| self.mask_contact_max_angle_deg.to_radians() as f32),
                     }),
                 }
             }),
@@ -558,6 +571,12 @@ impl PushGraspSimConfig {
             return Err(bad(
                 "mask_contact_min_rise",
                 "rise must be in [0, 0.1] m and mask_contact_run in (0, 0.05] m",
+            ));
+        }
+        if !(0.0..=90.0).contains(&self.mask_contact_max_angle_deg) {
+            return Err(bad(
+                "mask_contact_max_angle_deg",
+                "must be in [0, 90] degrees",
             ));
         }
         if !(0.0..=0.1).contains(&self.mask_contact_min_face) {
