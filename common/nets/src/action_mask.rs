@@ -1118,26 +1118,10 @@ mod tests {
         assert!(m.allows(false, 1, 10, 10));
     }
 
-    /// A tall block beside a grasp stops the palm: with the palm check, the grasps whose
-    /// palm footprint covers it go; the fingers' footprints alone allow them.
-    #[test]
-    fn the_palm_must_clear_a_tall_neighbour() {
-        let (rows, cols) = (24, 24);
-        let mut d = vec![0f32; rows * cols];
-        for r in 10..14 {
-            for c in 10..14 {
-                d[r * cols + c] = 0.03; // the block to grasp
-            }
-            for c in 20..24 {
-                d[r * cols + c] = 0.10; // a standing long block 6 cells to its right
-            }
-        }
-        let fingers_only = ActionMaskParams {
-            rotations: 4,
-            fingers: Some(F),
-            ..P
-        };
-        let with_palm = ActionMaskParams {
+    /// The finger check of `F` with an 18 × 4-cell palm, 50 mm above the fingertips.
+    fn with_palm(rotations: usize) -> ActionMaskParams {
+        ActionMaskParams {
+            rotations,
             fingers: Some(FingerCheck {
                 palm: Some(PalmCheck {
                     half_cells: [9.0, 2.0],
@@ -1145,10 +1129,28 @@ mod tests {
                 }),
                 ..F
             }),
-            ..fingers_only
+            ..P
+        }
+    }
+
+    /// A tall block beside a grasp stops the palm: with the palm check, the grasps whose
+    /// palm footprint covers it go; the fingers' footprints alone allow them.
+    #[test]
+    fn the_palm_must_clear_a_tall_neighbour() {
+        let (rows, cols) = (24, 24);
+        // The block to grasp, and a standing long block 6 cells to its right.
+        let d = boxes(
+            rows,
+            cols,
+            &[(10..14, 10..14, 0.03), (10..14, 20..24, 0.10)],
+        );
+        let fingers_only = ActionMaskParams {
+            rotations: 4,
+            fingers: Some(F),
+            ..P
         };
         let open = ActionMask::new(&d, rows, cols, &fingers_only);
-        let m = ActionMask::new(&d, rows, cols, &with_palm);
+        let m = ActionMask::new(&d, rows, cols, &with_palm(4));
         // Jaw along x (k = 0): the fingers land at cols 16–18 and 6–8, between the
         // blocks, but the palm reaches col 21.
         assert!(open.allows(true, 0, 12, 12) && !m.allows(true, 0, 12, 12));
@@ -1164,27 +1166,9 @@ mod tests {
     #[test]
     fn a_narrow_ridge_between_the_palm_samples_stops_the_palm() {
         let (rows, cols) = (24, 28);
-        let mut d = vec![0f32; rows * cols];
-        for r in 10..14 {
-            for c in 10..14 {
-                d[r * cols + c] = 0.03; // the block to grasp
-            }
-        }
-        for r in 8..16 {
-            d[r * cols + 20] = 0.10; // the ridge, between the samples at cols 18 and 21
-        }
-        let p = ActionMaskParams {
-            rotations: 4,
-            fingers: Some(FingerCheck {
-                palm: Some(PalmCheck {
-                    half_cells: [9.0, 2.0],
-                    finger_length_m: 0.05,
-                }),
-                ..F
-            }),
-            ..P
-        };
-        let m = ActionMask::new(&d, rows, cols, &p);
+        // The block to grasp, and the ridge between the palm samples at cols 18 and 21.
+        let d = boxes(rows, cols, &[(10..14, 10..14, 0.03), (8..16, 20..21, 0.10)]);
+        let m = ActionMask::new(&d, rows, cols, &with_palm(4));
         // Jaw along x (k = 0): the fingers land at cols 16–18 and 6–8, the palm spans
         // cols 3–21.
         assert!(!m.allows(true, 0, 12, 12));
@@ -1321,6 +1305,41 @@ mod tests {
         assert!(ActionMask::new(&tall, rows, cols, &p).allows(true, 2, 7, 21));
     }
 
+    /// The steep-contact rule of the defaults (a face 5 mm up, or 5 mm in 2 cells),
+    /// without the normal check.
+    const STEEP: SteepContact = SteepContact {
+        run_cells: 2.0,
+        touch_m: 0.001,
+        rise_m: 0.005,
+        face_m: 0.005,
+        max_normal_angle_rad: None,
+    };
+
+    /// Fingers landing 22–24 cells from the grasp point, at 4 rotations.
+    fn wide_jaw(steep_contact: Option<SteepContact>) -> ActionMaskParams {
+        ActionMaskParams {
+            rotations: 4,
+            fingers: Some(FingerCheck {
+                along_cells: [22.0, 24.0],
+                steep_contact,
+                ..F
+            }),
+            ..P
+        }
+    }
+
+    /// A ramp on rows 6–13 rising 1 mm per cell from `raised` + 1 mm at col 10 to
+    /// `raised` + 40 mm at col 49, and table elsewhere.
+    fn ramp(rows: usize, cols: usize, raised: f32) -> Vec<f32> {
+        let mut d = vec![0f32; rows * cols];
+        for r in 6..14 {
+            for c in 10..50 {
+                d[r * cols + c] = raised + 0.001 * (c as f32 - 9.0);
+            }
+        }
+        d
+    }
+
     /// A wedge (rows 6–13, cols 10–49) whose top rises 1 mm per cell (26.6° at 2 mm
     /// cells) to a 40 mm end face, and fingers 44 cells apart, so that both land on the
     /// table at col 30: a jaw along the ramp there (21 mm high, fingertips at 5 mm) meets the
@@ -1329,31 +1348,10 @@ mod tests {
     #[test]
     fn fingers_must_meet_faces_not_ramps() {
         let (rows, cols) = (40, 60);
-        let mut d = vec![0f32; rows * cols];
-        for r in 6..14 {
-            for c in 10..50 {
-                d[r * cols + c] = 0.001 * (c as f32 - 9.0);
-            }
-        }
-        let steep = SteepContact {
-            run_cells: 2.0,
-            touch_m: 0.001,
-            rise_m: 0.005,
-            face_m: 0.005,
-            max_normal_angle_rad: None,
-        };
-        let with = |steep_contact| ActionMaskParams {
-            rotations: 4,
-            fingers: Some(FingerCheck {
-                along_cells: [22.0, 24.0],
-                steep_contact,
-                ..F
-            }),
-            ..P
-        };
+        let d = ramp(rows, cols, 0.0);
         // k = 0 and 2: the jaw along the columns; 1 and 3: along the rows.
-        let m = ActionMask::new(&d, rows, cols, &with(Some(steep)));
-        let open = ActionMask::new(&d, rows, cols, &with(None));
+        let m = ActionMask::new(&d, rows, cols, &wide_jaw(Some(STEEP)));
+        let open = ActionMask::new(&d, rows, cols, &wide_jaw(None));
         assert!(!m.allows(true, 0, 10, 30) && !m.allows(true, 2, 10, 30));
         // At col 40 one finger's footprint (cols 16–18, 7–9 mm) lies on the ramp's low
         // end, within the footprint clearance: it meets the ramp there.
@@ -1370,27 +1368,8 @@ mod tests {
     #[test]
     fn a_low_step_under_a_ramp_is_not_a_face() {
         let (rows, cols) = (40, 60);
-        let mut d = vec![0f32; rows * cols];
-        for r in 6..14 {
-            for c in 10..50 {
-                d[r * cols + c] = 0.010 + 0.001 * (c as f32 - 9.0);
-            }
-        }
-        let with = |face_m| ActionMaskParams {
-            rotations: 4,
-            fingers: Some(FingerCheck {
-                along_cells: [22.0, 24.0],
-                steep_contact: Some(SteepContact {
-                    run_cells: 2.0,
-                    touch_m: 0.001,
-                    rise_m: 0.005,
-                    face_m,
-                    max_normal_angle_rad: None,
-                }),
-                ..F
-            }),
-            ..P
-        };
+        let d = ramp(rows, cols, 0.010);
+        let with = |face_m| wide_jaw(Some(SteepContact { face_m, ..STEEP }));
         let low = ActionMask::new(&d, rows, cols, &with(0.005));
         let m = ActionMask::new(&d, rows, cols, &with(0.01));
         assert!(low.allows(true, 0, 10, 30) && low.allows(true, 2, 10, 30));
@@ -1418,21 +1397,7 @@ mod tests {
             }
             d
         };
-        let p = ActionMaskParams {
-            rotations: 4,
-            fingers: Some(FingerCheck {
-                along_cells: [22.0, 24.0],
-                steep_contact: Some(SteepContact {
-                    run_cells: 2.0,
-                    touch_m: 0.001,
-                    rise_m: 0.005,
-                    face_m: 0.005,
-                    max_normal_angle_rad: None,
-                }),
-                ..F
-            }),
-            ..P
-        };
+        let p = wide_jaw(Some(STEEP));
         let flat = ActionMask::new(&roof(0.00209), rows, cols, &p);
         assert!(!flat.allows(true, 0, 22, 30) && !flat.allows(true, 2, 22, 30));
         assert!(flat.allows(true, 1, 22, 30) && flat.allows(true, 3, 22, 30));
