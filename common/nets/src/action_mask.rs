@@ -155,10 +155,10 @@ fn faces_the_finger(
 /// oblique path is its half-side times |cos θ| + |sin θ|, up to √2 at 45°, so at
 /// oblique angles the square shrinks until its reach across the path is the window's
 /// half-width again (5 cells: 4 at 22.5° and 45°). Oblique pushes had been allowed that
-/// only grazed a block 7 cells off their line, and changed nothing: 54% of the tested
-/// pushes at 45° against 22% of those along the axes. Every object widens by the
-/// square on both sides, so samples of the centre line one half-side apart cannot step
-/// over one.
+/// only grazed a block 7 cells off their line, and changed nothing: 55% of the tested
+/// pushes at 45° against 19% of those along the axes (docs/results/push-grasp.md).
+/// Every object widens by the square on both sides, so samples of the centre line one
+/// half-side apart cannot step over one.
 struct PushRuns {
     /// The window maximum, padded by `pad` cells of 0 on every side.
     top: Vec<f32>,
@@ -212,7 +212,7 @@ impl PushRuns {
         sizes.dedup();
         let square_of = halves
             .iter()
-            .map(|h| sizes.iter().position(|s| s == h).unwrap_or(0))
+            .map(|h| sizes.binary_search(h).unwrap_or(0))
             .collect();
         let reach = sizes
             .iter()

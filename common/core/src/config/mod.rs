@@ -269,8 +269,8 @@ pub struct PushGraspSimConfig {
     /// network's failed novel-object runs ended repeating such a push, which changes
     /// nothing, at a ring it started on. Along its path a push meets what lies within
     /// the window's half-width of its line, at every angle (a square window's reach
-    /// across an oblique line is up to √2 wider; 54% of the tested pushes at 45° had
-    /// changed nothing, against 22% along the axes).
+    /// across an oblique line is up to √2 wider; 55% of the tested pushes at 45° had
+    /// changed nothing, against 19% along the axes).
     pub mask_push_min_contact: f64,
     /// When no grasp on an object has room for the fingers, allow grasps at pixels off
     /// the objects whose closing span meets an object on both sides of the pixel and
