@@ -68,6 +68,7 @@ impl PushGraspCore {
             None if training => Scenario::Training {
                 count,
                 structured_fraction: cfg.structured_scene_fraction,
+                alone_fraction: cfg.structured_alone_fraction,
                 generated_fraction: cfg.generated_shape_fraction,
             },
             None => Scenario::Random { count, novel },

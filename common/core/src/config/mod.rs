@@ -115,6 +115,12 @@ pub struct PushGraspSimConfig {
     /// dropped at random around it) instead of a random drop. Not in
     /// docs/reference.md, which trains on random drops only. Training actors only.
     pub structured_scene_fraction: f64,
+    /// Share of those structured scenes that hold the group alone, with no blocks
+    /// dropped around it: the scene starts packed, no block can be grasped, and the
+    /// pushes that make room are what the episode is about. With dropped blocks around
+    /// it the group is reached only after they are cleared, if a drop has not broken
+    /// it up. Not in docs/reference.md; 0: every structured group has drops around it.
+    pub structured_alone_fraction: f64,
     /// Share of those structured groups turned to one of the jaw's angles (a multiple of
     /// 360°/`num_rotations`, within ±2°) instead of a uniform turn, so that the jaw
     /// meets packed faces exactly square or exactly across their corners, as it does
@@ -329,6 +335,7 @@ impl Default for PushGraspSimConfig {
             depth_noise_std: 0.0,
             num_objects: 10,
             structured_scene_fraction: 0.5,
+            structured_alone_fraction: 0.5,
             structured_aligned_fraction: 0.0,
             generated_shape_fraction: 0.0,
             drop_height: 0.15,
@@ -608,6 +615,9 @@ impl PushGraspSimConfig {
         }
         if !(0.0..=1.0).contains(&self.structured_scene_fraction) {
             return Err(bad("structured_scene_fraction", "must be in [0, 1]"));
+        }
+        if !(0.0..=1.0).contains(&self.structured_alone_fraction) {
+            return Err(bad("structured_alone_fraction", "must be in [0, 1]"));
         }
         if !(0.0..=1.0).contains(&self.structured_aligned_fraction) {
             return Err(bad("structured_aligned_fraction", "must be in [0, 1]"));

@@ -52,12 +52,14 @@ pub enum Scenario {
     Random { count: usize, novel: bool },
     /// Training scenes: with probability `structured_fraction` a generated structured
     /// group ([`super::structured`]) with the other of the `count` blocks dropped at
-    /// random, otherwise `count` blocks dropped at random. Each dropped block is a
+    /// random (none, with probability `alone_fraction`: the group alone), otherwise
+    /// `count` blocks dropped at random. Each dropped block is a
     /// generated compound ([`crate::sim::generated`]) with probability
     /// `generated_fraction`, otherwise a training mesh.
     Training {
         count: usize,
         structured_fraction: f64,
+        alone_fraction: f64,
         generated_fraction: f64,
     },
     /// A fixed arrangement.
@@ -266,14 +268,18 @@ impl Scenario {
             Scenario::Training {
                 count,
                 structured_fraction,
+                alone_fraction,
                 generated_fraction,
             } => {
                 let set = &BlockShape::TRAINING;
                 let mut placed = 0;
                 if rng.random_bool(structured_fraction.clamp(0.0, 1.0)) {
                     let group = super::structured::generate(cfg, set, *count, &mut rng);
-                    placed = group.len();
                     place_objects(&mut scene, &group);
+                    // The rng is drawn only when the option is on, so that 0 keeps the
+                    // scenes it gave before.
+                    let alone = *alone_fraction > 0.0 && rng.random_bool(alone_fraction.min(1.0));
+                    placed = if alone { *count } else { group.len() };
                 }
                 let generated = generated_fraction.clamp(0.0, 1.0);
                 let shapes: Vec<BlockShape> = (placed..*count)
@@ -323,6 +329,26 @@ mod tests {
     const PRESET: &str = "4.obj 0.3 0.47 0.65 -0.5 0.0 0.025 0 0 0\n\
         6.obj 0.35 0.63 0.31 -0.45 0.0 0.025 1.5708 0 0\n\
         8.obj 1 0 0 -0.5 0.5 0.1 0 0 0\n";
+
+    #[test]
+    fn structured_groups_alone_have_no_drops_around_them() {
+        let cfg = PushGraspSimConfig::default();
+        let training = |alone_fraction| Scenario::Training {
+            count: 10,
+            structured_fraction: 1.0,
+            alone_fraction,
+            generated_fraction: 0.0,
+        };
+        for seed in 0..6 {
+            // The same group either way (drawn before the choice); drops add to it.
+            let with_drops = training(0.0).build(&cfg, seed).objects.len();
+            let alone = training(1.0).build(&cfg, seed).objects.len();
+            assert!(
+                (1..with_drops).contains(&alone),
+                "{alone} of {with_drops} blocks"
+            );
+        }
+    }
 
     #[test]
     fn preset_files_load_and_parked_objects_are_absent() {
