@@ -125,6 +125,96 @@ pub fn box_max(values: &[f32], rows: usize, cols: usize, h: usize) -> Vec<f32> {
     out
 }
 
+/// The maximum of `values` over the square of half-side `half` cells turned by `theta`
+/// (radians; rows along sin θ, columns along cos θ) around each cell: the cells whose
+/// centres lie in it, cells off the map counting as 0.
+pub fn turned_square_max(
+    values: &[f32],
+    rows: usize,
+    cols: usize,
+    half: f32,
+    theta: f32,
+) -> Vec<f32> {
+    turned_square_maxima(values, rows, cols, half, &[theta]).remove(0)
+}
+
+/// [`turned_square_max`] at each of `thetas`. Each row of a turned square is one run of
+/// columns, so each maximum is that of one running row maximum per row, and the
+/// running maxima (by width) serve every turn.
+pub fn turned_square_maxima(
+    values: &[f32],
+    rows: usize,
+    cols: usize,
+    half: f32,
+    thetas: &[f32],
+) -> Vec<Vec<f32>> {
+    let reach = (half * std::f32::consts::SQRT_2).ceil() as isize;
+    // Per turn, per row offset: the run of column offsets inside (convex: one run).
+    let runs: Vec<Vec<(isize, isize, usize)>> = thetas
+        .iter()
+        .map(|th| {
+            let (s, c) = th.sin_cos();
+            let inside = |dr: isize, dc: isize| {
+                let (dr, dc) = (dr as f32, dc as f32);
+                (dr * s + dc * c).abs() <= half + 1e-4 && (dr * c - dc * s).abs() <= half + 1e-4
+            };
+            (-reach..=reach)
+                .filter_map(|dr| {
+                    let mut dcs = (-reach..=reach).filter(|&dc| inside(dr, dc));
+                    let lo = dcs.next()?;
+                    let hi = dcs.last().unwrap_or(lo);
+                    Some((dr, lo, (hi - lo + 1) as usize))
+                })
+                .collect()
+        })
+        .collect();
+    let widest = runs.iter().flatten().map(|r| r.2).max().unwrap_or(0);
+    // running[w - 1][i]: the maximum of the w cells from i along its row (clipped).
+    let mut running: Vec<Vec<f32>> = Vec::with_capacity(widest);
+    for w in 1..=widest {
+        let next: Vec<f32> = match running.last() {
+            None => values.iter().map(|&v| v.max(0.0)).collect(),
+            Some(prev) => (0..rows * cols)
+                .map(|i| {
+                    if i % cols + w - 1 < cols {
+                        prev[i].max(values[i + w - 1])
+                    } else {
+                        prev[i]
+                    }
+                })
+                .collect(),
+        };
+        running.push(next);
+    }
+    runs.iter()
+        .map(|runs| {
+            let mut out = vec![0f32; rows * cols];
+            for r in 0..rows as isize {
+                for col in 0..cols as isize {
+                    let mut m = 0f32;
+                    for &(dr, lo, w) in runs {
+                        let rr = r + dr;
+                        if rr < 0 || rr >= rows as isize {
+                            continue;
+                        }
+                        let (mut start, mut w) = (col + lo, w as isize);
+                        if start < 0 {
+                            w += start;
+                            start = 0;
+                        }
+                        if w <= 0 || start >= cols as isize {
+                            continue;
+                        }
+                        m = m.max(running[w as usize - 1][rr as usize * cols + start as usize]);
+                    }
+                    out[(r as usize) * cols + col as usize] = m;
+                }
+            }
+            out
+        })
+        .collect()
+}
+
 /// Does the surface at cell (r, c) face a finger closing along `dir` (row, col, unit)?
 /// The face's normal is the height gradient there (a 3 × 3 Sobel); it must lie within
 /// `max_angle_rad` of the closing direction. A finger meeting a face obliquely, past
@@ -160,8 +250,11 @@ fn faces_the_finger(
 /// Every object widens by the square on both sides, so samples of the centre line one
 /// half-side apart cannot step over one.
 struct PushRuns {
-    /// The window maximum, padded by `pad` cells of 0 on every side.
-    top: Vec<f32>,
+    /// The fingertip's start height less the clearance per footprint turn (indexed by
+    /// `start_of`): the window maximum, or the turned footprint's where that is higher,
+    /// padded by `pad` cells of 0 on every side.
+    start: Vec<Vec<f32>>,
+    start_of: Vec<usize>,
     /// The maxima over each rotation's smaller square (indexed by `square_of`), padded
     /// the same way.
     reach: Vec<Vec<f32>>,
@@ -242,8 +335,37 @@ impl PushRuns {
                 offsets
             })
             .collect();
+        // The square footprint repeats every quarter turn.
+        let quarter = |k: usize| (k * 4) % rotations;
+        let mut turns: Vec<usize> = (0..rotations).map(quarter).collect();
+        turns.sort_unstable();
+        turns.dedup();
+        let start_of = (0..rotations)
+            .map(|k| turns.binary_search(&quarter(k)).unwrap_or(0))
+            .collect();
+        let start = if p.footprint_half_cells > 0.0 {
+            let thetas: Vec<f32> = turns
+                .iter()
+                .map(|&q| q as f32 * std::f32::consts::TAU / (4 * rotations) as f32)
+                .collect();
+            turned_square_maxima(heights, rows, cols, p.footprint_half_cells, &thetas)
+                .into_iter()
+                .map(|foot| {
+                    let higher: Vec<f32> = top.iter().zip(&foot).map(|(a, b)| a.max(*b)).collect();
+                    padded(&higher)
+                })
+                .collect()
+        } else {
+            vec![padded(top)]
+        };
+        let start_of = if p.footprint_half_cells > 0.0 {
+            start_of
+        } else {
+            vec![0; rotations]
+        };
         Self {
-            top: padded(top),
+            start,
+            start_of,
             reach,
             square_of,
             pad,
@@ -257,7 +379,7 @@ impl PushRuns {
     /// Does the push at rotation k from cell i meet a cell `rise_m` above its fingertip?
     fn meets(&self, k: usize, i: usize) -> bool {
         let at = (i / self.cols + self.pad) * self.padded_cols + i % self.cols + self.pad;
-        let limit = self.top[at] + self.above_m;
+        let limit = self.start[self.start_of[k]][at] + self.above_m;
         let reach = &self.reach[self.square_of[k]];
         self.path[k]
             .iter()
@@ -1060,6 +1182,7 @@ mod tests {
                 clearance_m: 0.004,
                 length_cells: 4.0,
                 rise_m: 0.01,
+                footprint_half_cells: 0.0,
             }),
             ..P
         };
@@ -1106,6 +1229,7 @@ mod tests {
                 clearance_m: 0.004,
                 length_cells: 20.0,
                 rise_m: 0.01,
+                footprint_half_cells: 0.0,
             }),
             ..P
         };
@@ -1193,6 +1317,63 @@ mod tests {
         assert!(!faces_the_finger(&step, 5, 10, at(180.0), max));
         let flat = |_: i64, _: i64| 0.02f32;
         assert!(faces_the_finger(&flat, 5, 10, at(90.0), max));
+    }
+
+    #[test]
+    fn turned_square_max_is_the_window_along_the_axes_and_a_diamond_at_45() {
+        let (rows, cols) = (9, 11);
+        let mut v: Vec<f32> = (0..rows * cols).map(|i| ((i * 7919) % 13) as f32).collect();
+        v[4 * cols + 5] = 100.0;
+        for half in [1usize, 2] {
+            let quarter = turned_square_max(&v, rows, cols, half as f32, 0.0);
+            assert_eq!(quarter, box_max(&v, rows, cols, half), "half {half}");
+            let turned =
+                turned_square_max(&v, rows, cols, half as f32, std::f32::consts::FRAC_PI_2);
+            assert_eq!(turned, quarter, "a quarter turn is the same square");
+        }
+        let mut spike = vec![0f32; rows * cols];
+        spike[4 * cols + 5] = 1.0;
+        let d = turned_square_max(&spike, rows, cols, 2.2, std::f32::consts::FRAC_PI_4);
+        for r in 0..rows {
+            for c in 0..cols {
+                // Turned 45°, the square of half-side 2.2 is the diamond |dr| + |dc| <= 3.1.
+                let l1 = (r as i32 - 4).abs() + (c as i32 - 5).abs();
+                assert_eq!(
+                    d[r * cols + c],
+                    if l1 <= 3 { 1.0 } else { 0.0 },
+                    "({r}, {c})"
+                );
+            }
+        }
+    }
+
+    /// A push whose pixel is clear of a block by the window but whose turned finger
+    /// footprint reaches it: the guarded descent stops on the block, and the push rides
+    /// over it.
+    #[test]
+    fn an_oblique_push_whose_fingers_land_on_a_block_is_masked() {
+        let (rows, cols) = (24, 24);
+        let d = boxes(rows, cols, &[(11..15, 2..22, 0.05)]);
+        let with = |footprint_half_cells| ActionMaskParams {
+            rotations: 8,
+            push_radius_cells: 6,
+            push_contact: Some(PushContact {
+                window_half_cells: 2,
+                clearance_m: 0.004,
+                length_cells: 6.0,
+                rise_m: 0.01,
+                footprint_half_cells,
+            }),
+            ..P
+        };
+        let window_only = ActionMask::new(&d, rows, cols, &with(0.0));
+        let fingers = ActionMask::new(&d, rows, cols, &with(2.2));
+        // θ = 45° (rotation 1 of 8) from 3 rows above the block: the window (rows 6–10)
+        // misses it, the turned square's corner reaches row 11.
+        assert!(window_only.allows(false, 1, 8, 9));
+        assert!(!fingers.allows(false, 1, 8, 9));
+        // Along the axes the footprint is the window's square: θ = 90° from 4 rows above.
+        assert!(window_only.allows(false, 2, 7, 9) && fingers.allows(false, 2, 7, 9));
     }
 
     #[test]

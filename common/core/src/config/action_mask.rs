@@ -164,13 +164,16 @@ pub struct PushChain {
 /// pixel plus `clearance_m`, and runs `length_cells` along (cos θ, sin θ) at that
 /// height: a push starting on or beside an object rides over it. The mask keeps the
 /// pushes whose path (the window's width across it) meets a cell at least `rise_m`
-/// above the fingertip.
+/// above the fingertip. The fingertip's start is also at least as high as the highest
+/// cell under the closed fingers' square of half-side `footprint_half_cells` turned by
+/// θ (0: the window alone), where its guarded descent stops.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PushContact {
     pub window_half_cells: usize,
     pub clearance_m: f32,
     pub length_cells: f32,
     pub rise_m: f32,
+    pub footprint_half_cells: f32,
 }
 
 /// What the action mask allows when the finger check leaves no grasp at all (tight

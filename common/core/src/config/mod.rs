@@ -278,6 +278,16 @@ pub struct PushGraspSimConfig {
     /// across an oblique line is up to √2 wider; 55% of the tested pushes at 45° had
     /// changed nothing, against 19% along the axes).
     pub mask_push_min_contact: f64,
+    /// With `mask_push_min_contact`: half-side of the closed fingers' square footprint
+    /// (metres; 0: the window alone; not in REFERENCE). The fingertip descends at the
+    /// push pixel turned by θ, guarded: where a corner of that turned square, which
+    /// reaches √2 times its half-side at 45°, lands on a block beside the window, the
+    /// fingertip stops on the block and the push rides over it. The start height is the
+    /// higher of the window's and the turned footprint's. 0.0115: the 2 cm square of the
+    /// two closed fingers plus the 1.5 mm touch distance of the guard. Pushes at 22.5° and
+    /// 67.5° had started 1–1.6 cm from packed long blocks and changed nothing, three
+    /// times in a row (docs/results/push-grasp.md).
+    pub mask_push_footprint: f64,
     /// When no grasp on an object has room for the fingers, allow grasps at pixels off
     /// the objects whose closing span meets an object on both sides of the pixel and
     /// whose fingers (without the margin) land free: a ring, cup or cross grasped
@@ -390,6 +400,7 @@ impl Default for PushGraspSimConfig {
             mask_push_edge_margin: 0.10,
             mask_push_edge_chain: true,
             mask_push_min_contact: 0.01,
+            mask_push_footprint: 0.0115,
             mask_enclosing_grasps: false,
             mask_part_grasps: true,
             mask_part_grasp_margin: 0.003,
@@ -480,6 +491,7 @@ impl PushGraspSimConfig {
                 clearance_m: self.push_clearance as f32,
                 length_cells: (self.push_length / self.heightmap_resolution) as f32,
                 rise_m: self.mask_push_min_contact as f32,
+                footprint_half_cells: (self.mask_push_footprint / self.heightmap_resolution) as f32,
             }),
         })
     }
@@ -563,6 +575,9 @@ impl PushGraspSimConfig {
         }
         if !(self.mask_push_edge_margin >= 0.0 && self.mask_push_edge_margin <= 0.2) {
             return Err(bad("mask_push_edge_margin", "must be in [0, 0.2] m"));
+        }
+        if !(self.mask_push_footprint >= 0.0 && self.mask_push_footprint <= 0.05) {
+            return Err(bad("mask_push_footprint", "must be in [0, 0.05] m"));
         }
         if !(self.mask_push_min_contact >= 0.0 && self.mask_push_min_contact <= 0.2) {
             return Err(bad("mask_push_min_contact", "must be in [0, 0.2] m"));
