@@ -4,7 +4,8 @@
 //! - [`sim`], [`robot`], [`tasks`]: the physics scenes and environments (crate
 //!   `armada-envs`, re-exported);
 //! - [`policy`]: ε-greedy over Q maps;
-//! - [`detector`]: the learned pick-place detector behind the environment's trait;
+//! - [`detector`]: the learned pick-place detector behind the environment's trait
+//!   (crate `armada-detector`, re-exported);
 //! - [`eval`]: one evaluator for both tasks' tests, their metrics and test policies;
 //! - [`pacing`]: holds an actor to the learner's updates per environment step;
 //! - [`actor_loop`]: the actor skeleton of both tasks (weights, pacing, adder, stop);
@@ -15,13 +16,13 @@
 
 pub mod actor_loop;
 pub mod adder;
-pub mod detector;
 pub mod error;
 pub mod eval;
 pub mod pacing;
 pub mod policy;
 pub mod rollout;
 
+pub use armada_detector as detector;
 pub use armada_envs::{robot, sim, tasks};
 
 pub use adder::{ACK_BUCKETS, Adder, AdderStats, Step};

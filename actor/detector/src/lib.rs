@@ -1,11 +1,14 @@
 //! The learned pick-place detector in the environment: [`armada_nets::detector`]'s
 //! network behind the environment's [`PointDetector`] trait, loaded once per weights
-//! file and shared by every environment of the process.
+//! file and shared by every environment of the process. Its own crate so that the
+//! actor and the Python package (which builds no transport) share it.
 
-use crate::tasks::pick_place::PickPlaceEnv;
-use crate::tasks::pick_place::perception::{ImagePoint, PointDetector};
+#![forbid(unsafe_code)]
+
 use armada_core::config::{ObjectSource, PickPlaceSimConfig};
 use armada_envs::sim::camera::RgbdFrame;
+use armada_envs::tasks::pick_place::PickPlaceEnv;
+use armada_envs::tasks::pick_place::perception::{ImagePoint, PointDetector};
 use armada_nets::detector::{CentreNet, FrameRef};
 use nalgebra::Vector2;
 use std::collections::HashMap;

@@ -1,6 +1,7 @@
 //! Configuration from Python: `--set`-style overrides on the defaults (or on a TOML file).
 
-use armada_core::config::{Config, ObjectSource, PickPlaceSimConfig};
+use armada_core::config::{Config, PickPlaceSimConfig};
+use armada_envs::tasks::pick_place::PickPlaceEnv;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use std::path::Path;
@@ -11,18 +12,16 @@ pub fn load(path: Option<&str>, overrides: &[String]) -> PyResult<Config> {
     Config::load(path.map(Path::new), overrides).map_err(|e| PyValueError::new_err(e.to_string()))
 }
 
-/// The pick-place scene of [`load`]'s configuration. The learned detector is refused:
-/// this module builds no network code, and an environment without the detector would
-/// find no objects.
+/// The pick-place scene of [`load`]'s configuration.
 pub fn load_pick_place(path: Option<&str>, overrides: &[String]) -> PyResult<PickPlaceSimConfig> {
-    let cfg = load(path, overrides)?.sim.pick_place;
-    if cfg.object_source == ObjectSource::Detector {
-        return Err(PyValueError::new_err(
-            "sim.pick-place.object_source = \"detector\" is not available from Python (the \
-             module builds no network code); use \"stereo\" or \"ground-truth\"",
-        ));
-    }
-    Ok(cfg)
+    Ok(load(path, overrides)?.sim.pick_place)
+}
+
+/// A pick-place environment of `cfg` with its object source ready: with
+/// `object_source = "detector"` the learned detector of `detector_weights` (loaded once
+/// per file and shared); a missing or bad weights file is a `ValueError` naming it.
+pub fn pick_place_env(cfg: &PickPlaceSimConfig, seed: u64) -> PyResult<PickPlaceEnv> {
+    armada_detector::pick_place_env(cfg, seed).map_err(PyValueError::new_err)
 }
 
 /// The default configuration as TOML text (every key and its default).

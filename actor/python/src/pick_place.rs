@@ -46,7 +46,7 @@ impl PickPlaceCore {
     ) -> PyResult<Self> {
         let cfg = config::load_pick_place(config_file, &overrides)?;
         let c = cfg.clone();
-        let env = py.detach(move || PickPlaceEnv::new(&c, seed));
+        let env = py.detach(move || config::pick_place_env(&c, seed))?;
         let [view, _] = stereo_cameras(&cfg);
         Ok(Self {
             env: Mutex::new(env),

@@ -110,8 +110,8 @@ impl PickPlaceVecCore {
         }
         let cfg = config::load_pick_place(config_file, &overrides)?;
         let envs = (0..n)
-            .map(|i| Mutex::new(PickPlaceEnv::new(&cfg, i as u64)))
-            .collect();
+            .map(|i| config::pick_place_env(&cfg, i as u64).map(Mutex::new))
+            .collect::<PyResult<_>>()?;
         Ok(Self {
             envs,
             cfg,

@@ -1,5 +1,7 @@
 """The Gymnasium environments: API conformance, determinism, configuration."""
 
+import os
+
 import gymnasium
 import numpy as np
 import pytest
@@ -91,13 +93,40 @@ def test_configuration_keys_reach_the_scene():
     assert "heightmap_resolution" in armada.default_config()
 
 
+def test_the_learned_detector_is_an_object_source(tmp_path):
+    # Weights written by tests/tests/python_package.rs (untrained): both environments
+    # load them and run; a file that holds no detector is a clear error.
+    detector = lambda weights: {
+        "sim.pick-place.object_source": "detector",
+        "sim.pick-place.detector_weights": str(weights),
+    }
+    weights = os.environ["ARMADA_DETECTOR_WEIGHTS"]
+    env = armada.PickPlaceEnv(objects=1, config=detector(weights))
+    obs, _ = env.reset(seed=3)
+    assert obs["state"].shape == (26,)
+    for _ in range(3):
+        env.step(env.action_space.sample())
+    vector = armada.vector.PickPlaceVectorEnv(2, config=detector(weights))
+    vector.reset(seed=0)
+    vector.step(vector.action_space.sample())
+    junk = tmp_path / "junk.safetensors"
+    junk.write_bytes(b"not a safetensors file")
+    with pytest.raises(ValueError, match="junk.safetensors"):
+        armada.PickPlaceEnv(config=detector(junk))
+
+
 def test_bad_configuration_is_a_clear_error():
     with pytest.raises(ValueError, match="no_such_key"):
         armada.PickPlaceEnv(config={"sim.pick-place.no_such_key": 1})
     with pytest.raises(ValueError, match="objects"):
         armada.PushGraspEnv(objects=0)
-    with pytest.raises(ValueError, match="detector"):
-        armada.PickPlaceEnv(config={"sim.pick-place.object_source": "detector"})
+    with pytest.raises(ValueError, match="armada detector train"):
+        armada.PickPlaceEnv(
+            config={
+                "sim.pick-place.object_source": "detector",
+                "sim.pick-place.detector_weights": "no/such/detector.safetensors",
+            }
+        )
     env = armada.PushGraspEnv(objects=1)
     env.reset(seed=0)
     with pytest.raises(ValueError):
