@@ -162,7 +162,7 @@ pub fn turned_square_maxima(
                 .filter_map(|dr| {
                     let mut dcs = (-reach..=reach).filter(|&dc| inside(dr, dc));
                     let lo = dcs.next()?;
-                    let hi = dcs.last().unwrap_or(lo);
+                    let hi = dcs.next_back().unwrap_or(lo);
                     Some((dr, lo, (hi - lo + 1) as usize))
                 })
                 .collect()
