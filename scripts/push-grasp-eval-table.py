@@ -5,20 +5,14 @@
     python3 scripts/push-grasp-eval-table.py RUN_DIR/RUN_ID [--files]
 """
 import json
-import math
 import os
 import sys
 
 
-def wilson(k, n):
-    if n == 0:
-        return "–"
-    z = 1.96
-    p = k / n
-    d = 1 + z * z / n
-    c = (p + z * z / (2 * n)) / d
-    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return f"{100 * (c - h):.1f}–{100 * (c + h):.1f}"
+def ci(m, key):
+    """The 95% Wilson interval `armada eval` wrote beside a rate."""
+    lo_hi = m.get(f"{key}_ci95")
+    return "–" if not lo_hi else f"{lo_hi[0]:.1f}–{lo_hi[1]:.1f}"
 
 
 def cell(m):
@@ -27,8 +21,8 @@ def cell(m):
     eff = m.get("action_efficiency")
     eff = "–" if eff is None else f"{eff:.1f}"
     return (
-        f"{100 * done / runs:.1f} ({done}/{runs}, {wilson(done, runs)}) / "
-        f"{100 * ok / max(grasps, 1):.1f} ({ok}/{grasps}, {wilson(ok, grasps)}) / {eff}"
+        f"{100 * done / runs:.1f} ({done}/{runs}, {ci(m, 'completion')}) / "
+        f"{100 * ok / max(grasps, 1):.1f} ({ok}/{grasps}, {ci(m, 'raw_grasp_success')}) / {eff}"
     )
 
 

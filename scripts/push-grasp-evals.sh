@@ -1,7 +1,10 @@
 #!/usr/bin/env bash
 # The acceptance evaluations of one trained push-grasp run, greedy: random 10-block
 # clutter and 10 novel blocks (30 runs each, also with --adapt) and every arrangement of
-# scenarios/push-grasp/ (30 perturbed runs per file), one after the other.
+# scenarios/push-grasp/ (30 perturbed runs per file), one after the other. (`armada eval
+# --suite`, in scripts/push-grasp-table.sh, puts the greedy sets and the baselines in one
+# table; this adds --adapt and keeps each set's steps.jsonl in its own folder for the
+# pg_mask_census example.)
 #
 #   scripts/push-grasp-evals.sh RUN_ID [RUN_DIR] [SEED]
 #

@@ -125,22 +125,11 @@ pub fn box_max(values: &[f32], rows: usize, cols: usize, h: usize) -> Vec<f32> {
     out
 }
 
-/// The maximum of `values` over the square of half-side `half` cells turned by `theta`
-/// (radians; rows along sin θ, columns along cos θ) around each cell: the cells whose
-/// centres lie in it, cells off the map counting as 0.
-pub fn turned_square_max(
-    values: &[f32],
-    rows: usize,
-    cols: usize,
-    half: f32,
-    theta: f32,
-) -> Vec<f32> {
-    turned_square_maxima(values, rows, cols, half, &[theta]).remove(0)
-}
-
-/// [`turned_square_max`] at each of `thetas`. Each row of a turned square is one run of
-/// columns, so each maximum is that of one running row maximum per row, and the
-/// running maxima (by width) serve every turn.
+/// The maximum of `values` over the square of half-side `half` cells turned by each of
+/// `thetas` (radians; rows along sin θ, columns along cos θ) around each cell: the cells
+/// whose centres lie in it, cells off the map counting as 0. Each row of a turned square
+/// is one run of columns, so each maximum is that of one running row maximum per row,
+/// and the running maxima (by width) serve every turn.
 pub fn turned_square_maxima(
     values: &[f32],
     rows: usize,
@@ -335,33 +324,40 @@ impl PushRuns {
                 offsets
             })
             .collect();
-        // The square footprint repeats every quarter turn.
-        let quarter = |k: usize| (k * 4) % rotations;
-        let mut turns: Vec<usize> = (0..rotations).map(quarter).collect();
-        turns.sort_unstable();
-        turns.dedup();
-        let start_of = (0..rotations)
-            .map(|k| turns.binary_search(&quarter(k)).unwrap_or(0))
-            .collect();
-        let start = if p.footprint_half_cells > 0.0 {
+        // The square footprint repeats every quarter turn. Unturned, a footprint no
+        // wider than the window is inside it, and the window maximum is the start.
+        let (start, start_of) = if p.footprint_half_cells > 0.0 {
+            let quarter = |k: usize| (k * 4) % rotations;
+            let mut turns: Vec<usize> = (0..rotations).map(quarter).collect();
+            turns.sort_unstable();
+            turns.dedup();
+            let start_of = (0..rotations)
+                .map(|k| turns.binary_search(&quarter(k)).unwrap_or(0))
+                .collect();
+            let own =
+                |q: usize| q != 0 || p.footprint_half_cells.floor() as usize > p.window_half_cells;
             let thetas: Vec<f32> = turns
                 .iter()
+                .filter(|&&q| own(q))
                 .map(|&q| q as f32 * std::f32::consts::TAU / (4 * rotations) as f32)
                 .collect();
-            turned_square_maxima(heights, rows, cols, p.footprint_half_cells, &thetas)
-                .into_iter()
-                .map(|foot| {
-                    let higher: Vec<f32> = top.iter().zip(&foot).map(|(a, b)| a.max(*b)).collect();
-                    padded(&higher)
+            let mut feet =
+                turned_square_maxima(heights, rows, cols, p.footprint_half_cells, &thetas)
+                    .into_iter();
+            let start = turns
+                .iter()
+                .map(|&q| match own(q).then(|| feet.next()).flatten() {
+                    Some(foot) => {
+                        let higher: Vec<f32> =
+                            top.iter().zip(&foot).map(|(a, b)| a.max(*b)).collect();
+                        padded(&higher)
+                    }
+                    None => padded(top),
                 })
-                .collect()
+                .collect();
+            (start, start_of)
         } else {
-            vec![padded(top)]
-        };
-        let start_of = if p.footprint_half_cells > 0.0 {
-            start_of
-        } else {
-            vec![0; rotations]
+            (vec![padded(top)], vec![0; rotations])
         };
         Self {
             start,
@@ -1320,20 +1316,22 @@ mod tests {
     }
 
     #[test]
-    fn turned_square_max_is_the_window_along_the_axes_and_a_diamond_at_45() {
+    fn turned_square_maxima_are_the_window_along_the_axes_and_a_diamond_at_45() {
         let (rows, cols) = (9, 11);
         let mut v: Vec<f32> = (0..rows * cols).map(|i| ((i * 7919) % 13) as f32).collect();
         v[4 * cols + 5] = 100.0;
         for half in [1usize, 2] {
-            let quarter = turned_square_max(&v, rows, cols, half as f32, 0.0);
+            let quarter = turned_square_maxima(&v, rows, cols, half as f32, &[0.0]).remove(0);
             assert_eq!(quarter, box_max(&v, rows, cols, half), "half {half}");
             let turned =
-                turned_square_max(&v, rows, cols, half as f32, std::f32::consts::FRAC_PI_2);
+                turned_square_maxima(&v, rows, cols, half as f32, &[std::f32::consts::FRAC_PI_2])
+                    .remove(0);
             assert_eq!(turned, quarter, "a quarter turn is the same square");
         }
         let mut spike = vec![0f32; rows * cols];
         spike[4 * cols + 5] = 1.0;
-        let d = turned_square_max(&spike, rows, cols, 2.2, std::f32::consts::FRAC_PI_4);
+        let d =
+            turned_square_maxima(&spike, rows, cols, 2.2, &[std::f32::consts::FRAC_PI_4]).remove(0);
         for r in 0..rows {
             for c in 0..cols {
                 // Turned 45°, the square of half-side 2.2 is the diamond |dr| + |dc| <= 3.1.
