@@ -259,11 +259,11 @@ struct PushRuns {
 }
 
 impl PushRuns {
-    /// The half-side of rotation k's square: the window's half-width across the path.
+    /// The half-side of rotation k's square: `reach_half_cells` across the path.
     fn square_half(p: &PushContact, k: usize, rotations: usize) -> usize {
         let th = k as f32 * std::f32::consts::TAU / rotations as f32;
         let across = th.sin().abs() + th.cos().abs();
-        ((p.window_half_cells as f32 / across).round() as usize).max(1)
+        ((p.reach_half_cells as f32 / across).round() as usize).max(1)
     }
 
     /// `top`: the heights' maximum over the `p.window_half_cells` window ([`box_max`]);
@@ -1175,6 +1175,7 @@ mod tests {
             push_radius_cells: 4,
             push_contact: Some(PushContact {
                 window_half_cells: 1,
+                reach_half_cells: 1,
                 clearance_m: 0.004,
                 length_cells: 4.0,
                 rise_m: 0.01,
@@ -1222,6 +1223,7 @@ mod tests {
             push_radius_cells: 20,
             push_contact: Some(PushContact {
                 window_half_cells: 5,
+                reach_half_cells: 5,
                 clearance_m: 0.004,
                 length_cells: 20.0,
                 rise_m: 0.01,
@@ -1345,6 +1347,35 @@ mod tests {
         }
     }
 
+    /// A narrower contact band keeps the oblique pushes that run into a block and drops
+    /// the one that would only graze its corner with the fingers' edge.
+    #[test]
+    fn an_oblique_push_grazing_a_corner_is_masked_with_a_narrow_contact_band() {
+        let (rows, cols) = (40, 40);
+        let d = boxes(rows, cols, &[(20..23, 20..23, 0.03)]);
+        let with = |reach_half_cells| ActionMaskParams {
+            rotations: 8,
+            push_radius_cells: 20,
+            push_contact: Some(PushContact {
+                window_half_cells: 5,
+                reach_half_cells,
+                clearance_m: 0.004,
+                length_cells: 20.0,
+                rise_m: 0.01,
+                footprint_half_cells: 0.0,
+            }),
+            ..P
+        };
+        let wide = ActionMask::new(&d, rows, cols, &with(5));
+        let narrow = ActionMask::new(&d, rows, cols, &with(3));
+        // k = 1, along (1, 1)/√2: from (8, 16) the line passes the corner (20, 22) 4.2
+        // cells off, from (8, 13) 2.1 cells off.
+        assert!(wide.allows(false, 1, 8, 16) && wide.allows(false, 1, 8, 13));
+        assert!(!narrow.allows(false, 1, 8, 16));
+        assert!(narrow.allows(false, 1, 8, 13));
+        assert!(narrow.allows(false, 1, 10, 10), "straight at it");
+    }
+
     /// A push whose pixel is clear of a block by the window but whose turned finger
     /// footprint reaches it: the guarded descent stops on the block, and the push rides
     /// over it.
@@ -1357,6 +1388,7 @@ mod tests {
             push_radius_cells: 6,
             push_contact: Some(PushContact {
                 window_half_cells: 2,
+                reach_half_cells: 2,
                 clearance_m: 0.004,
                 length_cells: 6.0,
                 rise_m: 0.01,

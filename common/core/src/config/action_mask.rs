@@ -163,13 +163,14 @@ pub struct PushChain {
 /// fingertip starts at the highest cell of the `window_half_cells` window around its
 /// pixel plus `clearance_m`, and runs `length_cells` along (cos θ, sin θ) at that
 /// height: a push starting on or beside an object rides over it. The mask keeps the
-/// pushes whose path (the window's width across it) meets a cell at least `rise_m`
-/// above the fingertip. The fingertip's start is also at least as high as the highest
-/// cell under the closed fingers' square of half-side `footprint_half_cells` turned by
-/// θ (0: the window alone), where its guarded descent stops.
+/// pushes whose path (`reach_half_cells` each side of its centre line) meets a cell at
+/// least `rise_m` above the fingertip. The fingertip's start is also at least as high as
+/// the highest cell under the closed fingers' square of half-side `footprint_half_cells`
+/// turned by θ (0: the window alone), where its guarded descent stops.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PushContact {
     pub window_half_cells: usize,
+    pub reach_half_cells: usize,
     pub clearance_m: f32,
     pub length_cells: f32,
     pub rise_m: f32,

@@ -288,6 +288,14 @@ pub struct PushGraspSimConfig {
     /// 67.5° had started 1–1.6 cm from packed long blocks and changed nothing, three
     /// times in a row (docs/results/push-grasp.md).
     pub mask_push_footprint: f64,
+    /// With `mask_push_min_contact`: how far either side of a push's centre line the
+    /// object it meets may lie (metres; not in REFERENCE, 0.01: the fingers' whole
+    /// half-width). The closed fingers reach 1 cm each side (`push_window_half_cells`);
+    /// an object met only by their outer 4 mm is grazed, and a push that runs beside a
+    /// face, parallel to it, slides along it and moves nothing. 0.006: of the logged
+    /// arrangement pushes of one trained seed that changed nothing, 79 of 98 are
+    /// masked, of those that changed the scene 21 of 721 (docs/results/push-grasp.md).
+    pub mask_push_contact_half_width: f64,
     /// When no grasp on an object has room for the fingers, allow grasps at pixels off
     /// the objects whose closing span meets an object on both sides of the pixel and
     /// whose fingers (without the margin) land free: a ring, cup or cross grasped
@@ -401,6 +409,7 @@ impl Default for PushGraspSimConfig {
             mask_push_edge_chain: true,
             mask_push_min_contact: 0.01,
             mask_push_footprint: 0.0115,
+            mask_push_contact_half_width: 0.006,
             mask_enclosing_grasps: false,
             mask_part_grasps: true,
             mask_part_grasp_margin: 0.003,
@@ -492,6 +501,9 @@ impl PushGraspSimConfig {
                 length_cells: (self.push_length / self.heightmap_resolution) as f32,
                 rise_m: self.mask_push_min_contact as f32,
                 footprint_half_cells: (self.mask_push_footprint / self.heightmap_resolution) as f32,
+                reach_half_cells: ((self.mask_push_contact_half_width / self.heightmap_resolution)
+                    .round() as usize)
+                    .max(1),
             }),
         })
     }
@@ -578,6 +590,12 @@ impl PushGraspSimConfig {
         }
         if !(self.mask_push_footprint >= 0.0 && self.mask_push_footprint <= 0.05) {
             return Err(bad("mask_push_footprint", "must be in [0, 0.05] m"));
+        }
+        if !(self.mask_push_contact_half_width > 0.0 && self.mask_push_contact_half_width <= 0.05) {
+            return Err(bad(
+                "mask_push_contact_half_width",
+                "must be in (0, 0.05] m",
+            ));
         }
         if !(self.mask_push_min_contact >= 0.0 && self.mask_push_min_contact <= 0.2) {
             return Err(bad("mask_push_min_contact", "must be in [0, 0.2] m"));
