@@ -289,12 +289,15 @@ pub struct PushGraspSimConfig {
     /// times in a row (docs/results/push-grasp.md).
     pub mask_push_footprint: f64,
     /// With `mask_push_min_contact`: how far either side of a push's centre line the
-    /// object it meets may lie (metres; not in REFERENCE, 0.01: the fingers' whole
-    /// half-width). The closed fingers reach 1 cm each side (`push_window_half_cells`);
-    /// an object met only by their outer 4 mm is grazed, and a push that runs beside a
-    /// face, parallel to it, slides along it and moves nothing. 0.006: of the logged
-    /// arrangement pushes of one trained seed that changed nothing, 79 of 98 are
-    /// masked, of those that changed the scene 21 of 721 (docs/results/push-grasp.md).
+    /// object it meets may lie (metres; not in REFERENCE; default 0.01, the fingers'
+    /// whole half-width). The closed fingers reach 1 cm each side
+    /// (`push_window_half_cells`); an object met only by their outer 4 mm is grazed, and
+    /// a push that runs beside a face, parallel to it, slides along it and moves
+    /// nothing. At 0.006 the mask forbids 79 of the 98 logged arrangement pushes of one
+    /// trained seed that changed nothing, and 21 of the 721 that changed the scene; but
+    /// two seeds trained with it completed 28 and 29 of 30 random-clutter runs, against
+    /// 30 for each of three without it, so the default stays at the whole half-width
+    /// (docs/results/push-grasp.md).
     pub mask_push_contact_half_width: f64,
     /// When no grasp on an object has room for the fingers, allow grasps at pixels off
     /// the objects whose closing span meets an object on both sides of the pixel and
@@ -409,7 +412,7 @@ impl Default for PushGraspSimConfig {
             mask_push_edge_chain: true,
             mask_push_min_contact: 0.01,
             mask_push_footprint: 0.0115,
-            mask_push_contact_half_width: 0.006,
+            mask_push_contact_half_width: 0.01,
             mask_enclosing_grasps: false,
             mask_part_grasps: true,
             mask_part_grasp_margin: 0.003,
