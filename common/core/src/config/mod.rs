@@ -1277,6 +1277,29 @@ mod tests {
         assert_eq!(parsed, Config::default());
     }
 
+    /// The default push contact band is the push window's half-width, and the option
+    /// turns into cells as documented.
+    #[test]
+    fn push_contact_band_in_cells() {
+        let sim = PushGraspSimConfig::default();
+        let band = |sim: &PushGraspSimConfig| {
+            sim.action_mask_params()
+                .and_then(|p| p.push_contact)
+                .map(|c| (c.window_half_cells, c.reach_half_cells))
+        };
+        assert_eq!(band(&sim), Some((5, 5)));
+        let narrow = PushGraspSimConfig {
+            mask_push_contact_half_width: 0.006,
+            ..sim.clone()
+        };
+        assert_eq!(band(&narrow), Some((5, 3)));
+        let bad = PushGraspSimConfig {
+            mask_push_contact_half_width: 0.0,
+            ..sim
+        };
+        assert!(bad.validate().is_err());
+    }
+
     fn leaf_keys(prefix: &str, t: &toml::Table, out: &mut Vec<String>) {
         for (k, v) in t {
             let path = if prefix.is_empty() {
