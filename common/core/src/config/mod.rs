@@ -294,7 +294,7 @@ pub struct PushGraspSimConfig {
     /// (`push_window_half_cells`); an object met only by their outer 4 mm is grazed, and
     /// a push that runs beside a face, parallel to it, slides along it and moves
     /// nothing. At 0.006 the mask forbids 79 of the 98 logged arrangement pushes of one
-    /// trained seed that changed nothing, and 21 of the 721 that changed the scene; but
+    /// trained seed that changed nothing, and 21 of the 718 that changed the scene; but
     /// two seeds trained with it completed 28 and 29 of 30 random-clutter runs, against
     /// 30 for each of three without it, so the default stays at the whole half-width
     /// (docs/results/push-grasp.md).
