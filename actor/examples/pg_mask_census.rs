@@ -17,7 +17,8 @@
 //! `MOVED=1` also prints how far each block moved in every push. `SWEEP=RUN:ROW:COL[:STEP]`
 //! instead pushes from that cell at every rotation, each on a fresh copy of run RUN's
 //! scene after its first STEP logged actions (0 when left out), and prints the blocks'
-//! moves.
+//! moves, the objects left and the heights around the cell; `DUMP=FILE` also writes
+//! that heightmap as little-endian f32, row by row.
 use armada_actor::eval::{perturbed, test_sim};
 use armada_actor::tasks::push_grasp::{PgAction, PushGraspEnv, Scenario};
 use armada_core::config::{Config, PushGraspSimConfig};
@@ -132,10 +133,14 @@ fn main() -> Result<(), Error> {
             .take(step)
             .map(logged)
             .collect::<Result<_, _>>()?;
-        let mut env = scene_of(run)?;
-        for a in &before_step {
-            env.step(a)?;
-        }
+        let scene_at_step = || -> Result<PushGraspEnv, Error> {
+            let mut env = scene_of(run)?;
+            for a in &before_step {
+                env.step(a)?;
+            }
+            Ok(env)
+        };
+        let env = scene_at_step()?;
         let cell = |p: &[f32; 3], lim: [f64; 2], v: usize| {
             (p[v] as f64 - lim[0]) / sim.heightmap_resolution
         };
@@ -178,10 +183,7 @@ fn main() -> Result<(), Error> {
             println!("  {}", line.join(""));
         }
         for k in 0..sim.num_rotations {
-            let mut env = scene_of(run)?;
-            for a in &before_step {
-                env.step(a)?;
-            }
+            let mut env = scene_at_step()?;
             let before = positions(&env);
             let a = PgAction {
                 primitive: Primitive::Push,
