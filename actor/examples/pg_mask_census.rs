@@ -5,7 +5,8 @@
 //! `armada eval --seed SEED --scenario SCENARIO --runs N` (SEED 11 when left out), run
 //! with the default `eval.push-grasp` perturbation and mask. SCENARIO `random:N` or
 //! `novel:N` stands for `--random N` or `--novel N`. Each action prints as
-//! `[P]` (the mask was push-only), `p` or `g` and its rotation, then `c` (the scene
+//! `[P]` (the mask was push-only) or `(N)` (its N grasp regions,
+//! [`ActionMask::grasp_regions`]), `p` or `g` and its rotation, then `c` (the scene
 //! changed) or `-`, and `S` for a successful grasp; `!` marks an action whose replayed
 //! change differs from the logged one.
 //!
@@ -231,10 +232,15 @@ fn main() -> Result<(), Error> {
                     moves(&before, &positions(&env))
                 );
             }
+            let regions = mask.grasp_regions();
             line += &format!(
                 " {}{}{}{}:{}{}{}",
                 if alt_allows == Some(false) { "x" } else { "" },
-                if mask.push_only() { "[P]" } else { "" },
+                if mask.push_only() {
+                    "[P]".to_string()
+                } else {
+                    format!("({regions})")
+                },
                 if grasp { "g" } else { "p" },
                 a.rotation,
                 if o.change { "c" } else { "-" },

@@ -197,7 +197,10 @@ impl Dqn {
         let made_room =
             e.push_only && e.reward >= 0.0 && e.next_mask.as_ref().is_some_and(|m| !m.push_only());
         let reward = if made_room && !self.cfg.push_rewards {
-            reward + self.cfg.room_reward
+            // More for each further block it frees, up to the cap.
+            let regions = e.next_mask.as_ref().map_or(1, |m| m.grasp_regions());
+            let extra = regions.clamp(1, self.cfg.room_reward_max_regions as usize) - 1;
+            reward + self.cfg.room_reward + self.cfg.room_reward_per_region * extra as f32
         } else {
             reward
         };
@@ -646,7 +649,7 @@ mod tests {
     }
 
     /// A push from packed blocks (push-only mask) to a scene where a grasp has room
-    /// earns the room reward; one that leaves the scene packed, or pushed something out,
+    /// earns the room reward, and more for each further block with room; one that leaves the scene packed, or pushed something out,
     /// does not.
     #[test]
     fn pushes_that_make_room_for_a_grasp_earn_the_room_reward() {
@@ -704,6 +707,26 @@ mod tests {
         );
         let y = dqn.target(&e).unwrap();
         assert!((y - (0.5 + future(&dqn, &e))).abs() < 1e-5, "{y}");
+        // A push that frees two blocks earns one region's more.
+        let mut depth = vec![0.0f32; 32 * 32];
+        for (r0, c0) in [(5, 5), (20, 20)] {
+            for r in r0..r0 + 6 {
+                depth[r * 32 + c0..r * 32 + c0 + 6].fill(0.04);
+            }
+        }
+        let mut two = item(4, false, 0.0, false);
+        two.transition.obs = packed.clone();
+        two.transition.next_obs = Arc::new(Observation::PushGrasp(HeightmapObs::pack(
+            32,
+            32,
+            &vec![30u8; 32 * 32 * 3],
+            &depth,
+            true,
+        )));
+        let e = dqn.expand(&two).unwrap();
+        assert_eq!(e.next_mask.as_ref().unwrap().grasp_regions(), 2);
+        let y = dqn.target(&e).unwrap();
+        assert!((y - (0.75 + future(&dqn, &e))).abs() < 1e-5, "{y}");
         // Still packed after the push: no room reward.
         it.transition.next_obs = packed;
         let e = dqn.expand(&it).unwrap();

@@ -51,6 +51,8 @@ pub struct ActionMask {
     push: Vec<bool>,
     any_grasp: bool,
     any_push: bool,
+    /// No grasp left room for the fingers and the grasp mask fell back to the objects.
+    blocked: bool,
     push_only: bool,
 }
 
@@ -977,6 +979,7 @@ impl ActionMask {
             cols,
             any_grasp: grasp.iter().any(|&g| g),
             any_push,
+            blocked,
             push_only: blocked && any_push && p.blocked == BlockedGrasps::Push,
             grasp,
             push,
@@ -1029,6 +1032,54 @@ impl ActionMask {
     /// object, for policies that only grasp.
     pub fn push_only(&self) -> bool {
         self.push_only
+    }
+
+    /// Separate places a grasp has room: the 8-connected regions of the cells where a
+    /// grasp at some rotation leaves room for the fingers (one per graspable block,
+    /// roughly; 0 when no grasp has room and the grasp mask fell back to the objects).
+    pub fn grasp_regions(&self) -> usize {
+        if self.blocked || !self.any_grasp {
+            return 0;
+        }
+        let n = self.rows * self.cols;
+        let mut open: Vec<bool> = vec![false; n];
+        for (j, &g) in self.grasp.iter().enumerate() {
+            open[j % n] |= g;
+        }
+        let mut regions = 0;
+        let mut stack = Vec::new();
+        for start in 0..n {
+            if !open[start] {
+                continue;
+            }
+            regions += 1;
+            open[start] = false;
+            stack.push(start);
+            while let Some(i) = stack.pop() {
+                let (r, c) = ((i / self.cols) as i64, (i % self.cols) as i64);
+                for (dr, dc) in [
+                    (-1, -1),
+                    (-1, 0),
+                    (-1, 1),
+                    (0, -1),
+                    (0, 1),
+                    (1, -1),
+                    (1, 0),
+                    (1, 1),
+                ] {
+                    let (nr, nc) = (r + dr, c + dc);
+                    if nr < 0 || nc < 0 || nr >= self.rows as i64 || nc >= self.cols as i64 {
+                        continue;
+                    }
+                    let k = nr as usize * self.cols + nc as usize;
+                    if open[k] {
+                        open[k] = false;
+                        stack.push(k);
+                    }
+                }
+            }
+        }
+        regions
     }
 
     /// Valid grasp actions, summed over rotations (for pictures and tests).
@@ -1631,6 +1682,28 @@ mod tests {
         let m = ActionMask::new(&d, rows, cols, &p);
         assert!(m.allows(true, 0, 22, 14) && m.allows(true, 2, 22, 15));
         assert!(!m.allows(true, 1, 22, 14) && !m.allows(true, 3, 22, 15));
+    }
+
+    /// Each block with room for the fingers is one grasp region; a mask that fell back
+    /// to the objects has none.
+    #[test]
+    fn grasp_regions_count_the_blocks_a_grasp_has_room_for() {
+        let (rows, cols) = (30, 60);
+        let p = ActionMaskParams {
+            rotations: 4,
+            fingers: Some(F),
+            ..P
+        };
+        let one = boxes(rows, cols, &[(13..17, 10..14, 0.04)]);
+        assert_eq!(ActionMask::new(&one, rows, cols, &p).grasp_regions(), 1);
+        let two = boxes(
+            rows,
+            cols,
+            &[(13..17, 10..14, 0.04), (13..17, 40..44, 0.04)],
+        );
+        assert_eq!(ActionMask::new(&two, rows, cols, &p).grasp_regions(), 2);
+        let packed = vec![0.03f32; 12 * 12];
+        assert_eq!(ActionMask::new(&packed, 12, 12, &p).grasp_regions(), 0);
     }
 
     /// No grasp with room for the fingers: the mask falls back to the object cells.

@@ -169,6 +169,15 @@ pub struct DqnConfig {
     /// the pushes that grasps need and no others, where without it a push's label is
     /// only γ·max Q(s′) of a grasp network that may not have learned yet.
     pub room_reward: f32,
+    /// Added to the room reward for each grasp region of s′ beyond the first, up to
+    /// `room_reward_max_regions` regions (`armada_nets::ActionMask::grasp_regions`:
+    /// the separate places a grasp has room, about one per graspable block). Not in
+    /// REFERENCE (0: off): among the pushes that make room it pays those that free
+    /// several blocks at once (the middle of three packed slabs pushed out frees all
+    /// three; an outer one pushed away frees one and leaves two packed), the pushes
+    /// that arrangements' action efficiency needs.
+    pub room_reward_per_region: f32,
+    pub room_reward_max_regions: u32,
     /// Drop the future term when a step neither changed the scene nor grasped
     /// (docs/reference.md §5).
     pub future_only_on_change: bool,
@@ -208,6 +217,8 @@ impl Default for DqnConfig {
             grasp_symmetry: true,
             push_rewards: false,
             room_reward: 0.5,
+            room_reward_per_region: 0.25,
+            room_reward_max_regions: 3,
             future_only_on_change: true,
             failed_grasp_future: true,
             target_network: false,
@@ -260,6 +271,18 @@ impl LearnerConfig {
             return Err(bad(
                 "push-grasp.momentum",
                 "momentum in [0, 1), weight decay ≥ 0",
+            ));
+        }
+        if !(0.0..=10.0).contains(&d.room_reward_per_region) {
+            return Err(bad(
+                "push-grasp.room_reward_per_region",
+                "must be in [0, 10]",
+            ));
+        }
+        if !(1..=64).contains(&d.room_reward_max_regions) {
+            return Err(bad(
+                "push-grasp.room_reward_max_regions",
+                "must be in [1, 64]",
             ));
         }
         if !(0.0..=10.0).contains(&d.room_reward) {
