@@ -649,8 +649,8 @@ mod tests {
     }
 
     /// A push from packed blocks (push-only mask) to a scene where a grasp has room
-    /// earns the room reward, and more for each further block with room; one that leaves the scene packed, or pushed something out,
-    /// does not.
+    /// earns the room reward, and more for each further block with room; one that
+    /// leaves the scene packed, or pushed something out, does not.
     #[test]
     fn pushes_that_make_room_for_a_grasp_earn_the_room_reward() {
         use armada_core::config::{BlockedGrasps, FingerCheck};

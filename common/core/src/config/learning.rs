@@ -177,6 +177,7 @@ pub struct DqnConfig {
     /// three; an outer one pushed away frees one and leaves two packed), the pushes
     /// that arrangements' action efficiency needs.
     pub room_reward_per_region: f32,
+    /// Grasp regions beyond which a push earns no more (1: the room reward alone).
     pub room_reward_max_regions: u32,
     /// Drop the future term when a step neither changed the scene nor grasped
     /// (docs/reference.md §5).
