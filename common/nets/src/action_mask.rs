@@ -1057,24 +1057,14 @@ impl ActionMask {
             stack.push(start);
             while let Some(i) = stack.pop() {
                 let (r, c) = ((i / self.cols) as i64, (i % self.cols) as i64);
-                for (dr, dc) in [
-                    (-1, -1),
-                    (-1, 0),
-                    (-1, 1),
-                    (0, -1),
-                    (0, 1),
-                    (1, -1),
-                    (1, 0),
-                    (1, 1),
-                ] {
-                    let (nr, nc) = (r + dr, c + dc);
-                    if nr < 0 || nc < 0 || nr >= self.rows as i64 || nc >= self.cols as i64 {
-                        continue;
-                    }
-                    let k = nr as usize * self.cols + nc as usize;
-                    if open[k] {
-                        open[k] = false;
-                        stack.push(k);
+                // The 3 × 3 block around i; i itself is already closed.
+                for nr in (r - 1).max(0)..=(r + 1).min(self.rows as i64 - 1) {
+                    for nc in (c - 1).max(0)..=(c + 1).min(self.cols as i64 - 1) {
+                        let k = nr as usize * self.cols + nc as usize;
+                        if open[k] {
+                            open[k] = false;
+                            stack.push(k);
+                        }
                     }
                 }
             }
