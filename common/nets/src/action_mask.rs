@@ -1110,7 +1110,19 @@ impl QMaps {
 
     /// The greedy action: push where the mask is push-only or the best push beats the
     /// best grasp, else grasp; with its (value, rotation, row, col) among the allowed.
+    /// A primitive the mask allows nowhere (its map falls back to every pixel) does not
+    /// compete with one it allows somewhere: its values off the objects were never
+    /// trained, and a push from one of them changes nothing (a block half out of the
+    /// map that no allowed push can move, then the argmax push over the whole map).
     pub fn best_action(&self, mask: Option<&ActionMask>) -> (bool, (f32, usize, usize, usize)) {
+        if let Some(m) = mask {
+            if m.any_grasp && !m.any_push {
+                return (true, self.best(true, mask));
+            }
+            if m.any_push && !m.any_grasp {
+                return (false, self.best(false, mask));
+            }
+        }
         let push = self.best(false, mask);
         if mask.is_some_and(ActionMask::push_only) {
             return (false, push);
@@ -1949,6 +1961,43 @@ mod tests {
         assert_eq!(maps.best(true, Some(&m)), (1.0, 1, 5, 7));
         assert_eq!(maps.best_value(Some(&m)), 1.0);
         assert_eq!(maps.best_value(None), 5.0);
+    }
+
+    /// No push ends inside the map (a push longer than the map): the push mask falls
+    /// back to every pixel, and the greedy action is the best allowed grasp however
+    /// high the pushes' values are.
+    #[test]
+    fn a_primitive_the_mask_allows_nowhere_does_not_compete() {
+        let (r, h, w) = (2, 10, 12);
+        let mut grasp = vec![0.0; r * h * w];
+        grasp[(h + 5) * w + 7] = 1.0; // rotation 1, on the block
+        let maps = QMaps {
+            rotations: r,
+            rows: h,
+            cols: w,
+            push: vec![9.0; r * h * w],
+            grasp,
+        };
+        let long = ActionMaskParams {
+            push_edge: Some(PushEdge {
+                length_cells: 20.0,
+                margin_cells: 1.0,
+                chain: None,
+            }),
+            ..P
+        };
+        let m = ActionMask::new(&block(), h, w, &long);
+        assert_eq!(m.push_cells(), 0);
+        assert!(
+            m.allows(false, 0, 0, 0),
+            "the push mask falls back to the map"
+        );
+        assert_eq!(maps.best_action(Some(&m)), (true, (1.0, 1, 5, 7)));
+        assert_eq!(maps.best_value(Some(&m)), 1.0);
+        // With pushes allowed near the block, the higher push wins as before.
+        let m = ActionMask::new(&block(), h, w, &P);
+        assert!(!maps.best_action(Some(&m)).0);
+        assert_eq!(maps.best_value(Some(&m)), 9.0);
     }
 
     /// A per-rotation grasp mask: the larger Q at rotation 0 is not allowed there.
