@@ -5,7 +5,7 @@
 //!   heightmaps, actions (primitive, rotation, row, column);
 //! - [`PickPlaceCore`]: the pick-place scene; observations are the policy image and the
 //!   26-d state, actions 7 numbers in [-1, 1];
-//! - [`PickPlaceVecCore`]: N pick-place scenes stepped on N threads at once.
+//! - [`PickPlaceVecCore`]: N pick-place scenes stepped together, one thread per core.
 //!
 //! Observations leave Rust as NumPy arrays that own their buffers (copied once out of
 //! the environment, never again on the Python side), and every physics step runs with

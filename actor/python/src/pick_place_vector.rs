@@ -1,9 +1,10 @@
 //! N pick-place scenes stepped together, one Rust thread per core, the GIL released.
 
-use crate::pick_place::info_dict;
 use crate::{config, lock};
 use armada_core::config::PickPlaceSimConfig;
-use armada_envs::tasks::pick_place::{ACTION_DIM, PickPlaceEnv, PpObservation, PpStep, STATE_DIM};
+use armada_envs::tasks::pick_place::{
+    ACTION_DIM, PickPlaceEnv, PpObservation, PpStep, STATE_DIM, StepInfo,
+};
 use numpy::{
     IntoPyArray, PyArray1, PyArray2, PyArray4, PyArrayMethods, PyReadonlyArray2,
     PyUntypedArrayMethods,
@@ -16,15 +17,43 @@ use std::sync::Mutex;
 /// Images (n, side, side, 3) and states (n, 26).
 type Observations<'py> = (Bound<'py, PyArray4<u8>>, Bound<'py, PyArray2<f32>>);
 
-/// Images (n, side, side, 3), states (n, 26), rewards, terminated, truncated, infos.
+/// Images (n, side, side, 3), states (n, 26), rewards, terminated, truncated, and the
+/// infos as one array per key.
 type Batch<'py> = (
     Bound<'py, PyArray4<u8>>,
     Bound<'py, PyArray2<f32>>,
     Bound<'py, PyArray1<f64>>,
     Bound<'py, PyArray1<bool>>,
     Bound<'py, PyArray1<bool>>,
-    Vec<Bound<'py, PyDict>>,
+    Bound<'py, PyDict>,
 );
+
+/// The scenes' step infos as one array per key, in scene order (Gymnasium's vector
+/// convention): the keys of [`crate::pick_place::info_dict`], integers as int64 and
+/// flags as bool, as `np.array` would make them of the scenes' dicts.
+fn info_arrays<'a, 'py>(
+    py: Python<'py>,
+    infos: impl ExactSizeIterator<Item = &'a StepInfo> + Clone,
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    let ints = |f: fn(&StepInfo) -> i64| infos.clone().map(f).collect::<Vec<i64>>();
+    let flags = |f: fn(&StepInfo) -> bool| infos.clone().map(f).collect::<Vec<bool>>();
+    d.set_item("stage", ints(|i| i.stage as i64).into_pyarray(py))?;
+    d.set_item("max_stage", ints(|i| i.max_stage as i64).into_pyarray(py))?;
+    d.set_item("is_success", flags(|i| i.success).into_pyarray(py))?;
+    d.set_item("grasps", ints(|i| i.grasps as i64).into_pyarray(py))?;
+    d.set_item("delivered", ints(|i| i.delivered as i64).into_pyarray(py))?;
+    d.set_item("lost", ints(|i| i.lost as i64).into_pyarray(py))?;
+    let lift: Vec<f64> = infos.clone().map(|i| i.lift_height).collect();
+    d.set_item("lift_height", lift.into_pyarray(py))?;
+    d.set_item("steps", ints(|i| i.steps as i64).into_pyarray(py))?;
+    d.set_item(
+        "scripted_steps",
+        ints(|i| i.scripted_steps as i64).into_pyarray(py),
+    )?;
+    d.set_item("unstable", flags(|i| i.unstable).into_pyarray(py))?;
+    Ok(d)
+}
 
 /// `n` pick-place scenes (`armada.vector.PickPlaceVectorEnv` wraps it). A scene whose
 /// episode ended is reset by the next `step`, which returns its first observation
@@ -40,42 +69,46 @@ pub struct PickPlaceVecCore {
 }
 
 impl PickPlaceVecCore {
-    /// `f(i, scene i)` for every scene, the GIL released: the scenes split into one
-    /// contiguous share per core (`std::thread::available_parallelism`), each share
-    /// stepped on its own scoped thread (no more threads than cores compete).
+    /// `f(i, scene i)` for every scene, the GIL released, on one thread per core
+    /// (`std::thread::available_parallelism`, the calling thread one of them): each
+    /// thread takes the next scene not yet taken, so a scene that resets or meets many
+    /// contacts holds up one thread, not the share of scenes behind it.
     fn on_threads<R: Send>(
         &self,
         py: Python<'_>,
         f: impl Fn(usize, &mut PickPlaceEnv) -> R + Sync,
     ) -> PyResult<Vec<R>> {
         let mut guards = self.envs.iter().map(lock).collect::<PyResult<Vec<_>>>()?;
+        let n = guards.len();
+        let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+        let helpers = cores.min(n).saturating_sub(1);
         let mut envs: Vec<&mut PickPlaceEnv> = guards.iter_mut().map(|g| &mut **g).collect();
-        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-        let share = envs.len().div_ceil(cores).max(1);
-        let f = &f;
-        py.detach(|| {
+        let next = Mutex::new(envs.iter_mut().enumerate());
+        let work = || {
+            let mut done = Vec::new();
+            loop {
+                let Some((i, env)) = next.lock().ok().and_then(|mut it| it.next()) else {
+                    return done;
+                };
+                done.push((i, f(i, env)));
+            }
+        };
+        let results = py.detach(|| {
             std::thread::scope(|s| {
-                let handles: Vec<_> = envs
-                    .chunks_mut(share)
-                    .enumerate()
-                    .map(|(c, chunk)| {
-                        s.spawn(move || {
-                            chunk
-                                .iter_mut()
-                                .enumerate()
-                                .map(|(j, env)| f(c * share + j, env))
-                                .collect::<Vec<R>>()
-                        })
-                    })
-                    .collect();
-                let mut out = Vec::with_capacity(handles.len() * share);
+                let handles: Vec<_> = (0..helpers).map(|_| s.spawn(work)).collect();
+                let mut all = work();
                 for h in handles {
-                    out.extend(h.join().map_err(|_| "an environment panicked")?);
+                    all.extend(h.join().map_err(|_| "an environment panicked")?);
                 }
-                Ok::<_, &str>(out)
+                Ok::<_, &str>(all)
             })
-        })
-        .map_err(PyRuntimeError::new_err)
+        });
+        let mut results = results.map_err(PyRuntimeError::new_err)?;
+        if results.len() != n {
+            return Err(PyRuntimeError::new_err("a scene was not stepped"));
+        }
+        results.sort_unstable_by_key(|(i, _)| *i);
+        Ok(results.into_iter().map(|(_, r)| r).collect())
     }
 
     /// The scenes' observations as one image array and one state array.
@@ -182,8 +215,7 @@ impl PickPlaceVecCore {
             },
             None => env.step(&acts[i]),
         })?;
-        let (mut rewards, mut terminated, mut truncated, mut infos) =
-            (vec![], vec![], vec![], vec![]);
+        let (mut rewards, mut terminated, mut truncated) = (vec![], vec![], vec![]);
         for (i, st) in steps.iter().enumerate() {
             rewards.push(st.reward);
             terminated.push(st.done && !st.truncated());
@@ -192,8 +224,8 @@ impl PickPlaceVecCore {
                 self.next_seed[i] = self.next_seed[i].wrapping_add(1);
             }
             self.ended[i] = st.done;
-            infos.push(info_dict(py, &st.info)?);
         }
+        let infos = info_arrays(py, steps.iter().map(|s| &s.info))?;
         let (images, states) = self.stack(py, steps.iter().map(|s| &s.observation))?;
         Ok((
             images,

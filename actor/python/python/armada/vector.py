@@ -14,7 +14,8 @@ from .envs import _overrides
 
 
 class PickPlaceVectorEnv(VectorEnv):
-    """``n`` pick-place scenes, each step run on ``n`` Rust threads with the GIL released.
+    """``n`` pick-place scenes, each step run on one Rust thread per core with the GIL
+    released (each thread takes the next scene not yet stepped).
 
     Gymnasium's vector API with next-step autoreset: the step after an episode ended
     returns that scene's first observation of a new episode (reward 0). ``infos`` holds
@@ -63,6 +64,5 @@ class PickPlaceVectorEnv(VectorEnv):
 
     def step(self, actions):
         a = np.ascontiguousarray(actions, dtype=np.float32).reshape(self.num_envs, -1)
-        images, states, rewards, terminated, truncated, infos = self._core.step(a)
-        info = {k: np.array([i[k] for i in infos]) for k in infos[0]}
+        images, states, rewards, terminated, truncated, info = self._core.step(a)
         return {"image": images, "state": states}, rewards, terminated, truncated, info
