@@ -12,6 +12,8 @@ use numpy::{
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
+use rayon::prelude::*;
+use std::panic::AssertUnwindSafe;
 use std::sync::Mutex;
 
 /// Images (n, side, side, 3) and states (n, 26).
@@ -66,49 +68,38 @@ pub struct PickPlaceVecCore {
     ended: Vec<bool>,
     /// Seed of each scene's next reset.
     next_seed: Vec<u64>,
+    /// The threads that step the scenes.
+    pool: rayon::ThreadPool,
 }
 
 impl PickPlaceVecCore {
-    /// `f(i, scene i)` for every scene, the GIL released, on one thread per core
-    /// (`std::thread::available_parallelism`, the calling thread one of them): each
-    /// thread takes the next scene not yet taken, so a scene that resets or meets many
-    /// contacts holds up one thread, not the share of scenes behind it.
+    /// `f(i, scene i)` for every scene, the GIL released, on the scenes' own thread pool
+    /// (one thread per core, at most one per scene, kept for the life of the vector
+    /// env). Threads that live across steps keep their allocator caches (a thread
+    /// spawned for every step starts each one with empty ones), and the camera's rows
+    /// run on the same pool, so a scene that resets or meets many contacts holds up
+    /// no thread while the others idle.
     fn on_threads<R: Send>(
         &self,
         py: Python<'_>,
         f: impl Fn(usize, &mut PickPlaceEnv) -> R + Sync,
     ) -> PyResult<Vec<R>> {
         let mut guards = self.envs.iter().map(lock).collect::<PyResult<Vec<_>>>()?;
-        let n = guards.len();
-        let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
-        let helpers = cores.min(n).saturating_sub(1);
         let mut envs: Vec<&mut PickPlaceEnv> = guards.iter_mut().map(|g| &mut **g).collect();
-        let next = Mutex::new(envs.iter_mut().enumerate());
-        let work = || {
-            let mut done = Vec::new();
-            loop {
-                let Some((i, env)) = next.lock().ok().and_then(|mut it| it.next()) else {
-                    return done;
-                };
-                done.push((i, f(i, env)));
-            }
-        };
-        let results = py.detach(|| {
-            std::thread::scope(|s| {
-                let handles: Vec<_> = (0..helpers).map(|_| s.spawn(work)).collect();
-                let mut all = work();
-                for h in handles {
-                    all.extend(h.join().map_err(|_| "an environment panicked")?);
-                }
-                Ok::<_, &str>(all)
+        let stepped: Vec<Option<R>> = py.detach(|| {
+            self.pool.install(|| {
+                envs.par_iter_mut()
+                    .enumerate()
+                    .map(|(i, env)| {
+                        std::panic::catch_unwind(AssertUnwindSafe(|| f(i, env))).ok()
+                    })
+                    .collect()
             })
         });
-        let mut results = results.map_err(PyRuntimeError::new_err)?;
-        if results.len() != n {
-            return Err(PyRuntimeError::new_err("a scene was not stepped"));
-        }
-        results.sort_unstable_by_key(|(i, _)| *i);
-        Ok(results.into_iter().map(|(_, r)| r).collect())
+        stepped
+            .into_iter()
+            .map(|r| r.ok_or_else(|| PyRuntimeError::new_err("an environment panicked")))
+            .collect()
     }
 
     /// The scenes' observations as one image array and one state array.
@@ -145,11 +136,18 @@ impl PickPlaceVecCore {
         let envs = (0..n)
             .map(|i| config::pick_place_env(&cfg, i as u64).map(Mutex::new))
             .collect::<PyResult<_>>()?;
+        let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(cores.min(n))
+            .thread_name(|i| format!("armada-vector-{i}"))
+            .build()
+            .map_err(|e| PyRuntimeError::new_err(format!("cannot start the scene threads: {e}")))?;
         Ok(Self {
             envs,
             cfg,
             ended: vec![false; n],
             next_seed: vec![0; n],
+            pool,
         })
     }
 

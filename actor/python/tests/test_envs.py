@@ -159,3 +159,29 @@ def test_the_vector_env_steps_every_scene_and_resets_ended_ones():
     # Standing still, every scene's episode is cut after 5 policy steps, twice in 14.
     assert ends == 2 * n, ends
     assert venv.observation_space.contains(obs)
+
+
+def test_the_vector_env_steps_each_scene_as_it_would_step_alone():
+    from armada import _native
+    from armada.vector import PickPlaceVectorEnv
+
+    n, steps = 5, 12
+    overrides = ["sim.pick-place.mode=pure", "sim.pick-place.object_source=ground-truth"]
+    venv = PickPlaceVectorEnv(
+        n, mode="pure", config={"sim.pick-place.object_source": "ground-truth"}
+    )
+    seeds = [21 + i for i in range(n)]
+    obs, _ = venv.reset(seed=seeds)
+    actions = np.random.default_rng(3).uniform(-1, 1, (steps, n, 7)).astype(np.float32)
+    alone = [_native.PickPlaceCore(overrides=overrides) for _ in range(n)]
+    for scene, seed in zip(alone, seeds):
+        scene.reset(seed)
+    for a in actions:
+        obs, rewards, terminated, truncated, _ = venv.step(a)
+        for i, scene in enumerate(alone):
+            # No episode ends within 12 steps, so no scene resets.
+            (image, state), reward, term, trunc, _ = scene.step(a[i])
+            assert not (term or trunc)
+            assert np.array_equal(obs["image"][i], image), i
+            assert np.array_equal(obs["state"][i], state), i
+            assert rewards[i] == reward and not terminated[i] and not truncated[i]

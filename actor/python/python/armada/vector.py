@@ -14,8 +14,8 @@ from .envs import _overrides
 
 
 class PickPlaceVectorEnv(VectorEnv):
-    """``n`` pick-place scenes, each step run on one Rust thread per core with the GIL
-    released (each thread takes the next scene not yet stepped).
+    """``n`` pick-place scenes, each step run with the GIL released on the env's own
+    Rust threads, one per core, which share the scenes and their camera rows.
 
     Gymnasium's vector API with next-step autoreset: the step after an episode ended
     returns that scene's first observation of a new episode (reward 0). ``infos`` holds

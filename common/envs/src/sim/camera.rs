@@ -197,73 +197,71 @@ impl Camera {
         let fixed: Vec<usize> = (0..rects.len()).filter(|&i| rays.is_fixed(i)).collect();
         let moving: Vec<usize> = (0..rects.len()).filter(|&i| !rays.is_fixed(i)).collect();
         let bg = self.background.get_or_build(key, [u0, u1, v0, v1], || {
-            (v0..v1)
-                .into_par_iter()
-                .flat_map_iter(|v| {
-                    let vf = v as f32;
-                    let (rays, fixed) = (&rays, &fixed);
-                    (u0..u1).map(move |u| {
+            let background_row = |v: usize| {
+                let vf = v as f32;
+                (u0..u1)
+                    .map(|u| {
                         let uf = u as f32;
                         let here = fixed.iter().copied().filter(|&i| covers(i, uf, vf));
                         rays.cast_subset(&self.ray(uf, vf), MAX_RANGE, here)
                     })
-                })
+                    .collect::<Vec<_>>()
+            };
+            map_rows(v0..v1, background_row)
+                .into_iter()
+                .flatten()
                 .collect()
         });
-        let rows: Vec<(Vec<u8>, Vec<f32>, Vec<u32>)> = (0..h)
-            .into_par_iter()
-            .map(|v| {
-                let mut colour = vec![0u8; w * 3];
-                let mut depth = vec![0f32; w];
-                let mut ids = vec![0u32; w];
-                if v < v0 || v >= v1 {
-                    return (colour, depth, ids);
+        let rows: Vec<(Vec<u8>, Vec<f32>, Vec<u32>)> = map_rows(0..h, |v| {
+            let mut colour = vec![0u8; w * 3];
+            let mut depth = vec![0f32; w];
+            let mut ids = vec![0u32; w];
+            if v < v0 || v >= v1 {
+                return (colour, depth, ids);
+            }
+            let vf = v as f32;
+            let in_row: Vec<usize> = moving
+                .iter()
+                .copied()
+                .filter(|&i| rects[i][2] - 1.0 <= vf && vf <= rects[i][3] + 1.0)
+                .collect();
+            for u in u0..u1 {
+                if wanted.is_some_and(|m| !m[v * w + u]) {
+                    continue;
                 }
-                let vf = v as f32;
-                let in_row: Vec<usize> = moving
+                let uf = u as f32;
+                let here = in_row
                     .iter()
                     .copied()
-                    .filter(|&i| rects[i][2] - 1.0 <= vf && vf <= rects[i][3] + 1.0)
-                    .collect();
-                for u in u0..u1 {
-                    if wanted.is_some_and(|m| !m[v * w + u]) {
-                        continue;
-                    }
-                    let uf = u as f32;
-                    let here = in_row
-                        .iter()
-                        .copied()
-                        .filter(|&i| rects[i][0] - 1.0 <= uf && uf <= rects[i][1] + 1.0);
-                    let ray = self.ray(uf, vf);
-                    // The moving pieces, each no farther than the fixed ones' hit.
-                    let behind = bg.at(u, v);
-                    let limit = behind.map_or(MAX_RANGE, |(_, t, _)| t);
-                    let hit = rays.cast_subset(&ray, limit, here).or(behind);
-                    // With camera-z of the direction equal to 1, time of impact is z-depth.
-                    if let Some((handle, toi, normal)) = hit {
-                        depth[u] = toi;
-                        let id = scene.object_of(handle);
-                        ids[u] = id.unwrap_or(0);
-                        let base = id.and_then(|i| scene.object(i)).map_or(
-                            scene.look.backdrop,
-                            |o| match o.stripes {
-                                Some(s) => {
-                                    let hit = ray.origin + ray.dir * toi;
-                                    let local = scene.world.bodies[o.body]
-                                        .position()
-                                        .inverse_transform_point(hit);
-                                    s.colour_at(o.colour, local)
-                                }
-                                None => o.colour,
-                            },
-                        );
-                        let c = scene.look.shade(base, normal);
-                        colour[u * 3..u * 3 + 3].copy_from_slice(&c);
-                    }
+                    .filter(|&i| rects[i][0] - 1.0 <= uf && uf <= rects[i][1] + 1.0);
+                let ray = self.ray(uf, vf);
+                // The moving pieces, each no farther than the fixed ones' hit.
+                let behind = bg.at(u, v);
+                let limit = behind.map_or(MAX_RANGE, |(_, t, _)| t);
+                let hit = rays.cast_subset(&ray, limit, here).or(behind);
+                // With camera-z of the direction equal to 1, time of impact is z-depth.
+                if let Some((handle, toi, normal)) = hit {
+                    depth[u] = toi;
+                    let id = scene.object_of(handle);
+                    ids[u] = id.unwrap_or(0);
+                    let base = id
+                        .and_then(|i| scene.object(i))
+                        .map_or(scene.look.backdrop, |o| match o.stripes {
+                            Some(s) => {
+                                let hit = ray.origin + ray.dir * toi;
+                                let local = scene.world.bodies[o.body]
+                                    .position()
+                                    .inverse_transform_point(hit);
+                                s.colour_at(o.colour, local)
+                            }
+                            None => o.colour,
+                        });
+                    let c = scene.look.shade(base, normal);
+                    colour[u * 3..u * 3 + 3].copy_from_slice(&c);
                 }
-                (colour, depth, ids)
-            })
-            .collect();
+            }
+            (colour, depth, ids)
+        });
         let mut frame = RgbdFrame {
             width: self.width,
             height: self.height,
@@ -282,6 +280,22 @@ impl Camera {
             }
         }
         frame
+    }
+}
+
+/// `row(v)` for every row of `rows`, in order: on the current rayon pool when it has more
+/// than one thread, else on the calling thread. A one-thread pool would only hand every
+/// frame to its worker and back (Python's single environment under
+/// `RAYON_NUM_THREADS=1`, or the vector environment's threads all queueing on that one
+/// worker), which costs more than the rows' work.
+fn map_rows<T: Send>(
+    rows: std::ops::Range<usize>,
+    row: impl Fn(usize) -> T + Sync + Send,
+) -> Vec<T> {
+    if rayon::current_num_threads() > 1 {
+        rows.into_par_iter().map(row).collect()
+    } else {
+        rows.map(row).collect()
     }
 }
 
@@ -350,6 +364,33 @@ mod tests {
         let frame = cam.render(&scene, 0.0, &mut ChaCha8Rng::seed_from_u64(0));
         let hits = assert_equals_full_casts(&cam, &scene, &frame);
         assert!(hits > 1000, "{hits} block pixels");
+    }
+
+    /// A frame rendered on one thread (a one-thread pool: rows in order on the caller)
+    /// equals the frame rendered on a pool of three, colour, depth and ids, the kept
+    /// background included.
+    #[test]
+    fn one_thread_and_a_pool_render_the_same_frame() {
+        let cfg = PushGraspSimConfig::default();
+        let scene = Scenario::Random {
+            count: 10,
+            novel: false,
+        }
+        .build(&cfg, 8);
+        let render_on = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .expect("a thread pool");
+            // A fresh camera each time, so each pool builds its own background.
+            let cam = Camera::from_config(&cfg);
+            pool.install(|| cam.render(&scene, 0.0, &mut ChaCha8Rng::seed_from_u64(0)))
+        };
+        let (one, three) = (render_on(1), render_on(3));
+        assert!(one.ids.iter().any(|&id| id != 0), "blocks in view");
+        assert_eq!(one.colour, three.colour);
+        assert_eq!(one.depth, three.depth);
+        assert_eq!(one.ids, three.ids);
     }
 
     /// The background kept from the first frame stays right when the blocks move, and is
