@@ -90,9 +90,7 @@ impl PickPlaceVecCore {
             self.pool.install(|| {
                 envs.par_iter_mut()
                     .enumerate()
-                    .map(|(i, env)| {
-                        std::panic::catch_unwind(AssertUnwindSafe(|| f(i, env))).ok()
-                    })
+                    .map(|(i, env)| std::panic::catch_unwind(AssertUnwindSafe(|| f(i, env))).ok())
                     .collect()
             })
         });
