@@ -142,15 +142,38 @@ impl PickPlaceCore {
 /// A step's info as a dict (`is_success`: Gymnasium's name for success).
 pub fn info_dict<'py>(py: Python<'py>, i: &StepInfo) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
-    d.set_item("stage", i.stage)?;
-    d.set_item("max_stage", i.max_stage)?;
-    d.set_item("is_success", i.success)?;
-    d.set_item("grasps", i.grasps)?;
-    d.set_item("delivered", i.delivered)?;
-    d.set_item("lost", i.lost)?;
-    d.set_item("lift_height", i.lift_height)?;
-    d.set_item("steps", i.steps)?;
-    d.set_item("scripted_steps", i.scripted_steps)?;
-    d.set_item("unstable", i.unstable)?;
+    for (key, field) in INFO_FIELDS {
+        match field {
+            InfoField::Int(get) => d.set_item(key, get(i))?,
+            InfoField::Float(get) => d.set_item(key, get(i))?,
+            InfoField::Flag(get) => d.set_item(key, get(i))?,
+        }
+    }
     Ok(d)
 }
+
+/// How one key of a step's info dict is read from a [`StepInfo`].
+#[derive(Clone, Copy)]
+pub enum InfoField {
+    Int(fn(&StepInfo) -> i64),
+    Float(fn(&StepInfo) -> f64),
+    Flag(fn(&StepInfo) -> bool),
+}
+
+/// The keys of a step's info, in order: the single env's dict and the vector env's
+/// arrays both read them from here.
+pub const INFO_FIELDS: [(&str, InfoField); 10] = [
+    ("stage", InfoField::Int(|i| i.stage as i64)),
+    ("max_stage", InfoField::Int(|i| i.max_stage as i64)),
+    ("is_success", InfoField::Flag(|i| i.success)),
+    ("grasps", InfoField::Int(|i| i.grasps as i64)),
+    ("delivered", InfoField::Int(|i| i.delivered as i64)),
+    ("lost", InfoField::Int(|i| i.lost as i64)),
+    ("lift_height", InfoField::Float(|i| i.lift_height)),
+    ("steps", InfoField::Int(|i| i.steps as i64)),
+    (
+        "scripted_steps",
+        InfoField::Int(|i| i.scripted_steps as i64),
+    ),
+    ("unstable", InfoField::Flag(|i| i.unstable)),
+];

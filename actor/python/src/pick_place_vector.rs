@@ -1,5 +1,6 @@
 //! N pick-place scenes stepped together, one Rust thread per core, the GIL released.
 
+use crate::pick_place::{INFO_FIELDS, InfoField};
 use crate::{config, lock};
 use armada_core::config::PickPlaceSimConfig;
 use armada_envs::tasks::pick_place::{
@@ -30,30 +31,29 @@ type Batch<'py> = (
     Bound<'py, PyDict>,
 );
 
-/// The scenes' step infos as one array per key, in scene order (Gymnasium's vector
-/// convention): the keys of [`crate::pick_place::info_dict`], integers as int64 and
-/// flags as bool, as `np.array` would make them of the scenes' dicts.
-fn info_arrays<'a, 'py>(
-    py: Python<'py>,
-    infos: impl ExactSizeIterator<Item = &'a StepInfo> + Clone,
-) -> PyResult<Bound<'py, PyDict>> {
+/// The scenes' step infos as one array per key of [`INFO_FIELDS`], in scene order
+/// (Gymnasium's vector convention): integers as int64 and flags as bool, as `np.array`
+/// would make them of the scenes' dicts.
+fn info_arrays<'py>(py: Python<'py>, infos: &[&StepInfo]) -> PyResult<Bound<'py, PyDict>> {
+    fn column<'py, T: numpy::Element>(
+        py: Python<'py>,
+        infos: &[&StepInfo],
+        get: fn(&StepInfo) -> T,
+    ) -> Bound<'py, PyArray1<T>> {
+        infos
+            .iter()
+            .map(|i| get(i))
+            .collect::<Vec<T>>()
+            .into_pyarray(py)
+    }
     let d = PyDict::new(py);
-    let ints = |f: fn(&StepInfo) -> i64| infos.clone().map(f).collect::<Vec<i64>>();
-    let flags = |f: fn(&StepInfo) -> bool| infos.clone().map(f).collect::<Vec<bool>>();
-    d.set_item("stage", ints(|i| i.stage as i64).into_pyarray(py))?;
-    d.set_item("max_stage", ints(|i| i.max_stage as i64).into_pyarray(py))?;
-    d.set_item("is_success", flags(|i| i.success).into_pyarray(py))?;
-    d.set_item("grasps", ints(|i| i.grasps as i64).into_pyarray(py))?;
-    d.set_item("delivered", ints(|i| i.delivered as i64).into_pyarray(py))?;
-    d.set_item("lost", ints(|i| i.lost as i64).into_pyarray(py))?;
-    let lift: Vec<f64> = infos.clone().map(|i| i.lift_height).collect();
-    d.set_item("lift_height", lift.into_pyarray(py))?;
-    d.set_item("steps", ints(|i| i.steps as i64).into_pyarray(py))?;
-    d.set_item(
-        "scripted_steps",
-        ints(|i| i.scripted_steps as i64).into_pyarray(py),
-    )?;
-    d.set_item("unstable", flags(|i| i.unstable).into_pyarray(py))?;
+    for (key, field) in INFO_FIELDS {
+        match field {
+            InfoField::Int(get) => d.set_item(key, column(py, infos, get))?,
+            InfoField::Float(get) => d.set_item(key, column(py, infos, get))?,
+            InfoField::Flag(get) => d.set_item(key, column(py, infos, get))?,
+        }
+    }
     Ok(d)
 }
 
@@ -221,7 +221,7 @@ impl PickPlaceVecCore {
             }
             self.ended[i] = st.done;
         }
-        let infos = info_arrays(py, steps.iter().map(|s| &s.info))?;
+        let infos = info_arrays(py, &steps.iter().map(|s| &s.info).collect::<Vec<_>>())?;
         let (images, states) = self.stack(py, steps.iter().map(|s| &s.observation))?;
         Ok((
             images,

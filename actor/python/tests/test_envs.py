@@ -177,10 +177,12 @@ def test_the_vector_env_steps_each_scene_as_it_would_step_alone():
     for scene, seed in zip(alone, seeds):
         scene.reset(seed)
     for a in actions:
-        obs, rewards, terminated, truncated, _ = venv.step(a)
+        obs, rewards, terminated, truncated, infos = venv.step(a)
         for i, scene in enumerate(alone):
             # No episode ends within 12 steps, so no scene resets.
-            (image, state), reward, term, trunc, _ = scene.step(a[i])
+            (image, state), reward, term, trunc, info = scene.step(a[i])
+            assert sorted(infos) == sorted(info)
+            assert all(infos[k][i] == info[k] for k in info), i
             assert not (term or trunc)
             assert np.array_equal(obs["image"][i], image), i
             assert np.array_equal(obs["state"][i], state), i
