@@ -5,6 +5,7 @@ mod cli;
 mod commands;
 mod episode_log;
 mod plots;
+mod png;
 mod process;
 mod qmap_picture;
 mod smoke;

@@ -1,20 +1,19 @@
 //! `armada bench replay|bus`: throughput measurements, one JSON line per figure with
 //! `--json`. Multi-process figures start a second `armada` process on loopback.
 
+use super::bench_data::{push_grasp_action, rendered_heightmap};
+use super::bench_processes::{free_port, spawn_replay, spawn_self, wait_alive};
 use crate::cli::{BenchArgs, BenchWhat, CommonArgs, SinkArgs};
 use crate::process;
 use anyhow::{Context, bail};
-use armada_actor::sim::{Camera, Heightmap};
-use armada_actor::tasks::push_grasp::Scenario;
 use armada_actor::{Adder, Step};
 use armada_bus::Bus;
-use armada_core::wire::{self, Action, HeightmapObs, KeyPriority, Observation, Primitive};
+use armada_core::wire::{self, HeightmapObs, KeyPriority, Observation};
 use armada_core::{Config, Metrics, Task};
 use armada_learner::ReplayClient;
 use armada_replay::sum_tree::SumTree;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, mpsc};
 use std::time::{Duration, Instant};
@@ -67,80 +66,6 @@ pub fn run(common: &CommonArgs, args: &BenchArgs) -> anyhow::Result<()> {
 
 fn scaled(n: f64, scale: f64) -> usize {
     ((n * scale).round() as usize).max(1)
-}
-
-pub(crate) fn free_port() -> anyhow::Result<u16> {
-    Ok(std::net::TcpListener::bind("127.0.0.1:0")?
-        .local_addr()?
-        .port())
-}
-
-/// A child `armada` process, killed when dropped.
-pub(crate) struct ChildProc(pub(crate) Child);
-
-impl Drop for ChildProc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-pub(crate) fn spawn_self(args: &[String], log: &std::path::Path) -> anyhow::Result<ChildProc> {
-    let exe = std::env::current_exe().context("locating the armada binary")?;
-    let out = std::fs::File::create(log)?;
-    let child = Command::new(exe)
-        .args(args)
-        .stdin(Stdio::null())
-        .stdout(out.try_clone()?)
-        .stderr(out)
-        .spawn()
-        .context("starting a child armada process")?;
-    Ok(ChildProc(child))
-}
-
-/// A replay process of run `run_id` listening on loopback `port`, its run and data
-/// folders and its log (`replay.log`) in `dir`, with `--set` overrides `sets`.
-pub(crate) fn spawn_replay(
-    dir: &std::path::Path,
-    run_id: &str,
-    port: u16,
-    sets: &[&str],
-) -> anyhow::Result<ChildProc> {
-    let mut args: Vec<String> = [
-        "replay",
-        "--run-id",
-        run_id,
-        "--run-dir",
-        &dir.join("runs").display().to_string(),
-        "--listen",
-        &format!("tcp/127.0.0.1:{port}"),
-        "--data-dir",
-        &dir.join("replay").display().to_string(),
-        "--metrics-addr",
-        "",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
-    for s in sets {
-        args.extend(["--set".to_string(), s.to_string()]);
-    }
-    spawn_self(&args, &dir.join("replay.log"))
-}
-
-pub(crate) fn wait_alive(bus: &Bus, role: &str, timeout: Duration) -> anyhow::Result<()> {
-    let deadline = Instant::now() + timeout;
-    while Instant::now() < deadline {
-        if bus
-            .alive(Duration::from_millis(500))?
-            .iter()
-            .any(|(r, _)| r == role)
-        {
-            return Ok(());
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    bail!("no {role} process appeared on the bus within {timeout:?}")
 }
 
 /// A push-grasp observation of random (incompressible) bytes, `side_h × side_w`.
@@ -372,34 +297,6 @@ fn bench_replay(common: &CommonArgs, scale: f64, r: &Reporter) -> anyhow::Result
 
 /// Message sizes of one push-grasp transition with the simulator's own 224×224
 /// heightmaps of a 10-block random scene: (raw, lz4, lz4 with s_0).
-/// The heightmaps of a random scene of `sim.push-grasp.num_objects` blocks, as the
-/// simulator renders them (seeded by `run.seed`).
-pub(crate) fn rendered_heightmap(cfg: &Config) -> Heightmap {
-    let sim = &cfg.sim.push_grasp;
-    let scene = Scenario::Random {
-        count: sim.num_objects,
-        novel: false,
-    }
-    .build(sim, cfg.run.seed);
-    let cam = Camera::from_config(sim);
-    let mut rng = ChaCha8Rng::seed_from_u64(cfg.run.seed);
-    Heightmap::from_camera(&cam.render(&scene, 0.0, &mut rng), &cam, sim)
-}
-
-/// A push-grasp action that cycles through primitives, rotations and pixels.
-pub(crate) fn push_grasp_action(i: usize) -> Action {
-    Action::PushGrasp {
-        primitive: if i.is_multiple_of(2) {
-            Primitive::Push
-        } else {
-            Primitive::Grasp
-        },
-        rotation: (i % 16) as u8,
-        row: (i % 224) as u16,
-        col: (i * 7 % 224) as u16,
-    }
-}
-
 fn push_grasp_transition_bytes(cfg: &Config) -> (usize, usize, usize) {
     let hm = rendered_heightmap(cfg);
     let obs = |compress| Observation::PushGrasp(hm.to_obs(compress));

@@ -11,9 +11,8 @@
 //! priority updates/s, weights fan-out (publish → the last actor has them), replay RSS
 //! and the CPU of the replay and of this process (actors and learner load), in cores.
 
-use super::bench::{
-    ChildProc, free_port, push_grasp_action, rendered_heightmap, spawn_replay, wait_alive,
-};
+use super::bench_data::{push_grasp_action, rendered_heightmap};
+use super::bench_processes::{ChildProc, free_port, spawn_replay, wait_alive};
 use crate::cli::{BenchArgs, CommonArgs};
 use anyhow::{Context, bail};
 use armada_actor::tasks::pick_place::PickPlaceEnv;

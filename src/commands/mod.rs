@@ -6,6 +6,7 @@ pub mod bench_data;
 pub mod bench_fleet;
 pub mod bench_fuzz;
 pub mod bench_net;
+pub mod bench_processes;
 pub mod bench_sac;
 pub mod config;
 pub mod detector;

@@ -1,16 +1,15 @@
 //! `armada sim snapshot` (pictures of a scene) and `armada bench sim`.
 
 use crate::cli::{CommonArgs, SimArgs, SimCommand, SnapshotArgs};
+use crate::png::{save_gray16, save_rgb};
 use anyhow::{Context, bail};
 use armada_actor::sim::{Camera, Heightmap};
 use armada_actor::tasks::push_grasp::{PgAction, PushGraspEnv, Scenario};
 use armada_core::Task;
 use armada_core::config::PushGraspSimConfig;
 use armada_core::wire::Primitive;
-use image::{ImageBuffer, Luma, Rgb};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use std::path::Path;
 use std::time::Instant;
 
 pub fn run(common: &CommonArgs, args: &SimArgs) -> anyhow::Result<()> {
@@ -108,28 +107,6 @@ fn snapshot(common: &CommonArgs, args: &SnapshotArgs) -> anyhow::Result<()> {
         out.display()
     );
     Ok(())
-}
-
-pub(crate) fn save_rgb(dir: &Path, name: &str, w: u32, h: u32, data: &[u8]) -> anyhow::Result<()> {
-    let img: ImageBuffer<Rgb<u8>, _> =
-        ImageBuffer::from_raw(w, h, data.to_vec()).context("image size mismatch")?;
-    let p = dir.join(name);
-    img.save(&p)
-        .with_context(|| format!("cannot write {}", p.display()))
-}
-
-pub(crate) fn save_gray16(
-    dir: &Path,
-    name: &str,
-    w: u32,
-    h: u32,
-    data: &[u16],
-) -> anyhow::Result<()> {
-    let img: ImageBuffer<Luma<u16>, _> =
-        ImageBuffer::from_raw(w, h, data.to_vec()).context("image size mismatch")?;
-    let p = dir.join(name);
-    img.save(&p)
-        .with_context(|| format!("cannot write {}", p.display()))
 }
 
 /// `armada bench sim`: camera render and heightmap times on a 10-block scene (or, with

@@ -15,7 +15,7 @@
 //! and held or moved objects appear too.
 
 use crate::cli::{CommonArgs, DatasetArgs};
-use crate::commands::sim::{save_gray16, save_rgb};
+use crate::png::{save_gray16, save_rgb};
 use anyhow::{Context, bail};
 use armada_actor::tasks::pick_place::PickPlaceEnv;
 use armada_actor::tasks::pick_place::labels::{KeypointVisibility, ObjectLabel, labels, yolo_line};

@@ -11,7 +11,7 @@
 
 use super::q_greedy::Choice;
 use armada_core::wire::Primitive;
-use armada_nets::action_mask::box_sum;
+use armada_nets::box_filter::box_sum;
 
 /// docs/reference.md §8: 25 px (5 cm at 2 mm), 2 cm, a 25 × 25 box.
 pub struct Heuristic {

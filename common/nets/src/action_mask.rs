@@ -28,7 +28,8 @@
 //! angle the face check allows) the grasp mask falls back to every cell on an object, and with [`BlockedGrasps::Push`]
 //! (the default) the mask is *push-only*: the policy pushes, and the learner's max Q(s′) is the best push,
 //! until a push makes room for a grasp. A primitive with no valid pixel at all falls
-//! back to the whole map.
+//! back to the whole map, and then does not compete with the other primitive in the
+//! greedy action ([`QMaps::best_action`]) while that one is allowed somewhere.
 
 use super::QMaps;
 
@@ -37,6 +38,7 @@ pub use armada_core::config::{
     PushContact, PushEdge, SteepContact,
 };
 
+use crate::box_filter::{box_max, box_sum};
 use crate::face_orientation::FaceOrientation;
 
 /// Valid pixels of each primitive: grasps per rotation (`rotations × rows × cols`),
@@ -69,59 +71,6 @@ fn footprint(f: &FingerCheck) -> Vec<(f32, f32)> {
     for a in steps(f.along_cells[0], f.along_cells[1]) {
         for c in steps(-w, w) {
             out.push((a, c));
-        }
-    }
-    out
-}
-
-/// Sum of `values` over the `k × k` window centred on each cell (an integral image; the
-/// window is clipped at the borders).
-pub fn box_sum(values: &[f32], rows: usize, cols: usize, k: usize) -> Vec<f32> {
-    let mut ii = vec![0f64; (rows + 1) * (cols + 1)];
-    for r in 0..rows {
-        let mut acc = 0f64;
-        for c in 0..cols {
-            acc += values[r * cols + c] as f64;
-            ii[(r + 1) * (cols + 1) + c + 1] = ii[r * (cols + 1) + c + 1] + acc;
-        }
-    }
-    let h = k / 2;
-    let mut out = vec![0f32; rows * cols];
-    for r in 0..rows {
-        let (r0, r1) = (r.saturating_sub(h), (r + h + 1).min(rows));
-        for c in 0..cols {
-            let (c0, c1) = (c.saturating_sub(h), (c + h + 1).min(cols));
-            let s = ii[r1 * (cols + 1) + c1] - ii[r0 * (cols + 1) + c1] - ii[r1 * (cols + 1) + c0]
-                + ii[r0 * (cols + 1) + c0];
-            out[r * cols + c] = s as f32;
-        }
-    }
-    out
-}
-
-/// Maximum of `values` over the `(2h + 1)²` window centred on each cell (clipped at the
-/// borders), as two separable passes: across each row, then down each column.
-pub fn box_max(values: &[f32], rows: usize, cols: usize, h: usize) -> Vec<f32> {
-    let mut across = vec![0f32; rows * cols];
-    for r in 0..rows {
-        let row = &values[r * cols..(r + 1) * cols];
-        for c in 0..cols {
-            let (c0, c1) = (c.saturating_sub(h), (c + h + 1).min(cols));
-            across[r * cols + c] = row[c0..c1]
-                .iter()
-                .fold(f32::NEG_INFINITY, |m, &v| if v > m { v } else { m });
-        }
-    }
-    let mut out = vec![f32::NEG_INFINITY; rows * cols];
-    for r in 0..rows {
-        let (r0, r1) = (r.saturating_sub(h), (r + h + 1).min(rows));
-        let dst = &mut out[r * cols..(r + 1) * cols];
-        for rr in r0..r1 {
-            for (d, &v) in dst.iter_mut().zip(&across[rr * cols..(rr + 1) * cols]) {
-                if v > *d {
-                    *d = v;
-                }
-            }
         }
     }
     out
@@ -1459,15 +1408,6 @@ mod tests {
         assert!(window_only.allows(false, 2, 7, 9) && fingers.allows(false, 2, 7, 9));
     }
 
-    #[test]
-    fn box_max_is_the_clipped_window_maximum() {
-        let v = [1.0, 5.0, 2.0, 0.0, 3.0, 4.0];
-        // 2 × 3; h = 1 covers the whole map from the middle column.
-        assert_eq!(box_max(&v, 2, 3, 1), vec![5.0, 5.0, 5.0, 5.0, 5.0, 5.0]);
-        assert_eq!(box_max(&v, 2, 3, 0), v.to_vec());
-        assert_eq!(box_max(&v, 1, 6, 1), vec![5.0, 5.0, 5.0, 3.0, 4.0, 4.0]);
-    }
-
     /// With a push edge a push must end inside the map: from a pixel near the left
     /// border pushes towards −x (θ = π) are out, towards +x in.
     #[test]
@@ -1934,12 +1874,6 @@ mod tests {
         // Off, every angle on the group.
         let m = ActionMask::new(&group, rows, cols, &ActionMaskParams { faces: None, ..p });
         assert!((0..8).all(|k| m.allows(true, k, 16, 16)));
-    }
-
-    #[test]
-    fn box_sum_counts_the_clipped_window() {
-        let s = box_sum(&[1.0; 9], 3, 3, 3);
-        assert_eq!(s, vec![4.0, 6.0, 4.0, 6.0, 9.0, 6.0, 4.0, 6.0, 4.0]);
     }
 
     /// The masked argmax skips a larger Q on the empty table, at every rotation.

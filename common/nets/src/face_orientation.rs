@@ -12,7 +12,7 @@
 //! (its length, the *coherence*: 1 for one box or a packed group laid square, near 0
 //! for a cylinder, whose normals point every way).
 
-use super::action_mask::box_sum;
+use crate::box_filter::box_sum;
 
 /// Side of the blur before the gradients (cells).
 const BLUR: usize = 5;

@@ -6,6 +6,7 @@
 //! - [`push_grasp`]: the two fully convolutional Q-networks of docs/reference.md §6.
 //! - [`action_mask`]: the valid pixels of each primitive (acting and targets).
 //! - [`face_orientation`]: the block faces' orientation around each cell (the mask's face check).
+//! - [`box_filter`]: window sums and maxima over heightmap-sized grids (mask, faces).
 //! - [`augment`]: label-preserving mirror and shift of a transition (learner).
 //! - [`rotation`]: input/output rotation by precomputed gather indices (no grid_sample).
 //! - [`layers`]: convolution (1×1 as matmul, 3×3 through im2col), normalisation, pooling
@@ -20,6 +21,7 @@
 pub mod action_mask;
 pub mod adam;
 pub mod augment;
+pub mod box_filter;
 pub mod checkpoint;
 pub mod dense_block;
 pub mod densenet;

@@ -1,13 +1,12 @@
 //! How a scene looks in renders: each object's colour and optional stripes, the
 //! colour of everything that is not an object (table, trays, robot) and the light.
 //!
-//! [`apply`] draws an episode's look for a [`ObjectAppearance`]: the palette colours
+//! [`draw`] draws an episode's look for a [`ObjectAppearance`]: the palette colours
 //! that make every object its own colour (what the colour blob detector relies on), or
 //! looks where colour does not tell objects apart — one colour for all, random colours,
 //! stripes — with, optionally, the backdrop and the light drawn too, within the ranges
 //! of the constants below.
 
-use super::scene::Scene;
 use armada_core::config::ObjectAppearance;
 use rand::Rng;
 use rapier3d::prelude::*;
@@ -127,17 +126,26 @@ fn random_look(rng: &mut impl Rng) -> Look {
     }
 }
 
-/// Draws the episode's look for `appearance` (nothing is drawn for
+/// One episode's look as [`draw`] chose it: each object's colour and stripes, in the
+/// scene's object order, and the backdrop and light when they were drawn too
+/// (`Scene::paint` applies it).
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodeLook {
+    pub objects: Vec<([u8; 3], Option<Stripes>)>,
+    pub look: Option<Look>,
+}
+
+/// Draws the episode's look for `appearance` and `objects` objects; `None` for
 /// [`ObjectAppearance::Distinct`], which keeps the palette colours the scene was built
-/// with, so its episodes stay as they were).
-pub fn apply(
-    scene: &mut Scene,
+/// with (no draw, so its episodes stay as they were).
+pub fn draw(
+    objects: usize,
     appearance: ObjectAppearance,
     randomise_backdrop: bool,
     rng: &mut impl Rng,
-) {
+) -> Option<EpisodeLook> {
     let appearance = match appearance {
-        ObjectAppearance::Distinct => return,
+        ObjectAppearance::Distinct => return None,
         ObjectAppearance::Mixed => [
             ObjectAppearance::SameColour,
             ObjectAppearance::Random,
@@ -146,16 +154,20 @@ pub fn apply(
         a => a,
     };
     let shared = random_colour(rng);
-    for o in &mut scene.objects {
-        o.colour = match appearance {
-            ObjectAppearance::SameColour => shared,
-            _ => random_colour(rng),
-        };
-        o.stripes = (appearance == ObjectAppearance::Textured).then(|| random_stripes(rng));
-    }
-    if randomise_backdrop {
-        scene.look = random_look(rng);
-    }
+    let objects = (0..objects)
+        .map(|_| {
+            let colour = match appearance {
+                ObjectAppearance::SameColour => shared,
+                _ => random_colour(rng),
+            };
+            let stripes = (appearance == ObjectAppearance::Textured).then(|| random_stripes(rng));
+            (colour, stripes)
+        })
+        .collect();
+    Some(EpisodeLook {
+        objects,
+        look: randomise_backdrop.then(|| random_look(rng)),
+    })
 }
 
 #[cfg(test)]

@@ -1,7 +1,7 @@
 //! The rapier scene both tasks build on: table, blocks, dropping and settling,
 //! workspace bookkeeping and instability checks.
 
-use super::appearance::{Look, Stripes};
+use super::appearance::{EpisodeLook, Look, Stripes};
 use super::shapes::{BlockShape, PALETTE};
 use armada_core::config::PushGraspSimConfig;
 use rand::Rng;
@@ -86,6 +86,17 @@ pub struct Scene {
 }
 
 impl Scene {
+    /// Gives the objects and the backdrop the look [`super::appearance::draw`] chose.
+    pub fn paint(&mut self, l: EpisodeLook) {
+        for (o, (colour, stripes)) in self.objects.iter_mut().zip(l.objects) {
+            o.colour = colour;
+            o.stripes = stripes;
+        }
+        if let Some(look) = l.look {
+            self.look = look;
+        }
+    }
+
     /// An empty table.
     pub fn new(params: impl Into<SceneParams>) -> Self {
         let cfg = &params.into();

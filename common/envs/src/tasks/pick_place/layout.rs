@@ -158,7 +158,12 @@ pub fn build_scene(c: &PickPlaceSimConfig, rng: &mut impl Rng) -> Scene {
         );
         scene.add_object(*shape, PALETTE[i % PALETTE.len()], pose);
     }
-    crate::sim::appearance::apply(&mut scene, c.appearance, c.randomise_backdrop, rng);
+    let objects = scene.objects.len();
+    if let Some(look) =
+        crate::sim::appearance::draw(objects, c.appearance, c.randomise_backdrop, rng)
+    {
+        scene.paint(look);
+    }
     scene.settle();
     scene
 }
