@@ -127,6 +127,13 @@ pub struct PushGraspSimConfig {
     /// on arrangements laid out square to the workspace. Not in docs/reference.md;
     /// 0: every turn uniform.
     pub structured_aligned_fraction: f64,
+    /// Share of those structured groups whose cuboids (tile, slab, cube, long block)
+    /// all rest on another face, turned 90° about their x or their y axis (one of the
+    /// two per group, at random): long blocks lying, tiles flat, slabs on an edge or an
+    /// end, packed against each other as the upright ones are. Random drops do leave
+    /// blocks lying, but never packed. Not in docs/reference.md; 0: every block rests
+    /// as its mesh does.
+    pub structured_turned_faces_fraction: f64,
     /// Share of a training scene's randomly dropped blocks that are generated compounds
     /// of two to four cuboids (bars, L, T and U shapes, crosses; `armada_envs`'
     /// `sim::generated`) instead of the reference meshes. Not in docs/reference.md,
@@ -358,6 +365,7 @@ impl Default for PushGraspSimConfig {
             structured_scene_fraction: 0.5,
             structured_alone_fraction: 0.5,
             structured_aligned_fraction: 0.0,
+            structured_turned_faces_fraction: 0.5,
             generated_shape_fraction: 0.0,
             drop_height: 0.15,
             drop_margin: 0.1,
@@ -657,6 +665,9 @@ impl PushGraspSimConfig {
         }
         if !(0.0..=1.0).contains(&self.structured_aligned_fraction) {
             return Err(bad("structured_aligned_fraction", "must be in [0, 1]"));
+        }
+        if !(0.0..=1.0).contains(&self.structured_turned_faces_fraction) {
+            return Err(bad("structured_turned_faces_fraction", "must be in [0, 1]"));
         }
         if !(0.0..=1.0).contains(&self.generated_shape_fraction) {
             return Err(bad("generated_shape_fraction", "must be in [0, 1]"));

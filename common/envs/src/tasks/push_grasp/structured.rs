@@ -37,11 +37,45 @@ const MAX_GAP_M: f64 = 0.004;
 /// Blocks' centres keep this distance from the workspace edges, metres.
 const EDGE_MARGIN_M: f64 = 0.06;
 
-/// Footprint (x, y extents, metres) of `shape` turned by `yaw` about the vertical.
-fn footprint(shape: BlockShape, yaw: f64) -> (f64, f64) {
+/// How a group's cuboids rest on the table: as their mesh does, or turned 90° about
+/// their own x or y axis (`sim.push-grasp.structured_turned_faces_fraction`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum RestingFace {
+    Mesh,
+    TurnedX,
+    TurnedY,
+}
+
+impl RestingFace {
+    /// The turn (about x, then y; radians) that `shape` gets: cuboids only, whose every
+    /// face is a stable one; other shapes rest as their mesh does.
+    fn tilt(self, shape: BlockShape) -> [f64; 2] {
+        let cuboid = matches!(
+            shape,
+            BlockShape::Tile | BlockShape::Slab | BlockShape::Cube | BlockShape::LongBlock
+        );
+        match (cuboid, self) {
+            (false, _) | (_, RestingFace::Mesh) => [0.0, 0.0],
+            (_, RestingFace::TurnedX) => [std::f64::consts::FRAC_PI_2, 0.0],
+            (_, RestingFace::TurnedY) => [0.0, std::f64::consts::FRAC_PI_2],
+        }
+    }
+}
+
+/// The rotation of a block tilted by `tilt` (about x, then y) and turned by `yaw`
+/// about the vertical.
+fn rotation(tilt: [f64; 2], yaw: f64) -> Rotation {
+    Rotation::from_rotation_z(yaw as f32)
+        * Rotation::from_rotation_x(tilt[0] as f32)
+        * Rotation::from_rotation_y(tilt[1] as f32)
+}
+
+/// Footprint (x, y extents, metres) of `shape` tilted by `tilt` and turned by `yaw`
+/// about the vertical.
+fn footprint(shape: BlockShape, tilt: [f64; 2], yaw: f64) -> (f64, f64) {
     let aabb = shape
         .shape()
-        .compute_aabb(&Pose::from_rotation(Rotation::from_rotation_z(yaw as f32)));
+        .compute_aabb(&Pose::from_rotation(rotation(tilt, yaw)));
     (
         (aabb.maxs.x - aabb.mins.x) as f64,
         (aabb.maxs.y - aabb.mins.y) as f64,
@@ -51,6 +85,8 @@ fn footprint(shape: BlockShape, yaw: f64) -> (f64, f64) {
 /// One block of a group in the group's own frame.
 struct Local {
     shape: BlockShape,
+    /// The turn about the block's x, then y axis that sets the face it rests on.
+    tilt: [f64; 2],
     x: f64,
     y: f64,
     yaw: f64,
@@ -90,6 +126,16 @@ pub fn generate_pattern(
     } else {
         std::f64::consts::FRAC_PI_2
     };
+    let turned = cfg.structured_turned_faces_fraction.clamp(0.0, 1.0);
+    let face = if turned > 0.0 && rng.random_bool(turned) {
+        if rng.random_bool(0.5) {
+            RestingFace::TurnedX
+        } else {
+            RestingFace::TurnedY
+        }
+    } else {
+        RestingFace::Mesh
+    };
     let mut local = vec![];
     match pattern {
         Pattern::Row | Pattern::Grid => {
@@ -101,16 +147,34 @@ pub fn generate_pattern(
             // One pitch per axis: the largest footprint plus a gap.
             let (mut px, mut py) = (0.0f64, 0.0f64);
             for &s in &cells {
-                let (fx, fy) = footprint(s, yaw0);
+                let (fx, fy) = footprint(s, face.tilt(s), yaw0);
                 px = px.max(fx);
                 py = py.max(fy);
             }
             let gap_x = rng.random_range(0.0..MAX_GAP_M);
             let gap_y = rng.random_range(0.0..MAX_GAP_M);
-            for (i, &shape) in cells.iter().enumerate().take(max_objects) {
+            // The centres must fit the workspace at any turn: columns, then rows, are
+            // dropped until the group's half-diagonal does (six long blocks lying in a
+            // row would not).
+            let limit = ((cfg.workspace_x[1] - cfg.workspace_x[0])
+                .min(cfg.workspace_y[1] - cfg.workspace_y[0])
+                / 2.0
+                - EDGE_MARGIN_M)
+                .max(0.0);
+            let half = |n: usize, pitch: f64| (n - 1) as f64 / 2.0 * pitch;
+            let (mut nr, mut nc) = (nr, nc);
+            while nr * nc > 1 && half(nc, px + gap_x).hypot(half(nr, py + gap_y)) > limit {
+                if nc >= nr {
+                    nc -= 1;
+                } else {
+                    nr -= 1;
+                }
+            }
+            for (i, &shape) in cells.iter().take(nr * nc).enumerate().take(max_objects) {
                 let (r, c) = (i / nc, i % nc);
                 local.push(Local {
                     shape,
+                    tilt: face.tilt(shape),
                     x: (c as f64 - (nc - 1) as f64 / 2.0) * (px + gap_x),
                     y: (r as f64 - (nr - 1) as f64 / 2.0) * (py + gap_y),
                     yaw: yaw0,
@@ -123,7 +187,8 @@ pub fn generate_pattern(
             for _ in 0..n {
                 let shape = draw(rng);
                 let yaw = rng.random_range(0.0..std::f64::consts::TAU);
-                let (fx, fy) = footprint(shape, yaw);
+                let tilt = face.tilt(shape);
+                let (fx, fy) = footprint(shape, tilt, yaw);
                 // Touching is allowed, overlapping footprints are not.
                 for _ in 0..60 {
                     let (x, y) = (
@@ -131,11 +196,17 @@ pub fn generate_pattern(
                         rng.random_range(-radius..radius),
                     );
                     let free = local.iter().all(|o: &Local| {
-                        let (ox, oy) = footprint(o.shape, o.yaw);
+                        let (ox, oy) = footprint(o.shape, o.tilt, o.yaw);
                         (x - o.x).abs() >= (fx + ox) / 2.0 || (y - o.y).abs() >= (fy + oy) / 2.0
                     });
                     if free {
-                        local.push(Local { shape, x, y, yaw });
+                        local.push(Local {
+                            shape,
+                            tilt,
+                            x,
+                            y,
+                            yaw,
+                        });
                         break;
                     }
                 }
@@ -147,8 +218,8 @@ pub fn generate_pattern(
             'pairs: for _ in 0..pairs {
                 let (a, b) = (draw(rng), draw(rng));
                 let yaw = rng.random_range(0.0..std::f64::consts::PI);
-                let (ax, _) = footprint(a, 0.0);
-                let (bx, _) = footprint(b, 0.0);
+                let (ax, _) = footprint(a, face.tilt(a), 0.0);
+                let (bx, _) = footprint(b, face.tilt(b), 0.0);
                 let half = (ax + bx) / 4.0 + rng.random_range(0.0..MAX_GAP_M) / 2.0;
                 for _ in 0..60 {
                     let (cx, cy) = (
@@ -163,6 +234,7 @@ pub fn generate_pattern(
                         for (shape, d) in [(a, -half), (b, half)] {
                             local.push(Local {
                                 shape,
+                                tilt: face.tilt(shape),
                                 x: cx + c * d,
                                 y: cy + s * d,
                                 yaw,
@@ -218,8 +290,18 @@ fn place(cfg: &PushGraspSimConfig, local: &[Local], rng: &mut impl Rng) -> Vec<P
             shape: o.shape,
             colour: PALETTE[i % PALETTE.len()],
             position: [cx + c * o.x - s * o.y, cy + s * o.x + c * o.y, 0.0],
-            euler: [0.0, 0.0, o.yaw + turn],
-            world_turn: 0.0,
+            // Rz(world_turn)·Rx·Ry·Rz(euler[2]): a tilted block is turned about the
+            // world's vertical after its tilt, as `rotation` has it.
+            euler: if o.tilt == [0.0, 0.0] {
+                [0.0, 0.0, o.yaw + turn]
+            } else {
+                [o.tilt[0], o.tilt[1], 0.0]
+            },
+            world_turn: if o.tilt == [0.0, 0.0] {
+                0.0
+            } else {
+                o.yaw + turn
+            },
             lower_to_table: true,
         })
         .collect()
@@ -263,7 +345,8 @@ mod tests {
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
             let o = &generate_pattern(cfg, &[BlockShape::Cube], Pattern::Grid, 4, &mut rng)[0];
             let step = std::f64::consts::TAU / cfg.num_rotations as f64;
-            let r = o.euler[2].rem_euclid(step);
+            // The turn about the vertical: `euler[2]`, or `world_turn` for a tilted cube.
+            let r = (o.euler[2] + o.world_turn).rem_euclid(step);
             r.min(step - r)
         };
         let mut cfg = PushGraspSimConfig {
@@ -284,6 +367,42 @@ mod tests {
             far > 25,
             "only {far} of 50 uniform turns off the jaw's angles"
         );
+    }
+
+    /// With `structured_turned_faces_fraction = 1` every group's cuboids rest on another
+    /// face: a grid of long blocks lies (5 cm tall, packed at the lying pitch), and the
+    /// non-cuboids keep their mesh's face; with 0 the long blocks stand.
+    #[test]
+    fn turned_faces_lay_long_blocks_down_and_leave_other_shapes() {
+        let height = |o: &PlacedObject| {
+            let rot = Rotation::from_rotation_z(o.world_turn as f32)
+                * Rotation::from_rotation_x(o.euler[0] as f32)
+                * Rotation::from_rotation_y(o.euler[1] as f32)
+                * Rotation::from_rotation_z(o.euler[2] as f32);
+            let aabb = o.shape.shape().compute_aabb(&Pose::from_rotation(rot));
+            (aabb.maxs.z - aabb.mins.z) as f64
+        };
+        let mut cfg = PushGraspSimConfig {
+            structured_turned_faces_fraction: 1.0,
+            ..Default::default()
+        };
+        for seed in 0..10 {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let grid =
+                generate_pattern(&cfg, &[BlockShape::LongBlock], Pattern::Grid, 9, &mut rng);
+            assert!(grid.iter().all(|o| (height(o) - 0.05).abs() < 1e-4), "seed {seed}");
+            // Neighbours in a row are at most the lying length plus the gap apart, and
+            // never overlap.
+            let d = (grid[0].position[0] - grid[1].position[0])
+                .hypot(grid[0].position[1] - grid[1].position[1]);
+            assert!((0.05 - 1e-6..0.10 + MAX_GAP_M + 1e-6).contains(&d), "pitch {d}");
+            let arches = generate_pattern(&cfg, &[BlockShape::Arch], Pattern::Row, 4, &mut rng);
+            assert!(arches.iter().all(|o| o.euler[..2] == [0.0, 0.0]));
+        }
+        cfg.structured_turned_faces_fraction = 0.0;
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let grid = generate_pattern(&cfg, &[BlockShape::LongBlock], Pattern::Grid, 9, &mut rng);
+        assert!(grid.iter().all(|o| (height(o) - 0.10).abs() < 1e-4));
     }
 
     /// Rows and grids are packed: some neighbours are closer than a block's width.
