@@ -459,6 +459,10 @@ pub struct SnapshotArgs {
     /// Use the novel (never trained on) shapes for random clutter.
     #[arg(long)]
     pub novel: bool,
+    /// A training scene as the actors draw it (a structured group, alone or with drops
+    /// around it, or a random drop); `--seed` draws another.
+    #[arg(long, conflicts_with_all = ["scenario", "novel"])]
+    pub training: bool,
     /// Output folder (created).
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,

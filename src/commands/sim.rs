@@ -23,8 +23,8 @@ fn snapshot(common: &CommonArgs, args: &SnapshotArgs) -> anyhow::Result<()> {
     let cfg = common.load_config()?;
     let task = common.task.unwrap_or(Task::PushGrasp);
     if task == Task::PickPlace {
-        if args.scenario.is_some() || args.novel {
-            bail!("--scenario and --novel are push-grasp options");
+        if args.scenario.is_some() || args.novel || args.training {
+            bail!("--scenario, --novel and --training are push-grasp options");
         }
         return crate::commands::sim_pick_place::snapshot(
             &cfg.sim.pick_place,
@@ -35,6 +35,7 @@ fn snapshot(common: &CommonArgs, args: &SnapshotArgs) -> anyhow::Result<()> {
     let sim = &cfg.sim.push_grasp;
     let scenario = match &args.scenario {
         Some(p) => Scenario::load(p, sim)?,
+        None if args.training => Scenario::training(sim, sim.num_objects),
         None => Scenario::Random {
             count: sim.num_objects,
             novel: args.novel,

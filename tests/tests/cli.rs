@@ -151,6 +151,46 @@ fn pick_place_snapshot_and_bench() {
     assert!(!ok && err.contains("num_objects"), "{err}");
 }
 
+/// `sim snapshot --training` draws a training scene: a structured group alone here
+/// (every structured scene alone, no drops), the same one for the same seed; it refuses
+/// `--novel` beside it.
+#[test]
+fn a_training_scene_snapshot_is_a_structured_group() {
+    let dir = tempfile::tempdir().unwrap();
+    let snap = |name: &str, seed: &str| {
+        let out = dir.path().join(name);
+        let (ok, text, err) = run(&[
+            "--metrics-addr",
+            "",
+            "--seed",
+            seed,
+            "--set",
+            "sim.push-grasp.structured_scene_fraction=1",
+            "--set",
+            "sim.push-grasp.structured_alone_fraction=1",
+            "sim",
+            "snapshot",
+            "--training",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(ok, "{err}");
+        assert!(out.join("heightmap_colour.png").is_file(), "{text}");
+        (
+            text,
+            std::fs::read(out.join("heightmap_depth.png")).unwrap(),
+        )
+    };
+    let (text, a) = snap("a", "4");
+    let blocks: usize = text.split(' ').next().unwrap().parse().unwrap();
+    // A group alone holds at most the 9 of a 3×3 grid or the 8 of a cluster, never the
+    // 10 blocks of a random drop.
+    assert!((1..=9).contains(&blocks), "{text}");
+    assert_eq!(snap("b", "4").1, a, "the same seed draws the same scene");
+    let (ok, _, err) = run(&["sim", "snapshot", "--training", "--novel", "--out", "x"]);
+    assert!(!ok && err.contains("--novel"), "{err}");
+}
+
 /// A short `bench fuzz`: generated inputs for every reader of outside bytes, no panic.
 #[test]
 fn bench_fuzz_finds_no_panic() {

@@ -65,12 +65,7 @@ impl PushGraspCore {
         let scenario = match scenario {
             Some(path) => Scenario::load(Path::new(path), &cfg)
                 .map_err(|e| PyValueError::new_err(e.to_string()))?,
-            None if training => Scenario::Training {
-                count,
-                structured_fraction: cfg.structured_scene_fraction,
-                alone_fraction: cfg.structured_alone_fraction,
-                generated_fraction: cfg.generated_shape_fraction,
-            },
+            None if training => Scenario::training(&cfg, count),
             None => Scenario::Random { count, novel },
         };
         let c = cfg.clone();

@@ -523,12 +523,7 @@ pub fn run_push_grasp(cfg: &Config, bus: &Bus, opts: RolloutOptions) -> Result<u
         ));
     }
     let mut rng = actor_rng(cfg, opts.index);
-    let scenario = Scenario::Training {
-        count: sim.num_objects,
-        structured_fraction: sim.structured_scene_fraction,
-        alone_fraction: sim.structured_alone_fraction,
-        generated_fraction: sim.generated_shape_fraction,
-    };
+    let scenario = Scenario::training(sim, sim.num_objects);
     let env = PushGraspEnv::new(sim, scenario, rng.random())?;
     let obs = to_obs(&env);
     let mut actor = PushGraspActor {

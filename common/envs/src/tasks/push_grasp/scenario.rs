@@ -107,6 +107,17 @@ struct ArrangedObject {
 }
 
 impl Scenario {
+    /// The training scenes of `cfg` with `count` blocks: its shares of structured
+    /// groups, groups alone and generated blocks (what the actors train on).
+    pub fn training(cfg: &PushGraspSimConfig, count: usize) -> Self {
+        Scenario::Training {
+            count,
+            structured_fraction: cfg.structured_scene_fraction,
+            alone_fraction: cfg.structured_alone_fraction,
+            generated_fraction: cfg.generated_shape_fraction,
+        }
+    }
+
     /// Loads a preset text file (`.txt`) or a TOML arrangement (`.toml`).
     pub fn load(path: &Path, cfg: &PushGraspSimConfig) -> Result<Self, ScenarioError> {
         let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read {

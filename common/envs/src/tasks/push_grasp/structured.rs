@@ -388,14 +388,19 @@ mod tests {
         };
         for seed in 0..10 {
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
-            let grid =
-                generate_pattern(&cfg, &[BlockShape::LongBlock], Pattern::Grid, 9, &mut rng);
-            assert!(grid.iter().all(|o| (height(o) - 0.05).abs() < 1e-4), "seed {seed}");
+            let grid = generate_pattern(&cfg, &[BlockShape::LongBlock], Pattern::Grid, 9, &mut rng);
+            assert!(
+                grid.iter().all(|o| (height(o) - 0.05).abs() < 1e-4),
+                "seed {seed}"
+            );
             // Neighbours in a row are at most the lying length plus the gap apart, and
             // never overlap.
             let d = (grid[0].position[0] - grid[1].position[0])
                 .hypot(grid[0].position[1] - grid[1].position[1]);
-            assert!((0.05 - 1e-6..0.10 + MAX_GAP_M + 1e-6).contains(&d), "pitch {d}");
+            assert!(
+                (0.05 - 1e-6..0.10 + MAX_GAP_M + 1e-6).contains(&d),
+                "pitch {d}"
+            );
             let arches = generate_pattern(&cfg, &[BlockShape::Arch], Pattern::Row, 4, &mut rng);
             assert!(arches.iter().all(|o| o.euler[..2] == [0.0, 0.0]));
         }
