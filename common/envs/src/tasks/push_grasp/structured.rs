@@ -315,8 +315,11 @@ mod tests {
 
     #[test]
     fn every_pattern_stays_inside_the_workspace_and_the_seed_repeats_it() {
-        let cfg = PushGraspSimConfig::default();
-        for pattern in Pattern::ALL {
+        for (pattern, turned) in Pattern::ALL.into_iter().flat_map(|p| [(p, 0.0), (p, 0.5)]) {
+            let cfg = PushGraspSimConfig {
+                structured_turned_faces_fraction: turned,
+                ..Default::default()
+            };
             for seed in 0..20 {
                 let draw = |seed| {
                     let mut rng = ChaCha8Rng::seed_from_u64(seed);
