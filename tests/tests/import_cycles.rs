@@ -245,7 +245,7 @@ fn strongly_connected(
         for w in targets {
             if !t.index.contains_key(&w) {
                 visit(t, &w);
-                let l = t.low[&v.clone()].min(t.low[&w]);
+                let l = t.low[v].min(t.low[&w]);
                 t.low.insert(v.clone(), l);
             } else if t.on.contains(&w) {
                 let l = t.low[v].min(t.index[&w]);

@@ -38,11 +38,22 @@ pub struct PlacedObject {
     /// Euler angles (a, b, c), rotation = Rx(a)·Ry(b)·Rz(c).
     pub euler: [f64; 3],
     /// A turn about the world's vertical applied after `euler`, radians (the
-    /// evaluation's perturbation; 0 in files).
+    /// evaluation's perturbation, and the turn of a generated group's tilted blocks;
+    /// 0 in files).
     pub world_turn: f64,
     /// Lower the block until its lowest point is `position[2]` above the table
     /// (preset files and TOML arrangements) instead of placing its centre there.
     pub lower_to_table: bool,
+}
+
+impl PlacedObject {
+    /// The block's orientation: Rz(world_turn)·Rx(a)·Ry(b)·Rz(c).
+    pub fn rotation(&self) -> Rotation {
+        Rotation::from_rotation_z(self.world_turn as f32)
+            * Rotation::from_rotation_x(self.euler[0] as f32)
+            * Rotation::from_rotation_y(self.euler[1] as f32)
+            * Rotation::from_rotation_z(self.euler[2] as f32)
+    }
 }
 
 /// How a scene is made.
@@ -314,10 +325,7 @@ impl Scenario {
 /// Places `objects` as given and lets them settle.
 fn place_objects(scene: &mut Scene, objects: &[PlacedObject]) {
     for o in objects {
-        let rot = Rotation::from_rotation_z(o.world_turn as f32)
-            * Rotation::from_rotation_x(o.euler[0] as f32)
-            * Rotation::from_rotation_y(o.euler[1] as f32)
-            * Rotation::from_rotation_z(o.euler[2] as f32);
+        let rot = o.rotation();
         let mut pos = Vector::new(
             o.position[0] as f32,
             o.position[1] as f32,

@@ -286,23 +286,22 @@ fn place(cfg: &PushGraspSimConfig, local: &[Local], rng: &mut impl Rng) -> Vec<P
     local
         .iter()
         .enumerate()
-        .map(|(i, o)| PlacedObject {
-            shape: o.shape,
-            colour: PALETTE[i % PALETTE.len()],
-            position: [cx + c * o.x - s * o.y, cy + s * o.x + c * o.y, 0.0],
+        .map(|(i, o)| {
             // Rz(world_turn)·Rx·Ry·Rz(euler[2]): a tilted block is turned about the
             // world's vertical after its tilt, as `rotation` has it.
-            euler: if o.tilt == [0.0, 0.0] {
-                [0.0, 0.0, o.yaw + turn]
+            let (euler, world_turn) = if o.tilt == [0.0, 0.0] {
+                ([0.0, 0.0, o.yaw + turn], 0.0)
             } else {
-                [o.tilt[0], o.tilt[1], 0.0]
-            },
-            world_turn: if o.tilt == [0.0, 0.0] {
-                0.0
-            } else {
-                o.yaw + turn
-            },
-            lower_to_table: true,
+                ([o.tilt[0], o.tilt[1], 0.0], o.yaw + turn)
+            };
+            PlacedObject {
+                shape: o.shape,
+                colour: PALETTE[i % PALETTE.len()],
+                position: [cx + c * o.x - s * o.y, cy + s * o.x + c * o.y, 0.0],
+                euler,
+                world_turn,
+                lower_to_table: true,
+            }
         })
         .collect()
 }
@@ -378,11 +377,10 @@ mod tests {
     #[test]
     fn turned_faces_lay_long_blocks_down_and_leave_other_shapes() {
         let height = |o: &PlacedObject| {
-            let rot = Rotation::from_rotation_z(o.world_turn as f32)
-                * Rotation::from_rotation_x(o.euler[0] as f32)
-                * Rotation::from_rotation_y(o.euler[1] as f32)
-                * Rotation::from_rotation_z(o.euler[2] as f32);
-            let aabb = o.shape.shape().compute_aabb(&Pose::from_rotation(rot));
+            let aabb = o
+                .shape
+                .shape()
+                .compute_aabb(&Pose::from_rotation(o.rotation()));
             (aabb.maxs.z - aabb.mins.z) as f64
         };
         let mut cfg = PushGraspSimConfig {
