@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Prints the figures of `scripts/push-grasp-evals.sh RUN_ID`: one line per test set
+"""Prints the figures of `scripts/push-grasp-evals.sh RUN_ID` (and of
+`scripts/push-grasp-holdout-evals.sh RUN_ID`, the set "hold"): one line per test set
 (completion, raw grasp success, efficiency, with counts), and per arrangement file.
 
     python3 scripts/push-grasp-eval-table.py RUN_DIR/RUN_ID [--files]
@@ -30,7 +31,7 @@ def main():
     if len(sys.argv) < 2:
         sys.exit(__doc__)
     base = sys.argv[1]
-    for name in ["r30", "n30", "arr30", "r30-adapt", "n30-adapt"]:
+    for name in ["r30", "n30", "arr30", "r30-adapt", "n30-adapt", "hold"]:
         path = f"{base}-{name}/metrics.json"
         if not os.path.exists(path):
             continue

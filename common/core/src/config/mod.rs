@@ -131,9 +131,10 @@ pub struct PushGraspSimConfig {
     /// all rest on another face, turned 90° about their x or their y axis (one of the
     /// two per group, at random): long blocks lying, tiles flat, slabs on an edge or an
     /// end, packed against each other as the upright ones are. Random drops do leave
-    /// blocks lying, but never packed. Not in docs/reference.md; 0 (the default, until
-    /// more seeds show 0.5 better: docs/results/push-grasp.md): every block rests as its
-    /// mesh does.
+    /// blocks lying, but never packed. Not in docs/reference.md; 0 (the default: three
+    /// seeds trained with 0.5 cleared the test arrangements with the same number of
+    /// actions as the defaults' seeds, and completed fewer of them;
+    /// docs/results/push-grasp.md): every block rests as its mesh does.
     pub structured_turned_faces_fraction: f64,
     /// Share of a training scene's randomly dropped blocks that are generated compounds
     /// of two to four cuboids (bars, L, T and U shapes, crosses; `armada_envs`'

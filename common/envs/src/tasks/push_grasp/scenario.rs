@@ -421,27 +421,32 @@ mod tests {
     #[test]
     fn shipped_arrangements_load_and_stay_in_the_workspace() {
         let cfg = PushGraspSimConfig::default();
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios/push-grasp");
-        let mut n = 0;
-        for entry in std::fs::read_dir(&dir).unwrap() {
-            let path = entry.unwrap().path();
-            if path.extension().is_none_or(|e| e != "toml") {
-                continue;
+        // The test set, and the held-out set that no default is chosen on.
+        for (set, at_least) in [("push-grasp", 10), ("push-grasp-holdout", 8)] {
+            let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../../scenarios")
+                .join(set);
+            let mut n = 0;
+            for entry in std::fs::read_dir(&dir).unwrap() {
+                let path = entry.unwrap().path();
+                if path.extension().is_none_or(|e| e != "toml") {
+                    continue;
+                }
+                n += 1;
+                let s = Scenario::load(&path, &cfg).unwrap();
+                let Scenario::Fixed { objects, .. } = &s else {
+                    panic!()
+                };
+                let scene = s.build(&cfg, 0);
+                assert!(
+                    scene.left.is_empty(),
+                    "{}: blocks left the workspace",
+                    path.display()
+                );
+                assert_eq!(scene.objects.len(), objects.len());
+                assert!(!scene.unstable(), "{}", path.display());
             }
-            n += 1;
-            let s = Scenario::load(&path, &cfg).unwrap();
-            let Scenario::Fixed { objects, .. } = &s else {
-                panic!()
-            };
-            let scene = s.build(&cfg, 0);
-            assert!(
-                scene.left.is_empty(),
-                "{}: blocks left the workspace",
-                path.display()
-            );
-            assert_eq!(scene.objects.len(), objects.len());
-            assert!(!scene.unstable(), "{}", path.display());
+            assert!(n >= at_least, "only {n} arrangements in scenarios/{set}");
         }
-        assert!(n >= 10, "only {n} arrangements shipped");
     }
 }
