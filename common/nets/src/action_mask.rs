@@ -594,7 +594,6 @@ impl FingerRoom {
         let Some(steep) = self.steep else {
             return true;
         };
-        let run = steep.run_cells.ceil() as usize;
         self.closing[k]
             .iter()
             .zip(&self.closing_dirs[k])
@@ -607,10 +606,16 @@ impl FingerRoom {
                     .is_none_or(|(fr, fc)| {
                         let first = height(fr, fc);
                         // A face from the fingertips up, or a slope that climbs `rise_m` from
-                        // where the finger first touches within `run_cells`.
+                        // where the finger first touches within `run_cells` of it. The run
+                        // is a distance, not a count of line samples: on an oblique line
+                        // the rounded cells step up to √2 apart, and a 46° face climbed
+                        // 5 mm in two such steps.
+                        let within_run = |&(rr, cc): &(i64, i64)| {
+                            ((rr - fr) as f32).hypot((cc - fc) as f32) <= steep.run_cells + 1e-3
+                        };
                         let steep_enough = first >= tip + steep.face_m
                             || cells
-                                .take(run)
+                                .take_while(within_run)
                                 .any(|(rr, cc)| height(rr, cc) >= first + steep.rise_m);
                         steep_enough
                             && steep
@@ -671,6 +676,29 @@ impl FingerRoom {
             let c = c.clamp(0, cols as i64 - 1) as usize;
             palm_top[r * cols + c]
         };
+        // The steep-contact check reads the 3×3 median of the heights: a slope is told
+        // from a face by a few millimetres over a few cells, which one millimetre of depth
+        // noise per cell would otherwise decide (a prism's 46° faces passed by chance).
+        // A median keeps a step a step, where a mean would turn it into a steep slope.
+        let smooth: Vec<f32> = if self.steep.is_some() {
+            (0..n)
+                .map(|i| {
+                    let (r, c) = ((i / cols) as i64, (i % cols) as i64);
+                    let mut window = [0f32; 9];
+                    for (j, w) in window.iter_mut().enumerate() {
+                        *w = height(r + j as i64 / 3 - 1, c + j as i64 % 3 - 1);
+                    }
+                    *window.select_nth_unstable_by(4, f32::total_cmp).1
+                })
+                .collect()
+        } else {
+            vec![]
+        };
+        let smooth_height = |r: i64, c: i64| -> f32 {
+            let r = r.clamp(0, rows as i64 - 1) as usize;
+            let c = c.clamp(0, cols as i64 - 1) as usize;
+            smooth[r * cols + c]
+        };
         let mut out = vec![false; self.fingers.len() * n];
         for (k, offsets) in self.fingers.iter().enumerate() {
             for i in (0..n).filter(|&i| candidate(k, i)) {
@@ -680,7 +708,7 @@ impl FingerRoom {
                 out[k * n + i] = offsets
                     .iter()
                     .all(|&(dr, dc)| height(r + dr, c + dc) <= limit)
-                    && self.meets_faces(height, k, r, c, tip)
+                    && self.meets_faces(&smooth_height, k, r, c, tip)
                     && (near_tall[i] < 0.5
                         || self.palm[k].iter().all(|&(dr, dc)| {
                             let h = palm_height(r + dr, c + dc);
@@ -1607,6 +1635,72 @@ mod tests {
         assert!(flat.allows(true, 1, 22, 30) && flat.allows(true, 3, 22, 30));
         let steep = ActionMask::new(&roof(0.00346), rows, cols, &p);
         assert!(steep.allows(true, 0, 22, 30) && steep.allows(true, 2, 22, 30));
+    }
+
+    /// The training prism (0.093 base, 0.05 long, 0.0486 high: 46° faces) alone on a
+    /// 224 × 224 map of 2 mm cells, its ridge turned 30° off the columns, with Gaussian
+    /// depth noise of `noise_m` per cell (seeded): the cells of the default mask's grasps
+    /// at rotation k, among those on the prism.
+    fn turned_prism_grasps(noise_m: f32) -> Vec<usize> {
+        use rand::{Rng, SeedableRng};
+        let (rows, cols) = (224, 224);
+        let (half_base, half_len, top) = (0.0467f32, 0.025f32, 0.0486f32);
+        let yaw = 30f32.to_radians();
+        let (s, c) = yaw.sin_cos();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut d = vec![0f32; rows * cols];
+        for r in 0..rows {
+            for col in 0..cols {
+                let (x, y) = ((col as f32 - 112.0) * 0.002, (r as f32 - 112.0) * 0.002);
+                // The prism's frame: u across the ridge (the base), v along it.
+                let (u, v) = (x * c + y * s, -x * s + y * c);
+                let h = if u.abs() <= half_base && v.abs() <= half_len {
+                    top * (1.0 - u.abs() / half_base)
+                } else {
+                    0.0
+                };
+                let z1: f32 = rng.random_range(f32::EPSILON..1.0);
+                let z2: f32 = rng.random_range(0.0..1.0);
+                let gauss = (-2.0 * z1.ln()).sqrt() * (std::f32::consts::TAU * z2).cos();
+                d[r * cols + col] = (h + noise_m * gauss).max(0.0);
+            }
+        }
+        let p = armada_core::config::Config::default()
+            .sim
+            .push_grasp
+            .action_mask_params()
+            .expect("the default mask is on");
+        let m = ActionMask::new(&d, rows, cols, &p);
+        (0..p.rotations)
+            .map(|k| {
+                (0..rows * cols)
+                    .filter(|&i| d[i] > 0.01 && m.allows(true, k, i / cols, i % cols))
+                    .count()
+            })
+            .collect()
+    }
+
+    /// A jaw across the ridge (rotations 1 and 9 of 16, 7.5° off the base) closes its
+    /// fingers on the 46° faces, flatter than the friction cone: the default mask forbids
+    /// it with or without 1 mm of depth noise, and allows the jaw along the ridge
+    /// (rotations 5 and 13), whose fingers meet the vertical ends. Before the run was a
+    /// distance and the check read median heights, the oblique line's √2 steps and
+    /// the noise let across-ridge grasps through.
+    #[test]
+    fn a_turned_prism_is_grasped_by_its_ends_even_with_depth_noise() {
+        for noise in [0.0, 0.001] {
+            let n = turned_prism_grasps(noise);
+            for k in [0, 1, 2, 8, 9, 10] {
+                assert_eq!(
+                    n[k], 0,
+                    "noise {noise}: across the ridge at rotation {k}: {n:?}"
+                );
+            }
+            assert!(
+                n[5] > 0 && n[13] > 0,
+                "noise {noise}: along the ridge: {n:?}"
+            );
+        }
     }
 
     /// A bar that runs off the map's bottom edge (rows 21–23 of 24, cols 14–15): a jaw

@@ -34,7 +34,9 @@ pub struct FingerCheck {
 /// after it the surface must climb `rise_m` above that cell (a slope of at least `rise_m / run_cells`; a finger whose
 /// footprint overlaps a ramp's low end meets the ramp there). A finger pressing on a
 /// slope flatter than the friction cone pushes the block down out of the jaw as it
-/// lifts (a wedge's ramp, a prism's 46° faces).
+/// lifts (a wedge's ramp, a prism's 46° faces). The run is a distance along the line
+/// (an oblique line's rounded cells step up to √2 apart), and the check reads the 3×3
+/// median of the heights, so that a millimetre of depth noise does not decide it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SteepContact {
     pub run_cells: f32,

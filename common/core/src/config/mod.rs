@@ -242,7 +242,11 @@ pub struct PushGraspSimConfig {
     /// REFERENCE). The defaults ask for a slope of 5/4 = 1/`friction` (51°): two level
     /// fingers squeezing flatter faces press the block down out of the jaw as it lifts.
     /// The trained network repeated a grasp along a novel wedge, one finger on its ramp,
-    /// twenty times, and grasps across a prism's 46° faces, each dropped.
+    /// twenty times, and grasps across a prism's 46° faces, each dropped. The run is a
+    /// distance along the closing line and the rule reads the 3×3 median of the heights:
+    /// counted in line samples (√2 apart on an oblique line) and on raw heights (1 mm of
+    /// evaluation depth noise), a turned prism's faces passed, and every grasp across
+    /// the held-out packed prisms was dropped.
     pub mask_contact_min_rise: f64,
     pub mask_contact_run: f64,
     /// With the steep-contact check, how far above the fingertips the cell where a
