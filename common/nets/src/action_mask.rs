@@ -38,7 +38,7 @@ pub use armada_core::config::{
     PushContact, PushEdge, SteepContact,
 };
 
-use crate::box_filter::{box_max, box_sum};
+use crate::box_filter::{box_max, box_sum, median3};
 use crate::face_orientation::FaceOrientation;
 
 /// Valid pixels of each primitive: grasps per rotation (`rotations × rows × cols`),
@@ -153,6 +153,13 @@ pub fn turned_square_maxima(
             out
         })
         .collect()
+}
+
+/// The cell (r, c) of a row-major map, the nearest edge cell beyond its borders.
+fn at(map: &[f32], rows: usize, cols: usize, r: i64, c: i64) -> f32 {
+    let r = r.clamp(0, rows as i64 - 1) as usize;
+    let c = c.clamp(0, cols as i64 - 1) as usize;
+    map[r * cols + c]
 }
 
 /// Does the surface at cell (r, c) face a finger closing along `dir` (row, col, unit)?
@@ -660,45 +667,32 @@ impl FingerRoom {
         } else {
             vec![0.0; n]
         };
-        // The palm's samples lie up to 3 cells apart: each reads the highest cell within
-        // one cell of it, so a narrow peak between them (a tilted block's corner or
-        // ridge) still stops the palm.
-        let palm_top = if any_tall {
-            let heights: Vec<f32> = (0..n)
-                .map(|i| height((i / cols) as i64, (i % cols) as i64))
-                .collect();
-            box_max(&heights, rows, cols, 1)
-        } else {
-            vec![]
-        };
-        let palm_height = |r: i64, c: i64| -> f32 {
-            let r = r.clamp(0, rows as i64 - 1) as usize;
-            let c = c.clamp(0, cols as i64 - 1) as usize;
-            palm_top[r * cols + c]
-        };
-        // The steep-contact check reads the 3×3 median of the heights: a slope is told
-        // from a face by a few millimetres over a few cells, which one millimetre of depth
-        // noise per cell would otherwise decide (a prism's 46° faces passed by chance).
-        // A median keeps a step a step, where a mean would turn it into a steep slope.
-        let smooth: Vec<f32> = if self.steep.is_some() {
+        let heights: Vec<f32> = if any_tall || self.steep.is_some() {
             (0..n)
-                .map(|i| {
-                    let (r, c) = ((i / cols) as i64, (i % cols) as i64);
-                    let mut window = [0f32; 9];
-                    for (j, w) in window.iter_mut().enumerate() {
-                        *w = height(r + j as i64 / 3 - 1, c + j as i64 % 3 - 1);
-                    }
-                    *window.select_nth_unstable_by(4, f32::total_cmp).1
-                })
+                .map(|i| height((i / cols) as i64, (i % cols) as i64))
                 .collect()
         } else {
             vec![]
         };
-        let smooth_height = |r: i64, c: i64| -> f32 {
-            let r = r.clamp(0, rows as i64 - 1) as usize;
-            let c = c.clamp(0, cols as i64 - 1) as usize;
-            smooth[r * cols + c]
+        // The palm's samples lie up to 3 cells apart: each reads the highest cell within
+        // one cell of it, so a narrow peak between them (a tilted block's corner or
+        // ridge) still stops the palm.
+        let palm_top = if any_tall {
+            box_max(&heights, rows, cols, 1)
+        } else {
+            vec![]
         };
+        let palm_height = |r: i64, c: i64| at(&palm_top, rows, cols, r, c);
+        // The steep-contact check reads the 3×3 median of the heights: a slope is told
+        // from a face by a few millimetres over a few cells, which one millimetre of depth
+        // noise per cell would otherwise decide (a prism's 46° faces passed by chance).
+        // A median keeps a step a step, where a mean would turn it into a steep slope.
+        let face_heights = if self.steep.is_some() {
+            median3(&heights, rows, cols)
+        } else {
+            vec![]
+        };
+        let face_height = |r: i64, c: i64| at(&face_heights, rows, cols, r, c);
         let mut out = vec![false; self.fingers.len() * n];
         for (k, offsets) in self.fingers.iter().enumerate() {
             for i in (0..n).filter(|&i| candidate(k, i)) {
@@ -708,7 +702,7 @@ impl FingerRoom {
                 out[k * n + i] = offsets
                     .iter()
                     .all(|&(dr, dc)| height(r + dr, c + dc) <= limit)
-                    && self.meets_faces(&smooth_height, k, r, c, tip)
+                    && self.meets_faces(&face_height, k, r, c, tip)
                     && (near_tall[i] < 0.5
                         || self.palm[k].iter().all(|&(dr, dc)| {
                             let h = palm_height(r + dr, c + dc);

@@ -1,5 +1,5 @@
 //! Box filters over row-major grids the size of a heightmap: the sum and the maximum
-//! of each cell's square window, clipped at the borders. The action mask
+//! of each cell's square window, clipped at the borders, and the 3 × 3 median. The action mask
 //! ([`crate::action_mask`]) and the face orientations ([`crate::face_orientation`])
 //! count and bound heights with them.
 
@@ -56,6 +56,24 @@ pub fn box_max(values: &[f32], rows: usize, cols: usize, h: usize) -> Vec<f32> {
     out
 }
 
+/// Median of `values` over the 3 × 3 window centred on each cell; beyond the borders
+/// the nearest edge cell continues (as the action mask reads heights there).
+pub fn median3(values: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+    let at = |r: i64, c: i64| {
+        values[r.clamp(0, rows as i64 - 1) as usize * cols + c.clamp(0, cols as i64 - 1) as usize]
+    };
+    (0..rows * cols)
+        .map(|i| {
+            let (r, c) = ((i / cols) as i64, (i % cols) as i64);
+            let mut window = [0f32; 9];
+            for (j, w) in window.iter_mut().enumerate() {
+                *w = at(r + j as i64 / 3 - 1, c + j as i64 % 3 - 1);
+            }
+            *window.select_nth_unstable_by(4, f32::total_cmp).1
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -73,5 +91,16 @@ mod tests {
         assert_eq!(box_max(&v, 2, 3, 1), vec![5.0, 5.0, 5.0, 5.0, 5.0, 5.0]);
         assert_eq!(box_max(&v, 2, 3, 0), v.to_vec());
         assert_eq!(box_max(&v, 1, 6, 1), vec![5.0, 5.0, 5.0, 3.0, 4.0, 4.0]);
+    }
+
+    #[test]
+    fn median3_removes_a_spike_and_keeps_a_step() {
+        // 3 × 4: a spike at (1, 1) on zeros, and a step to 1 from column 2 on.
+        let v = [0.0, 0.0, 1.0, 1.0, 0.0, 9.0, 1.0, 1.0, 0.0, 0.0, 1.0, 1.0];
+        let m = median3(&v, 3, 4);
+        assert_eq!(
+            m,
+            vec![0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0, 1.0]
+        );
     }
 }
