@@ -6,6 +6,8 @@ chosen; these were written afterwards, to check that what the policy does there 
 over to packings it was never judged on: other shapes (prisms, cylinders, upright long
 blocks), groups turned away from the axes, groups near the workspace's edge, and groups
 whose blocks touch on more than one side. Nothing in the defaults may be tuned on them.
+(prisms-side-by-side-turned is no longer held out: the action mask's steep-contact rule
+was fixed after looking at how policies failed on it; see docs/results/push-grasp.md.)
 
 Each group is given in its own frame (blocks touching with 0.2 mm gaps, as in the
 other files) and placed with a turn and a centre; this script does the trigonometry.
