@@ -38,7 +38,7 @@ pub use armada_core::config::{
     PushContact, PushEdge, SteepContact,
 };
 
-use crate::box_filter::{box_max, box_sum, median3};
+use crate::box_filter::{box_max, box_sum, clamped_at, median3};
 use crate::face_orientation::FaceOrientation;
 
 /// Valid pixels of each primitive: grasps per rotation (`rotations × rows × cols`),
@@ -153,13 +153,6 @@ pub fn turned_square_maxima(
             out
         })
         .collect()
-}
-
-/// The cell (r, c) of a row-major map, the nearest edge cell beyond its borders.
-fn at(map: &[f32], rows: usize, cols: usize, r: i64, c: i64) -> f32 {
-    let r = r.clamp(0, rows as i64 - 1) as usize;
-    let c = c.clamp(0, cols as i64 - 1) as usize;
-    map[r * cols + c]
 }
 
 /// Does the surface at cell (r, c) face a finger closing along `dir` (row, col, unit)?
@@ -682,7 +675,7 @@ impl FingerRoom {
         } else {
             vec![]
         };
-        let palm_height = |r: i64, c: i64| at(&palm_top, rows, cols, r, c);
+        let palm_height = |r: i64, c: i64| clamped_at(&palm_top, rows, cols, r, c);
         // The steep-contact check reads the 3×3 median of the heights: a slope is told
         // from a face by a few millimetres over a few cells, which one millimetre of depth
         // noise per cell would otherwise decide (a prism's 46° faces passed by chance).
@@ -692,7 +685,7 @@ impl FingerRoom {
         } else {
             vec![]
         };
-        let face_height = |r: i64, c: i64| at(&face_heights, rows, cols, r, c);
+        let face_height = |r: i64, c: i64| clamped_at(&face_heights, rows, cols, r, c);
         let mut out = vec![false; self.fingers.len() * n];
         for (k, offsets) in self.fingers.iter().enumerate() {
             for i in (0..n).filter(|&i| candidate(k, i)) {
@@ -789,9 +782,7 @@ impl ActionMask {
             if n == 0 {
                 return 0.0;
             }
-            let r = r.clamp(0, rows as i64 - 1) as usize;
-            let c = c.clamp(0, cols as i64 - 1) as usize;
-            let v = depth[r * cols + c];
+            let v = clamped_at(depth, rows, cols, r, c);
             if v.is_finite() { v } else { 0.0 }
         };
         let on_object: Vec<bool> = depth
@@ -1636,7 +1627,7 @@ mod tests {
     /// depth noise of `noise_m` per cell (seeded): the cells of the default mask's grasps
     /// at rotation k, among those on the prism.
     fn turned_prism_grasps(noise_m: f32) -> Vec<usize> {
-        use rand::{Rng, SeedableRng};
+        use rand::SeedableRng;
         let (rows, cols) = (224, 224);
         let (half_base, half_len, top) = (0.0467f32, 0.025f32, 0.0486f32);
         let yaw = 30f32.to_radians();
@@ -1653,9 +1644,7 @@ mod tests {
                 } else {
                     0.0
                 };
-                let z1: f32 = rng.random_range(f32::EPSILON..1.0);
-                let z2: f32 = rng.random_range(0.0..1.0);
-                let gauss = (-2.0 * z1.ln()).sqrt() * (std::f32::consts::TAU * z2).cos();
+                let gauss = armada_core::sampling::standard_normal(&mut rng);
                 d[r * cols + col] = (h + noise_m * gauss).max(0.0);
             }
         }

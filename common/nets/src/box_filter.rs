@@ -56,18 +56,28 @@ pub fn box_max(values: &[f32], rows: usize, cols: usize, h: usize) -> Vec<f32> {
     out
 }
 
+/// The cell (r, c) of a row-major grid, the nearest edge cell beyond its borders.
+pub fn clamped_at(values: &[f32], rows: usize, cols: usize, r: i64, c: i64) -> f32 {
+    let r = r.clamp(0, rows as i64 - 1) as usize;
+    let c = c.clamp(0, cols as i64 - 1) as usize;
+    values[r * cols + c]
+}
+
 /// Median of `values` over the 3 × 3 window centred on each cell; beyond the borders
 /// the nearest edge cell continues (as the action mask reads heights there).
 pub fn median3(values: &[f32], rows: usize, cols: usize) -> Vec<f32> {
-    let at = |r: i64, c: i64| {
-        values[r.clamp(0, rows as i64 - 1) as usize * cols + c.clamp(0, cols as i64 - 1) as usize]
-    };
     (0..rows * cols)
         .map(|i| {
             let (r, c) = ((i / cols) as i64, (i % cols) as i64);
             let mut window = [0f32; 9];
             for (j, w) in window.iter_mut().enumerate() {
-                *w = at(r + j as i64 / 3 - 1, c + j as i64 % 3 - 1);
+                *w = clamped_at(
+                    values,
+                    rows,
+                    cols,
+                    r + j as i64 / 3 - 1,
+                    c + j as i64 % 3 - 1,
+                );
             }
             *window.select_nth_unstable_by(4, f32::total_cmp).1
         })
