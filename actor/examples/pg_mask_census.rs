@@ -15,7 +15,7 @@
 //! action, marks the ones it would forbid with `x` and counts the pushes it forbids
 //! among those that changed the scene and those that did not.
 //!
-//! `MOVED=1` also prints how far each block moved in every push. `SWEEP=RUN:ROW:COL[:STEP]`
+//! `MOVED=1` also prints how far each block moved in every action. `SWEEP=RUN:ROW:COL[:STEP]`
 //! instead pushes from that cell at every rotation, each on a fresh copy of run RUN's
 //! scene after its first STEP logged actions (0 when left out), and prints the blocks'
 //! moves, the objects left and the heights around the cell; `DUMP=FILE` also writes
@@ -30,24 +30,26 @@ use std::path::Path;
 type Error = Box<dyn std::error::Error>;
 
 /// Every block's position, metres.
-fn positions(env: &PushGraspEnv) -> Vec<[f32; 3]> {
+fn positions(env: &PushGraspEnv) -> Vec<(u32, [f32; 3])> {
     let scene = env.scene();
     scene
         .objects
         .iter()
-        .filter_map(|o| scene.pose(o.id))
-        .map(|p| p.translation.to_array())
+        .filter_map(|o| scene.pose(o.id).map(|p| (o.id, p.translation.to_array())))
         .collect()
 }
 
-/// How far each block moved between `before` and `after`, millimetres.
-fn moves(before: &[[f32; 3]], after: &[[f32; 3]]) -> String {
+/// How far each block moved between `before` and `after`, millimetres ("gone" for a
+/// block no longer in the scene: grasped, or out of the workspace).
+fn moves(before: &[(u32, [f32; 3])], after: &[(u32, [f32; 3])]) -> String {
     let mm: Vec<String> = before
         .iter()
-        .zip(after)
-        .map(|(b, a)| {
-            let d = (0..3).map(|i| (a[i] - b[i]).powi(2)).sum::<f32>().sqrt();
-            format!("{:.1}", d * 1000.0)
+        .map(|(id, b)| match after.iter().find(|(a_id, _)| a_id == id) {
+            Some((_, a)) => {
+                let d = (0..3).map(|i| (a[i] - b[i]).powi(2)).sum::<f32>().sqrt();
+                format!("{:.1}", d * 1000.0)
+            }
+            None => "gone".to_string(),
         })
         .collect();
     format!("[{}] mm", mm.join(", "))
@@ -145,7 +147,7 @@ fn main() -> Result<(), Error> {
         let cell = |p: &[f32; 3], lim: [f64; 2], v: usize| {
             (p[v] as f64 - lim[0]) / sim.heightmap_resolution
         };
-        for (o, p) in env.scene().objects.iter().zip(positions(&env)) {
+        for (o, (_, p)) in env.scene().objects.iter().zip(positions(&env)) {
             println!(
                 "{:?} at row {:.0}, col {:.0}, height {:.3} m",
                 o.shape,
@@ -224,10 +226,11 @@ fn main() -> Result<(), Error> {
             if let (Some(allowed), false) = (alt_allows, grasp) {
                 alt_counts[o.change as usize][allowed as usize] += 1;
             }
-            if print_moves && !grasp {
+            if print_moves {
                 println!(
-                    "  run {run} action {}: change {}, blocks moved {}",
+                    "  run {run} action {} ({}): change {}, blocks moved {}",
                     v["action"],
+                    if grasp { "grasp" } else { "push" },
                     o.change,
                     moves(&before, &positions(&env))
                 );

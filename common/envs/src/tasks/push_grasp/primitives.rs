@@ -166,13 +166,15 @@ pub fn grasp(
             }
         }
     }
-    // Open above the table either way: a grasped block leaves the scene (docs/reference.md §3
-    // moves it out of the workspace); anything caught in a failed grasp drops back here
-    // instead of riding home with the hand, out of the workspace.
-    rig.open(scene);
+    // A grasped block leaves the scene while the fingers still hold it (docs/reference.md §3
+    // moves it out of the workspace): opened first, it fell back from the lift height onto
+    // the blocks below and could knock one out of the workspace. Then open above the table
+    // either way: anything caught in a failed grasp drops back here instead of riding home
+    // with the hand, out of the workspace.
     if let Some(id) = removed {
         scene.remove(id);
     }
+    rig.open(scene);
     unreachable |= !go_home(rig, scene);
     PrimitiveResult {
         success: removed.is_some(),
@@ -250,6 +252,52 @@ mod tests {
             }
         }
         (ok, failures)
+    }
+
+    /// A grasped block leaves the scene while the fingers hold it. Opened first, at the
+    /// lift height (15 cm), the hand dropped it back where it had stood, onto whatever
+    /// had leant on it: here a cylinder leaning on the cube's face, which slides about
+    /// 1 cm when the cube is lifted, and which the falling cube knocked 13 cm away.
+    #[test]
+    fn a_grasped_block_is_not_dropped_back_onto_what_leant_on_it() {
+        let cfg = PushGraspSimConfig::default();
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut scene = Scene::new(&cfg);
+        let (x, y) = (-0.5f32, 0.0f32);
+        let cube = scene.add_object(
+            BlockShape::Cube,
+            PALETTE[1],
+            Pose::from_parts(Vector::new(x, y, 0.025), Rotation::IDENTITY),
+        );
+        scene.settle();
+        // The cylinder (⌀ 4.5 cm, 5 cm long) on its side, its axis along x tilted up
+        // 0.45 rad, one end on the table and the other on the cube's +x face.
+        let (tilt, length) = (0.45f32, 0.05);
+        let cylinder = scene.add_object(
+            BlockShape::Cylinder,
+            PALETTE[0],
+            Pose::from_parts(
+                Vector::new(
+                    x + 0.015 + 0.5 * length * tilt.cos(),
+                    y,
+                    0.02 + 0.5 * length * tilt.sin(),
+                ),
+                Rotation::from_rotation_y(tilt - std::f32::consts::FRAC_PI_2),
+            ),
+        );
+        scene.settle();
+        let start = scene.pose(cylinder).expect("the cylinder").translation;
+        // The jaw across the lean (along y) leaves the cylinder to the cube.
+        let r = grasp_at_centre(
+            &mut scene,
+            &cfg,
+            cube,
+            std::f64::consts::FRAC_PI_2,
+            &mut rng,
+        );
+        assert!(r.success && r.removed == Some(cube), "{r:?}");
+        let moved = (scene.pose(cylinder).expect("the cylinder").translation - start).length();
+        assert!(moved < 0.03, "the cylinder moved {:.1} mm", 1000.0 * moved);
     }
 
     /// Regression guard for the grasp physics (the goal, ≥ 95% over ≥ 200
