@@ -367,9 +367,9 @@ pub struct PushGraspActorConfig {
     /// no-change outcomes of the chosen primitive (counters start there, so the first
     /// push and grasp are heuristic), act with the depth heuristic instead. Off in the
     /// reference by default; on here, because the compact network starts from scratch
-    /// rather than from ImageNet features. Seed 7 trained without it ended fewer test runs
-    /// repeating an action that changes nothing (novel objects 93.3% completed against
-    /// 80.0%, docs/results/push-grasp.md); one seed, so the default stays.
+    /// rather than from ImageNet features. Three seeds trained without it completed as
+    /// many test runs as with it (seed 7 more, seeds 3 and 5 fewer) and trained more
+    /// slowly (docs/results/push-grasp.md), so the default stays.
     pub heuristic_bootstrap: bool,
     pub bootstrap_after: u32,
     /// The actor waits while it runs more than this many actions ahead of the
