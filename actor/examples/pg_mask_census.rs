@@ -19,7 +19,12 @@
 //! instead pushes from that cell at every rotation, each on a fresh copy of run RUN's
 //! scene after its first STEP logged actions (0 when left out), and prints the blocks'
 //! moves, the objects left and the heights around the cell; `DUMP=FILE` also writes
-//! that heightmap as little-endian f32, row by row.
+//! that heightmap as little-endian f32, row by row. With `SWEEP_GRASPS=1` the sweep
+//! grasps instead of pushing and marks the rotations the mask forbids; `GRID=STEP` with
+//! it grasps every STEP cells within 50 of the cell (on objects, every rotation modulo
+//! π) and counts the grasps that hold among those the mask allows and forbids.
+//! `GRASPS=1` prints each grasp with the nearest block, the grasp point in that block's
+//! frame and the jaw's angle from its x axis.
 use armada_actor::eval::{perturbed, test_sim};
 use armada_actor::tasks::push_grasp::{PgAction, PushGraspEnv, Scenario};
 use armada_core::config::{Config, PushGraspSimConfig};
@@ -53,6 +58,46 @@ fn moves(before: &[(u32, [f32; 3])], after: &[(u32, [f32; 3])]) -> String {
         })
         .collect();
     format!("[{}] mm", mm.join(", "))
+}
+
+/// The block nearest (in the plane) to grasp `a`'s point, with that point in the
+/// block's frame (millimetres) and the jaw's angle from the block's x axis (degrees,
+/// 0–180; the jaw closes along its axis).
+fn grasp_in_block_frame(
+    env: &PushGraspEnv,
+    sim: &PushGraspSimConfig,
+    a: &PgAction,
+) -> Option<(String, f64, f64, f64)> {
+    let p = [
+        a.col as f64 * sim.heightmap_resolution + sim.workspace_x[0],
+        a.row as f64 * sim.heightmap_resolution + sim.workspace_y[0],
+    ];
+    let scene = env.scene();
+    let (obj, t, q) = scene
+        .objects
+        .iter()
+        .filter_map(|o| {
+            scene.pose(o.id).map(|pose| {
+                let r = pose.rotation;
+                (o, pose.translation.to_array(), [r.x, r.y, r.z, r.w])
+            })
+        })
+        .min_by(|(_, x, _), (_, y, _)| {
+            let d = |t: &[f32; 3]| (t[0] as f64 - p[0]).powi(2) + (t[1] as f64 - p[1]).powi(2);
+            d(x).total_cmp(&d(y))
+        })?;
+    let [x, y, z, w] = q.map(|v| v as f64);
+    let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
+    let (dx, dy) = (p[0] - t[0] as f64, p[1] - t[1] as f64);
+    let (c, s) = (yaw.cos(), yaw.sin());
+    let theta = a.rotation as f64 * 360.0 / sim.num_rotations as f64;
+    let rel = (theta - yaw.to_degrees()).rem_euclid(180.0);
+    Some((
+        format!("{:?}", obj.shape),
+        (c * dx + s * dy) * 1000.0,
+        (-s * dx + c * dy) * 1000.0,
+        rel,
+    ))
 }
 
 fn main() -> Result<(), Error> {
@@ -143,6 +188,7 @@ fn main() -> Result<(), Error> {
             }
             Ok(env)
         };
+        let sweep_grasps = std::env::var("SWEEP_GRASPS").is_ok();
         let env = scene_at_step()?;
         let cell = |p: &[f32; 3], lim: [f64; 2], v: usize| {
             (p[v] as f64 - lim[0]) / sim.heightmap_resolution
@@ -185,18 +231,60 @@ fn main() -> Result<(), Error> {
                 .collect();
             println!("  {}", line.join(""));
         }
+        if let Ok(step) = std::env::var("GRID") {
+            // Every `step` cells within 50 of (row, col), every rotation modulo π:
+            // which grasps succeed, and whether the mask allows them.
+            let step: usize = step.parse()?;
+            let mut counts = [[0usize; 2]; 2]; // [allowed][success]
+            for r in (row.saturating_sub(50)..=(row + 50).min(h.rows - 1)).step_by(step) {
+                for c in (col.saturating_sub(50)..=(col + 50).min(h.cols - 1)).step_by(step) {
+                    if h.height[r * h.cols + c] < 0.01 {
+                        continue;
+                    }
+                    for k in 0..sim.num_rotations / 2 {
+                        let allowed = mask.allows(true, k as usize, r, c);
+                        let mut env = scene_at_step()?;
+                        let o = env.step(&PgAction {
+                            primitive: Primitive::Grasp,
+                            rotation: k,
+                            row: r,
+                            col: c,
+                        })?;
+                        counts[allowed as usize][o.grasp_success as usize] += 1;
+                        if o.grasp_success || allowed {
+                            println!(
+                                "grasp row {r} col {c} rotation {k}: {}{}",
+                                o.note,
+                                if allowed { " (allowed)" } else { "" }
+                            );
+                        }
+                    }
+                }
+            }
+            println!(
+                "masked: {} failed, {} held; allowed: {} failed, {} held",
+                counts[0][0], counts[0][1], counts[1][0], counts[1][1]
+            );
+            return Ok(());
+        }
         for k in 0..sim.num_rotations {
             let mut env = scene_at_step()?;
             let before = positions(&env);
             let a = PgAction {
-                primitive: Primitive::Push,
+                primitive: if sweep_grasps {
+                    Primitive::Grasp
+                } else {
+                    Primitive::Push
+                },
                 rotation: k,
                 row,
                 col,
             };
+            let allowed = mask.allows(sweep_grasps, k as usize, row, col);
             let o = env.step(&a)?;
             println!(
-                "rotation {k:2}: change {} ({}), blocks moved {}",
+                "rotation {k:2}{}: change {} ({}), blocks moved {}",
+                if allowed { "" } else { " (masked)" },
                 o.change,
                 o.note,
                 moves(&before, &positions(&env))
@@ -205,6 +293,7 @@ fn main() -> Result<(), Error> {
         return Ok(());
     }
     let print_moves = std::env::var("MOVED").is_ok();
+    let print_grasps = std::env::var("GRASPS").is_ok();
     for run in 0..runs {
         let mut env = scene_of(run)?;
         let mut line = String::new();
@@ -222,7 +311,20 @@ fn main() -> Result<(), Error> {
                 )
             });
             let before = positions(&env);
+            let nearest = if print_grasps && grasp {
+                Some(grasp_in_block_frame(&env, &sim, &a))
+            } else {
+                None
+            };
             let o = env.step(&a)?;
+            if let Some(Some((shape, dx, dy, rel))) = nearest {
+                println!(
+                    "  run {run} action {} grasp {}: {shape} at ({dx:.0}, {dy:.0}) mm in its frame, jaw {rel:.0}° from its x axis: {}",
+                    v["action"],
+                    if o.grasp_success { "ok" } else { "FAILED" },
+                    o.note
+                );
+            }
             if let (Some(allowed), false) = (alt_allows, grasp) {
                 alt_counts[o.change as usize][allowed as usize] += 1;
             }

@@ -625,6 +625,22 @@ impl FingerRoom {
             })
     }
 
+    /// Do both fingers' footprints at rotation k around cell (r, c) stay clear of cells
+    /// more than `step_m` above that cell's surface?
+    fn clear_of_taller(
+        &self,
+        height: &impl Fn(i64, i64) -> f32,
+        k: usize,
+        r: i64,
+        c: i64,
+        step_m: f32,
+    ) -> bool {
+        let top = height(r, c) + step_m;
+        self.fingers[k]
+            .iter()
+            .all(|&(dr, dc)| height(r + dr, c + dc) <= top)
+    }
+
     /// The fingertips' target height for a grasp at a cell of this height.
     fn tip(&self, h: f32) -> f32 {
         (h - self.depth_m).max(self.min_tip_m)
@@ -824,6 +840,7 @@ impl ActionMask {
                     let finite: Vec<f32> =
                         depth.iter().map(|v| v.is_finite() as u8 as f32).collect();
                     let seen = box_sum(&finite, rows, cols, 3);
+                    let plain_height = &height;
                     let height = |r: i64, c: i64| -> f32 {
                         let inside_map = r >= 0 && c >= 0 && r < rows as i64 && c < cols as i64;
                         if inside_map && seen[r as usize * cols + c as usize] < 0.5 {
@@ -833,13 +850,23 @@ impl ActionMask {
                         }
                     };
                     let inside = inside_by(part.inset_cells);
+                    let full_room = room;
                     let room = FingerRoom::new(&f.with_margin(part.margin_cells), rotations);
                     let square = |k: usize, i: usize| {
                         square
                             .as_ref()
                             .is_none_or(|s| s.allows_within(k, i, part.max_angle_rad))
                     };
-                    grasp = room.grasps(&height, rows, cols, |k, i| inside[i] && square(k, i));
+                    // A taller neighbour keeps the full margin.
+                    let clear = |k: usize, i: usize| {
+                        part.taller_step_m.is_none_or(|step| {
+                            let (r, c) = ((i / cols) as i64, (i % cols) as i64);
+                            full_room.clear_of_taller(plain_height, k, r, c, step)
+                        })
+                    };
+                    grasp = room.grasps(&height, rows, cols, |k, i| {
+                        inside[i] && square(k, i) && clear(k, i)
+                    });
                 }
                 if p.enclosing && !grasp.iter().any(|&g| g) {
                     // Nothing to grasp *on* with room for the fingers: grasps at a pixel
@@ -1879,6 +1906,7 @@ mod tests {
                 margin_cells: 0.0,
                 inset_cells: 0,
                 max_angle_rad: 0.2,
+                taller_step_m: None,
             }),
             ..strict
         };
@@ -1908,6 +1936,52 @@ mod tests {
         }
         let m = ActionMask::new(&d, rows, cols, &parts);
         assert!(m.allows(true, 0, 10, 28) && !m.allows(true, 0, 11, 8));
+    }
+
+    /// A part grasp's finger may come nearer than the full margin to the grasped part's
+    /// own height, not to a taller neighbour.
+    #[test]
+    fn part_grasps_keep_the_full_margin_from_a_taller_neighbour() {
+        let (rows, cols) = (24, 34);
+        // The ring of the test above, and a wall along the map's left edge (cols 0–1)
+        // that neither it nor the ring leave strict room beside.
+        let scene = |wall: f32| {
+            let mut d = vec![0f32; rows * cols];
+            for r in 3..21 {
+                for c in 8..18 {
+                    if !(6..18).contains(&r) || !(11..15).contains(&c) {
+                        d[r * cols + c] = 0.03;
+                    }
+                }
+            }
+            for r in 0..rows {
+                for c in 0..2 {
+                    d[r * cols + c] = wall;
+                }
+            }
+            d
+        };
+        let parts = |taller_step_m| ActionMaskParams {
+            rotations: 4,
+            fingers: Some(F.with_margin(1.0)),
+            blocked: BlockedGrasps::Push,
+            enclosing: false,
+            part_grasps: Some(PartGrasps {
+                margin_cells: 0.0,
+                inset_cells: 0,
+                max_angle_rad: 0.2,
+                taller_step_m,
+            }),
+            ..P
+        };
+        // The left bar's outer edge, jaws along x: the outer finger lands at cols 2–4,
+        // the wall within the full margin (cols 1–5) but outside the small one.
+        let allows = |wall: f32, step: Option<f32>| {
+            ActionMask::new(&scene(wall), rows, cols, &parts(step)).allows(true, 0, 11, 8)
+        };
+        assert!(allows(0.05, None), "without the rule");
+        assert!(!allows(0.05, Some(0.01)), "a wall 2 cm above the bar");
+        assert!(allows(0.035, Some(0.01)), "a wall 5 mm above the bar");
     }
 
     /// With the face check a packed 2 × 2 group of cubes laid square keeps the grasps

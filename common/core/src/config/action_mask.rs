@@ -92,6 +92,11 @@ pub struct PartGrasps {
     /// fingers of an oblique grasp fit beside a packed group's corner and close on its
     /// edges.
     pub max_angle_rad: f32,
+    /// Cells higher than the grasp pixel by more than this (metres) still keep the full
+    /// margin from the finger footprints (None: the small margin for every cell): the
+    /// small margin is for a finger beside the grasped part's own walls, not beside a
+    /// taller neighbour, whose top edge the descending finger meets.
+    pub taller_step_m: Option<f32>,
 }
 
 /// Grasps square to the block faces around the grasp point (the mask's face check,

@@ -336,6 +336,17 @@ pub struct PushGraspSimConfig {
     pub mask_part_grasp_margin: f64,
     pub mask_part_grasp_inset: f64,
     pub mask_part_grasp_max_angle_deg: f64,
+    /// With the part grasps, cells more than this above the grasp pixel's surface keep
+    /// the full `mask_finger_margin` from the finger footprints (m; 0: off, the default;
+    /// not in REFERENCE). The small margin fits a finger beside the grasped part's own
+    /// walls (a ring's bar, a cup's wall); beside a taller neighbour the descending
+    /// finger met its top edge: a novel L grasped across an arm, beside a raised wedge
+    /// 21 mm higher, stopped its descent on the wedge eleven times in a row. At 0.01 the
+    /// three default seeds' novel-object grasp success rose from 88.3% to 90.7% with the
+    /// same 79 of 90 runs completed, random clutter and the arrangements unchanged, and
+    /// the masked random grasp's fell from 89.4% to 83.4%: off by default
+    /// (docs/results/push-grasp.md, "Part grasps beside a taller neighbour").
+    pub mask_part_grasp_taller_step: f64,
     /// Grasps square to the block faces (not in REFERENCE): where the block edges within
     /// `mask_face_window` (m, a square around the grasp point) agree on one orientation
     /// modulo 90° (coherence at least `mask_face_min_coherence`, 0–1), a grasp whose jaw
@@ -432,6 +443,7 @@ impl Default for PushGraspSimConfig {
             mask_part_grasp_margin: 0.003,
             mask_part_grasp_inset: 0.002,
             mask_part_grasp_max_angle_deg: 12.0,
+            mask_part_grasp_taller_step: 0.0,
             mask_face_max_angle_deg: 30.0,
             mask_face_min_coherence: 0.5,
             mask_face_window: 0.06,
@@ -496,6 +508,8 @@ impl PushGraspSimConfig {
                 inset_cells: (self.mask_part_grasp_inset / self.heightmap_resolution).round()
                     as usize,
                 max_angle_rad: self.mask_part_grasp_max_angle_deg.to_radians() as f32,
+                taller_step_m: (self.mask_part_grasp_taller_step > 0.0)
+                    .then_some(self.mask_part_grasp_taller_step as f32),
             }),
             faces: (self.mask_face_max_angle_deg > 0.0).then(|| FaceCheck {
                 max_angle_rad: self.mask_face_max_angle_deg.to_radians() as f32,
@@ -601,6 +615,9 @@ impl PushGraspSimConfig {
                 "mask_part_grasp_max_angle_deg",
                 "must be in [0, 90] degrees",
             ));
+        }
+        if !(self.mask_part_grasp_taller_step >= 0.0 && self.mask_part_grasp_taller_step <= 0.3) {
+            return Err(bad("mask_part_grasp_taller_step", "must be in [0, 0.3] m"));
         }
         if !(self.mask_push_edge_margin >= 0.0 && self.mask_push_edge_margin <= 0.2) {
             return Err(bad("mask_push_edge_margin", "must be in [0, 0.2] m"));
