@@ -1877,14 +1877,9 @@ mod tests {
         assert!(ActionMask::new(&pair, rows, cols, &p).push_only());
     }
 
-    /// A ring of bars 3 cells thick around a hole 4 cells wide (cols 8–17, rows 3–20):
-    /// with a 1-cell margin no grasp has room, since a finger in the hole would touch
-    /// the far bar; the part-grasp tier (no margin, no inset) allows a grasp at the
-    /// bar's outer edge with one finger in the hole, and only while nothing else has
-    /// room with the full margin.
-    #[test]
-    fn part_grasps_fit_a_finger_in_a_ring_when_nothing_else_has_room() {
-        let (rows, cols) = (24, 34);
+    /// A square ring 0.03 m high on a `rows × cols` table: bars 3 cells wide around a
+    /// 12 × 4-cell hole (rows 3–20, cols 8–17).
+    fn ring_map(rows: usize, cols: usize) -> Vec<f32> {
         let mut d = vec![0f32; rows * cols];
         for r in 3..21 {
             for c in 8..18 {
@@ -1893,6 +1888,18 @@ mod tests {
                 }
             }
         }
+        d
+    }
+
+    /// A ring of bars 3 cells thick around a hole 4 cells wide (cols 8–17, rows 3–20):
+    /// with a 1-cell margin no grasp has room, since a finger in the hole would touch
+    /// the far bar; the part-grasp tier (no margin, no inset) allows a grasp at the
+    /// bar's outer edge with one finger in the hole, and only while nothing else has
+    /// room with the full margin.
+    #[test]
+    fn part_grasps_fit_a_finger_in_a_ring_when_nothing_else_has_room() {
+        let (rows, cols) = (24, 34);
+        let mut d = ring_map(rows, cols);
         let strict = ActionMaskParams {
             rotations: 4,
             fingers: Some(F.with_margin(1.0)),
@@ -1946,14 +1953,7 @@ mod tests {
         // The ring of the test above, and a wall along the map's left edge (cols 0–1)
         // that neither it nor the ring leave strict room beside.
         let scene = |wall: f32| {
-            let mut d = vec![0f32; rows * cols];
-            for r in 3..21 {
-                for c in 8..18 {
-                    if !(6..18).contains(&r) || !(11..15).contains(&c) {
-                        d[r * cols + c] = 0.03;
-                    }
-                }
-            }
+            let mut d = ring_map(rows, cols);
             for r in 0..rows {
                 for c in 0..2 {
                     d[r * cols + c] = wall;
