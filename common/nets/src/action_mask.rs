@@ -625,20 +625,19 @@ impl FingerRoom {
             })
     }
 
-    /// Do both fingers' footprints at rotation k around cell (r, c) stay clear of cells
-    /// more than `step_m` above that cell's surface?
-    fn clear_of_taller(
+    /// Do both fingers' footprints at rotation k around cell (r, c) stay at or below
+    /// `limit` (metres)?
+    fn fingers_below(
         &self,
         height: &impl Fn(i64, i64) -> f32,
         k: usize,
         r: i64,
         c: i64,
-        step_m: f32,
+        limit: f32,
     ) -> bool {
-        let top = height(r, c) + step_m;
         self.fingers[k]
             .iter()
-            .all(|&(dr, dc)| height(r + dr, c + dc) <= top)
+            .all(|&(dr, dc)| height(r + dr, c + dc) <= limit)
     }
 
     /// The fingertips' target height for a grasp at a cell of this height.
@@ -703,14 +702,11 @@ impl FingerRoom {
         };
         let face_height = |r: i64, c: i64| clamped_at(&face_heights, rows, cols, r, c);
         let mut out = vec![false; self.fingers.len() * n];
-        for (k, offsets) in self.fingers.iter().enumerate() {
+        for k in 0..self.fingers.len() {
             for i in (0..n).filter(|&i| candidate(k, i)) {
                 let (r, c) = ((i / cols) as i64, (i % cols) as i64);
                 let tip = self.tip(height(r, c));
-                let limit = tip + self.clearance_m;
-                out[k * n + i] = offsets
-                    .iter()
-                    .all(|&(dr, dc)| height(r + dr, c + dc) <= limit)
+                out[k * n + i] = self.fingers_below(height, k, r, c, tip + self.clearance_m)
                     && self.meets_faces(&face_height, k, r, c, tip)
                     && (near_tall[i] < 0.5
                         || self.palm[k].iter().all(|&(dr, dc)| {
@@ -861,7 +857,13 @@ impl ActionMask {
                     let clear = |k: usize, i: usize| {
                         part.taller_step_m.is_none_or(|step| {
                             let (r, c) = ((i / cols) as i64, (i % cols) as i64);
-                            full_room.clear_of_taller(plain_height, k, r, c, step)
+                            full_room.fingers_below(
+                                plain_height,
+                                k,
+                                r,
+                                c,
+                                plain_height(r, c) + step,
+                            )
                         })
                     };
                     grasp = room.grasps(&height, rows, cols, |k, i| {
