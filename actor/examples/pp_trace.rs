@@ -1,6 +1,6 @@
 //! Prints one scripted pick-place episode step by step, compactly (debugging aid):
 //! `cargo run --release -p armada-actor --example pp_trace -- SEED OBJECTS` (`GT=1`:
-//! ground-truth positions).
+//! ground-truth positions; `APPEARANCE=same-colour` etc.: the object looks; `ENV_SEED=S`: the seed the env is built with, `armada eval --seed S`'s).
 use armada_actor::tasks::pick_place::{ObjectEstimate, PickPlaceEnv};
 use armada_core::config::{ObjectSource, PickPlaceMode, PickPlaceSimConfig};
 fn main() {
@@ -17,10 +17,14 @@ fn main() {
         },
         ..Default::default()
     };
+    if let Ok(a) = std::env::var("APPEARANCE") {
+        cfg.appearance = serde_json::from_str(&format!("\"{a}\"")).expect("APPEARANCE");
+    }
     if let Ok(n) = std::env::var("MAX_STEPS") {
         cfg.max_steps_per_object = n.parse().expect("MAX_STEPS");
     }
-    let mut env = PickPlaceEnv::new(&cfg, 0);
+    let env_seed = std::env::var("ENV_SEED").map_or(0, |s| s.parse().expect("ENV_SEED"));
+    let mut env = PickPlaceEnv::new(&cfg, env_seed);
     env.render_image = false;
     env.reset(seed);
     for o in &env.scene.objects {
