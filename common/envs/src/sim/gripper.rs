@@ -136,15 +136,20 @@ impl Gripper {
         }
     }
 
-    /// The block a collider of the hand touches now: an exact shape test of the collider
-    /// grown by `touch_distance` against the blocks (rapier's contact manifolds also hold
+    /// The block a collider of the hand touches now: one whose shape lies within
+    /// `touch_distance` of the collider's (rapier's contact manifolds also hold
     /// predicted contacts centimetres away, and are not refreshed for resting pairs).
     fn touches(&self, scene: &Scene, collider: ColliderHandle) -> Option<u32> {
         let col = &scene.world.colliders[collider];
         let cuboid = col.shape().as_cuboid()?;
         let grown = Cuboid::new(cuboid.half_extents + Vector::splat(self.params.touch_distance));
         let q = scene.query_pipeline();
+        // The grown box only proposes candidates: parry's intersection test of a cuboid
+        // against a convex hull can report an overlap with the hull millimetres away (a
+        // finger 7 mm beside a wedge's top edge, `touch_distance` 1.5 mm), which stopped
+        // guarded descents above their target. The shapes' distance decides.
         q.intersect_shape(*col.position(), &grown)
+            .filter(|(h, _)| self.within_touch(scene, col, *h))
             .find_map(|(h, _)| scene.object_of(h))
             .or_else(|| {
                 // A solver contact within the touch distance counts too: a block
@@ -162,15 +167,25 @@ impl Gripper {
                                 .any(|c| c.dist <= self.params.touch_distance)
                         })
                     })
-                    .find_map(|p| {
-                        let other = if p.collider1 == collider {
+                    .map(|p| {
+                        if p.collider1 == collider {
                             p.collider2
                         } else {
                             p.collider1
-                        };
-                        scene.object_of(other)
+                        }
                     })
+                    // Here too the shapes' distance decides.
+                    .filter(|&other| self.within_touch(scene, col, other))
+                    .find_map(|other| scene.object_of(other))
             })
+    }
+
+    /// Whether collider `other` lies within the touch distance of the hand collider
+    /// `col` (or overlaps it).
+    fn within_touch(&self, scene: &Scene, col: &Collider, other: ColliderHandle) -> bool {
+        let o = &scene.world.colliders[other];
+        rapier3d::parry::query::distance(col.position(), col.shape(), o.position(), o.shape())
+            .is_ok_and(|d| d.distance <= self.params.touch_distance)
     }
 
     /// The block each finger touches.
@@ -251,5 +266,98 @@ impl Gripper {
     /// Whether the fingers are fully closed (nothing between them).
     pub fn fully_closed(&self, scene: &Scene) -> bool {
         self.opening(scene) <= 1e-3
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::shapes::BlockShape;
+    use armada_core::config::PushGraspSimConfig;
+    use nalgebra::{Translation3, UnitQuaternion};
+
+    /// An open gripper pointing down with its fingertips at `tip`, and the min corner of
+    /// finger 0's bounding box.
+    fn gripper_at(scene: &mut Scene, tip: [f64; 3]) -> (Gripper, Vector) {
+        let tcp = Isometry3::from_parts(
+            Translation3::new(tip[0], tip[1], tip[2]),
+            UnitQuaternion::from_axis_angle(&nalgebra::Vector3::x_axis(), std::f64::consts::PI),
+        );
+        let params = GripperParams {
+            max_opening: 0.085,
+            force: 40.0,
+            speed: 0.1,
+            friction: 0.8,
+            touch_distance: 1.5e-3,
+        };
+        let g = Gripper::new(scene, params, &tcp);
+        scene.update_queries();
+        let corner = scene.world.colliders[g.finger_colliders[0]]
+            .compute_aabb()
+            .mins;
+        (g, corner)
+    }
+
+    /// A fixed block of `shape` replaced by the convex hull of `points` (world frame).
+    fn fixed_hull(scene: &mut Scene, points: &[Vector]) -> u32 {
+        let centre = points.iter().copied().fold(Vector::ZERO, |a, b| a + b) / points.len() as f32;
+        let local: Vec<Vector> = points.iter().map(|p| *p - centre).collect();
+        let id = scene.add_object(BlockShape::Wedge, [0, 0, 0], Pose::from_translation(centre));
+        let body = scene
+            .object(id)
+            .map(|o| o.body)
+            .expect("the block just added");
+        scene.world.bodies[body].set_body_type(RigidBodyType::Fixed, true);
+        let ch = scene.world.bodies[body].colliders()[0];
+        let hull = SharedShape::convex_hull(&local).expect("a hull of six points");
+        scene.world.colliders[ch].set_shape(hull);
+        scene.update_queries();
+        id
+    }
+
+    /// A wedge standing on its end whose top edge passes 9 mm from a finger's bottom
+    /// corner (the pose from a logged novel-object test run): parry's intersection test
+    /// of the finger's box grown by the 1.5 mm touch distance reports an overlap, which
+    /// stopped a push's guarded descent 24 mm above its target. The finger does not touch
+    /// it; a cube 1 mm under the finger does.
+    #[test]
+    fn a_finger_touches_only_what_lies_within_the_touch_distance() {
+        let mut scene = Scene::new(&PushGraspSimConfig::default());
+        let (g, corner) = gripper_at(&mut scene, [-0.5, 0.0, 0.2]);
+        // The logged finger's box started at (-0.496, -0.132, 0.0843).
+        let shift = corner - Vector::new(-0.496, -0.132, 0.0843);
+        let wedge: Vec<Vector> = [
+            [-0.46107, -0.101355, -0.000118],
+            [-0.486179, -0.144593, -0.000104],
+            [-0.461017, -0.10136, 0.079882],
+            [-0.486127, -0.144598, 0.079896],
+            [-0.42648, -0.121443, -0.000142],
+            [-0.451589, -0.16468, -0.000128],
+        ]
+        .iter()
+        .map(|p| Vector::new(p[0], p[1], p[2]) + shift)
+        .collect();
+        let id = fixed_hull(&mut scene, &wedge);
+        let finger = &scene.world.colliders[g.finger_colliders[0]];
+        let wedge_collider =
+            scene.world.bodies[scene.object(id).map(|o| o.body).unwrap()].colliders()[0];
+        let gap = rapier3d::parry::query::distance(
+            finger.position(),
+            finger.shape(),
+            scene.world.colliders[wedge_collider].position(),
+            scene.world.colliders[wedge_collider].shape(),
+        )
+        .map(|d| d.distance)
+        .unwrap_or(0.0);
+        assert!((gap - 0.009).abs() < 0.001, "the wedge lies {gap} m away");
+        assert_eq!(g.finger_contacts(&scene)[0], None);
+
+        // A 4 cm cube whose top lies 1 mm under the finger.
+        let under = corner + Vector::new(0.005, 0.01, -0.001 - 0.02);
+        let cube = scene.add_object(BlockShape::Cube40, [0, 0, 0], Pose::from_translation(under));
+        let body = scene.object(cube).map(|o| o.body).unwrap();
+        scene.world.bodies[body].set_body_type(RigidBodyType::Fixed, true);
+        scene.update_queries();
+        assert_eq!(g.finger_contacts(&scene)[0], Some(cube));
     }
 }
