@@ -149,8 +149,9 @@ impl Gripper {
         // finger 7 mm beside a wedge's top edge, `touch_distance` 1.5 mm), which stopped
         // guarded descents above their target. The shapes' distance decides.
         q.intersect_shape(*col.position(), &grown)
-            .filter(|(h, _)| self.within_touch(scene, col, *h))
-            .find_map(|(h, _)| scene.object_of(h))
+            .filter_map(|(h, _)| scene.object_of(h).map(|id| (h, id)))
+            .find(|&(h, _)| self.within_touch(scene, col, h))
+            .map(|(_, id)| id)
             .or_else(|| {
                 // A solver contact within the touch distance counts too: a block
                 // wedged at an angle can press on a finger edge the grown box misses.
@@ -174,9 +175,11 @@ impl Gripper {
                             p.collider1
                         }
                     })
-                    // Here too the shapes' distance decides.
-                    .filter(|&other| self.within_touch(scene, col, other))
-                    .find_map(|other| scene.object_of(other))
+                    // Here too the shapes' distance decides (blocks only: the table,
+                    // the palm and the other finger are no touch).
+                    .filter_map(|other| scene.object_of(other).map(|id| (other, id)))
+                    .find(|&(other, _)| self.within_touch(scene, col, other))
+                    .map(|(_, id)| id)
             })
     }
 
@@ -298,7 +301,7 @@ mod tests {
         (g, corner)
     }
 
-    /// A fixed block of `shape` replaced by the convex hull of `points` (world frame).
+    /// A fixed block whose shape is the convex hull of `points` (world frame).
     fn fixed_hull(scene: &mut Scene, points: &[Vector]) -> u32 {
         let centre = points.iter().copied().fold(Vector::ZERO, |a, b| a + b) / points.len() as f32;
         let local: Vec<Vector> = points.iter().map(|p| *p - centre).collect();
